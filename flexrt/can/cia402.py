@@ -1,0 +1,107 @@
+"""CiA 402 drive profile: statusword states, controlword commands, modes, object indices."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+# Controlword commands (0x6040)
+CW_DISABLE_VOLTAGE = 0x0000
+CW_QUICK_STOP = 0x0002
+CW_SHUTDOWN = 0x0006
+CW_SWITCH_ON = 0x0007
+CW_ENABLE_OPERATION = 0x000F
+CW_FAULT_RESET = 0x0080
+
+# Modes of operation (0x6060 / 0x6061)
+MODE_CST = 10
+
+# Object indices used by bring-up and the emulator
+OD_DEVICE_TYPE = 0x1000
+OD_ERROR_REGISTER = 0x1001
+OD_SYNC_PERIOD = 0x1006
+OD_CONSUMER_HEARTBEAT = 0x1016
+OD_PRODUCER_HEARTBEAT = 0x1017
+OD_IDENTITY = 0x1018
+OD_ABORT_CONNECTION = 0x6007
+OD_CONTROLWORD = 0x6040
+OD_STATUSWORD = 0x6041
+OD_QUICK_STOP_OPTION = 0x605A
+OD_MODES = 0x6060
+OD_MODES_DISPLAY = 0x6061
+OD_POSITION_ACTUAL = 0x6064
+OD_VELOCITY_ACTUAL = 0x606C
+OD_TARGET_TORQUE = 0x6071
+OD_MAX_TORQUE = 0x6072
+OD_RATED_TORQUE = 0x6076
+OD_TORQUE_ACTUAL = 0x6077
+OD_QUICK_STOP_DECEL = 0x6085
+OD_TORQUE_SLOPE = 0x6087
+OD_POSITION_ENCODER_RES = 0x608F  # :01 encoder increments, :02 motor revolutions
+OD_ADDITIONAL_POSITION = 0x60E4  # :01 link position [counts]
+OD_ADDITIONAL_ENCODER_RES = 0x60EB  # :01 link encoder increments per revolution (manufacturer choice here)
+OD_SUPPORTED_MODES = 0x6502
+
+DEVICE_TYPE_402 = 0x00020192  # profile 402 (low 16 bits = 0x0192), servo drive type bits
+SUPPORTED_MODES_CST_BIT = 1 << 9
+
+# Statusword bits
+SW_FAULT = 1 << 3
+SW_WARNING = 1 << 7
+SW_REMOTE = 1 << 9
+SW_TARGET_REACHED = 1 << 10
+
+
+class DriveState(Enum):
+    NOT_READY = "not ready to switch on"
+    SWITCH_ON_DISABLED = "switch on disabled"
+    READY_TO_SWITCH_ON = "ready to switch on"
+    SWITCHED_ON = "switched on"
+    OPERATION_ENABLED = "operation enabled"
+    QUICK_STOP_ACTIVE = "quick stop active"
+    FAULT_REACTION_ACTIVE = "fault reaction active"
+    FAULT = "fault"
+
+
+# (mask, value, state) in the order CiA 402 lists them
+_DECODE = (
+    (0x4F, 0x00, DriveState.NOT_READY),
+    (0x4F, 0x40, DriveState.SWITCH_ON_DISABLED),
+    (0x6F, 0x21, DriveState.READY_TO_SWITCH_ON),
+    (0x6F, 0x23, DriveState.SWITCHED_ON),
+    (0x6F, 0x27, DriveState.OPERATION_ENABLED),
+    (0x6F, 0x07, DriveState.QUICK_STOP_ACTIVE),
+    (0x4F, 0x0F, DriveState.FAULT_REACTION_ACTIVE),
+    (0x4F, 0x08, DriveState.FAULT),
+)
+
+# Statusword low bits the drive reports in each state (bit 4 voltage enabled and bit 5 quick stop as usual)
+STATUS_BITS = {
+    DriveState.NOT_READY: 0x00,
+    DriveState.SWITCH_ON_DISABLED: 0x40,
+    DriveState.READY_TO_SWITCH_ON: 0x21,
+    DriveState.SWITCHED_ON: 0x23,
+    DriveState.OPERATION_ENABLED: 0x27,
+    DriveState.QUICK_STOP_ACTIVE: 0x07,
+    DriveState.FAULT_REACTION_ACTIVE: 0x0F,
+    DriveState.FAULT: 0x08,
+}
+
+
+def decode_state(statusword: int) -> DriveState | None:
+    """The CiA 402 state a statusword reports, or None if it matches none (a malformed statusword)."""
+    for mask, value, state in _DECODE:
+        if statusword & mask == value:
+            return state
+    return None
+
+
+# Emergency error codes (CiA 301 / 402)
+EMCY_CAN_OVERRUN = 0x8110
+EMCY_HEARTBEAT_LOSS = 0x8130
+EMCY_BUS_OFF_RECOVERED = 0x8140
+EMCY_PDO_LENGTH = 0x8210
+EMCY_RPDO_TIMEOUT = 0x8250
+EMCY_ENCODER = 0x7305
+EMCY_OVERCURRENT = 0x2220
+EMCY_CONTROL = 0x8A00
+EMCY_NO_ERROR = 0x0000

@@ -1,0 +1,149 @@
+"""Single flexible-joint arm, eq. 1 of Yang et al. 2018, with the static friction model of eq. 2.
+
+State ``x = (q1, dq1, q2, dq2)``: link angle [rad], link rate [rad/s], motor angle [rad], motor rate [rad/s].
+
+    I q1'' + M g L sin(q1) + K (q1 - q2) = 0
+    J q2'' - K (q1 - q2) = tau_u + tau_d + f(q2')
+    f(v) = -a1 tanh(c1 v) - a2 [tanh(c2 v) - tanh(c3 v)]
+
+The torque is held constant over each :meth:`Plant.advance` call (zero-order hold, as a drive does between
+SYNCs); the disturbance is evaluated continuously at each RK4 stage.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+from flexrt.ops import SCALAR, Ops
+
+State = tuple[Any, Any, Any, Any]
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical parameters in SI units. ``c2`` is missing in the paper; 15 gives the Stribeck hump."""
+
+    I: float = 1.35e-4  # link inertia [kg m^2]
+    J: float = 2.16e-3  # motor inertia [kg m^2]
+    K: float = 7.47  # joint stiffness [N m/rad]
+    M: float = 0.2  # link mass [kg]
+    L: float = 0.02  # link length to centre of mass [m]
+    g: float = 9.8  # gravity [m/s^2]
+    a1: float = 0.0163  # friction level [N m]
+    a2: float = 0.00811  # Stribeck level [N m]
+    c1: float = 15.0  # friction shape [s/rad]
+    c2: float = 15.0
+    c3: float = 1.5
+
+    @property
+    def mgl(self) -> float:
+        return self.M * self.g * self.L
+
+    def perturbed(self, dI: float, dJ: float, dK: float, dMgL: float) -> PlantParams:
+        """Relative perturbation of I, J, K and M g L (``0.15`` = +15 %); friction unchanged."""
+        return replace(self, I=self.I * (1 + dI), J=self.J * (1 + dJ), K=self.K * (1 + dK), M=self.M * (1 + dMgL))
+
+    def coefficients(self) -> Coefficients:
+        return Coefficients.of(self.I, self.J, self.K, self.mgl)
+
+
+@dataclass(frozen=True)
+class Coefficients:
+    """State-space coefficients of eq. 3 (may hold numpy arrays, one entry per sample)."""
+
+    a21: Any
+    a22: Any
+    a23: Any
+    a41: Any
+    a42: Any
+    b41: Any
+
+    @staticmethod
+    def of(I: Any, J: Any, K: Any, mgl: Any) -> Coefficients:
+        return Coefficients(a21=-K / I, a22=-mgl / I, a23=K / I, a41=K / J, a42=-K / J, b41=1.0 / J)
+
+
+def friction(v: Any, p: PlantParams, ops: Ops = SCALAR) -> Any:
+    """Resistive friction torque f(v) of eq. 2 [N m] at motor rate v [rad/s]."""
+    tanh = ops.tanh
+    return -p.a1 * tanh(p.c1 * v) - p.a2 * (tanh(p.c2 * v) - tanh(p.c3 * v))
+
+
+def energy(x: State, p: PlantParams) -> float:
+    """Stored energy [J] of the frictionless, unforced plant (conserved when f = tau = 0, gravity off)."""
+    q1, w1, q2, w2 = x
+    return 0.5 * p.I * w1 * w1 + 0.5 * p.J * w2 * w2 + 0.5 * p.K * (q1 - q2) ** 2 + p.mgl * (1.0 - math.cos(q1))
+
+
+class Plant:
+    """The true plant: RK4 with the torque held, ``substep`` the largest integration step [s].
+
+    ``I, J, K, mgl`` may be numpy arrays (one plant per Monte Carlo sample) when ``ops`` is the array backend.
+    """
+
+    def __init__(
+        self,
+        params: PlantParams,
+        substep: float,
+        disturbance: Callable[[float], float] | None = None,
+        ops: Ops = SCALAR,
+        I: Any = None,
+        J: Any = None,
+        K: Any = None,
+        mgl: Any = None,
+    ) -> None:
+        if substep <= 0:
+            raise ValueError("substep must be positive")
+        self.params = params
+        self.substep = substep
+        self.ops = ops
+        self.disturbance = disturbance or (lambda t: 0.0)
+        self.I = params.I if I is None else I
+        self.J = params.J if J is None else J
+        self.K = params.K if K is None else K
+        self.mgl = params.mgl if mgl is None else mgl
+        self._inv_i = 1.0 / self.I
+        self._inv_j = 1.0 / self.J
+
+    def derivative(self, x: State, t: float, u: Any) -> State:
+        """dx/dt at state x, time t [s], motor torque u [N m] (disturbance added here)."""
+        q1, w1, q2, w2 = x
+        p = self.params
+        tanh = self.ops.tanh
+        spring = self.K * (q1 - q2)
+        f = -p.a1 * tanh(p.c1 * w2) - p.a2 * (tanh(p.c2 * w2) - tanh(p.c3 * w2))
+        return (
+            w1,
+            (-spring - self.mgl * self.ops.sin(q1)) * self._inv_i,
+            w2,
+            (spring + u + self.disturbance(t) + f) * self._inv_j,
+        )
+
+    def advance(self, x: State, t: float, u: Any, duration: float) -> State:
+        """Integrate from t over ``duration`` seconds with torque u held; returns the new state."""
+        n = max(1, math.ceil(duration / self.substep - 1e-9))
+        h = duration / n
+        f = self.derivative
+        q1, w1, q2, w2 = x
+        for i in range(n):
+            ti = t + i * h
+            k1 = f((q1, w1, q2, w2), ti, u)
+            k2 = f((q1 + 0.5 * h * k1[0], w1 + 0.5 * h * k1[1], q2 + 0.5 * h * k1[2], w2 + 0.5 * h * k1[3]),
+                   ti + 0.5 * h, u)
+            k3 = f((q1 + 0.5 * h * k2[0], w1 + 0.5 * h * k2[1], q2 + 0.5 * h * k2[2], w2 + 0.5 * h * k2[3]),
+                   ti + 0.5 * h, u)
+            k4 = f((q1 + h * k3[0], w1 + h * k3[1], q2 + h * k3[2], w2 + h * k3[3]), ti + h, u)
+            h6 = h / 6.0
+            q1 = q1 + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+            w1 = w1 + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+            q2 = q2 + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+            w2 = w2 + h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+        return (q1, w1, q2, w2)
+
+    def accelerations(self, x: State, t: float, u: Any) -> tuple[Any, Any]:
+        """(q1'', q2'') of the true plant, used to compute the true lumped disturbance for the trace."""
+        d = self.derivative(x, t, u)
+        return d[1], d[3]

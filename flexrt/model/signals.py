@@ -1,0 +1,82 @@
+"""Reference trajectories (with derivatives up to the 4th) and disturbance torques, all functions of t [s]."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SineReference:
+    """r(t) = offset + amplitude sin(omega t) [rad], omega in rad/s."""
+
+    amplitude: float
+    omega: float
+    offset: float = 0.0
+
+    def __call__(self, t: float) -> tuple[float, float, float, float, float]:
+        a, w = self.amplitude, self.omega
+        s, c = math.sin(w * t), math.cos(w * t)
+        w2 = w * w
+        return (self.offset + a * s, a * w * c, -a * w2 * s, -a * w2 * w * c, a * w2 * w2 * s)
+
+
+@dataclass(frozen=True)
+class SmoothStepReference:
+    """From ``start`` to ``end`` [rad] over ``duration`` s beginning at ``t0``, C4-smooth (9th-order polynomial)."""
+
+    start: float
+    end: float
+    t0: float
+    duration: float
+
+    # s(u) = 126u^5 - 420u^6 + 540u^7 - 315u^8 + 70u^9: zero 1st..4th derivatives at u = 0 and 1
+    _C = (126.0, -420.0, 540.0, -315.0, 70.0)
+
+    def __call__(self, t: float) -> tuple[float, float, float, float, float]:
+        h = self.end - self.start
+        u = (t - self.t0) / self.duration
+        if u <= 0.0:
+            return (self.start, 0.0, 0.0, 0.0, 0.0)
+        if u >= 1.0:
+            return (self.end, 0.0, 0.0, 0.0, 0.0)
+        out = [0.0] * 5
+        for order in range(5):
+            acc = 0.0
+            for i, c in enumerate(self._C):
+                n = 5 + i
+                if n - order < 0:
+                    continue
+                coeff = c * math.perm(n, order)
+                acc += coeff * u ** (n - order)
+            out[order] = acc * h / self.duration**order
+        out[0] += self.start
+        return (out[0], out[1], out[2], out[3], out[4])
+
+
+@dataclass(frozen=True)
+class ZeroDisturbance:
+    def __call__(self, t: float) -> float:
+        return 0.0
+
+
+@dataclass(frozen=True)
+class SineDisturbance:
+    """tau_d(t) = amplitude sin(omega t) [N m]."""
+
+    amplitude: float
+    omega: float
+
+    def __call__(self, t: float) -> float:
+        return self.amplitude * math.sin(self.omega * t)
+
+
+@dataclass(frozen=True)
+class StepDisturbance:
+    """tau_d(t) = amplitude [N m] for t >= time [s], else 0."""
+
+    amplitude: float
+    time: float
+
+    def __call__(self, t: float) -> float:
+        return self.amplitude if t >= self.time else 0.0
