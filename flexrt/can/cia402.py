@@ -38,7 +38,8 @@ OD_QUICK_STOP_DECEL = 0x6085
 OD_TORQUE_SLOPE = 0x6087
 OD_POSITION_ENCODER_RES = 0x608F  # :01 encoder increments, :02 motor revolutions
 OD_ADDITIONAL_POSITION = 0x60E4  # :01 link position [counts]
-OD_ADDITIONAL_ENCODER_RES = 0x60EB  # :01 link encoder increments per revolution (manufacturer choice here)
+OD_ADDITIONAL_ENCODER_INC = 0x60E6  # :01 link (1st additional) encoder increments
+OD_ADDITIONAL_ENCODER_REV = 0x60EB  # :01 per this many revolutions
 OD_SUPPORTED_MODES = 0x6502
 
 DEVICE_TYPE_402 = 0x00020192  # profile 402 (low 16 bits = 0x0192), servo drive type bits

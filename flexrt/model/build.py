@@ -1,0 +1,60 @@
+"""Build model objects from a :class:`~flexrt.config.RunConfig` (shared by sim, check, design and emulator)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from flexrt.can.codec import Scaling
+from flexrt.config import RunConfig
+from flexrt.model.plant import Plant, PlantParams
+from flexrt.model.signals import (
+    SineDisturbance,
+    SineReference,
+    SmoothStepReference,
+    StepDisturbance,
+    ZeroDisturbance,
+)
+from flexrt.ops import SCALAR, Ops
+
+Reference = Callable[[float], tuple[float, float, float, float, float]]
+
+
+def nominal_params(cfg: RunConfig) -> PlantParams:
+    p = cfg.plant
+    return PlantParams(I=p.I, J=p.J, K=p.K, M=p.M, L=p.L, g=p.g, a1=p.a1, a2=p.a2, c1=p.c1, c2=p.c2, c3=p.c3)
+
+
+def true_params(cfg: RunConfig) -> PlantParams:
+    d = cfg.plant.perturbation
+    return nominal_params(cfg).perturbed(d.get("I", 0.0), d.get("J", 0.0), d.get("K", 0.0), d.get("MgL", 0.0))
+
+
+def make_reference(cfg: RunConfig) -> Reference:
+    r = cfg.reference
+    if r.kind == "sine":
+        return SineReference(r.amplitude, r.omega, r.offset)
+    return SmoothStepReference(r.start, r.end, r.t0, r.rise_time)
+
+
+def make_disturbance(cfg: RunConfig) -> Callable[[float], float]:
+    d = cfg.disturbance
+    if d.kind == "zero":
+        return ZeroDisturbance()
+    if d.kind == "sine":
+        return SineDisturbance(d.amplitude, d.omega)
+    return StepDisturbance(d.amplitude, d.time)
+
+
+def max_disturbance(cfg: RunConfig) -> float:
+    """max |tau_d| [N m] of the configured disturbance profile."""
+    return 0.0 if cfg.disturbance.kind == "zero" else abs(cfg.disturbance.amplitude)
+
+
+def make_plant(cfg: RunConfig, params: PlantParams | None = None, ops: Ops = SCALAR) -> Plant:
+    """The true plant (perturbed) integrated at ``plant.substeps`` RK4 steps per control period."""
+    return Plant(params or true_params(cfg), cfg.period / cfg.plant.substeps, make_disturbance(cfg), ops)
+
+
+def drive_scaling(cfg: RunConfig) -> Scaling:
+    d = cfg.drive
+    return Scaling(d.link_counts_per_rev, d.motor_counts_per_rev, d.rated_torque_mNm, d.max_torque_permille)
