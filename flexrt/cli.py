@@ -1,0 +1,43 @@
+"""``flexrt`` command line: user mistakes and safe stops end with one line on stderr and a non-zero exit."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from flexrt.errors import FlexrtError
+
+# Subcommand modules under flexrt.commands, each with register(subparsers)
+COMMANDS = ("sim", "check", "run", "hil", "vcan")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="flexrt", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"flexrt.commands.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"flexrt.commands.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FlexrtError as e:
+        print(f"flexrt {args.command}: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print(f"flexrt {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
