@@ -40,7 +40,7 @@ class PlantConfig:
     c3: float = 1.5
     # true plant = nominal * (1 + perturbation) for I, J, K, MgL
     perturbation: dict[str, float] = field(default_factory=lambda: {"I": 0.15, "J": -0.15, "K": -0.15, "MgL": 0.15})
-    substeps: int = 20  # RK4 steps per control period
+    substeps: int = 10  # RK4 steps per control period
     initial_state: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
 
 
@@ -143,6 +143,7 @@ class ControllerConfig:
 class DivergenceConfig:
     max_angle: float = 100.0  # |q1|, |q2| beyond this [rad] = diverged
     max_rate: float = 1.0e4  # |dq1|, |dq2| [rad/s]
+    max_torque: float = 1.0e6  # |control law output| before the torque limit [N m]
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,64 @@
+# flexrt reference run: the working design ("design A", docs/design.md) beside the sliding-mode baseline.
+# 1 kHz, one period of transport delay (CANopen SYNC timing), 2^17 counts/rev link encoder, int16 per-mille
+# torque of a 1 N m rated drive, the "P15" true plant (I +15 %, J -15 %, K -15 %, MgL +15 %), tau_d = 0.1 sin t.
+name: default
+rate_hz: 1000
+duration: 10.0
+
+plant:
+  # nominal model (what observer and controllers know), SI units
+  I: 1.35e-4
+  J: 2.16e-3
+  K: 7.47
+  M: 0.2
+  L: 0.02
+  g: 9.8
+  a1: 0.0163
+  a2: 0.00811
+  c1: 15.0
+  c2: 15.0     # missing in the paper; the Stribeck hump needs c2 > c3
+  c3: 1.5
+  perturbation: {I: 0.15, J: -0.15, K: -0.15, MgL: 0.15}   # the true plant
+  substeps: 10        # RK4 steps per control period (100 us)
+  initial_state: [0.0, 0.0, 0.0, 0.0]
+
+reference: {kind: sine, amplitude: 6.283185307179586, omega: 1.0}   # x1d = 2 pi sin t
+disturbance: {kind: sine, amplitude: 0.1, omega: 1.0}               # tau_d = 0.1 sin t [N m]
+
+drive:
+  node_id: 1
+  link_counts_per_rev: 131072
+  motor_counts_per_rev: 131072
+  rated_torque_mNm: 1000        # 0x6076: one torque LSB = 1 mN m
+  max_torque_permille: 1000     # 0x6072: above the 0.81 N m start-up peak
+  heartbeat_ms: 100
+  heartbeat_timeout_ms: 300
+  sync_timeout_periods: 20
+  clock: wall
+
+sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true}
+
+controllers:
+  design_a:
+    kind: cfb_delta
+    k: [53.1, 42.4, 51.7, 67.7]
+    kappa: 0.01
+    filter: {wn: 800.0, zeta: 0.9, initialise: true}
+    predictor: true
+    torque_lowpass: 1000.0      # rad/s
+    observer:
+      friction_in_model: true
+      delay_aware: true
+      design: {channel: 4, pattern: butterworth, radius: 400.0}
+  smc:
+    kind: smc_backstepping
+    k: [53.1, 42.4, 51.7, 67.7]
+    boundary_layer: null        # sign switching; eta = 1.2 max|tau_d| + 0.05 N m
+    observer:
+      friction_in_model: true
+      delay_aware: true
+      design: {channel: 4, pattern: butterworth, radius: 400.0}
+
+metrics: {window: [2.0, 10.0]}
+bus: {interface: auto}
+hil: {controller: design_a, duration: 20.0, deadline_fraction: 0.5, max_missed: 20}

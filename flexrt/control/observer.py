@@ -1,0 +1,170 @@
+"""Discrete iterative learning observer (ILO, eq. 7 of the paper) and its pole-placement design.
+
+    e_k      = y_k - xh1_k
+    gamma_k  = mu1 gamma_{k-1} + mu2 e_k
+    xh_{k+1} = Phi xh_k + Gam [ B u_k + xi(xh_k) + F(xh4_k) + L e_k + gamma_k ]
+
+Phi = expm(A T), Gam = int_0^T expm(A s) ds (exact ZOH of the linear part, nonlinear terms held over T).
+``xi(x) = (0, a22 sin x1, 0, 0)``; ``F(x4) = (0, 0, 0, b41 f(x4))`` only when the friction model is in the
+observer (the paper leaves it in the disturbance). Estimates: d1_hat = gamma[1], d2_hat = gamma[3]; only the
+lumped ``d2 + (I/J) d1`` is observable from y = q1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flexrt.control.linear import compile_affine, zoh
+from flexrt.model.plant import Coefficients, PlantParams
+from flexrt.ops import SCALAR, Ops
+
+C_ROW = np.array([[1.0, 0.0, 0.0, 0.0]])
+
+
+def linear_part(c: Coefficients) -> np.ndarray:
+    """A of eq. 6 (nominal model, gravity and friction excluded)."""
+    return np.array([[0.0, 1.0, 0.0, 0.0], [c.a21, 0.0, c.a23, 0.0], [0.0, 0.0, 0.0, 1.0], [c.a41, 0.0, c.a42, 0.0]])
+
+
+@dataclass(frozen=True)
+class IloGains:
+    """L (4), mu1 (4x4), mu2 (4) of eq. 7, in the discrete form above (units follow from e in rad)."""
+
+    L: np.ndarray
+    mu1: np.ndarray
+    mu2: np.ndarray
+
+    @staticmethod
+    def of(L: Any, mu1: Any, mu2: Any) -> IloGains:
+        m1 = np.asarray(mu1, dtype=float)
+        if m1.ndim == 1:
+            m1 = np.diag(m1)
+        L_ = np.asarray(L, dtype=float).reshape(4)
+        return IloGains(L_, m1.reshape(4, 4), np.asarray(mu2, dtype=float).reshape(4))
+
+
+def error_system(c: Coefficients, T: float, g: IloGains) -> np.ndarray:
+    """Linear error dynamics of z_k = [x~_k; -gamma_{k-1}]: F - K [C 0] (8x8)."""
+    Phi, Gam = zoh(linear_part(c), np.eye(4), T)
+    F = np.block([[Phi, Gam @ g.mu1], [np.zeros((4, 4)), g.mu1]])
+    K = np.concatenate([Gam @ (g.L + g.mu2), g.mu2]).reshape(8, 1)
+    H = np.concatenate([C_ROW, np.zeros((1, 4))], axis=1)
+    return F - K @ H
+
+
+def spectral_radius(c: Coefficients, T: float, g: IloGains) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(error_system(c, T, g)))))
+
+
+def butterworth_poles(radius: float, n: int = 5) -> np.ndarray:
+    """n continuous-time Butterworth poles of the given radius [rad/s]."""
+    k = np.arange(n)
+    return radius * np.exp(1j * (np.pi / 2 + (2 * k + 1) * np.pi / (2 * n)))
+
+
+def design_poles(pattern: str, radius: float = 0.0, poles: tuple[complex, ...] = ()) -> np.ndarray:
+    if pattern == "coincident":
+        return np.full(5, -radius, dtype=complex)
+    if pattern == "butterworth":
+        return butterworth_poles(radius)
+    return np.asarray(poles, dtype=complex)
+
+
+def design_ilo(c: Coefficients, T: float, poles_s: np.ndarray, channel: int = 4) -> IloGains:
+    """Place the 5 poles of the single-channel ILO error system at z = exp(s T) (Ackermann).
+
+    One learning channel (state index ``channel``, 1-based) with mu1 = 1 there makes the observer a discrete
+    linear extended-state observer. Returns mu2 = K_gamma e_c and L = Gam^-1 K_x - mu2.
+    """
+    if len(poles_s) != 5:
+        raise ValueError("the single-channel ILO has 5 poles")
+    Phi, Gam = zoh(linear_part(c), np.eye(4), T)
+    ec = np.zeros(4)
+    ec[channel - 1] = 1.0
+    F = np.zeros((5, 5))
+    F[:4, :4] = Phi
+    F[:4, 4] = Gam @ ec
+    F[4, 4] = 1.0
+    H = np.zeros((1, 5))
+    H[0, 0] = 1.0
+    z = np.exp(np.asarray(poles_s, dtype=complex) * T)
+    coeffs = np.real(np.poly(z))  # desired characteristic polynomial
+    # Ackermann for the observer: K = phi(F) O^-1 e_n
+    obs = np.vstack([H @ np.linalg.matrix_power(F, i) for i in range(5)])
+    phiF = _polyval_matrix(coeffs, F)
+    en = np.zeros((5, 1))
+    en[4, 0] = 1.0
+    K = phiF @ np.linalg.solve(obs, en)
+    kx, kg = K[:4, 0], float(K[4, 0])
+    mu2 = kg * ec
+    L = np.linalg.solve(Gam, kx) - mu2
+    return IloGains(L=L, mu1=np.diag(ec), mu2=mu2)
+
+
+def _polyval_matrix(coeffs: np.ndarray, F: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(F)
+    for a in coeffs:  # Horner
+        out = out @ F + a * np.eye(F.shape[0])
+    return out
+
+
+class Ilo:
+    """The observer's state and update, for floats or (with the array ops) one value per Monte Carlo sample."""
+
+    def __init__(self, params: PlantParams, T: float, gains: IloGains, friction_in_model: bool, ops: Ops = SCALAR):
+        self.params = params
+        self.coeff = params.coefficients()
+        self.T = T
+        self.gains = gains
+        self.friction_in_model = friction_in_model
+        self.ops = ops
+        Phi, Gam = zoh(linear_part(self.coeff), np.eye(4), T)
+        self._propagate = compile_affine(Phi, Gam)  # (xh, w) -> Phi xh + Gam w
+        self._learn = compile_affine(gains.mu1, gains.mu2.reshape(4, 1))  # (gamma, e) -> mu1 gamma + mu2 e
+        self._L = tuple(float(v) for v in gains.L)
+        self.reset()
+
+    def reset(self, x0: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)) -> None:
+        self.xh: tuple[Any, ...] = tuple(x0)
+        self.gamma: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)
+
+    def update(self, y: Any, u: Any) -> None:
+        """Take sample y [rad] and the torque u [N m] acting until the next sample; predicts xh for t + T."""
+        xh1, xh2, xh3, xh4 = self.xh
+        e = y - xh1
+        g = self._learn(*self.gamma, e)
+        c = self.coeff
+        L0, L1, L2, L3 = self._L
+        p = self.params
+        if self.friction_in_model:
+            tanh = self.ops.tanh
+            f = -p.a1 * tanh(p.c1 * xh4) - p.a2 * (tanh(p.c2 * xh4) - tanh(p.c3 * xh4))
+            w3 = c.b41 * (u + f) + L3 * e + g[3]
+        else:
+            w3 = c.b41 * u + L3 * e + g[3]
+        self.xh = self._propagate(
+            xh1, xh2, xh3, xh4, L0 * e + g[0], c.a22 * self.ops.sin(xh1) + L1 * e + g[1], L2 * e + g[2], w3
+        )
+        self.gamma = g
+
+    @property
+    def d1_hat(self) -> Any:
+        return self.gamma[1]
+
+    @property
+    def d2_hat(self) -> Any:
+        return self.gamma[3]
+
+    def lumped_hat(self) -> Any:
+        """Estimate of the lumped matched disturbance d2 + (I/J) d1 [rad/s^2]."""
+        return self.gamma[3] + (self.params.I / self.params.J) * self.gamma[1]
+
+    def state_vector(self) -> list[float]:
+        return [*self.xh, *self.gamma]
+
+    def load_state_vector(self, v: list[float]) -> None:
+        self.xh = tuple(v[:4])
+        self.gamma = tuple(v[4:8])

@@ -1,0 +1,133 @@
+"""One control step: observer + control law + output shaping, the same object offline and on the bus.
+
+Per sample k (taken at t_k = k T) the step receives the link angle y_k and returns the torque command. With a
+one-period transport delay (a CANopen drive applies it at SYNC k+1) a delay-aware observer is fed the torque
+acting over [t_k, t_{k+1}), the command of the previous sample; the one-step predictor runs the law on the
+observer's prediction for t_{k+1}, when the new torque starts to act.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from flexrt.can.codec import Scaling
+from flexrt.config import ControllerConfig, RunConfig
+from flexrt.control.laws import CommandFilteredBackstepping, SlidingModeBackstepping
+from flexrt.control.observer import Ilo, IloGains, design_ilo, design_poles
+from flexrt.errors import ConfigError
+from flexrt.model.build import Reference, drive_scaling, make_reference, max_disturbance, nominal_params
+from flexrt.model.plant import PlantParams
+from flexrt.ops import SCALAR, Ops
+
+
+def observer_gains(cc: ControllerConfig, params: PlantParams, T: float) -> IloGains:
+    """Raw gains from the config, or the pole-placement design for this sample period."""
+    o = cc.observer
+    if o.gains is not None:
+        return IloGains.of(o.gains.L, o.gains.mu1, o.gains.mu2)
+    d = o.design
+    assert d is not None
+    return design_ilo(params.coefficients(), T, design_poles(d.pattern, d.radius, d.poles), d.channel)
+
+
+def smc_eta(cc: ControllerConfig, cfg: RunConfig) -> float:
+    return cc.eta if cc.eta is not None else 1.2 * max_disturbance(cfg) + 0.05
+
+
+class ControlStep:
+    """Observer + law + torque shaping. Call ``step(k, y)`` once per sample; returns the torque [N m].
+
+    The returned torque is clamped to the drive's max torque (0x6072) and, when ``quantise`` is set, rounded
+    to the drive's LSB, so that the observer is fed exactly the torque the drive applies.
+    """
+
+    def __init__(self, cfg: RunConfig, name: str, quantise: bool, ops: Ops = SCALAR,
+                 params: PlantParams | None = None):
+        cc = cfg.controllers[name]
+        self.name = name
+        self.cfg = cc
+        self.ops = ops
+        self.T = T = cfg.period
+        self.params = params or nominal_params(cfg)
+        self.reference: Reference = make_reference(cfg)
+        self.scaling: Scaling = drive_scaling(cfg)
+        self.quantise = quantise
+        self.delay = cfg.sensing.delay_periods
+        self.observer = Ilo(self.params, T, observer_gains(cc, self.params, T), cc.observer.friction_in_model, ops)
+        self.delay_aware = cc.observer.delay_aware
+        self.predictor = cc.predictor
+        if self.predictor and not (self.delay == 1 and self.delay_aware):
+            raise ConfigError(f"controllers.{name}.predictor: needs sensing.delay_periods 1 and a delay-aware observer")
+        if cc.kind == "smc_backstepping":
+            self.law: Any = SlidingModeBackstepping(self.params, cc.k, smc_eta(cc, cfg), cc.boundary_layer, ops)
+        else:
+            delta = cc.kind == "cfb_delta"
+            coupling = cc.kappa if delta else self.params.coefficients().a23
+            self.law = CommandFilteredBackstepping(self.params, T, cc.k, cc.filter.wn, cc.filter.zeta, delta,
+                                                   coupling, cc.filter.initialise, ops)
+        self.lowpass_a = math.exp(-cc.torque_lowpass * T) if cc.torque_lowpass else 0.0
+        self.u_max = self.scaling.max_torque
+        self.x0 = tuple(cfg.plant.initial_state)
+        self.reset()
+
+    def reset(self) -> None:
+        self.observer.reset(self.x0)
+        self.law.reset()
+        self.u_prev: Any = 0.0  # the command of the previous sample (acting now when delay = 1)
+        self.u_f: Any = 0.0  # low-pass state
+        self.u_law: Any = 0.0  # unshaped law output of the last step
+        self.xhat: tuple[Any, ...] = self.observer.xh  # estimate of x(t_k) before the update
+        self.dhat: Any = 0.0
+
+    def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None) -> Any:
+        obs = self.observer
+        prior = obs.xh
+        self.xhat = prior
+        t = k * self.T
+        updated = self.delay == 1 and self.delay_aware
+        if updated:
+            obs.update(y, self.u_prev)
+        if x_true is not None:
+            r, x1, xs = self.reference(t), y, x_true
+        elif self.predictor:
+            xs = obs.xh
+            r, x1 = self.reference(t + self.T), xs[0]
+        else:
+            r, x1, xs = self.reference(t), y, prior
+        u = self.law(r, x1, xs, obs.d1_hat, obs.d2_hat)
+        self.u_law = u
+        if self.lowpass_a:
+            u = self.u_f = self.lowpass_a * self.u_f + (1.0 - self.lowpass_a) * u
+        ops = self.ops
+        u = ops.clip(u, -self.u_max, self.u_max)
+        if self.quantise:
+            u = self.scaling.quantise_torque(u, ops)
+        if not updated:
+            obs.update(y, u)
+        self.u_prev = u
+        self.dhat = obs.lumped_hat()
+        return u
+
+    # --- full state, for the linearised stability check -------------------------------------------------
+    def state_vector(self) -> list[Any]:
+        """Observer, law, last command and (when on) low-pass state, as one flat list."""
+        tail = [self.u_prev, self.u_f] if self.lowpass_a else [self.u_prev]
+        return [*self.observer.state_vector(), *self.law.state_vector(), *tail]
+
+    def load_state_vector(self, v: list[Any]) -> None:
+        self.observer.load_state_vector(v[:8])
+        n = len(self.law.state_vector())
+        self.law.load_state_vector(v[8:8 + n])
+        self.u_prev = v[8 + n]
+        if self.lowpass_a:
+            self.u_f = v[9 + n]
+
+
+def build_control_step(cfg: RunConfig, name: str, quantise: bool = True) -> ControlStep:
+    """The step a real-time loop runs for controller ``name`` (torque quantised to the drive's LSB)."""
+    if name not in cfg.controllers:
+        raise ConfigError(f"controllers.{name}: no such controller (have: {', '.join(cfg.controllers)})")
+    if cfg.controllers[name].true_states:
+        raise ConfigError(f"controllers.{name}.true_states: a diagnostic for offline runs only")
+    return ControlStep(cfg, name, quantise)

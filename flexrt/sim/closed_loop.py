@@ -1,0 +1,171 @@
+"""Closed-loop simulation with a CAN drive's digital timing.
+
+At t_k the link encoder is sampled (floor-quantised counts); the torque computed from it acts from t_{k+1}
+(``sensing.delay_periods = 1``) or at once (0), held over the period; the plant is integrated by RK4 substeps.
+The same loop runs one plant with floats or N plants with numpy arrays (Monte Carlo), with the very same
+:class:`~flexrt.control.runtime.ControlStep` and :class:`~flexrt.model.plant.Plant`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flexrt.config import RunConfig
+from flexrt.control.runtime import ControlStep
+from flexrt.model.build import make_plant, nominal_params, true_params
+from flexrt.model.plant import Plant, PlantParams
+from flexrt.ops import ARRAY, SCALAR
+
+TRACE_FIELDS = ("t", "r", "y", "q1", "dq1", "q2", "dq2", "xh1", "xh2", "xh3", "xh4", "u", "u_law",
+                "d_lumped", "d_lumped_hat")
+
+
+@dataclass
+class Trace:
+    """Per-sample signals of one controller's run (SI units). Rows past ``n`` are unused (diverged early)."""
+
+    name: str
+    kind: str
+    data: dict[str, np.ndarray]
+    n: int
+    diverged: bool = False
+    diverged_at: float | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.data[key][: self.n]
+
+
+def lumped_disturbance(plant: Plant, nominal: PlantParams, x: tuple[Any, ...], t: float, u: Any) -> Any:
+    """True d2 + (I/J) d1 [rad/s^2]: the true plant's accelerations minus the nominal model's (eq. 5)."""
+    c = nominal.coefficients()
+    q1, w1, q2, w2 = x
+    acc1, acc2 = plant.accelerations(x, t, u)
+    p = nominal
+    tanh = plant.ops.tanh
+    f = -p.a1 * tanh(p.c1 * w2) - p.a2 * (tanh(p.c2 * w2) - tanh(p.c3 * w2))
+    d1 = acc1 - (c.a21 * q1 + c.a22 * plant.ops.sin(q1) + c.a23 * q2)
+    d2 = acc2 - (c.a41 * q1 + c.a42 * q2 + c.b41 * (u + f))
+    return d2 + (nominal.I / nominal.J) * d1
+
+
+def _diverged(x: tuple[Any, ...], xh: tuple[Any, ...], u: Any, cfg: RunConfig, ops: Any) -> Any:
+    """A state or estimate beyond the sane bounds, a law output beyond max_torque, or a non-finite value."""
+    lim_a, lim_r = cfg.divergence.max_angle, cfg.divergence.max_rate
+    bad = (ops.absmax(x[0]) > lim_a) | (ops.absmax(x[2]) > lim_a)
+    bad = bad | (ops.absmax(x[1]) > lim_r) | (ops.absmax(x[3]) > lim_r)
+    bad = bad | (ops.absmax(u) > cfg.divergence.max_torque)
+    bad = bad | (ops.absmax(xh[0]) > lim_a) | (ops.absmax(xh[2]) > lim_a)
+    bad = bad | (ops.absmax(xh[1]) > lim_r) | (ops.absmax(xh[3]) > lim_r)
+    for v in (*x, *xh, u):
+        bad = bad | ~ops.isfinite(v) if ops is ARRAY else (bad or not ops.isfinite(v))
+    return bad
+
+
+def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
+    """One controller on the configured true plant; stops (diverged = True) when a state leaves sane bounds."""
+    cc = cfg.controllers[name]
+    step = ControlStep(cfg, name, quantise=cfg.sensing.quantise_torque)
+    plant = make_plant(cfg)
+    nominal = nominal_params(cfg)
+    scaling = step.scaling
+    T = cfg.period
+    n = int(round((duration if duration is not None else cfg.duration) * cfg.rate_hz))
+    data = {f: np.full(n, np.nan) for f in TRACE_FIELDS}
+    cols = [data[f] for f in TRACE_FIELDS]
+    x = tuple(float(v) for v in cfg.plant.initial_state)
+    quantise_link = cfg.sensing.quantise_link
+    delay = cfg.sensing.delay_periods
+    u_prev = 0.0
+    ref = step.reference
+    diag = cc.true_states
+    for k in range(n):
+        t = k * T
+        y = scaling.quantise_link(x[0]) if quantise_link else x[0]
+        u = step(k, y, x if diag else None)
+        applied = u if delay == 0 else u_prev
+        xh = step.xhat
+        row = (t, ref(t)[0], y, x[0], x[1], x[2], x[3], xh[0], xh[1], xh[2], xh[3], u, step.u_law,
+               lumped_disturbance(plant, nominal, x, t, applied), step.dhat)
+        for col, v in zip(cols, row, strict=True):
+            col[k] = v
+        if _diverged(x, xh, step.u_law, cfg, SCALAR):
+            return Trace(name, cc.kind, data, k + 1, True, t)
+        x = plant.advance(x, t, applied, T)
+        u_prev = u
+    return Trace(name, cc.kind, data, n)
+
+
+@dataclass
+class BatchResult:
+    """Vectorised runs of one controller on N plants: e1 and u per sample and plant, divergence per plant."""
+
+    name: str
+    e1: np.ndarray  # (steps, N) [rad]
+    u: np.ndarray  # (steps, N) [N m]
+    diverged: np.ndarray  # (N,) bool
+    diverged_at: np.ndarray  # (N,) [s], nan when stable
+
+
+def simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: float | None = None,
+                   progress: Callable[[int], None] | None = None) -> BatchResult:
+    """N true plants at once: ``factors`` (N, 4) are relative deviations of I, J, K, MgL from nominal.
+
+    ``progress(steps)`` is called every 500 samples with the number of samples done since the last call.
+    """
+    nominal = nominal_params(cfg)
+    N = factors.shape[0]
+    I = nominal.I * (1 + factors[:, 0])
+    J = nominal.J * (1 + factors[:, 1])
+    K = nominal.K * (1 + factors[:, 2])
+    mgl = nominal.mgl * (1 + factors[:, 3])
+    base = true_params(cfg)
+    plant = Plant(base, cfg.period / cfg.plant.substeps, make_plant(cfg).disturbance, ARRAY, I=I, J=J, K=K, mgl=mgl)
+    step = ControlStep(cfg, name, quantise=cfg.sensing.quantise_torque, ops=ARRAY)
+    zeros = np.zeros(N)
+    step.observer.reset(tuple(zeros + v for v in cfg.plant.initial_state))
+    step.u_prev = zeros.copy()
+    step.u_f = zeros.copy()
+    scaling = step.scaling
+    T = cfg.period
+    n = int(round((duration if duration is not None else cfg.duration) * cfg.rate_hz))
+    e1 = np.full((n, N), np.nan)
+    uu = np.full((n, N), np.nan)
+    x = tuple(zeros + v for v in cfg.plant.initial_state)
+    diverged = np.zeros(N, dtype=bool)
+    diverged_at = np.full(N, np.nan)
+    u_prev = zeros
+    delay = cfg.sensing.delay_periods
+    ref = step.reference
+    for k in range(n):
+        t = k * T
+        y = scaling.quantise_link(x[0], ARRAY) if cfg.sensing.quantise_link else x[0]
+        u = step(k, y)
+        applied = u if delay == 0 else u_prev
+        e1[k] = x[0] - ref(t)[0]
+        uu[k] = u
+        bad = _diverged(x, step.xhat, step.u_law, cfg, ARRAY) & ~diverged
+        if bad.any():
+            diverged_at[bad] = t
+            diverged |= bad
+            # park diverged samples at rest so they cannot overflow; their metrics are discarded
+            x = tuple(np.where(diverged, 0.0, v) for v in x)
+            step.observer.xh = tuple(np.where(diverged, 0.0, v) for v in step.observer.xh)
+            step.observer.gamma = tuple(np.where(diverged, 0.0, v) for v in step.observer.gamma)
+            step.law.load_state_vector([np.where(diverged, 0.0, v) for v in step.law.state_vector()])
+            u = np.where(diverged, 0.0, u)
+            step.u_prev = u
+            step.u_f = np.where(diverged, 0.0, step.u_f)
+            applied = np.where(diverged, 0.0, applied)
+        x = plant.advance(x, t, applied, T)
+        u_prev = u
+        if progress is not None and (k + 1) % 500 == 0:
+            progress(500)
+    if progress is not None and n % 500:
+        progress(n % 500)
+    e1[:, diverged] = np.nan
+    return BatchResult(name, e1, uu, diverged, diverged_at)

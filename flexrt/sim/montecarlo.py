@@ -1,0 +1,95 @@
+"""Monte Carlo over true plants: uniform in +/- spread on I, J, K, MgL, all plants of a controller at once.
+
+Each controller's N plants run as one vectorised simulation (the same ControlStep and Plant code with the
+array backend); controllers run in parallel worker processes, one per core.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue as queue_module
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import Manager
+from typing import Any
+
+import numpy as np
+
+from flexrt.config import RunConfig
+from flexrt.sim.closed_loop import BatchResult, simulate_batch
+from flexrt.sim.metrics import batch_rms_e1
+
+
+def draw_factors(n: int, spread: float, seed: int) -> np.ndarray:
+    """(n, 4) relative deviations of I, J, K, MgL, uniform in [-spread, spread]."""
+    return np.random.default_rng(seed).uniform(-spread, spread, size=(n, 4))
+
+
+def _job(cfg: RunConfig, name: str, factors: np.ndarray, queue: Any) -> BatchResult:
+    def progress(steps: int) -> None:
+        if queue is not None:
+            queue.put(steps)
+
+    return simulate_batch(cfg, name, factors, progress=progress)
+
+
+def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progress: bool = True,
+                    workers: int | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray]:
+    """Returns (summary per controller, RMS e1 per plant per controller, the drawn factors)."""
+    factors = draw_factors(n, spread, seed)
+    names = list(cfg.controllers)
+    steps = int(round(cfg.duration * cfg.rate_hz))
+    workers = workers or max(1, min(len(names), os.cpu_count() or 1))
+    results: dict[str, BatchResult] = {}
+    bar = _progress_bar(len(names) * steps, f"monte carlo {n} plants x {len(names)} controllers", show_progress)
+    if workers == 1:
+        for name in names:
+            results[name] = simulate_batch(cfg, name, factors, progress=bar.update)
+    else:
+        with Manager() as manager, ProcessPoolExecutor(max_workers=workers) as pool:
+            queue = manager.Queue()
+            futures = {name: pool.submit(_job, cfg, name, factors, queue) for name in names}
+            while not all(f.done() for f in futures.values()):
+                with contextlib.suppress(queue_module.Empty):
+                    bar.update(queue.get(timeout=0.2))
+            for name, fut in futures.items():
+                results[name] = fut.result()
+    bar.close()
+    t = np.arange(steps) / cfg.rate_hz
+    summary: dict[str, Any] = {"n": n, "spread": spread, "seed": seed, "duration": cfg.duration, "controllers": {}}
+    rms: dict[str, np.ndarray] = {}
+    for name, res in results.items():
+        r = batch_rms_e1(res.e1, t, cfg.metrics.window)
+        rms[name] = r
+        ok = r[~res.diverged]
+        pct = np.percentile(ok, [5, 50, 95]) if ok.size else [np.nan] * 3
+        summary["controllers"][name] = {
+            "kind": cfg.controllers[name].kind,
+            "fraction_stable": float(np.mean(~res.diverged)),
+            "diverged": int(res.diverged.sum()),
+            "rms_e1": {"p5": _f(pct[0]), "p50": _f(pct[1]), "p95": _f(pct[2]),
+                       "max": _f(np.max(ok)) if ok.size else None},
+        }
+    return summary, rms, factors
+
+
+def _f(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, desc: str, show: bool) -> Any:
+    if not show:
+        return _NoBar()
+    try:
+        from tqdm import tqdm
+    except ImportError:  # tqdm is optional: no bar
+        return _NoBar()
+    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, leave=False)
