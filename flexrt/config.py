@@ -135,7 +135,7 @@ class ControllerConfig:
     torque_lowpass: float | None = None  # first-order low-pass on the torque [rad/s]; None = off
     eta: float | None = None  # smc: switching gain [N m]; None = 1.2 max|tau_d| + 0.05
     boundary_layer: float | None = None  # smc: saturation width on s; None = sign
-    true_states: bool = False  # diagnostic: feed the law the true states instead of estimates
+    true_states: bool = False  # offline diagnostic: the law gets the true states and disturbances
     observer: ObserverConfig = field(default_factory=ObserverConfig)
 
 

@@ -80,7 +80,12 @@ class ControlStep:
         self.xhat: tuple[Any, ...] = self.observer.xh  # estimate of x(t_k) before the update
         self.dhat: Any = 0.0
 
-    def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None) -> Any:
+    def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None,
+                 d_true: tuple[Any, Any] | None = None) -> Any:
+        """Sample k (t_k = k T) with link angle y [rad] -> torque command [N m].
+
+        ``x_true``/``d_true`` (offline diagnostic only): run the law on the true states and disturbances.
+        """
         obs = self.observer
         prior = obs.xh
         self.xhat = prior
@@ -95,7 +100,8 @@ class ControlStep:
             r, x1 = self.reference(t + self.T), xs[0]
         else:
             r, x1, xs = self.reference(t), y, prior
-        u = self.law(r, x1, xs, obs.d1_hat, obs.d2_hat)
+        d1, d2 = d_true if d_true is not None else (obs.d1_hat, obs.d2_hat)
+        u = self.law(r, x1, xs, d1, d2)
         self.u_law = u
         if self.lowpass_a:
             u = self.u_f = self.lowpass_a * self.u_f + (1.0 - self.lowpass_a) * u

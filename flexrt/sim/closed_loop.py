@@ -40,8 +40,8 @@ class Trace:
         return self.data[key][: self.n]
 
 
-def lumped_disturbance(plant: Plant, nominal: PlantParams, x: tuple[Any, ...], t: float, u: Any) -> Any:
-    """True d2 + (I/J) d1 [rad/s^2]: the true plant's accelerations minus the nominal model's (eq. 5)."""
+def true_disturbances(plant: Plant, nominal: PlantParams, x: tuple[Any, ...], t: float, u: Any) -> tuple[Any, Any]:
+    """True (d1, d2) of eq. 5 [rad/s^2]: the true plant's accelerations minus the nominal model's."""
     c = nominal.coefficients()
     q1, w1, q2, w2 = x
     acc1, acc2 = plant.accelerations(x, t, u)
@@ -50,7 +50,7 @@ def lumped_disturbance(plant: Plant, nominal: PlantParams, x: tuple[Any, ...], t
     f = -p.a1 * tanh(p.c1 * w2) - p.a2 * (tanh(p.c2 * w2) - tanh(p.c3 * w2))
     d1 = acc1 - (c.a21 * q1 + c.a22 * plant.ops.sin(q1) + c.a23 * q2)
     d2 = acc2 - (c.a41 * q1 + c.a42 * q2 + c.b41 * (u + f))
-    return d2 + (nominal.I / nominal.J) * d1
+    return d1, d2
 
 
 def _diverged(x: tuple[Any, ...], xh: tuple[Any, ...], u: Any, cfg: RunConfig, ops: Any) -> Any:
@@ -83,14 +83,20 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
     u_prev = 0.0
     ref = step.reference
     diag = cc.true_states
+    ratio = nominal.I / nominal.J
     for k in range(n):
         t = k * T
         y = scaling.quantise_link(x[0]) if quantise_link else x[0]
-        u = step(k, y, x if diag else None)
+        # d2 depends on the torque acting (its Delta b41 tau_u term): with delay 0 that is the command being
+        # computed, so the diagnostic gets the value at the previous command (the trace the exact one)
+        d1, d2 = true_disturbances(plant, nominal, x, t, u_prev)
+        u = step(k, y, x if diag else None, (d1, d2) if diag else None)
         applied = u if delay == 0 else u_prev
+        if delay == 0:
+            d1, d2 = true_disturbances(plant, nominal, x, t, applied)
         xh = step.xhat
         row = (t, ref(t)[0], y, x[0], x[1], x[2], x[3], xh[0], xh[1], xh[2], xh[3], u, step.u_law,
-               lumped_disturbance(plant, nominal, x, t, applied), step.dhat)
+               d2 + ratio * d1, step.dhat)
         for col, v in zip(cols, row, strict=True):
             col[k] = v
         if _diverged(x, xh, step.u_law, cfg, SCALAR):
@@ -116,7 +122,14 @@ def simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: flo
     """N true plants at once: ``factors`` (N, 4) are relative deviations of I, J, K, MgL from nominal.
 
     ``progress(steps)`` is called every 500 samples with the number of samples done since the last call.
+    Diverging plants overflow before they are caught and parked; numpy's warnings for that are silenced.
     """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _simulate_batch(cfg, name, factors, duration, progress)
+
+
+def _simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: float | None,
+                    progress: Callable[[int], None] | None) -> BatchResult:
     nominal = nominal_params(cfg)
     N = factors.shape[0]
     I = nominal.I * (1 + factors[:, 0])
