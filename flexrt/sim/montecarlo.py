@@ -88,8 +88,6 @@ class _NoBar:
 def _progress_bar(total: int, desc: str, show: bool) -> Any:
     if not show:
         return _NoBar()
-    try:
-        from tqdm import tqdm
-    except ImportError:  # tqdm is optional: no bar
-        return _NoBar()
+    from tqdm import tqdm
+
     return tqdm(total=total, desc=desc, unit="step", unit_scale=True, leave=False)
