@@ -1,0 +1,112 @@
+"""Process entry: ``python -m emulator CONFIG [--interface I] [--channel C] [--record PATH] [--clock M] [--node-id N]``.
+
+Prints ``flexrt-emulator: ready`` (one line, flushed) once it listens on the bus. SIGINT/SIGTERM: torque to zero,
+record written, exit 0. Exit codes: 2 configuration error, 5 bus error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import gc
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from types import FrameType
+
+import can
+
+from emulator.drive import DriveNode
+from flexrt.config import load_config
+from flexrt.errors import BusError, ConfigError
+
+READY_LINE = "flexrt-emulator: ready"
+POLL_TIMEOUT = 0.005  # [s] longest wait in the receive loop (timers and the stop flag are checked this often)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="flexrt-emulator", description="Emulated CiA 402 drive with the flexible-joint "
+                                "plant, on a python-can bus.")
+    p.add_argument("config", help="run configuration (YAML)")
+    p.add_argument("--interface", help="python-can interface (default: bus.interface of the config)")
+    p.add_argument("--channel", help="python-can channel (default: bus.channel of the config)")
+    p.add_argument("--record", metavar="PATH", help="write the per-SYNC record (.npz) here on exit")
+    p.add_argument("--clock", choices=("wall", "sync"), help="plant clock (default: drive.clock of the config)")
+    p.add_argument("--node-id", type=int, help="CANopen node id (default: drive.node_id of the config)")
+    return p
+
+
+class _OneLineFormatter(logging.Formatter):
+    """Log records as single lines on stderr (no tracebacks: a hostile frame is an event, not a crash)."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        return f"flexrt-emulator: {record.levelname.lower()}: {record.name}: {record.getMessage()}"
+
+
+def _setup_logging() -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_OneLineFormatter())
+    logging.basicConfig(level=logging.WARNING, handlers=[handler])
+
+
+def _open_bus(interface: str, channel: str | None, options: dict) -> can.BusABC:
+    try:
+        return can.Bus(interface=interface, channel=channel, **options)
+    except Exception as e:  # python-can raises many kinds here (CanError, OSError, ValueError, ImportError...)
+        raise BusError(f"cannot open bus {interface}:{channel}: {e}") from e
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    _setup_logging()
+    try:
+        cfg = load_config(args.config)
+        interface = args.interface or cfg.bus.interface
+        channel = args.channel if args.channel is not None else cfg.bus.channel
+        if interface == "auto":
+            raise ConfigError("bus.interface: 'auto' is resolved by the orchestrator; pass --interface")
+        bus = _open_bus(interface, channel, dict(cfg.bus.options))
+    except (ConfigError, BusError) as e:
+        print(f"flexrt-emulator: {e}", file=sys.stderr)
+        return e.exit_code
+    stop = False
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    rc = 0
+    drive: DriveNode | None = None
+    try:
+        drive = DriveNode(cfg, bus, clock_mode=args.clock, node_id=args.node_id)
+        drive.start()
+        gc.collect()
+        gc.freeze()  # start-up objects never scanned again: no multi-ms full collections in the loop
+        print(READY_LINE, flush=True)
+        while not stop:
+            drive.poll(POLL_TIMEOUT)
+    except ConfigError as e:
+        print(f"flexrt-emulator: {e}", file=sys.stderr)
+        rc = e.exit_code
+    except Exception as e:  # the bus failed under us (server gone, interface down)
+        print(f"flexrt-emulator: bus error: {e}", file=sys.stderr)
+        rc = BusError.exit_code
+    finally:
+        if drive is not None:
+            drive.shutdown()
+            if args.record:
+                try:
+                    drive.save_record(args.record)
+                except OSError as e:
+                    print(f"flexrt-emulator: cannot write record {args.record}: {e}", file=sys.stderr)
+                    rc = rc or 1
+        with contextlib.suppress(Exception):  # a remote bus whose server is gone may fail to close
+            bus.shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
