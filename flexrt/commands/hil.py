@@ -1,0 +1,58 @@
+"""``flexrt hil CONFIG``: the emulated drive and the controller as separate processes on one CAN bus.
+
+Writes into ``--out``: records.npz and timing.json (controller), plant.npz (emulator), bus.log (candump -L),
+timing.png, and the logs of each process.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from flexrt.config import load_config
+from flexrt.hil import HilError, run_hil
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("hil", help="run emulator + controller over CAN (HIL on one machine)",
+                              description=__doc__)
+    p.add_argument("config", help="run configuration (YAML)")
+    p.add_argument("--duration", type=float, default=None, help="seconds of control (default hil.duration)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-hil)")
+    p.add_argument("--clock", choices=("wall", "sync"), default=None,
+                   help="emulator plant clock (default drive.clock)")
+    p.set_defaults(func=handler)
+
+
+def _fmt(stats: dict[str, Any] | None) -> str:
+    if not stats or stats.get("p50") is None:
+        return "-"
+    return f"p50 {stats['p50']:.0f} / p99 {stats['p99']:.0f} / p99.9 {stats['p999']:.0f} / max {stats['max']:.0f} us"
+
+
+def handler(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    out = args.out or Path("runs") / f"{cfg.name}-hil"
+    res = run_hil(cfg, Path(args.config), out, duration=args.duration, clock=args.clock)
+    t = res.timing or {}
+    if t:
+        frac = t.get("missed_fraction")
+        print(f"flexrt hil: {t.get('cycles', 0)} cycles, missed {t.get('missed', 0)}"
+              f"{f' ({100 * frac:.3f} %)' if frac is not None else ''}, overruns {t.get('overruns', 0)}, "
+              f"{t.get('scheduler')}")
+        print(f"  wake lateness      {_fmt(t.get('wake_lateness_us'))}")
+        print(f"  sample-to-command  {_fmt(t.get('sample_to_command_us'))}")
+    if res.summary and "tracking_error_rad" in res.summary:
+        e = res.summary["tracking_error_rad"]
+        print(f"  tracking error     rms {e['rms']:.4g} rad, max {e['max_abs']:.4g} rad")
+    print(f"  -> {out}")
+    ctrl = res.exit_codes.get("controller")
+    if ctrl != 0:
+        why = res.controller_error or f"exit code {ctrl}"
+        raise HilError(f"controller failed: {why} (exit codes: "
+                       + ", ".join(f"{k} {v}" for k, v in res.exit_codes.items()) + ")")
+    emu = res.exit_codes.get("emulator")
+    if emu not in (0, None):
+        raise HilError(f"emulator ended with exit code {emu} (see {out / 'emulator.log'})")
+    return 0

@@ -1,0 +1,298 @@
+"""Hardware-in-the-loop orchestration: bus, emulated drive process, controller process, bus log, clean stop.
+
+Flow of :func:`run_hil`:
+
+1. resolve the bus (``auto``: vcan0 if up, else an embedded python-can-remote server on 127.0.0.1);
+2. open a logging Bus (``can.Logger`` -> ``DIR/bus.log``, candump -L format, through a ``can.Notifier``);
+3. start the emulator ``python -m emulator CONFIG --interface I --channel C --record DIR/plant.npz [--clock M]``
+   and wait for its ``flexrt-emulator: ready`` line;
+4. start the controller ``python -m flexrt run CONFIG --out DIR --interface I --channel C --duration S`` and wait;
+5. stop everything (controller, emulator: SIGINT to the process group, then SIGTERM/SIGKILL after timeouts; the
+   logger; the server), on every path including Ctrl-C: no orphan processes;
+6. ``timing.png`` from the records, and :func:`finish_run_folder` (the hook for the simulation comparison).
+
+Every child runs in its own process group (``start_new_session``) with its output in ``DIR/<name>.log``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexrt.can.bus import ResolvedBus, open_bus, resolve_bus
+from flexrt.config import RunConfig
+from flexrt.errors import FlexrtError
+
+EMULATOR_READY = "flexrt-emulator: ready"
+READY_TIMEOUT = 20.0  # [s] for the emulator to listen
+BRINGUP_MARGIN = 30.0  # [s] beyond the duration before the controller is stopped
+STOP_TIMEOUT = 5.0  # [s] per signal when stopping a child
+SERVER_RT_PRIORITY = 70  # SCHED_FIFO priority of the embedded bus server (below the loop's 80)
+
+
+class HilError(FlexrtError):
+    """The HIL orchestration failed (a process did not start or ended badly)."""
+
+    exit_code = 6
+
+
+@dataclass
+class Child:
+    """A child process in its own process group, its output copied to a log file (and optionally echoed)."""
+
+    name: str
+    cmd: list[str]
+    log_path: Path
+    echo: Callable[[str], None] | None = None
+    proc: subprocess.Popen | None = None
+    lines: list[str] = field(default_factory=list)
+    ready: threading.Event = field(default_factory=threading.Event)
+    ready_line: str | None = None
+    _thread: threading.Thread | None = None
+
+    def start(self, env: dict[str, str] | None = None) -> Child:
+        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, start_new_session=True, env=env, text=True,
+                                     bufsize=1)
+        self._thread = threading.Thread(target=self._pump, name=f"hil-{self.name}-output", daemon=True)
+        self._thread.start()
+        return self
+
+    def _pump(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        with open(self.log_path, "a") as log:
+            for line in self.proc.stdout:
+                log.write(line)
+                log.flush()
+                text = line.rstrip("\n")
+                self.lines.append(text)
+                if self.ready_line is not None and text.strip() == self.ready_line:
+                    self.ready.set()
+                if self.echo is not None:
+                    self.echo(text)
+
+    def wait_ready(self, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while not self.ready.wait(0.05):
+            if self.proc is not None and self.proc.poll() is not None:
+                raise HilError(f"{self.name} exited with code {self.proc.returncode} before it was ready"
+                               f"{self._last_line()}")
+            if time.monotonic() > end:
+                raise HilError(f"{self.name} not ready after {timeout:g} s{self._last_line()}")
+
+    def _last_line(self) -> str:
+        return f": {self.lines[-1]}" if self.lines else ""
+
+    def wait(self, timeout: float) -> int | None:
+        assert self.proc is not None
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, first: int = signal.SIGINT, timeout: float = STOP_TIMEOUT) -> int | None:
+        """Signal the process group (``first``, then SIGTERM, then SIGKILL); reap; returns the exit code."""
+        if self.proc is None:
+            return None
+        for sig in (first, signal.SIGTERM, signal.SIGKILL):
+            if self.proc.poll() is not None:
+                break
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.proc.pid, sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout)
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, signal.SIGKILL)  # anything the child left in its group
+        if self._thread is not None:
+            self._thread.join(2.0)
+        return self.proc.returncode
+
+
+@dataclass
+class HilResult:
+    bus: str
+    exit_codes: dict[str, int | None]
+    out_dir: Path
+    timing: dict[str, Any] | None
+    summary: dict[str, Any] | None
+    controller_error: str | None = None
+
+
+def emulator_command(config: Path, interface: str, channel: str | None, record: Path, clock: str | None) -> list[str]:
+    cmd = [sys.executable, "-m", "emulator", str(config), "--interface", interface, "--record", str(record)]
+    if channel is not None:
+        cmd += ["--channel", channel]
+    if clock is not None:
+        cmd += ["--clock", clock]
+    return cmd
+
+
+def controller_command(config: Path, out_dir: Path, interface: str, channel: str | None, duration: float
+                       ) -> list[str]:
+    cmd = [sys.executable, "-m", "flexrt", "run", str(config), "--out", str(out_dir), "--interface", interface,
+           "--duration", repr(duration)]
+    if channel is not None:
+        cmd += ["--channel", channel]
+    return cmd
+
+
+def _child_env() -> dict[str, str]:
+    """The children import flexrt and emulator from this checkout."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _realtime_server(resolved: ResolvedBus, say: Callable[[str], None]) -> None:
+    """Embedded bus server under SCHED_FIFO (its client threads, started later, inherit it)."""
+    if resolved.server is None or resolved.server.pid is None:
+        return
+    try:
+        os.sched_setscheduler(resolved.server.pid, os.SCHED_FIFO, os.sched_param(SERVER_RT_PRIORITY))
+    except (OSError, AttributeError) as e:
+        say(f"flexrt hil: note: bus server stays under the normal scheduler ({e})")
+
+
+def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float | None = None,
+            clock: str | None = None, emulator_cmd: list[str] | None = None, log: Callable[[str], None] = print,
+            echo_children: bool = True) -> HilResult:
+    """Run emulator + controller on one bus for ``duration`` [s] of control; see the module docstring.
+
+    ``emulator_cmd`` replaces the emulator command (tests); interface/channel are appended as
+    ``--interface I --channel C``. Returns exit codes and the run's timing; never leaves a child running.
+    """
+    import can
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    duration = cfg.hil.duration if duration is None else duration
+    config_path = Path(config_path).resolve()
+    env = _child_env()
+    codes: dict[str, int | None] = {}
+    children: list[Child] = []
+    echo = (lambda s: log(f"  {s}")) if echo_children else None
+    bus_text = ""
+    with contextlib.ExitStack() as stack:
+        resolved = stack.enter_context(resolve_bus(cfg.bus, server_log=out_dir / "bus-server.log"))
+        bus_text = resolved.description
+        log(f"flexrt hil: bus {bus_text}")
+        if cfg.hil.realtime:
+            _realtime_server(resolved, log)
+        bc = resolved.config
+        # bus log (candump -L) on a Bus of its own
+        log_bus = open_bus(bc)
+        stack.callback(_quiet(log_bus.shutdown))
+        writer = can.Logger(str(out_dir / "bus.log"))
+        notifier = can.Notifier(log_bus, [writer], timeout=0.1)
+        stack.callback(_quiet(writer.stop))
+        stack.callback(_quiet(notifier.stop))
+        try:
+            emu_cmd = (list(emulator_cmd) + ["--interface", bc.interface] + (["--channel", bc.channel]
+                                                                              if bc.channel is not None else [])
+                       if emulator_cmd is not None else
+                       emulator_command(config_path, bc.interface, bc.channel, out_dir / "plant.npz", clock))
+            emulator = Child("emulator", emu_cmd, out_dir / "emulator.log", echo)
+            emulator.ready_line = EMULATOR_READY
+            children.append(emulator)
+            emulator.start(env)
+            emulator.wait_ready(READY_TIMEOUT)
+            log(f"flexrt hil: emulator ready (pid {emulator.proc.pid})")
+            controller = Child("controller", controller_command(config_path, out_dir, bc.interface, bc.channel,
+                                                                duration),
+                               out_dir / "controller.log", echo)
+            children.append(controller)
+            controller.start(env)
+            log(f"flexrt hil: controller started (pid {controller.proc.pid}), {duration:g} s of control")
+            code = controller.wait(duration + BRINGUP_MARGIN)
+            if code is None:
+                log("flexrt hil: controller did not finish in time; stopping it")
+        finally:
+            # controller first (its stop sequence zeroes the torque), then the drive, then logger and server
+            for child in reversed(children):
+                codes[child.name] = child.stop(signal.SIGINT)
+    log("flexrt hil: exit codes " + ", ".join(f"{k} {v}" for k, v in codes.items()))
+    timing_path = out_dir / "timing.json"
+    timing = json.loads(timing_path.read_text()) if timing_path.exists() else None
+    records, plant = out_dir / "records.npz", out_dir / "plant.npz"
+    if records.exists():
+        with contextlib.suppress(Exception):
+            plot_timing(records, out_dir / "timing.png")
+    summary = finish_run_folder(cfg, out_dir, records, plant) if records.exists() else None
+    ctrl_error = timing.get("error") if timing else None
+    return HilResult(bus_text, codes, out_dir, timing, summary, ctrl_error)
+
+
+def _quiet(fn: Callable[[], Any]) -> Callable[[], None]:
+    def call() -> None:
+        with contextlib.suppress(Exception):
+            fn()
+    return call
+
+
+def plot_timing(records_path: Path, png: Path) -> None:
+    """Histograms of wake lateness and sample-to-command latency over the control cycles (Agg backend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with np.load(records_path) as r:
+        ctl = r["k"] >= 0
+        series = [("wake lateness", r["wake_lateness_us"][ctl]), ("sample to command", r["sample_to_command_us"][ctl])]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, (name, v) in zip(axes, series, strict=True):
+        v = v[np.isfinite(v)]
+        if v.size:
+            ax.hist(v, bins=100, log=True, color="tab:blue")
+            for q, style in ((50, "--"), (99, "-"), (99.9, ":")):
+                x = float(np.percentile(v, q))
+                ax.axvline(x, color="tab:red", linestyle=style, label=f"p{q:g} = {x:.0f} us")
+            ax.legend()
+        ax.set_title(f"{name} ({v.size} cycles)")
+        ax.set_xlabel("us")
+        ax.set_ylabel("cycles")
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+
+
+def finish_run_folder(cfg: RunConfig, out_dir: Path, records_path: Path, plant_path: Path) -> dict:
+    """HOOK (the lead extends it): offline-simulation comparison and the sim-style run folder.
+
+    For now: load the controller's records and the emulator's plant record; return basic stats (control cycles,
+    duration [s], link-angle tracking error vs the reference over the control cycles [rad], max |u| [N m]).
+    """
+    from flexrt.model.build import make_reference
+
+    out: dict[str, Any] = {}
+    with np.load(records_path) as r:
+        ctl = r["k"] >= 0
+        t, y, u = r["t"][ctl], r["y"][ctl], r["u"][ctl]
+        out["cycles"] = int(ctl.sum())
+        out["duration_s"] = float(t[-1] - t[0]) if t.size else 0.0
+        ok = np.isfinite(y)
+        if ok.any():
+            ref = make_reference(cfg)
+            e = y[ok] - np.array([ref(float(tk))[0] for tk in t[ok]])
+            out["tracking_error_rad"] = {"rms": float(np.sqrt(np.mean(e * e))), "max_abs": float(np.max(np.abs(e)))}
+        out["max_abs_u_Nm"] = float(np.nanmax(np.abs(u))) if u.size else None
+    if plant_path.exists():
+        with np.load(plant_path, allow_pickle=False) as p:
+            out["plant_fields"] = sorted(p.files)
+            out["plant_samples"] = int(max((p[f].shape[0] for f in p.files if p[f].ndim), default=0))
+    return out
+

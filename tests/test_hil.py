@@ -1,0 +1,132 @@
+"""Bus resolution, the loopback server, a cross-process run, and the HIL orchestration (real time: marked)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_loop_fakedrive import PdStep, make_cfg
+
+import flexrt.hil as hil
+from flexrt.can.bus import open_bus, resolve_bus, vcan0_up
+from flexrt.can.loopback import LoopbackServer
+from flexrt.commands.run import execute
+from flexrt.config import BusConfig, load_config
+from flexrt.errors import BusError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_open_bus_errors_are_one_line() -> None:
+    with pytest.raises(BusError, match=r"^cannot open CAN bus nosuchinterface:x: ") as e:
+        open_bus(BusConfig("nosuchinterface", "x"))
+    assert "\n" not in str(e.value)
+    with pytest.raises(BusError, match=r"cannot open CAN bus remote:ws://127.0.0.1:1/"):
+        open_bus(BusConfig("remote", "ws://127.0.0.1:1/"))
+
+
+def test_auto_resolves_to_a_loopback_server_and_stops_it() -> None:
+    if vcan0_up():
+        pytest.skip("vcan0 is up here: auto resolves to it")
+    with resolve_bus(BusConfig("auto")) as rb:
+        assert rb.kind == "loopback" and rb.config.interface == "remote"
+        assert rb.config.channel.startswith("ws://127.0.0.1:")
+        assert "python-can-remote" in rb.description
+        pid = rb.server.pid
+        a, b = open_bus(rb.config), open_bus(rb.config)
+        import can
+
+        a.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
+        m = b.recv(2.0)
+        assert m is not None and m.arbitration_id == 0x123
+        a.shutdown()
+        b.shutdown()
+    assert not _alive(pid) or subprocess.run(["ps", "-o", "stat=", "-p", str(pid)], capture_output=True,
+                                             text=True).stdout.strip().startswith("Z")
+
+
+def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
+    """The controller here, a drive process on the python-can-remote server: bring-up, enable, control, stop."""
+    rate = 200.0
+    cfg = make_cfg(rate, duration=1.0)
+    with LoopbackServer() as srv:
+        drive = subprocess.Popen([sys.executable, str(ROOT / "tests" / "test_loop_fakedrive.py"), srv.url, str(rate)],
+                                 stdout=subprocess.PIPE, text=True, start_new_session=True,
+                                 env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        try:
+            assert drive.stdout.readline().strip() == "fake-drive: ready"
+            outcome = execute(cfg, tmp_path, duration=1.0, bus_cfg=BusConfig("remote", srv.url),
+                              step_factory=lambda c, n: PdStep(c))
+        finally:
+            drive.terminate()
+            drive.wait(5)
+    assert outcome.error is None, outcome.error
+    assert outcome.result.completed
+    timing = json.loads((tmp_path / "timing.json").read_text())
+    for key in ("rate_hz", "cycles", "missed", "overruns", "bad_frames", "scheduler", "bus"):
+        assert key in timing
+    for key in ("wake_lateness_us", "sample_to_command_us", "compute_us"):
+        assert set(timing[key]) >= {"p50", "p99", "p999", "max"}
+    assert timing["cycles"] == 200 and timing["missed"] <= 20  # functional check; timing: the benchmark
+    with np.load(tmp_path / "records.npz") as r:
+        ctl = r["k"] >= 0
+        assert ctl.sum() == 200
+        assert list(r["controlword"][-3:][:2]) == [0x06, 0x00]
+        assert abs(np.nanmean(r["y"][ctl][-20:]) - 0.5) < 0.15
+
+
+def test_hil_never_leaves_a_child_behind(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An emulator that never gets ready: HilError, and its process group is gone."""
+    monkeypatch.setattr(hil, "READY_TIMEOUT", 1.0)
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    pids: list[int] = []
+    orig = hil.Child.start
+
+    def start(self, env=None):
+        out = orig(self, env)
+        pids.append(self.proc.pid)
+        return out
+
+    monkeypatch.setattr(hil.Child, "start", start)
+    with pytest.raises(hil.HilError, match=r"emulator not ready after 1 s"):
+        hil.run_hil(cfg, ROOT / "config" / "default.yaml", tmp_path, duration=1.0, echo_children=False,
+                    emulator_cmd=[sys.executable, "-c", "import time; time.sleep(60)"], log=lambda s: None)
+    assert pids and not any(_alive(p) for p in pids)
+
+
+@pytest.mark.realtime
+def test_hil_real_time_run(tmp_path: Path) -> None:
+    """3 s of `flexrt hil` with the real emulator over the loopback bus (500 Hz: what python-can-remote carries
+    reliably on this VM); timing percentiles with margin (never the max) and bounded tracking."""
+    pytest.importorskip("emulator")
+    text = (ROOT / "config" / "default.yaml").read_text()
+    text = text.replace("rate_hz: 1000", "rate_hz: 500").replace("deadline_fraction: 0.5", "deadline_fraction: 0.8")
+    cfg_path = tmp_path / "cfg.yaml"
+    cfg_path.write_text(text)
+    cfg = load_config(cfg_path)
+    out = tmp_path / "run"
+    res = hil.run_hil(cfg, cfg_path, out, duration=3.0, log=lambda s: None, echo_children=False)
+    assert res.exit_codes == {"emulator": 0, "controller": 0}, res.controller_error
+    t = res.timing
+    assert t["completed"] and t["cycles"] + t["skipped_periods"] == 1500
+    assert t["missed_fraction"] <= 0.15  # generous: python-can-remote jitter on this VM (see the benchmark)
+    assert t["wake_lateness_us"]["p99"] <= 300
+    assert t["sample_to_command_us"]["p99"] <= 1000
+    # bounded (not diverged); the rms depends on the missed samples, which skip observer updates (see report)
+    assert res.summary["tracking_error_rad"]["max_abs"] < 10.0
+    for name in ("records.npz", "timing.json", "plant.npz", "bus.log", "timing.png"):
+        assert (out / name).exists(), name
+    assert (out / "bus.log").stat().st_size > 1000

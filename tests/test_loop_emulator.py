@@ -1,0 +1,110 @@
+"""The control cycle in lockstep with the real emulated drive (``emulator.drive.DriveNode``) on the virtual bus."""
+
+from __future__ import annotations
+
+import uuid
+
+import can
+import numpy as np
+import pytest
+from test_loop_fakedrive import PdStep
+from test_loop_lockstep import FakeTimer, LockstepBus, assert_safe_end
+
+from flexrt.can.bringup import DriveSession, bringup_filters
+from flexrt.can.bus import open_bus
+from flexrt.can.loop import ControlLoop, loop_filters
+from flexrt.config import BusConfig
+from flexrt.errors import SafetyStop
+from flexrt.model.build import drive_scaling
+
+emulator_drive = pytest.importorskip("emulator.drive")
+emulator_testing = pytest.importorskip("emulator.testing")
+
+
+class SharedClock:
+    """One fake time for the loop and the drive: ``t`` (loop side) is the drive's ``now``."""
+
+    def __init__(self, fake) -> None:
+        self.fake = fake
+
+    @property
+    def t(self) -> float:
+        return self.fake.now
+
+    @t.setter
+    def t(self, value: float) -> None:
+        self.fake.now = value
+
+    def __call__(self) -> float:
+        return self.fake.now
+
+
+class Polled:
+    def __init__(self, drive) -> None:
+        self.drive = drive
+
+    def process(self) -> None:
+        while self.drive.poll(0.0):
+            pass
+
+
+@pytest.fixture
+def bench():
+    cfg = emulator_testing.bench_config(drive={"heartbeat_timeout_ms": 60000},
+                                        hil={"duration": 0.3, "max_missed": 5, "realtime": False})
+    channel = f"emu-loop-{uuid.uuid4().hex[:8]}"
+    fake = emulator_testing.FakeClock()
+    clock = SharedClock(fake)
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    sniffer = can.Bus(interface="virtual", channel=channel)
+    drive = emulator_drive.DriveNode(cfg, drive_bus, clock=fake)
+    bus_cfg = BusConfig("virtual", channel)
+    loop_bus = LockstepBus(open_bus(bus_cfg, loop_filters(1)), clock, Polled(drive))  # type: ignore[arg-type]
+    session = DriveSession(cfg, open_bus(bus_cfg, bringup_filters(1)))
+    drive.start()
+    with emulator_testing.Serving(drive):
+        session.bring_up()
+    Polled(drive).process()  # NMT start
+    loop = ControlLoop(cfg, loop_bus, PdStep(cfg), drive_scaling(cfg), clock=clock)
+    yield cfg, drive, loop, FakeTimer(cfg.period, clock), sniffer  # type: ignore[arg-type]
+    session.close()
+    loop_bus.shutdown()
+    drive_bus.shutdown()
+    sniffer.shutdown()
+
+
+def drain(bus: can.BusABC) -> list[can.Message]:
+    out = []
+    while (m := bus.recv(0.0)) is not None:
+        out.append(m)
+    return out
+
+
+def test_bringup_enable_control_and_safe_stop_with_the_emulator(bench) -> None:
+    cfg, drive, loop, timer, sniffer = bench
+    result = loop.run(timer)
+    assert result.completed, result.reason
+    rec = loop.records
+    ctl = rec.k[: rec.n] >= 0
+    assert ctl.sum() == 300 and loop.missed == 0 and loop.bad_frames == 0
+    y = rec.y[: rec.n][ctl]
+    assert np.all(np.isfinite(y)) and np.max(np.abs(y)) < 5.0  # bounded under the PD stand-in
+    assert np.all(rec.statusword[: rec.n][ctl] & 0x6F == 0x27)
+    assert_safe_end(drain(sniffer))
+    Polled(drive).process()
+    assert drive.state.name == "SWITCH_ON_DISABLED" and not drive.torque_enabled
+
+
+def test_emulator_fault_stops_the_loop(bench) -> None:
+    cfg, drive, loop, timer, sniffer = bench
+    orig = loop.command
+
+    def command() -> None:
+        orig()
+        if loop.k == 30:
+            drive.raise_fault()
+
+    loop.command = command  # type: ignore[method-assign]
+    with pytest.raises(SafetyStop, match=r"EMCY from drive node 1: code 0x8A00|reports a fault"):
+        loop.run(timer)
+    assert_safe_end(drain(sniffer))

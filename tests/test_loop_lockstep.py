@@ -1,0 +1,304 @@
+"""The control cycle in lockstep with a drive on python-can's virtual bus, with an injected clock and timer."""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import can
+import numpy as np
+import pytest
+from test_loop_fakedrive import FakeDrive, Knobs, PdStep, make_cfg
+
+from flexrt.can import codec
+from flexrt.can.bringup import DriveSession, bringup_filters
+from flexrt.can.bus import open_bus
+from flexrt.can.loop import ControlLoop, Phase, loop_filters
+from flexrt.can.records import FLAG_BAD_FRAME, FLAG_MISSED, FLAG_OVERRUN, FLAG_STOPPING
+from flexrt.config import BusConfig, RunConfig
+from flexrt.errors import BringUpError, SafetyStop
+from flexrt.model.build import drive_scaling
+
+_channels = itertools.count()
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class LockstepBus:
+    """The loop's bus: the drive answers each SYNC at once; a recv timeout advances the fake clock instead."""
+
+    def __init__(self, bus: can.BusABC, clock: FakeClock, drive: FakeDrive) -> None:
+        self.bus, self.clock, self.drive = bus, clock, drive
+        self.fail_sends = 0
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.fail_sends and msg.arbitration_id == codec.RPDO1_BASE + 1:
+            self.fail_sends -= 1
+            raise can.CanOperationError("Failed to transmit: No buffer space available [Error Code 105]")
+        self.bus.send(msg)
+        if msg.arbitration_id == codec.SYNC_ID:
+            self.drive.process()
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = self.bus.recv(0.0)
+        while msg is None and not self.bus.queue.empty():  # virtual bus: a filtered-out frame ends recv(0)
+            msg = self.bus.recv(0.0)
+        if msg is None and timeout:
+            self.clock.t += timeout
+        return msg
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
+
+
+class FakeTimer:
+    """Deadlines t0 + n T on the fake clock; ``stalls`` maps a wait number to extra periods lost before it."""
+
+    kind = "fake"
+
+    def __init__(self, period: float, clock: FakeClock, stalls: dict[int, int] | None = None) -> None:
+        self.period, self.clock, self.stalls = period, clock, stalls or {}
+        self.n = -1
+        self.waits = 0
+        self.t0 = 0.0
+
+    def start(self, t0: float | None = None) -> None:
+        self.t0 = self.clock.t + self.period if t0 is None else t0
+        self.n = -1
+
+    def wait(self) -> int:
+        self.waits += 1
+        exp = 1 + self.stalls.get(self.waits, 0)
+        self.n += exp
+        self.clock.t = max(self.clock.t, self.deadline) + 2e-6  # wakes 2 us late
+        return exp
+
+    @property
+    def deadline(self) -> float:
+        return self.t0 + self.n * self.period
+
+    def close(self) -> None:
+        pass
+
+
+class Rig:
+    def __init__(self, cfg: RunConfig | None = None, knobs: Knobs | None = None, duration: float = 0.1) -> None:
+        self.cfg = cfg = cfg or make_cfg()
+        channel = f"lockstep-{next(_channels)}"
+        self.drive = FakeDrive(cfg, channel, knobs=knobs)
+        self.sniffer = can.Bus(interface="virtual", channel=channel)
+        bus_cfg = BusConfig("virtual", channel)
+        self.clock = FakeClock()
+        self.loop_bus = LockstepBus(open_bus(bus_cfg, loop_filters(1)), self.clock, self.drive)
+        self.session = DriveSession(cfg, open_bus(bus_cfg, bringup_filters(1)))
+        self.session.bring_up()
+        end = time.monotonic() + 2.0
+        while self.drive.nmt != codec.HB_OPERATIONAL and time.monotonic() < end:  # NMT start crosses a thread
+            time.sleep(0.001)
+        self.step = PdStep(cfg)
+        self.loop = ControlLoop(cfg, self.loop_bus, self.step, drive_scaling(cfg), duration=duration,
+                                clock=self.clock)
+        self.timer = FakeTimer(cfg.period, self.clock)
+
+    def frames(self) -> list[can.Message]:
+        out = []
+        while (m := self.sniffer.recv(0.0)) is not None:
+            out.append(m)
+        return out
+
+    def close(self) -> None:
+        self.session.close()
+        self.loop_bus.shutdown()
+        self.drive.close()
+        self.sniffer.shutdown()
+
+
+@pytest.fixture
+def rig_factory():
+    rigs: list[Rig] = []
+
+    def make(**kw: object) -> Rig:
+        r = Rig(**kw)  # type: ignore[arg-type]
+        rigs.append(r)
+        return r
+
+    yield make
+    for r in rigs:
+        r.close()
+
+
+def rpdos(frames: list[can.Message]) -> list[tuple[int, int]]:
+    return [codec.RPDO1.unpack(m.data) for m in frames if m.arbitration_id == codec.RPDO1_BASE + 1]
+
+
+def assert_safe_end(frames: list[can.Message]) -> None:
+    """Torque 0, then controlword 0x06 and 0x00 with torque 0, then NMT pre-operational, no SYNC after it."""
+    cmds = rpdos(frames)
+    assert cmds[-3][1] == 0 and cmds[-2] == (0x06, 0) and cmds[-1] == (0x00, 0)
+    ids = [m.arbitration_id for m in frames]
+    last_nmt = max(i for i, m in enumerate(frames) if m.arbitration_id == codec.NMT_ID
+                   and bytes(m.data) == bytes([codec.NMT_PRE_OPERATIONAL, 1]))
+    assert codec.SYNC_ID not in ids[last_nmt + 1:]
+
+
+def test_phases_by_hand_enable_then_control(rig_factory) -> None:
+    rig = rig_factory()
+    loop, clock, T = rig.loop, rig.clock, rig.cfg.period
+    seen_cw = []
+    for _ in range(6):
+        clock.t += T
+        loop.begin_cycle(1, clock(), clock())
+        loop.send_sync()  # the drive answers inside (lockstep)
+        assert loop.collect(clock())
+        loop.command()
+        seen_cw.append(loop.controlword)
+        if loop.phase is Phase.CONTROL:
+            break
+    # 0x00 until switch on disabled is seen, then 0x06, 0x07, 0x0F each after its confirmation
+    assert seen_cw == [0x06, 0x07, 0x0F, 0x0F]
+    assert loop.phase is Phase.CONTROL and loop.k == 0 and rig.step.calls == [0]
+    rec = loop.records
+    assert rec.k[rec.n - 1] == 0 and rec.control_start_cycle == loop.cycle
+    assert rig.drive.state == "OE"
+
+
+def test_run_completes_tracks_and_ends_safely(rig_factory) -> None:
+    rig = rig_factory(duration=0.3)
+    result = rig.loop.run(rig.timer)
+    assert result.completed and result.reason == "completed"
+    rec = rig.loop.records
+    ctl = rec.k[: rec.n] >= 0
+    assert ctl.sum() == 300
+    assert np.array_equal(rec.k[: rec.n][ctl], np.arange(300))
+    y = rec.y[: rec.n][ctl]
+    assert abs(y[-1] - 0.5) < 0.1  # the PD stand-in reached its target through the bus
+    assert np.all(np.isfinite(rec.sample_to_command_us[: rec.n][ctl]))
+    assert np.allclose(rec.wake_lateness_us[: rec.n][ctl], 2.0)
+    assert ((rec.flags[: rec.n] & FLAG_STOPPING) != 0).sum() == 3
+    assert_safe_end(rig.frames())
+    time.sleep(0.05)  # the drive handles NMT in its network thread
+    assert rig.drive.state == "SOD" and rig.drive.nmt == codec.HB_PRE_OPERATIONAL
+
+
+def test_missed_samples_stop_after_k(rig_factory) -> None:
+    rig = rig_factory(duration=1.0)
+    loop = rig.loop
+    loop.run_until = None
+    rig.drive.k.respond = True
+    # silence the drive once control runs
+    orig = rig.step.__call__
+
+    def step(k: int, y: float) -> float:
+        if k == 10:
+            rig.drive.k.respond = False
+        return orig(k, y)
+
+    loop.step = step  # type: ignore[assignment]
+    step.reset = rig.step.reset  # type: ignore[attr-defined]
+    step.xhat, step.dhat = (0.0,) * 4, 0.0  # type: ignore[attr-defined]
+    with pytest.raises(SafetyStop, match=r"no samples from drive node 1 for 5 periods"):
+        loop.run(rig.timer)
+    rec = loop.records
+    assert ((rec.flags[: rec.n] & FLAG_MISSED) != 0).sum() >= 5
+    assert_safe_end(rig.frames())
+
+
+def test_fault_bit_stops(rig_factory) -> None:
+    rig = rig_factory(knobs=Knobs(fault_at_sync=30))
+    with pytest.raises(SafetyStop, match=r"drive node 1 reports a fault \(statusword 0x0208\)"):
+        rig.loop.run(rig.timer)
+    assert_safe_end(rig.frames())
+
+
+def test_emcy_stops(rig_factory) -> None:
+    rig = rig_factory(knobs=Knobs(emcy_at_sync=40))
+    with pytest.raises(SafetyStop, match=r"EMCY from drive node 1: code 0x7305 \(encoder fault\)"):
+        rig.loop.run(rig.timer)
+    assert_safe_end(rig.frames())
+
+
+def test_bad_dlc_is_counted_not_used(rig_factory) -> None:
+    rig = rig_factory(knobs=Knobs(bad_dlc_at_sync=20), duration=0.05)
+    assert rig.loop.run(rig.timer).completed
+    rec = rig.loop.records
+    bad = np.flatnonzero(rec.flags[: rec.n] & FLAG_BAD_FRAME)
+    assert rig.loop.bad_frames == 1 and len(bad) == 1
+    assert rec.flags[bad[0]] & FLAG_MISSED  # the sample was incomplete: not used
+    assert rig.loop.missed == 1
+
+
+def test_overrun_skips_periods_never_bursts(rig_factory) -> None:
+    rig = rig_factory(duration=0.05)
+    rig.timer.stalls = {20: 3}
+    assert rig.loop.run(rig.timer).completed
+    rec = rig.loop.records
+    over = np.flatnonzero(rec.flags[: rec.n] & FLAG_OVERRUN)
+    assert len(over) == 1 and rec.skipped[over[0]] == 3
+    assert rig.loop.overruns == 1 and rig.loop.skipped == 3
+    # k and the cycle index jump by 4 at the overrun: no catch-up cycles
+    assert rec.cycle[over[0]] - rec.cycle[over[0] - 1] == 4
+    syncs = sum(1 for m in rig.frames() if m.arbitration_id == codec.SYNC_ID)
+    assert syncs == rec.n
+
+
+def test_enable_timeout_names_the_state(rig_factory) -> None:
+    rig = rig_factory(knobs=Knobs(stuck_state="RTSO"))
+    rig.loop.enable_cycles = 20
+    with pytest.raises(BringUpError, match=r"enabling step 'switch on \(0x07\)': drive node 1 still in "
+                                           r"'ready to switch on'"):
+        rig.loop.run(rig.timer)
+    assert_safe_end(rig.frames())
+
+
+def test_persistent_send_failure_stops(rig_factory) -> None:
+    rig = rig_factory(duration=0.2)
+    orig = rig.loop.command
+
+    def command() -> None:
+        if rig.loop.k == 20:
+            rig.loop_bus.fail_sends = 3
+        orig()
+
+    rig.loop.command = command  # type: ignore[method-assign]
+    with pytest.raises(SafetyStop, match=r"CAN transmit failing \(3 in consecutive cycles\)"):
+        rig.loop.run(rig.timer)
+    assert rig.loop.send_failures == 3
+    assert_safe_end(rig.frames())
+
+
+def test_stop_request_ends_with_the_stop_sequence(rig_factory) -> None:
+    rig = rig_factory(duration=1.0)
+    orig = rig.loop.command
+
+    def command() -> None:
+        orig()
+        if rig.loop.k == 50:
+            rig.loop.request_stop("stopped by SIGINT", 2)
+
+    rig.loop.command = command  # type: ignore[method-assign]
+    result = rig.loop.run(rig.timer)
+    assert not result.completed and result.signal == 2 and result.reason == "stopped by SIGINT"
+    assert_safe_end(rig.frames())
+
+
+def test_exception_in_the_step_still_stops_safely(rig_factory) -> None:
+    rig = rig_factory(duration=1.0)
+
+    def boom(k: int, y: float) -> float:
+        if k == 5:
+            raise ZeroDivisionError("law blew up")
+        return 0.1
+
+    boom.reset = lambda: None  # type: ignore[attr-defined]
+    boom.xhat, boom.dhat = (0.0,) * 4, 0.0  # type: ignore[attr-defined]
+    rig.loop.step = boom  # type: ignore[assignment]
+    with pytest.raises(ZeroDivisionError):
+        rig.loop.run(rig.timer)
+    assert_safe_end(rig.frames())
+    assert rig.drive.state == "SOD"

@@ -1,0 +1,78 @@
+"""Periodic timers with absolute deadlines: overruns skip whole periods and are counted, never burst."""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+
+import pytest
+
+from flexrt.can.timing import SleepTimer, TimerFd, enter_realtime, frozen_gc, leave_realtime, make_timer
+
+
+def test_timerfd_keeps_the_grid_and_counts_a_stall() -> None:
+    T = 0.002
+    timer = TimerFd(T)
+    try:
+        timer.start(time.monotonic() + T)
+        exps, lateness = [], []
+        for i in range(30):
+            if i == 10:
+                time.sleep(5.5 * T)  # a stall inside the cycle
+            exps.append(timer.wait())
+            lateness.append(time.monotonic() - timer.deadline)
+        assert exps[10] >= 5  # 5 deadlines passed during the stall (6 if the wake itself was late)
+        after = exps[11:]
+        assert after.count(1) >= 15 and 0 not in after  # no burst of catch-up wakes afterwards
+        assert sorted(lateness)[15] < 0.001 and min(lateness) >= 0.0
+        # the deadline grid is exact: t0 + n T
+        assert abs((timer.deadline - timer._t0_ns * 1e-9) / T - round((timer.deadline - timer._t0_ns * 1e-9) / T)) \
+            < 1e-6
+    finally:
+        timer.close()
+
+
+def test_sleep_timer_with_an_injected_clock_skips_periods() -> None:
+    now = [10.0]
+    slept: list[float] = []
+
+    def sleep_until(t: float) -> None:
+        slept.append(t)
+        now[0] = max(now[0], t)
+
+    timer = SleepTimer(0.001, clock=lambda: now[0], sleep_until=sleep_until)
+    timer.start(10.001)
+    assert timer.wait() == 1 and timer.deadline == pytest.approx(10.001)
+    now[0] += 0.0035  # the cycle stalled 3.5 periods
+    assert timer.wait() == 3  # deadlines 10.002 and 10.003 skipped, woke for 10.004
+    assert timer.deadline == pytest.approx(10.004)
+    assert timer.wait() == 1 and timer.deadline == pytest.approx(10.005)
+
+
+def test_make_timer_prefers_timerfd() -> None:
+    t = make_timer(0.001)
+    try:
+        assert t.kind == "timerfd"
+    finally:
+        t.close()
+
+
+def test_enter_realtime_falls_back_cleanly() -> None:
+    before = os.sched_getscheduler(0)
+    rep = enter_realtime(realtime=True, cpu=None)
+    try:
+        assert rep.scheduler in ("SCHED_FIFO", "normal")
+        if rep.scheduler == "normal":
+            assert any("SCHED_FIFO" in n for n in rep.notes)
+        assert rep.timer_slack_ns == 1
+    finally:
+        leave_realtime()
+    assert os.sched_getscheduler(0) == before == os.SCHED_OTHER
+
+
+def test_frozen_gc_disables_and_restores() -> None:
+    assert gc.isenabled()
+    with frozen_gc():
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+    assert gc.isenabled() and gc.get_freeze_count() == 0
