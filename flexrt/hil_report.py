@@ -1,0 +1,99 @@
+"""The bench's run folder: the bench trace (controller records + true plant from the emulator), its metrics,
+the offline simulation of the same config beside it, their difference, and the sim-style plots.
+
+Alignment: every control cycle sends one SYNC and the emulator records one row per SYNC; the first control
+sample (k = 0) is the SYNC at which the drive released its brake (plant time 0). So the i-th control row and
+the i-th released plant row belong to the same SYNC.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexrt.config import RunConfig
+from flexrt.model.build import make_plant, make_reference, nominal_params
+from flexrt.sim import plots, runfolder
+from flexrt.sim.closed_loop import TRACE_FIELDS, Trace, simulate, true_disturbances
+from flexrt.sim.metrics import trace_metrics
+
+
+def bench_trace(cfg: RunConfig, name: str, records_path: Path, plant_path: Path) -> Trace:
+    """The bench run as a :class:`Trace` (true states from the emulator, estimates from the controller)."""
+    with np.load(records_path) as r:
+        ctl = r["k"] >= 0
+        y, u, xh, dhat = r["y"][ctl], r["u"][ctl], r["xhat"][ctl], r["dhat"][ctl]
+    with np.load(plant_path) as p:
+        released = np.isfinite(p["t"])
+        tp, x, tau = p["t"][released], p["x"][released], p["tau"][released]
+    n = min(len(y), len(tp))
+    ref = make_reference(cfg)
+    plant = make_plant(cfg)
+    nominal = nominal_params(cfg)
+    ratio = nominal.I / nominal.J
+    data = {f: np.full(n, np.nan) for f in TRACE_FIELDS}
+    data["t"][:] = tp[:n]
+    data["y"][:] = y[:n]
+    data["q1"][:], data["dq1"][:], data["q2"][:], data["dq2"][:] = x[:n].T
+    for i in range(4):
+        data[f"xh{i + 1}"][:] = xh[:n, i]
+    data["u"][:] = u[:n]
+    data["d_lumped_hat"][:] = dhat[:n]
+    for i in range(n):
+        t = float(tp[i])
+        data["r"][i] = ref(t)[0]
+        d1, d2 = true_disturbances(plant, nominal, tuple(float(v) for v in x[i]), t, float(tau[i]))
+        data["d_lumped"][i] = d2 + ratio * d1
+    return Trace(name, cfg.controllers[name].kind, data, n)
+
+
+def _common_window(cfg: RunConfig, duration: float) -> tuple[float, float]:
+    w0, w1 = cfg.metrics.window
+    return (min(w0, 0.5 * duration), min(w1, duration))
+
+
+def finish_bench_folder(cfg: RunConfig, out: Path, records_path: Path, plant_path: Path, duration: float,
+                        plots_on: bool = True) -> dict[str, Any]:
+    """Write trace, metrics.json (bench, offline, comparison) and plots; returns the comparison."""
+    name = cfg.hil_controller()
+    bench = bench_trace(cfg, name, records_path, plant_path)
+    span = float(bench["t"][-1]) if bench.n else 0.0
+    window = _common_window(cfg, min(duration, span) if span > 0 else duration)
+    offline = simulate(cfg, name, duration=max(span, cfg.period) + cfg.period)
+    offline.name = f"{name}_offline"
+    m_bench = trace_metrics(bench, window)
+    m_off = trace_metrics(offline, window)
+    n = min(bench.n, offline.n)
+    cmp: dict[str, Any] = {"controller": name, "window": list(window), "samples_compared": n,
+                           "rms_e1_bench": m_bench["rms_e1"], "rms_e1_offline": m_off["rms_e1"]}
+    if m_bench["rms_e1"] is not None and m_off["rms_e1"] is not None:
+        cmp["rms_e1_difference"] = m_bench["rms_e1"] - m_off["rms_e1"]
+        cmp["rms_e1_relative_difference"] = cmp["rms_e1_difference"] / m_off["rms_e1"]
+    if n:
+        dy = np.abs(bench["y"][:n] - offline["y"][:n])
+        du = np.abs(bench["u"][:n] - offline["u"][:n])
+        cmp["max_abs_y_difference"] = float(np.nanmax(dy))
+        cmp["max_abs_u_difference"] = float(np.nanmax(du))
+        cmp["identical"] = bool(np.array_equal(bench["y"][:n], offline["y"][:n])
+                                and np.array_equal(bench["u"][:n], offline["u"][:n]))
+    runfolder.write_traces(out, [bench, offline])
+    if plots_on:
+        plots.plot_all([bench, offline], out)
+    metrics = {"window": list(window), "controllers": {name: m_bench}, "offline": {name: m_off},
+               "comparison": cmp}
+    runfolder.write_json(out / "metrics.json", metrics)
+    return cmp
+
+
+def describe(cmp: dict[str, Any]) -> str:
+    """One line for the console."""
+    b, o = cmp.get("rms_e1_bench"), cmp.get("rms_e1_offline")
+    if b is None or o is None or (isinstance(b, float) and math.isnan(b)):
+        return "bench vs offline: no comparison (the bench run diverged or was too short)"
+    rel = cmp.get("rms_e1_relative_difference", float("nan"))
+    same = " (sample for sample identical)" if cmp.get("identical") else ""
+    return (f"RMS e1 bench {1e3 * b:.3f} mrad, offline {1e3 * o:.3f} mrad, difference {100 * rel:+.1f} %{same} "
+            f"over t in [{cmp['window'][0]:g}, {cmp['window'][1]:g}] s")

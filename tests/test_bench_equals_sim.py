@@ -1,0 +1,79 @@
+"""In the emulator's `sync` clock mode the bench equals the offline simulation sample for sample.
+
+The real control loop, the real ControlStep and the real emulated drive, stepped in lockstep on the virtual bus
+(injected clock, no sleeps): same quantisation, same delay, same arithmetic.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import uuid
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from test_loop_emulator import Polled, SharedClock
+from test_loop_lockstep import FakeTimer, LockstepBus
+
+from flexrt.can.bringup import DriveSession, bringup_filters
+from flexrt.can.bus import open_bus
+from flexrt.can.loop import ControlLoop, loop_filters
+from flexrt.config import BusConfig, load_config
+from flexrt.control.runtime import build_control_step
+from flexrt.hil_report import finish_bench_folder
+from flexrt.model.build import drive_scaling
+from flexrt.sim.closed_loop import simulate
+
+emulator_drive = pytest.importorskip("emulator.drive")
+emulator_testing = pytest.importorskip("emulator.testing")
+
+
+def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path) -> None:
+    base = load_config(root / "config" / "default.yaml")
+    cfg = dataclasses.replace(
+        base,
+        drive=dataclasses.replace(base.drive, clock="sync", heartbeat_timeout_ms=60000),
+        hil=dataclasses.replace(base.hil, duration=1.5, realtime=False),
+        metrics=dataclasses.replace(base.metrics, window=(0.5, 1.5)),
+    )
+    channel = f"bench-sim-{uuid.uuid4().hex[:8]}"
+    fake = emulator_testing.FakeClock()
+    clock = SharedClock(fake)
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    drive = emulator_drive.DriveNode(cfg, drive_bus, clock=fake)
+    bus_cfg = BusConfig("virtual", channel)
+    loop_bus = LockstepBus(open_bus(bus_cfg, loop_filters(1)), clock, Polled(drive))  # type: ignore[arg-type]
+    session = DriveSession(cfg, open_bus(bus_cfg, bringup_filters(1)))
+    try:
+        drive.start()
+        with emulator_testing.Serving(drive):
+            session.bring_up()
+        Polled(drive).process()
+        step = build_control_step(cfg, "design_a")
+        loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), clock=clock)  # type: ignore[arg-type]
+        result = loop.run(FakeTimer(cfg.period, clock))  # type: ignore[arg-type]
+        assert result.completed, result.reason
+        records = tmp_path / "records.npz"
+        plant = tmp_path / "plant.npz"
+        loop.records.save(records, {})
+        drive.save_record(plant)
+    finally:
+        session.close()
+        loop_bus.shutdown()
+        drive_bus.shutdown()
+
+    rec = np.load(records)
+    ctl = rec["k"] >= 0
+    y_bench, u_bench = rec["y"][ctl], rec["u"][ctl]
+    n = 1500
+    assert y_bench.size >= n
+    sim = simulate(cfg, "design_a", duration=n * cfg.period)
+    np.testing.assert_array_equal(y_bench[:n], sim["y"])
+    np.testing.assert_array_equal(u_bench[:n], sim["u"])
+    p = np.load(plant)
+    released = np.isfinite(p["t"])
+    np.testing.assert_array_equal(p["x"][released][:n, 0], sim["q1"])
+    # the run folder's comparison says so too
+    cmp = finish_bench_folder(cfg, tmp_path, records, plant, cfg.hil.duration, plots_on=False)
+    assert cmp["identical"] is True and cmp["rms_e1_relative_difference"] == 0.0
