@@ -1,7 +1,7 @@
 """HIL timing benchmark: ``flexrt hil`` at 1 kHz for 20 s and at 2 kHz, timing figures printed.
 
     PYTHONPATH=. python benchmarks/bench_hil.py [--config config/default.yaml] [--duration 20]
-        [--rates 1000 2000] [--deadline-fraction F] [--out runs/bench-hil]
+        [--rates 1000 2000] [--deadline-fraction F] [--set hil.KEY=VALUE ...] [--out runs/bench-hil]
 
 Prints, per rate: wake lateness and sample-to-command p50 / p99 / p99.9 / max [us], missed %, overruns.
 """
@@ -34,6 +34,8 @@ def main() -> int:
     p.add_argument("--rates", type=float, nargs="+", default=[1000.0, 2000.0])
     p.add_argument("--deadline-fraction", type=float, default=None, help="override hil.deadline_fraction")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "bench-hil")
+    p.add_argument("--set", action="append", default=[], metavar="hil.KEY=VALUE",
+                   help="override a config entry (YAML value), e.g. --set hil.bus_cpu=0; repeatable")
     args = p.parse_args()
     rows = []
     for rate in args.rates:
@@ -41,6 +43,13 @@ def main() -> int:
         data["rate_hz"] = rate
         if args.deadline_fraction is not None:
             data.setdefault("hil", {})["deadline_fraction"] = args.deadline_fraction
+        for item in args.set:
+            key, _, value = item.partition("=")
+            *parents, leaf = key.split(".")
+            node = data
+            for part in parents:
+                node = node.setdefault(part, {})
+            node[leaf] = yaml.safe_load(value)
         out = args.out / f"{rate:g}Hz"
         out.mkdir(parents=True, exist_ok=True)
         cfg_path = out / "config.yaml"

@@ -61,4 +61,7 @@ controllers:
 
 metrics: {window: [2.0, 10.0]}
 bus: {interface: auto}
-hil: {controller: design_a, duration: 20.0, deadline_fraction: 0.5, max_missed: 20}
+# deadline 0.75 T: the loopback bus's SYNC -> TPDO3 is ~350-500 us (p50) here; the RPDO still leaves >= ~100 us
+# before the next SYNC. Placement: bus server + emulator on CPU 0 (server above the drive), the loop alone on CPU 1.
+hil: {controller: design_a, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,
+      cpu: 1, bus_cpu: 0, bus_priority: 70, emulator_cpu: 0, emulator_priority: 60}

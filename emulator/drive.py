@@ -126,6 +126,7 @@ class DriveNode:
         self.bus = bus
         self.clock = clock
         self.period = cfg.period
+        self.wall_period = cfg.period * cfg.hil.time_scale  # SYNC spacing on the wall clock [s]
         self.timeout_periods = cfg.drive.sync_timeout_periods
         self.scaling = drive_scaling(cfg)
         self.counters = DriveCounters()
@@ -161,6 +162,7 @@ class DriveNode:
         self._encoder_fault = False
         self._now = 0.0
         self._last_update = 0.0  # drive time the plant / torque stage was last brought up to [s]
+        self._t0: float | None = None  # drive time of the SYNC that released the brake [s] (wall clock)
         self._sync_seen_at = 0.0
         self._last_sync_ts: float | None = None
         self._load_parameters()
@@ -231,10 +233,11 @@ class DriveNode:
             self._send(codec.HEARTBEAT_BASE + self.node_id, codec.HEARTBEAT.pack(self.nmt.state.value))
         if self.consumer.expired(now):
             self._comm_loss(cia402.EMCY_HEARTBEAT_LOSS)
-        if self.sm.enabled and not self._sync_alarm and now - self._sync_seen_at > self.timeout_periods * self.period:
+        silent = now - self._sync_seen_at
+        if self.sm.enabled and not self._sync_alarm and silent > self.timeout_periods * self.wall_period:
             self._sync_alarm = True
             self._comm_loss(cia402.EMCY_RPDO_TIMEOUT)
-        if now - self._last_update > CATCH_UP_PERIODS * self.period:
+        if now - self._last_update > CATCH_UP_PERIODS * self.wall_period:
             self._catch_up(now)
 
     def raise_fault(self, code: int = cia402.EMCY_CONTROL) -> None:
@@ -484,11 +487,14 @@ class DriveNode:
     def _sync_dt(self, msg: can.Message, now: float) -> float:
         """Plant step of this SYNC [s]: one period (sync clock) or the time since the last update (wall clock).
 
-        Wall clock: the difference of the frames' own timestamps is used when it agrees with the local clock
-        to within a quarter period (it is free of this process's receive latency), else the local clock.
+        Wall clock, once the brake is released: the plant is brought to this SYNC's time on the drive's clock
+        measured from the releasing SYNC (absolute, so the plant's time never drifts from the controller's,
+        whatever rounding or catch-up happened on the way). Before that: the local time since the last update.
         """
         if self.clock_mode == "sync":
             return self.period
+        if self.axis.released and self._t0 is not None:
+            return min(max(now - self._t0 - self.axis.t, 0.0), MAX_STEP)
         local = now - self._last_update
         ts, prev = msg.timestamp, self._last_sync_ts
         self._last_sync_ts = ts if ts > 0.0 else None
@@ -522,6 +528,7 @@ class DriveNode:
             self._rpdo_watch()
         if not self.axis.released and self.sm.enabled and operational:
             self.axis.release()
+            self._t0 = now
         self._settle(dt, follow=True)
         pv = self._pv
         pv[K_LINK_POSITION], pv[K_POSITION], pv[K_VELOCITY] = counts

@@ -159,10 +159,17 @@ class BusConfig:
 class HilConfig:
     controller: str | None = None  # which entry of `controllers` runs on the bus (default: the first)
     duration: float = 20.0  # [s] of control after bring-up
-    deadline_fraction: float = 0.5  # TPDOs awaited until this fraction of the period
+    deadline_fraction: float = 0.75  # TPDOs awaited until this fraction of the period (RPDO1 then has the rest)
     max_missed: int = 20  # consecutive missed samples before a safe stop
     realtime: bool = True  # SCHED_FIFO when permitted
+    time_scale: float = 1.0  # wall period = time_scale * period (sync clock only: a slow-motion bench)
     cpu: int | None = None  # pin the control loop to this CPU
+    # placement of the bench's other processes (flexrt hil): CPU to pin to (None: any), SCHED_FIFO priority
+    # (0: normal scheduler); the controller runs at SCHED_FIFO 80. Applied only when `realtime` is true.
+    bus_cpu: int | None = None  # the embedded python-can-remote server (loopback bus only)
+    bus_priority: int = 70
+    emulator_cpu: int | None = None  # the emulated drive process
+    emulator_priority: int = 60
     sdo_timeout: float = 0.5  # [s]
     bootup_timeout: float = 3.0  # [s]
 
@@ -358,6 +365,15 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(h.duration > 0, "hil.duration", f"must be positive, got {h.duration}")
     _check(0.05 <= h.deadline_fraction <= 0.95, "hil.deadline_fraction", "must be in [0.05, 0.95]")
     _check(h.max_missed >= 1, "hil.max_missed", f"must be at least 1, got {h.max_missed}")
+    _check(1.0 <= h.time_scale <= 1000.0, "hil.time_scale", f"must be in [1, 1000], got {h.time_scale}")
+    _check(h.time_scale == 1.0 or d.clock == "sync", "hil.time_scale",
+           "slowing the bench down needs drive.clock: sync (the plant advances one period per SYNC)")
+    for name in ("cpu", "bus_cpu", "emulator_cpu"):
+        v = getattr(h, name)
+        _check(v is None or v >= 0, f"hil.{name}", f"must be a CPU number >= 0 or null, got {v}")
+    for name in ("bus_priority", "emulator_priority"):
+        v = getattr(h, name)
+        _check(0 <= v <= 79, f"hil.{name}", f"must be in [0, 79] (0: normal scheduler; the loop runs at 80), got {v}")
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",
            f"names no controller (have: {', '.join(cfg.controllers)})")
     return cfg

@@ -2,8 +2,10 @@
 
 Flow of :func:`run_hil`:
 
-1. resolve the bus (``auto``: vcan0 if up, else an embedded python-can-remote server on 127.0.0.1);
-2. open a logging Bus (``can.Logger`` -> ``DIR/bus.log``, candump -L format, through a ``can.Notifier``);
+1. resolve the bus (``auto``: vcan0 if up, else the embedded loopback hub (python-can-remote protocol) on 127.0.0.1);
+2. the bus log ``DIR/bus.log`` (candump -L, every frame, bring-up SDO included): on the embedded loopback server it
+   is written inside the server process (:mod:`flexrt.can.loopback`; no extra websocket client, which would slow
+   every frame's fan-out); on socketcan and configured buses by a ``can.Logger`` on a Bus of its own here;
 3. start the emulator ``python -m emulator CONFIG --interface I --channel C --record DIR/plant.npz [--clock M]``
    and wait for its ``flexrt-emulator: ready`` line;
 4. start the controller ``python -m flexrt run CONFIG --out DIR --interface I --channel C --duration S`` and wait;
@@ -12,11 +14,17 @@ Flow of :func:`run_hil`:
 6. ``timing.png`` from the records, and :func:`finish_run_folder` (the hook for the simulation comparison).
 
 Every child runs in its own process group (``start_new_session``) with its output in ``DIR/<name>.log``.
+
+Placement (only with ``hil.realtime``): the embedded bus server is pinned to ``hil.bus_cpu`` under SCHED_FIFO
+``hil.bus_priority`` before any client connects (its per-client threads inherit both), the emulator to
+``hil.emulator_cpu`` / ``hil.emulator_priority`` right after it starts; the controller pins itself to ``hil.cpu``
+at SCHED_FIFO 80. ``null`` CPU: not pinned; priority 0: normal scheduler; a refusal is noted and the bench goes on.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import signal
@@ -30,16 +38,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
-from flexrt.can.bus import ResolvedBus, open_bus, resolve_bus
-from flexrt.config import RunConfig
+from flexrt.can.bus import open_bus, resolve_bus
+from flexrt.config import RunConfig, to_mapping, validate
 from flexrt.errors import FlexrtError
 
 EMULATOR_READY = "flexrt-emulator: ready"
 READY_TIMEOUT = 20.0  # [s] for the emulator to listen
 BRINGUP_MARGIN = 30.0  # [s] beyond the duration before the controller is stopped
 STOP_TIMEOUT = 5.0  # [s] per signal when stopping a child
-SERVER_RT_PRIORITY = 70  # SCHED_FIFO priority of the embedded bus server (below the loop's 80)
 
 
 class HilError(FlexrtError):
@@ -157,49 +165,67 @@ def _child_env() -> dict[str, str]:
     return env
 
 
-def _realtime_server(resolved: ResolvedBus, say: Callable[[str], None]) -> None:
-    """Embedded bus server under SCHED_FIFO (its client threads, started later, inherit it)."""
-    if resolved.server is None or resolved.server.pid is None:
-        return
-    try:
-        os.sched_setscheduler(resolved.server.pid, os.SCHED_FIFO, os.sched_param(SERVER_RT_PRIORITY))
-    except (OSError, AttributeError) as e:
-        say(f"flexrt hil: note: bus server stays under the normal scheduler ({e})")
+def place_process(pid: int, cpu: int | None, priority: int, name: str, say: Callable[[str], None]) -> None:
+    """Pin ``pid`` (its main thread; threads it starts later inherit) to ``cpu`` and run it under SCHED_FIFO
+    ``priority`` (0: leave the normal scheduler); a refusal is noted and the bench goes on."""
+    if cpu is not None:
+        try:
+            os.sched_setaffinity(pid, {cpu})
+        except (OSError, ValueError, AttributeError) as e:
+            say(f"flexrt hil: note: {name} not pinned to CPU {cpu} ({e})")
+    if priority > 0:
+        try:
+            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as e:
+            say(f"flexrt hil: note: {name} stays under the normal scheduler ({e})")
 
 
 def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float | None = None,
-            clock: str | None = None, emulator_cmd: list[str] | None = None, log: Callable[[str], None] = print,
-            echo_children: bool = True) -> HilResult:
+            clock: str | None = None, time_scale: float | None = None, emulator_cmd: list[str] | None = None,
+            log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True) -> HilResult:
     """Run emulator + controller on one bus for ``duration`` [s] of control; see the module docstring.
 
-    ``emulator_cmd`` replaces the emulator command (tests); interface/channel are appended as
-    ``--interface I --channel C``. Returns exit codes and the run's timing; never leaves a child running.
+    ``clock`` / ``time_scale`` override ``drive.clock`` / ``hil.time_scale``; the resolved config is written to
+    ``DIR/config.yaml`` and both processes run from it. ``emulator_cmd`` replaces the emulator command (tests);
+    interface/channel are appended as ``--interface I --channel C``. ``report``: the sim-style run folder with
+    the offline comparison. Returns exit codes and the run's timing; never leaves a child running.
     """
     import can
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = cfg.hil.duration if duration is None else duration
-    config_path = Path(config_path).resolve()
+    cfg = dataclasses.replace(
+        cfg, drive=dataclasses.replace(cfg.drive, clock=clock or cfg.drive.clock),
+        hil=dataclasses.replace(cfg.hil, duration=duration,
+                                time_scale=cfg.hil.time_scale if time_scale is None else time_scale))
+    cfg = validate(cfg)
+    config_path = out_dir / "config.yaml"
+    config_path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    config_path = config_path.resolve()
     env = _child_env()
     codes: dict[str, int | None] = {}
     children: list[Child] = []
     echo = (lambda s: log(f"  {s}")) if echo_children else None
     bus_text = ""
     with contextlib.ExitStack() as stack:
-        resolved = stack.enter_context(resolve_bus(cfg.bus, server_log=out_dir / "bus-server.log"))
+        resolved = stack.enter_context(resolve_bus(cfg.bus, server_log=out_dir / "bus-server.log",
+                                                   bus_log=out_dir / "bus.log"))
         bus_text = resolved.description
         log(f"flexrt hil: bus {bus_text}")
-        if cfg.hil.realtime:
-            _realtime_server(resolved, log)
+        h = cfg.hil
+        if h.realtime and resolved.server is not None and resolved.server.pid is not None:
+            # before any client connects: the per-client threads inherit CPU and policy
+            place_process(resolved.server.pid, h.bus_cpu, h.bus_priority, "bus server", log)
         bc = resolved.config
-        # bus log (candump -L) on a Bus of its own
-        log_bus = open_bus(bc)
-        stack.callback(_quiet(log_bus.shutdown))
-        writer = can.Logger(str(out_dir / "bus.log"))
-        notifier = can.Notifier(log_bus, [writer], timeout=0.1)
-        stack.callback(_quiet(writer.stop))
-        stack.callback(_quiet(notifier.stop))
+        if not resolved.logs_bus:
+            # bus log (candump -L) on a Bus of its own
+            log_bus = open_bus(bc)
+            stack.callback(_quiet(log_bus.shutdown))
+            writer = can.Logger(str(out_dir / "bus.log"))
+            notifier = can.Notifier(log_bus, [writer], timeout=0.1)
+            stack.callback(_quiet(writer.stop))
+            stack.callback(_quiet(notifier.stop))
         try:
             emu_cmd = (list(emulator_cmd) + ["--interface", bc.interface] + (["--channel", bc.channel]
                                                                               if bc.channel is not None else [])
@@ -209,6 +235,8 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
             emulator.ready_line = EMULATOR_READY
             children.append(emulator)
             emulator.start(env)
+            if h.realtime:
+                place_process(emulator.proc.pid, h.emulator_cpu, h.emulator_priority, "emulator", log)
             emulator.wait_ready(READY_TIMEOUT)
             log(f"flexrt hil: emulator ready (pid {emulator.proc.pid})")
             controller = Child("controller", controller_command(config_path, out_dir, bc.interface, bc.channel,
@@ -231,7 +259,8 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     if records.exists():
         with contextlib.suppress(Exception):
             plot_timing(records, out_dir / "timing.png")
-    summary = finish_run_folder(cfg, out_dir, records, plant) if records.exists() else None
+    summary = (finish_run_folder(cfg, out_dir, records, plant) if report and records.exists() and plant.exists()
+               else None)
     ctrl_error = timing.get("error") if timing else None
     return HilResult(bus_text, codes, out_dir, timing, summary, ctrl_error)
 
@@ -271,28 +300,7 @@ def plot_timing(records_path: Path, png: Path) -> None:
 
 
 def finish_run_folder(cfg: RunConfig, out_dir: Path, records_path: Path, plant_path: Path) -> dict:
-    """HOOK (the lead extends it): offline-simulation comparison and the sim-style run folder.
+    """The sim-style run folder of the bench (trace, metrics.json with the offline simulation, plots)."""
+    from flexrt.hil_report import finish_bench_folder
 
-    For now: load the controller's records and the emulator's plant record; return basic stats (control cycles,
-    duration [s], link-angle tracking error vs the reference over the control cycles [rad], max |u| [N m]).
-    """
-    from flexrt.model.build import make_reference
-
-    out: dict[str, Any] = {}
-    with np.load(records_path) as r:
-        ctl = r["k"] >= 0
-        t, y, u = r["t"][ctl], r["y"][ctl], r["u"][ctl]
-        out["cycles"] = int(ctl.sum())
-        out["duration_s"] = float(t[-1] - t[0]) if t.size else 0.0
-        ok = np.isfinite(y)
-        if ok.any():
-            ref = make_reference(cfg)
-            e = y[ok] - np.array([ref(float(tk))[0] for tk in t[ok]])
-            out["tracking_error_rad"] = {"rms": float(np.sqrt(np.mean(e * e))), "max_abs": float(np.max(np.abs(e)))}
-        out["max_abs_u_Nm"] = float(np.nanmax(np.abs(u))) if u.size else None
-    if plant_path.exists():
-        with np.load(plant_path, allow_pickle=False) as p:
-            out["plant_fields"] = sorted(p.files)
-            out["plant_samples"] = int(max((p[f].shape[0] for f in p.files if p[f].ndim), default=0))
-    return out
-
+    return finish_bench_folder(cfg, out_dir, records_path, plant_path, cfg.hil.duration)

@@ -113,7 +113,7 @@ def test_hil_real_time_run(tmp_path: Path) -> None:
     reliably on this VM); timing percentiles with margin (never the max) and bounded tracking."""
     pytest.importorskip("emulator")
     text = (ROOT / "config" / "default.yaml").read_text()
-    text = text.replace("rate_hz: 1000", "rate_hz: 500").replace("deadline_fraction: 0.5", "deadline_fraction: 0.8")
+    text = text.replace("rate_hz: 1000", "rate_hz: 500").replace("deadline_fraction: 0.75", "deadline_fraction: 0.8")
     cfg_path = tmp_path / "cfg.yaml"
     cfg_path.write_text(text)
     cfg = load_config(cfg_path)

@@ -52,7 +52,12 @@ class PdStep:
         self.dhat = 0.0
         self.calls: list[int] = []
 
-    def __call__(self, k: int, y: float) -> float:
+    def coast(self) -> None:
+        pass
+
+    def __call__(self, k: int, y: float | None) -> float:
+        if y is None:  # a missed sample: extrapolate
+            y = 0.0 if self.y_prev is None else self.y_prev
         v = 0.0 if self.y_prev is None else (y - self.y_prev) / self.T
         self.y_prev = y
         self.calls.append(k)

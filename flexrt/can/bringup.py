@@ -2,8 +2,10 @@
 
 Exactly the sequence of docs/can-protocol.md: NMT reset communication -> boot-up -> identity and parameter checks
 -> PDO configuration and parameters in pre-operational -> mode CST confirmed -> NMT start. Every failing step raises
-:class:`~flexrt.errors.BringUpError` naming the step. The session also runs the master's heartbeat (a small
-thread on the bring-up bus; never SYNC or torque) and ends it on :meth:`DriveSession.close`.
+:class:`~flexrt.errors.BringUpError` naming the step. The session also runs the master's heartbeat during bring-up
+(a small thread on the bring-up bus; never SYNC or torque); :meth:`DriveSession.hand_over` ends it and closes the
+bus once the control loop takes over (the loop sends the heartbeat from then on), :meth:`DriveSession.close`
+ends a session that never got that far.
 
 The CiA 402 enabling handshake (0x06, 0x07, 0x0F) happens in the cycle, see :mod:`flexrt.can.loop`.
 """
@@ -239,6 +241,21 @@ class DriveSession:
             self.write(f"enable {name}", comm, 1, U32, cob_id)
 
     # ------------------------------------------------------------------ end
+
+    def hand_over(self) -> None:
+        """Bring-up done: stop the heartbeat thread and close the bus; the control loop takes over from here.
+
+        The drive stays NMT operational; the loop then sends the master heartbeat itself (raw frames, see
+        :class:`~flexrt.can.loop.ControlLoop` ``master_heartbeat``) and the stop sequence's NMT pre-operational.
+        One Bus (and thread) fewer during the cycle matters on the python-can-remote loopback bus, where every
+        connected client slows the fan-out of every frame. :meth:`close` afterwards only finishes the disconnect.
+        """
+        self.started = False
+        if self.heartbeat is not None:
+            self.heartbeat.stop()
+            self.heartbeat = None
+        with contextlib.suppress(Exception):
+            self.network.disconnect()
 
     def close(self) -> None:
         """NMT pre-operational (if started), stop the master heartbeat, disconnect (shuts the bus down)."""

@@ -47,10 +47,15 @@ class ResolvedBus:
         self.server = server
         text = describe(config)
         if kind == "loopback" and server is not None:
-            text += f" (embedded python-can-remote server, virtual backend, pid {server.pid})"
+            text += f" (embedded loopback hub, python-can-remote protocol, pid {server.pid})"
         elif kind == "vcan0":
             text += " (auto: vcan0 is up)"
         self.description = text
+
+    @property
+    def logs_bus(self) -> bool:
+        """The embedded server writes the bus log itself (no logging client needed)."""
+        return self.server is not None and self.server.bus_log is not None
 
     def close(self) -> None:
         if self.server is not None:
@@ -64,13 +69,17 @@ class ResolvedBus:
         self.close()
 
 
-def resolve_bus(bus_cfg: BusConfig, server_log: Path | None = None) -> ResolvedBus:
-    """Resolve ``auto``: socketcan vcan0 when it is up, else start an embedded loopback server (127.0.0.1)."""
+def resolve_bus(bus_cfg: BusConfig, server_log: Path | None = None, bus_log: Path | None = None) -> ResolvedBus:
+    """Resolve ``auto``: socketcan vcan0 when it is up, else start an embedded loopback server (127.0.0.1).
+
+    ``bus_log``: an embedded server writes the bus log (every frame, candump -L) itself, in its own process
+    (``ResolvedBus.logs_bus`` is then True); on any other bus the caller logs with a client Bus of its own.
+    """
     if bus_cfg.interface != "auto":
         return ResolvedBus(bus_cfg, "configured")
     if vcan0_up():
         return ResolvedBus(BusConfig("socketcan", "vcan0", dict(bus_cfg.options)), "vcan0")
-    server = LoopbackServer(log=server_log).start()
+    server = LoopbackServer(log=server_log, bus_log=bus_log).start()
     return ResolvedBus(BusConfig("remote", server.url, {}), "loopback", server)
 
 

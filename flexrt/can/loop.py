@@ -12,6 +12,16 @@ One cycle (period T) in phases, so that a lockstep test can interleave a drive e
 only watchdogs (K consecutive missed samples, fault bit, EMCY, error frame, persistent transmit failure, heartbeat
 loss) end a run, with :class:`~flexrt.errors.SafetyStop`. The bus is the loop's own, filtered to the drive's
 TPDO1-3, EMCY and heartbeat (:func:`loop_filters`).
+
+Stale frames: a TPDO of an earlier cycle is never used. Frames queued before SYNC are drained and dropped; after
+SYNC a sample must arrive in the drive's order TPDO1, TPDO2, TPDO3 (a TPDO2/3 without its TPDO1 is the tail of an
+earlier cycle; a second TPDO1 restarts the sample), and a TPDO whose bus timestamp is older than this cycle's SYNC
+send time (when the bus stamps frames on the host's ``time.time()`` clock, as socketcan, virtual and
+python-can-remote do) is dropped too. Such frames are counted in ``late_frames`` / ``FLAG_LATE_FRAME``.
+
+Master heartbeat: with ``master_heartbeat=(master node id, period [s])`` the loop sends it itself, as a raw frame
+after the cycle's RPDO1 whenever a period has passed (no thread, no bus of the bring-up's), so the bring-up Bus can
+be closed before the cycle starts.
 """
 
 from __future__ import annotations
@@ -74,7 +84,9 @@ class ControlStep(Protocol):
 
     def reset(self) -> None: ...
 
-    def __call__(self, k: int, y: float) -> float: ...
+    def __call__(self, k: int, y: float | None) -> float: ...  # y None: no sample this period (coast)
+
+    def coast(self) -> None: ...  # a period passed with no sample and no new command (skipped)
 
 
 class Phase(Enum):
@@ -117,19 +129,20 @@ class ControlLoop:
     def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlStep, scaling: codec.Scaling, *,
                  duration: float | None = None, clock: Clock = time.monotonic, records: CycleRecords | None = None,
                  enable_timeout: float = 2.0, heartbeat_timeout: float | None = -1.0,
-                 max_send_failures: int = 3) -> None:
+                 max_send_failures: int = 3, master_heartbeat: tuple[int, float] | None = None) -> None:
         d = cfg.drive
         self.cfg = cfg
         self.bus = bus
         self.step = step
         self.scaling = scaling
         self.node_id = n = d.node_id
-        self.period = cfg.period
-        self.window = cfg.hil.deadline_fraction * cfg.period
+        self.period = cfg.period  # control period [s] (t_k = k T)
+        self.wall_period = cfg.period * cfg.hil.time_scale  # cycle period on the wall clock [s]
+        self.window = cfg.hil.deadline_fraction * self.wall_period
         self.duration = cfg.hil.duration if duration is None else duration
         self.n_control = max(1, round(self.duration / self.period))
         self.max_missed = cfg.hil.max_missed
-        self.enable_cycles = max(1, math.ceil(enable_timeout / self.period))
+        self.enable_cycles = max(1, math.ceil(enable_timeout / self.wall_period))
         self.enable_timeout = enable_timeout
         if heartbeat_timeout is not None and heartbeat_timeout < 0:
             heartbeat_timeout = max(3 * d.heartbeat_ms, d.heartbeat_timeout_ms) / 1000.0
@@ -148,6 +161,16 @@ class ControlLoop:
         self._unpack1, self._unpack2, self._unpack3 = codec.TPDO1.unpack_from, codec.TPDO2.unpack_from, \
             codec.TPDO3.unpack_from
         self._pack_rpdo = codec.RPDO1.pack_into
+        self._heartbeat: can.Message | None = None
+        self._heartbeat_period = 0.0
+        self._next_heartbeat = -math.inf
+        if master_heartbeat is not None:
+            master_id, self._heartbeat_period = master_heartbeat
+            self._heartbeat = can.Message(arbitration_id=codec.HEARTBEAT_BASE + master_id,
+                                          data=bytes([codec.HB_OPERATIONAL]), is_extended_id=False)
+        self._sync_wall = 0.0  # time.time() just before this cycle's SYNC was sent
+        self._wall = time.time
+        self.heartbeat_failures = 0
         self.phase = Phase.ENABLING
         self.cycle = -1  # cycle index since the first SYNC
         self.k = -1  # control sample index
@@ -203,6 +226,11 @@ class ControlLoop:
             flags = FLAG_OVERRUN
             if self._row >= 0:
                 rec.skipped[i] = expirations - 1
+            if self.phase is Phase.CONTROL:
+                # no SYNC went out for the skipped periods (no catch-up burst), but time passed under the held
+                # torque: the step coasts through them so that its observer stays on the plant's time
+                for _ in range(expirations - 1):
+                    self.step.coast()
         if self.phase is Phase.ENABLING:
             flags |= FLAG_ENABLING
         elif self.phase is Phase.STOPPING:
@@ -222,6 +250,7 @@ class ControlLoop:
             self.late_frames += 1
             self._flags |= FLAG_LATE_FRAME
             self._got = 0
+        self._sync_wall = self._wall()
         self._send(self._sync)
 
     def collect(self, until: float) -> bool:
@@ -312,21 +341,29 @@ class ControlLoop:
         elif aid == ids[0]:
             if dlc != 5:
                 self._bad()
+            elif self._stale(msg):
+                self._late()
             else:
+                if self._got:  # a second TPDO1: what came before it was an earlier cycle's
+                    self._late()
                 self._sw, self._tq, self._mode = self._unpack1(data)
-                self._got |= GOT_TPDO1
+                self._got = GOT_TPDO1
         elif aid == ids[1]:
             if dlc != 8:
                 self._bad()
+            elif self._got != GOT_TPDO1 or self._stale(msg):
+                self._late()
             else:
                 self._q1, self._dq1 = self._unpack2(data)
-                self._got |= GOT_TPDO2
+                self._got = GOT_TPDO1 | GOT_TPDO2
         elif aid == ids[2]:
             if dlc != 4:
                 self._bad()
+            elif self._got != GOT_TPDO1 | GOT_TPDO2 or self._stale(msg):
+                self._late()
             else:
                 (self._q2,) = self._unpack3(data)
-                self._got |= GOT_TPDO3
+                self._got = GOT_ALL
                 self._nmt_operational_seen = True
         elif aid == ids[3]:
             if dlc != 8:
@@ -350,6 +387,27 @@ class ControlLoop:
                                  f"{NMT_STATE_NAMES.get(state, hex(state))})")
         else:
             self._bad()
+
+    def _stale(self, msg: can.Message) -> bool:
+        """The frame was on the bus before this cycle's SYNC was sent (bus timestamps on the host clock only)."""
+        sent = self._sync_wall
+        return sent - 1.0 < msg.timestamp < sent
+
+    def _late(self) -> None:
+        self.late_frames += 1
+        self._flags |= FLAG_LATE_FRAME
+
+    def send_heartbeat(self, now: float) -> None:
+        """The master heartbeat, if one is due at ``now`` [s, loop clock]; never raises (the drive watches it)."""
+        if self._heartbeat is None or now < self._next_heartbeat:
+            return
+        period = self._heartbeat_period
+        # on the period grid, but never a burst after a stall
+        self._next_heartbeat = max(self._next_heartbeat + period, now + 0.5 * period)
+        try:
+            self.bus.send(self._heartbeat)
+        except Exception:  # noqa: BLE001 - a lost heartbeat is the drive watchdog's business
+            self.heartbeat_failures += 1
 
     def _bad(self) -> None:
         self.bad_frames += 1
@@ -381,13 +439,32 @@ class ControlLoop:
                 rec.u[i] = self.scaling.torque_si(self.torque_raw)
 
     def _missed(self, i: int) -> None:
+        """No complete sample by the deadline: in control the step coasts on its observer's prediction (no
+        measurement) and its command is sent; otherwise the last command is repeated (feeds the drive's RPDO
+        watchdog). K consecutive misses end the run."""
         self.missed += 1
         self.consecutive_missed += 1
         self._flags |= FLAG_MISSED
-        self._send_rpdo()  # hold the last command (keeps the drive's RPDO watchdog fed)
-        self._finish_row(i)
         if self.consecutive_missed >= self.max_missed and self.phase is not Phase.STOPPING:
+            self._send_rpdo()
+            self._finish_row(i)
             raise SafetyStop(f"no samples from drive node {self.node_id} for {self.consecutive_missed} periods")
+        if self.phase is Phase.CONTROL:
+            k = self.k = self.cycle - self._k0_cycle
+            u = self.step(k, None)
+            self.u = u
+            self.torque_raw = int(self.scaling.torque_raw(u))
+            if i >= 0:
+                rec = self.records
+                rec.k[i] = k
+                rec.u[i] = u
+                rec.xhat[i] = self.step.xhat
+                rec.dhat[i] = self.step.dhat
+        self._send_rpdo()
+        self._finish_row(i)
+        if self.phase is Phase.CONTROL and self.k + 1 >= self.n_control:
+            self.phase = Phase.STOPPING
+            self.end_reason = "completed"
 
     def _enabling(self, i: int, sw: int) -> None:
         state = c.decode_state(sw)
@@ -447,6 +524,7 @@ class ControlLoop:
                 self.send_sync()
                 self.collect(deadline + window)
                 self.command()
+                self.send_heartbeat(self.clock())
         except BaseException as e:
             self.end_reason = str(e) or type(e).__name__
             raise
@@ -481,6 +559,7 @@ class ControlLoop:
                 self.controlword = cw
                 with contextlib.suppress(Exception):
                     self._send_rpdo()
+                self.send_heartbeat(self.clock())
             self._finish_row(i)
         self.phase = Phase.DONE
 
@@ -491,11 +570,12 @@ class ControlLoop:
                 return
             except Exception:  # noqa: BLE001 - fall back to a plain sleep
                 pass
-        time.sleep(self.period)
+        time.sleep(self.wall_period)
 
     def counters(self) -> dict[str, int]:
         return {"missed": self.missed, "overruns": self.overruns, "skipped_periods": self.skipped,
-                "bad_frames": self.bad_frames, "late_frames": self.late_frames, "send_failures": self.send_failures}
+                "bad_frames": self.bad_frames, "late_frames": self.late_frames, "send_failures": self.send_failures,
+                "heartbeat_failures": self.heartbeat_failures}
 
 
 @contextlib.contextmanager

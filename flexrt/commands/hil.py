@@ -12,6 +12,7 @@ from typing import Any
 
 from flexrt.config import load_config
 from flexrt.hil import HilError, run_hil
+from flexrt.hil_report import describe
 
 
 def register(subparsers: Any) -> None:
@@ -22,6 +23,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-hil)")
     p.add_argument("--clock", choices=("wall", "sync"), default=None,
                    help="emulator plant clock (default drive.clock)")
+    p.add_argument("--time-scale", type=float, default=None,
+                   help="slow motion: wall period = this x the control period (needs --clock sync)")
     p.set_defaults(func=handler)
 
 
@@ -34,7 +37,7 @@ def _fmt(stats: dict[str, Any] | None) -> str:
 def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     out = args.out or Path("runs") / f"{cfg.name}-hil"
-    res = run_hil(cfg, Path(args.config), out, duration=args.duration, clock=args.clock)
+    res = run_hil(cfg, Path(args.config), out, duration=args.duration, clock=args.clock, time_scale=args.time_scale)
     t = res.timing or {}
     if t:
         frac = t.get("missed_fraction")
@@ -43,9 +46,8 @@ def handler(args: argparse.Namespace) -> int:
               f"{t.get('scheduler')}")
         print(f"  wake lateness      {_fmt(t.get('wake_lateness_us'))}")
         print(f"  sample-to-command  {_fmt(t.get('sample_to_command_us'))}")
-    if res.summary and "tracking_error_rad" in res.summary:
-        e = res.summary["tracking_error_rad"]
-        print(f"  tracking error     rms {e['rms']:.4g} rad, max {e['max_abs']:.4g} rad")
+    if res.summary:
+        print(f"  {describe(res.summary)}")
     print(f"  -> {out}")
     ctrl = res.exit_codes.get("controller")
     if ctrl != 0:

@@ -106,10 +106,14 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             info = session.bring_up()
             say(f"flexrt run: drive node {node} up (vendor 0x{info.vendor_id:08X}, product 0x{info.product_code:08X},"
                 f" CST), controller {name!r}, {cfg.rate_hz:g} Hz for {duration:g} s")
-            loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), duration=duration)
-            timer = make_timer(cfg.period, min(SPIN, SPIN_MAX_FRACTION * cfg.period) if cfg.hil.realtime else 0.0)
+            loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), duration=duration,
+                               master_heartbeat=(session.master_id, cfg.drive.heartbeat_ms / 1000.0))
+            wall = cfg.period * cfg.hil.time_scale
+            timer = make_timer(wall, min(SPIN, SPIN_MAX_FRACTION * wall) if cfg.hil.realtime else 0.0)
             stack.callback(timer.close)
             timer_kind = timer.kind
+            # the loop's bus alone from here: heartbeat and the stop's NMT are the loop's raw frames
+            session.hand_over()
             rt = enter_realtime(cfg.hil.realtime, cfg.hil.cpu)
             stack.callback(leave_realtime)
             with stop_on_signals(loop), frozen_gc():

@@ -84,10 +84,14 @@ class ControlStep:
                  d_true: tuple[Any, Any] | None = None) -> Any:
         """Sample k (t_k = k T) with link angle y [rad] -> torque command [N m].
 
-        ``x_true``/``d_true`` (offline diagnostic only): run the law on the true states and disturbances.
+        ``y`` None: no sample arrived this period; the observer coasts on its own prediction (no correction) and
+        the law runs on it. ``x_true``/``d_true`` (offline diagnostic only): the law gets the true states and
+        disturbances.
         """
         obs = self.observer
         prior = obs.xh
+        if y is None:
+            y = prior[0]
         self.xhat = prior
         t = k * self.T
         updated = self.delay == 1 and self.delay_aware
@@ -114,6 +118,11 @@ class ControlStep:
         self.u_prev = u
         self.dhat = obs.lumped_hat()
         return u
+
+    def coast(self) -> None:
+        """A period passed with no sample and no new command (the drive held the last one): predict only."""
+        obs = self.observer
+        obs.update(obs.xh[0], self.u_prev)
 
     # --- full state, for the linearised stability check -------------------------------------------------
     def state_vector(self) -> list[Any]:
