@@ -109,24 +109,26 @@ def test_hil_never_leaves_a_child_behind(tmp_path: Path, monkeypatch: pytest.Mon
 
 @pytest.mark.realtime
 def test_hil_real_time_run(tmp_path: Path) -> None:
-    """3 s of `flexrt hil` with the real emulator over the loopback bus (500 Hz: what python-can-remote carries
-    reliably on this VM); timing percentiles with margin (never the max) and bounded tracking."""
+    """3 s of `flexrt hil config/default.yaml` (1 kHz, wall clock) with the real emulator over the loopback bus;
+    timing percentiles with generous margin (never the max) and tracking against the offline simulation."""
     pytest.importorskip("emulator")
-    text = (ROOT / "config" / "default.yaml").read_text()
-    text = text.replace("rate_hz: 1000", "rate_hz: 500").replace("deadline_fraction: 0.75", "deadline_fraction: 0.8")
-    cfg_path = tmp_path / "cfg.yaml"
-    cfg_path.write_text(text)
+    cfg_path = ROOT / "config" / "default.yaml"
     cfg = load_config(cfg_path)
     out = tmp_path / "run"
     res = hil.run_hil(cfg, cfg_path, out, duration=3.0, log=lambda s: None, echo_children=False)
     assert res.exit_codes == {"emulator": 0, "controller": 0}, res.controller_error
     t = res.timing
-    assert t["completed"] and t["cycles"] + t["skipped_periods"] == 1500
-    assert t["missed_fraction"] <= 0.15  # generous: python-can-remote jitter on this VM (see the benchmark)
-    assert t["wake_lateness_us"]["p99"] <= 300
-    assert t["sample_to_command_us"]["p99"] <= 1000
-    # bounded (not diverged); the rms depends on the missed samples, which skip observer updates (see report)
-    assert res.summary["tracking_error_rad"]["max_abs"] < 10.0
-    for name in ("records.npz", "timing.json", "plant.npz", "bus.log", "timing.png"):
+    assert t["completed"] and t["cycles"] + t["skipped_periods"] == 3000
+    assert t["missed_fraction"] <= 0.10  # generous: the benchmark measures ~1-3 % on this VM's loopback bus
+    assert t["wake_lateness_us"]["p99"] <= 250  # target 50 us; margin for noisy 2-core VMs
+    assert t["sample_to_command_us"]["p99"] <= 1000  # target 400 us
+    cmp = res.summary
+    assert cmp is not None and cmp["rms_e1_bench"] is not None
+    # the benchmark measures the bench within a few % of the offline simulation; late or missed frames on a loaded
+    # VM cost more, so the test only bounds it generously
+    assert abs(cmp["rms_e1_relative_difference"]) <= 1.0, cmp
+    assert cmp["rms_e1_bench"] < 0.02
+    for name in ("records.npz", "timing.json", "plant.npz", "bus.log", "timing.png", "metrics.json", "trace.npz",
+                 "fig3_tracking.png", "config.yaml"):
         assert (out / name).exists(), name
     assert (out / "bus.log").stat().st_size > 1000
