@@ -19,6 +19,7 @@ sys.path.insert(0, str(ROOT))
 
 from flexrt.config import load_config  # noqa: E402
 from flexrt.hil import run_hil  # noqa: E402
+from flexrt.hil_report import describe  # noqa: E402
 
 
 def fmt(s: dict | None) -> str:
@@ -67,6 +68,9 @@ def main() -> int:
         print(f"{rate:6g} {t.get('cycles', 0):7d} {100 * frac if frac is not None else float('nan'):9.3f} "
               f"{t.get('overruns', 0):8d}   {fmt(t.get('wake_lateness_us'))}   "
               f"{fmt(t.get('sample_to_command_us'))}   {t.get('end')}")
+    print()
+    for rate, res in rows:
+        print(f"{rate:6g} Hz: {describe(res.summary) if res.summary else 'no run folder comparison'}")
     return 0
 
 
