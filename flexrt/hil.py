@@ -45,8 +45,8 @@ from flexrt.config import RunConfig, to_mapping, validate
 from flexrt.errors import FlexrtError
 
 EMULATOR_READY = "flexrt-emulator: ready"
-READY_TIMEOUT = 20.0  # [s] for the emulator to listen
-BRINGUP_MARGIN = 30.0  # [s] beyond the duration before the controller is stopped
+READY_TIMEOUT = 60.0  # [s] for the emulator to listen (its imports take 15-90 s cold in the TCG micro-VM)
+BRINGUP_MARGIN = 60.0  # [s] beyond the wall-clock duration (duration x time_scale) before the controller is stopped
 STOP_TIMEOUT = 5.0  # [s] per signal when stopping a child
 
 
@@ -245,7 +245,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
             children.append(controller)
             controller.start(env)
             log(f"flexrt hil: controller started (pid {controller.proc.pid}), {duration:g} s of control")
-            code = controller.wait(duration + BRINGUP_MARGIN)
+            code = controller.wait(duration * cfg.hil.time_scale + BRINGUP_MARGIN)
             if code is None:
                 log("flexrt hil: controller did not finish in time; stopping it")
         finally:

@@ -241,11 +241,16 @@ class ControlLoop:
     def send_sync(self) -> None:
         """Discard frames left from earlier cycles (EMCY/heartbeat still handled), then send SYNC."""
         recv = self.bus.recv
+        stopping = self.phase is Phase.STOPPING
         while True:
             msg = recv(0.0)
             if msg is None:
                 break
-            self._handle(msg)
+            if stopping:  # an EMCY / error frame must not keep the stop sequence's SYNC (and so its RPDO) back
+                with contextlib.suppress(SafetyStop):
+                    self._handle(msg)
+            else:
+                self._handle(msg)
         if self._got:
             self.late_frames += 1
             self._flags |= FLAG_LATE_FRAME
@@ -265,8 +270,19 @@ class ControlLoop:
                 continue
             self._handle(msg)
             if self._got == GOT_ALL:
-                self._sample_time = clock()
+                self._sample_time = self._received_at(msg)
         return self._got == GOT_ALL
+
+    def _received_at(self, msg: can.Message) -> float:
+        """When ``msg`` reached the bus, on the loop clock: its bus timestamp (socketcan: the kernel's receive
+        stamp, SO_TIMESTAMP, on ``time.time()``'s clock) moved back by its age; the dequeue time if the bus does
+        not stamp on the host clock. Measured from the dequeue, sample-to-command would hide the receive wake-up
+        (about 1 ms on the TCG micro-VM's vcan0)."""
+        now = self.clock()
+        age = self._wall() - msg.timestamp
+        if 0.0 < age < 1.0:
+            return now - age
+        return now
 
     def command(self) -> None:
         """Act on this cycle's sample: handshake or control step, RPDO1, watchdogs, the record row."""
@@ -537,6 +553,8 @@ class ControlLoop:
 
         Never raises (a dead bus only makes the sends fail); the cycles are recorded with FLAG_STOPPING.
         """
+        if self.phase is not Phase.STOPPING and self.phase is not Phase.DONE:
+            self._finish_row(self._row)  # the cycle a watchdog interrupted: its flags and held command
         self.phase = Phase.STOPPING
         self.torque_raw = 0
         self.u = 0.0

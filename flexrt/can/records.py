@@ -9,7 +9,7 @@ cycle                -        cycle index since the first SYNC (skipped periods 
 k                    -        control sample index (t_k = k T), -1 outside control
 t                    s        nominal time relative to control start (cycle - cycle of k = 0) * T
 wake_lateness_us     us       wake-up time minus the absolute deadline of the cycle
-sample_to_command_us us       complete sample (last TPDO received) -> RPDO1 sent; NaN if none
+sample_to_command_us us       complete sample (last TPDO's bus/kernel receive stamp) -> RPDO1 sent; NaN if none
 compute_us           us       duration of the control step; NaN if not called
 y                    rad      link angle from TPDO3; NaN if missed
 u                    N m      torque commanded in this cycle's RPDO1
