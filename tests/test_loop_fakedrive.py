@@ -75,6 +75,7 @@ class Knobs:
     respond: bool = True  # send TPDOs on SYNC
     fault_at_sync: int | None = None
     emcy_at_sync: int | None = None
+    emcy_from_sync: int | None = None  # an EMCY after the TPDOs of every SYNC from this one on
     bad_dlc_at_sync: int | None = None
     stuck_state: str | None = None  # never leave this state
     heartbeat_every: int = 50  # SYNCs between heartbeats (lockstep)
@@ -189,6 +190,9 @@ class FakeDrive:
         send(can.Message(arbitration_id=codec.TPDO1_BASE + n, data=tp1, is_extended_id=False))
         send(can.Message(arbitration_id=codec.TPDO2_BASE + n, data=codec.TPDO2.pack(counts, 0), is_extended_id=False))
         send(can.Message(arbitration_id=codec.TPDO3_BASE + n, data=codec.TPDO3.pack(counts), is_extended_id=False))
+        if self.k.emcy_from_sync is not None and s >= self.k.emcy_from_sync:
+            send(can.Message(arbitration_id=codec.EMCY_BASE + n, is_extended_id=False,
+                             data=codec.EMCY.pack(c.EMCY_ENCODER, 0x01, b"\0" * 5)))
 
     def _state_machine(self, cw: int) -> None:
         st = self.state

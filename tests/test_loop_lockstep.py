@@ -223,6 +223,23 @@ def test_emcy_stops(rig_factory) -> None:
     assert_safe_end(rig.frames())
 
 
+def test_emcys_during_the_stop_do_not_abort_its_syncs(rig_factory) -> None:
+    """A drive that keeps sending EMCYs: the stop sequence still follows each command with a SYNC (the drive
+    applies RPDO values at SYNC), so torque 0, 0x06 and 0x00 really take effect."""
+    rig = rig_factory(knobs=Knobs(emcy_from_sync=40))
+    with pytest.raises(SafetyStop, match=r"EMCY from drive node 1"):
+        rig.loop.run(rig.timer)
+    frames = rig.frames()
+    assert_safe_end(frames)
+    ids = [m.arbitration_id for m in frames]
+    rpdo_at = [i for i, m in enumerate(frames) if m.arbitration_id == 0x201]
+    nmt_at = max(i for i, m in enumerate(frames) if m.arbitration_id == codec.NMT_ID)
+    # torque 0, 0x06, 0x00, NMT pre-operational: a SYNC between each and the next
+    marks = [*rpdo_at[-3:], nmt_at]
+    for a, b in zip(marks, marks[1:], strict=False):
+        assert codec.SYNC_ID in ids[a + 1:b], "a stop command without a SYNC after it is never applied"
+
+
 def test_bad_dlc_is_counted_not_used(rig_factory) -> None:
     rig = rig_factory(knobs=Knobs(bad_dlc_at_sync=20), duration=0.05)
     assert rig.loop.run(rig.timer).completed
