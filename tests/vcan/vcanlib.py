@@ -16,14 +16,15 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+from flexrt.hil import Child
 
 ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("FLEXRT_VCAN_CHANNEL", "vcan0")
@@ -174,33 +175,17 @@ class Candump:
 # ------------------------------------------------------------------------------------------------ processes
 
 
-@dataclass
-class Proc:
-    """A child process in its own group, output into a log file and kept as lines."""
+class Proc(Child):
+    """The bench's own :class:`flexrt.hil.Child` (own process group, output into a log file and kept as lines),
+    with this tier's environment and a wait for a line."""
 
-    name: str
-    cmd: list[str]
-    log: Path
-    env: dict[str, str]
-    proc: subprocess.Popen | None = None
-    lines: list[str] = field(default_factory=list)
-    _thread: threading.Thread | None = None
+    def __init__(self, name: str, cmd: list[str], log: Path, env: dict[str, str]) -> None:
+        super().__init__(name, cmd, log)
+        self.env = env
 
-    def start(self) -> Proc:
-        self.proc = subprocess.Popen(self.cmd, cwd=ROOT, env=self.env, stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                     start_new_session=True)
-        self._thread = threading.Thread(target=self._pump, daemon=True)
-        self._thread.start()
+    def start(self) -> Proc:  # type: ignore[override]
+        super().start(self.env)
         return self
-
-    def _pump(self) -> None:
-        assert self.proc is not None and self.proc.stdout is not None
-        with open(self.log, "w") as f:
-            for line in self.proc.stdout:
-                f.write(line)
-                f.flush()
-                self.lines.append(line.rstrip("\n"))
 
     def wait_line(self, needle: str, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -214,28 +199,13 @@ class Proc:
         return False
 
     def wait(self, timeout: float) -> int | None:
-        assert self.proc is not None
-        try:
-            rc = self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            return None
-        if self._thread is not None:
-            self._thread.join(5)
+        rc = super().wait(timeout)
+        if rc is not None and self._thread is not None:
+            self._thread.join(5)  # every line of its output read
         return rc
 
-    def stop(self, timeout: float = 20.0) -> int | None:
-        if self.proc is None:
-            return None
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if self.proc.poll() is not None:
-                break
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(self.proc.pid, sig)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(timeout)
-        if self._thread is not None:
-            self._thread.join(5)
-        return self.proc.returncode
+    def stop(self, timeout: float = 20.0) -> int | None:  # type: ignore[override]
+        return super().stop(signal.SIGINT, timeout)
 
     @property
     def text(self) -> str:
