@@ -263,13 +263,8 @@ class DriveSession:
             if self.started:
                 with contextlib.suppress(Exception):
                     self.node.nmt.send_command(codec.NMT_PRE_OPERATIONAL)
-                self.started = False
         finally:
-            if self.heartbeat is not None:
-                self.heartbeat.stop()
-                self.heartbeat = None
-            with contextlib.suppress(Exception):
-                self.network.disconnect()
+            self.hand_over()  # heartbeat stopped, bus disconnected
 
     def __enter__(self) -> DriveSession:
         return self

@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import re
 import select
-import shutil
 import statistics
 import subprocess
 import time
@@ -22,29 +21,12 @@ import pytest
 
 can = pytest.importorskip("can")
 
-pytestmark = pytest.mark.vcan
+from vcanlib import CHANNEL, tool  # noqa: E402
 
-CHANNEL = os.environ.get("FLEXRT_VCAN_CHANNEL", "vcan0")
-IN_VM = os.environ.get("VCAN_VM_GUEST") == "1"
+pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("need_vcan")]
+
 # Clock agreement between kernel receive timestamps and time.time(); generous for TCG emulation.
 TS_SLACK_S = 5.0
-
-
-def _iface_up(name: str) -> bool:
-    try:
-        with open(f"/sys/class/net/{name}/flags") as f:
-            return bool(int(f.read().strip(), 0) & 1)
-    except OSError:
-        return False
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _need_vcan() -> None:
-    if _iface_up(CHANNEL):
-        return
-    if IN_VM:
-        pytest.fail(f"{CHANNEL} is not up inside the vcan VM (scripts/vcan-vm should have created it)")
-    pytest.skip(f"no {CHANNEL} here: run via scripts/vcan-vm -- .venv/bin/python -m pytest -m vcan")
 
 
 @pytest.fixture
@@ -56,14 +38,6 @@ def bus_pair() -> Iterator[tuple[can.BusABC, can.BusABC]]:
     finally:
         tx.shutdown()
         rx.shutdown()
-
-
-def _tool(name: str) -> str:
-    path = shutil.which(name)
-    if path is None:
-        # can-utils is part of the VM tier (scripts/install-vm-deps); its absence there is a failure.
-        pytest.fail(f"{name} (can-utils) not found on PATH; install it: scripts/install-vm-deps")
-    return path
 
 
 def _frames() -> list[can.Message]:
@@ -118,7 +92,7 @@ def test_candump_log_captures_python_can_frames(bus_pair: tuple[can.BusABC, can.
     line_re = re.compile(r"^\((\d+\.\d{6})\) (\S+) ([0-9A-F]{3}|[0-9A-F]{8})#([0-9A-F]*)$")
     sync = can.Message(arbitration_id=0x5A5, data=b"SYNC", is_extended_id=False)
     end = can.Message(arbitration_id=0x5A6, data=b"END", is_extended_id=False)
-    candump = [_tool("candump"), "-L", CHANNEL]
+    candump = [tool("candump"), "-L", CHANNEL]
     proc = subprocess.Popen(candump, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     assert proc.stdout is not None
     fd = proc.stdout.fileno()
@@ -193,7 +167,7 @@ def test_cangen_frames_reach_python_can() -> None:
     try:
         # fixed ID, DLC 8, payload = little-endian frame counter from 0, 1 ms gap.
         done = subprocess.run(
-            [_tool("cangen"), CHANNEL, "-n", str(count), "-g", "1", "-I", f"{ident:X}", "-L", "8", "-D", "i"],
+            [tool("cangen"), CHANNEL, "-n", str(count), "-g", "1", "-I", f"{ident:X}", "-L", "8", "-D", "i"],
             capture_output=True,
             text=True,
             timeout=60,
