@@ -19,7 +19,7 @@ from test_loop_lockstep import FakeTimer, LockstepBus
 from flexrt.can.bringup import DriveSession, bringup_filters
 from flexrt.can.bus import open_bus
 from flexrt.can.loop import ControlLoop, loop_filters
-from flexrt.config import BusConfig, load_config
+from flexrt.config import BusConfig, RunConfig, load_config
 from flexrt.control.runtime import build_control_step
 from flexrt.hil_report import finish_bench_folder
 from flexrt.model.build import drive_scaling
@@ -29,39 +29,49 @@ emulator_drive = pytest.importorskip("emulator.drive")
 emulator_testing = pytest.importorskip("emulator.testing")
 
 
-def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path) -> None:
-    base = load_config(root / "config" / "default.yaml")
-    cfg = dataclasses.replace(
-        base,
-        drive=dataclasses.replace(base.drive, clock="sync", heartbeat_timeout_ms=60000),
-        hil=dataclasses.replace(base.hil, duration=1.5, realtime=False),
-        metrics=dataclasses.replace(base.metrics, window=(0.5, 1.5)),
-    )
+def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a",
+                 stalls: dict[int, int] | None = None) -> tuple[Path, Path]:
+    """Bring-up and the whole run of ``cfg`` with the real loop, step and emulated drive in lockstep on the virtual
+    bus (``stalls``: timer wait number -> periods lost before it); returns the records and plant record paths."""
     channel = f"bench-sim-{uuid.uuid4().hex[:8]}"
     fake = emulator_testing.FakeClock()
     clock = SharedClock(fake)
     drive_bus = can.Bus(interface="virtual", channel=channel)
     drive = emulator_drive.DriveNode(cfg, drive_bus, clock=fake)
     bus_cfg = BusConfig("virtual", channel)
-    loop_bus = LockstepBus(open_bus(bus_cfg, loop_filters(1)), clock, Polled(drive))  # type: ignore[arg-type]
+    loop_bus = LockstepBus(open_bus(bus_cfg, loop_filters(1, cfg.drive.pdo_layout)), clock,  # type: ignore[arg-type]
+                           Polled(drive))
     session = DriveSession(cfg, open_bus(bus_cfg, bringup_filters(1)))
     try:
         drive.start()
         with emulator_testing.Serving(drive):
             session.bring_up()
         Polled(drive).process()
-        step = build_control_step(cfg, "design_a")
+        step = build_control_step(cfg, controller)
         loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), clock=clock)  # type: ignore[arg-type]
-        result = loop.run(FakeTimer(cfg.period, clock))  # type: ignore[arg-type]
+        result = loop.run(FakeTimer(cfg.period, clock, stalls))  # type: ignore[arg-type]
         assert result.completed, result.reason
-        records = tmp_path / "records.npz"
-        plant = tmp_path / "plant.npz"
+        records = out / "records.npz"
+        plant = out / "plant.npz"
         loop.records.save(records, {})
         drive.save_record(plant)
     finally:
         session.close()
         loop_bus.shutdown()
         drive_bus.shutdown()
+    return records, plant
+
+
+@pytest.mark.parametrize("layout", ["standard", "compact"])
+def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path, layout: str) -> None:
+    base = load_config(root / "config" / "default.yaml")
+    cfg = dataclasses.replace(
+        base,
+        drive=dataclasses.replace(base.drive, clock="sync", heartbeat_timeout_ms=60000, pdo_layout=layout),
+        hil=dataclasses.replace(base.hil, duration=1.5, realtime=False),
+        metrics=dataclasses.replace(base.metrics, window=(0.5, 1.5)),
+    )
+    records, plant = run_lockstep(cfg, tmp_path)
 
     rec = np.load(records)
     ctl = rec["k"] >= 0

@@ -12,8 +12,9 @@ from test_loop_fakedrive import FakeDrive, Knobs, make_cfg
 
 from flexrt.can import cia402 as c
 from flexrt.can import codec
-from flexrt.can.bringup import MASTER_NODE_ID, DriveSession, bringup_filters, mapping
+from flexrt.can.bringup import MASTER_NODE_ID, DriveSession, bringup_filters
 from flexrt.can.bus import open_bus
+from flexrt.can.pdomap import mapping
 from flexrt.config import BusConfig
 from flexrt.errors import BringUpError
 

@@ -22,8 +22,8 @@ import can
 import canopen
 
 from flexrt.can import cia402 as c
-from flexrt.can import codec
-from flexrt.can.drive_eds import RPDO_COMM, RPDO_MAP, TPDO_COMM, TPDO_MAP, expected_od
+from flexrt.can import codec, pdomap
+from flexrt.can.drive_eds import expected_od
 from flexrt.config import RunConfig
 from flexrt.errors import BringUpError
 
@@ -34,25 +34,6 @@ ABORT_CONNECTION_QUICK_STOP = 3  # 0x6007: quick stop on a communication loss
 QUICK_STOP_OPTION = 2  # 0x605A: quick stop ramp (0x6087 in torque mode), then switch on disabled
 
 U8, U16, U32, I8, I16 = (struct.Struct(f) for f in ("<B", "<H", "<I", "<b", "<h"))
-
-
-def mapping(index: int, sub: int, bits: int) -> int:
-    """A PDO mapping entry: object index, subindex and length [bits]."""
-    return (index << 16) | (sub << 8) | bits
-
-
-def pdo_layout(node_id: int) -> list[tuple[str, int, int, int, list[int]]]:
-    """(name, communication index, mapping index, COB-ID, mapping entries) of RPDO1 and TPDO1-3."""
-    return [
-        ("RPDO1", RPDO_COMM, RPDO_MAP, codec.RPDO1_BASE + node_id,
-         [mapping(c.OD_CONTROLWORD, 0, 16), mapping(c.OD_TARGET_TORQUE, 0, 16)]),
-        ("TPDO1", TPDO_COMM, TPDO_MAP, codec.TPDO1_BASE + node_id,
-         [mapping(c.OD_STATUSWORD, 0, 16), mapping(c.OD_TORQUE_ACTUAL, 0, 16), mapping(c.OD_MODES_DISPLAY, 0, 8)]),
-        ("TPDO2", TPDO_COMM + 1, TPDO_MAP + 1, codec.TPDO2_BASE + node_id,
-         [mapping(c.OD_POSITION_ACTUAL, 0, 32), mapping(c.OD_VELOCITY_ACTUAL, 0, 32)]),
-        ("TPDO3", TPDO_COMM + 2, TPDO_MAP + 2, codec.TPDO3_BASE + node_id,
-         [mapping(c.OD_ADDITIONAL_POSITION, 1, 32)]),
-    ]
 
 
 @dataclass(frozen=True)
@@ -230,15 +211,19 @@ class DriveSession:
         return DriveInfo(device_type, vendor, product, modes, rated, inc // revs, link)
 
     def configure_pdos(self) -> None:
-        """RPDO1 and TPDO1-3: disable, remap, transmission type 1, enable (CiA 301 order)."""
-        for name, comm, mapi, cob_id, entries in pdo_layout(self.node_id):
-            self.write(f"disable {name}", comm, 1, U32, cob_id | PDO_INVALID)
-            self.write(f"map {name}", mapi, 0, U8, 0)
-            for i, entry in enumerate(entries, 1):
-                self.write(f"map {name}", mapi, i, U32, entry)
-            self.write(f"map {name}", mapi, 0, U8, len(entries))
-            self.write(f"transmission type {name}", comm, 2, U8, TRANSMISSION_SYNC)
-            self.write(f"enable {name}", comm, 1, U32, cob_id)
+        """RPDO1 and TPDO1-3 of ``drive.pdo_layout``: disable, remap, transmission type 1, enable (CiA 301
+        order); a TPDO the layout does not use stays disabled."""
+        layout = self.cfg.drive.pdo_layout
+        for p in (pdomap.rpdo(self.node_id), *pdomap.tpdos(self.node_id, layout)):
+            self.write(f"disable {p.name}", p.comm, 1, U32, p.cob_id | PDO_INVALID)
+            if p.entries is None:
+                continue
+            self.write(f"map {p.name}", p.map, 0, U8, 0)
+            for i, entry in enumerate(p.entries, 1):
+                self.write(f"map {p.name}", p.map, i, U32, entry)
+            self.write(f"map {p.name}", p.map, 0, U8, len(p.entries))
+            self.write(f"transmission type {p.name}", p.comm, 2, U8, TRANSMISSION_SYNC)
+            self.write(f"enable {p.name}", p.comm, 1, U32, p.cob_id)
 
     # ------------------------------------------------------------------ end
 

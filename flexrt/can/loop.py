@@ -1,17 +1,18 @@
-"""The fixed-rate control cycle on raw python-can frames: SYNC -> TPDO1-3 -> control step -> RPDO1.
+"""The fixed-rate control cycle on raw python-can frames: SYNC -> TPDOs -> control step -> RPDO1.
 
 One cycle (period T) in phases, so that a lockstep test can interleave a drive emulator by hand:
 
 1. :meth:`ControlLoop.begin_cycle` - account for the wake-up (lateness vs the absolute deadline, skipped periods);
 2. :meth:`ControlLoop.send_sync` - drain stale frames, send SYNC (DLC 0, one prebuilt message);
-3. :meth:`ControlLoop.collect` - receive TPDO1-3 until a deadline (``hil.deadline_fraction`` of the period);
+3. :meth:`ControlLoop.collect` - receive the sample's TPDOs until a deadline (``hil.deadline_fraction`` of the period);
 4. :meth:`ControlLoop.command` - enabling handshake, or ``u = step(k, y)`` and RPDO1; watchdogs; the record row.
 
 :meth:`ControlLoop.run` drives the phases from a periodic timer and always ends with :meth:`ControlLoop.stop_sequence`
 (torque 0, controlword 0x06 then 0x00, NMT pre-operational, SYNC stopped). Problems inside the cycle are counted;
 only watchdogs (K consecutive missed samples, fault bit, EMCY, error frame, persistent transmit failure, heartbeat
 loss) end a run, with :class:`~flexrt.errors.SafetyStop`. The bus is the loop's own, filtered to the drive's
-TPDO1-3, EMCY and heartbeat (:func:`loop_filters`).
+sample TPDOs, EMCY and heartbeat (:func:`loop_filters`). Which TPDOs make a sample is ``drive.pdo_layout``
+(:mod:`flexrt.can.pdomap`): TPDO1-3 (``standard``) or one 8-byte TPDO1 (``compact``).
 
 Stale frames: a TPDO of an earlier cycle is never used. Frames queued before SYNC are drained and dropped; after
 SYNC a sample must arrive in the drive's order TPDO1, TPDO2, TPDO3 (a TPDO2/3 without its TPDO1 is the tail of an
@@ -38,7 +39,7 @@ from typing import Protocol
 import can
 
 from flexrt.can import cia402 as c
-from flexrt.can import codec
+from flexrt.can import codec, pdomap
 from flexrt.can.bus import exact_filters
 from flexrt.can.records import (
     FLAG_BAD_FRAME,
@@ -53,9 +54,6 @@ from flexrt.can.records import (
 from flexrt.can.timing import Clock, PeriodicTimer
 from flexrt.config import RunConfig
 from flexrt.errors import BringUpError, SafetyStop
-
-GOT_TPDO1, GOT_TPDO2, GOT_TPDO3 = 1, 2, 4
-GOT_ALL = GOT_TPDO1 | GOT_TPDO2 | GOT_TPDO3
 
 # enabling handshake: command -> the state that confirms it
 ENABLE_STEPS = {
@@ -105,10 +103,11 @@ class LoopResult:
     signal: int | None = None
 
 
-def loop_filters(node_id: int) -> list[dict]:
-    """Receive filters of the cycle's Bus: exactly TPDO1-3, EMCY and heartbeat of the drive."""
-    return exact_filters([codec.TPDO1_BASE + node_id, codec.TPDO2_BASE + node_id, codec.TPDO3_BASE + node_id,
-                          codec.EMCY_BASE + node_id, codec.HEARTBEAT_BASE + node_id])
+def loop_filters(node_id: int, layout: str = "standard") -> list[dict]:
+    """Receive filters of the cycle's Bus: exactly the sample's TPDOs (``layout``), EMCY and heartbeat of the
+    drive."""
+    return exact_filters([p.cob_id for p in pdomap.sample_pdos(node_id, layout)]
+                         + [codec.EMCY_BASE + node_id, codec.HEARTBEAT_BASE + node_id])
 
 
 def records_capacity(cfg: RunConfig, duration: float, enable_timeout: float) -> int:
@@ -150,16 +149,20 @@ class ControlLoop:
         self.max_send_failures = max_send_failures
         self.clock = clock
         self.records = records or CycleRecords(records_capacity(cfg, self.duration, enable_timeout), cfg.period)
-        self.ids = (codec.TPDO1_BASE + n, codec.TPDO2_BASE + n, codec.TPDO3_BASE + n,
-                    codec.EMCY_BASE + n, codec.HEARTBEAT_BASE + n)
+        self.emcy_id, self.heartbeat_id = codec.EMCY_BASE + n, codec.HEARTBEAT_BASE + n
+        # the sample's TPDOs (drive.pdo_layout), in the drive's order: COB-ID -> (its bit, the bits that must
+        # precede it, DLC, unpack, sample slots)
+        pdos = pdomap.sample_pdos(n, d.pdo_layout)
+        self._tpdo = {p.cob_id: (1 << j, (1 << j) - 1, p.layout.size, p.layout.unpack_from, p.fields)
+                      for j, p in enumerate(pdos) if p.layout is not None}
+        self._got_all = (1 << len(pdos)) - 1
+        self._has_motor = any(pdomap.Q1 in p.fields for p in pdos)
         # prebuilt frames, reused every cycle
         self._sync = can.Message(arbitration_id=codec.SYNC_ID, dlc=0, data=b"", is_extended_id=False)
         self._rpdo = can.Message(arbitration_id=codec.RPDO1_BASE + n, data=bytearray(codec.RPDO1.size),
                                  is_extended_id=False)
         self._nmt_preop = can.Message(arbitration_id=codec.NMT_ID, data=codec.NMT.pack(codec.NMT_PRE_OPERATIONAL, n),
                                       is_extended_id=False)
-        self._unpack1, self._unpack2, self._unpack3 = codec.TPDO1.unpack_from, codec.TPDO2.unpack_from, \
-            codec.TPDO3.unpack_from
         self._pack_rpdo = codec.RPDO1.pack_into
         self._heartbeat: can.Message | None = None
         self._heartbeat_period = 0.0
@@ -183,7 +186,7 @@ class ControlLoop:
         self._row = -1
         self._got = 0
         self._sample_time = 0.0
-        self._sw = self._tq = self._mode = self._q1 = self._dq1 = self._q2 = 0
+        self._sample = [0] * len(pdomap.SAMPLE_FIELDS)  # raw values of this cycle's TPDOs (pdomap slots)
         self._flags = 0
         # counters
         self.missed = 0
@@ -259,9 +262,10 @@ class ControlLoop:
         self._send(self._sync)
 
     def collect(self, until: float) -> bool:
-        """Receive TPDO1-3 until the absolute time ``until`` [s]; True if the sample is complete."""
+        """Receive the sample's TPDOs until the absolute time ``until`` [s]; True if the sample is complete."""
         recv, clock = self.bus.recv, self.clock
-        while self._got != GOT_ALL:
+        got_all = self._got_all
+        while self._got != got_all:
             remaining = until - clock()
             msg = recv(remaining if remaining > 0.0 else 0.0)
             if msg is None:
@@ -269,9 +273,9 @@ class ControlLoop:
                     break
                 continue
             self._handle(msg)
-            if self._got == GOT_ALL:
+            if self._got == got_all:
                 self._sample_time = self._received_at(msg)
-        return self._got == GOT_ALL
+        return self._got == got_all
 
     def _received_at(self, msg: can.Message) -> float:
         """When ``msg`` reached the bus, on the loop clock: its bus timestamp (socketcan: the kernel's receive
@@ -291,17 +295,19 @@ class ControlLoop:
         if self.heartbeat_timeout is not None and self.clock() - self._last_heartbeat > self.heartbeat_timeout:
             self._finish_row(i)
             raise SafetyStop(f"no heartbeat from drive node {self.node_id} for {self.heartbeat_timeout:g} s")
-        if self._got != GOT_ALL:
+        if self._got != self._got_all:
             self._missed(i)
             return
         self.consecutive_missed = 0
-        sw = self._sw
+        sample = self._sample
+        sw = sample[pdomap.SW]
         if i >= 0:
             rec.statusword[i] = sw
-            rec.y[i] = self.scaling.link_rad(self._q2)
-            rec.q1[i] = self.scaling.motor_rad(self._q1)
-            rec.dq1[i] = self.scaling.motor_rad(self._dq1)
-            rec.tau_actual[i] = self.scaling.torque_si(self._tq)
+            rec.y[i] = self.scaling.link_rad(sample[pdomap.Q2])
+            if self._has_motor:
+                rec.q1[i] = self.scaling.motor_rad(sample[pdomap.Q1])
+                rec.dq1[i] = self.scaling.motor_rad(sample[pdomap.DQ1])
+            rec.tau_actual[i] = self.scaling.torque_si(sample[pdomap.TQ])
         if self.phase is Phase.ENABLING:
             self._enabling(i, sw)
             if self.phase is not Phase.CONTROL:
@@ -321,7 +327,7 @@ class ControlLoop:
         # control
         k = self.k = self.cycle - self._k0_cycle
         clock = self.clock
-        y = self.scaling.link_rad(self._q2)
+        y = self.scaling.link_rad(sample[pdomap.Q2])
         t0 = clock()
         u = self.step(k, y)
         t1 = clock()
@@ -347,41 +353,30 @@ class ControlLoop:
     def _handle(self, msg: can.Message) -> None:
         """Decode one received frame; TPDOs set the sample, EMCY/error frames stop, anything odd is counted."""
         aid = msg.arbitration_id
-        ids = self.ids
         if msg.is_error_frame:
             raise SafetyStop(f"CAN error frame on the bus (id 0x{aid:08X}, data {bytes(msg.data).hex()})")
         data = msg.data
         dlc = len(data)
         if msg.is_remote_frame or msg.is_extended_id:
             self._bad()
-        elif aid == ids[0]:
-            if dlc != 5:
+            return
+        tpdo = self._tpdo.get(aid)
+        if tpdo is not None:
+            bit, before, size, unpack, fields = tpdo
+            if dlc != size:
                 self._bad()
-            elif self._stale(msg):
-                self._late()
+            elif self._stale(msg) or (before and self._got != before):  # old, or a later TPDO without its
+                self._late()  # predecessors (an earlier cycle's tail)
             else:
-                if self._got:  # a second TPDO1: what came before it was an earlier cycle's
+                if not before and self._got:  # a second first TPDO: what came before it was an earlier cycle's
                     self._late()
-                self._sw, self._tq, self._mode = self._unpack1(data)
-                self._got = GOT_TPDO1
-        elif aid == ids[1]:
-            if dlc != 8:
-                self._bad()
-            elif self._got != GOT_TPDO1 or self._stale(msg):
-                self._late()
-            else:
-                self._q1, self._dq1 = self._unpack2(data)
-                self._got = GOT_TPDO1 | GOT_TPDO2
-        elif aid == ids[2]:
-            if dlc != 4:
-                self._bad()
-            elif self._got != GOT_TPDO1 | GOT_TPDO2 or self._stale(msg):
-                self._late()
-            else:
-                (self._q2,) = self._unpack3(data)
-                self._got = GOT_ALL
-                self._nmt_operational_seen = True
-        elif aid == ids[3]:
+                sample = self._sample
+                for slot, value in zip(fields, unpack(data), strict=True):
+                    sample[slot] = value
+                self._got = before | bit
+                if self._got == self._got_all:
+                    self._nmt_operational_seen = True
+        elif aid == self.emcy_id:
             if dlc != 8:
                 self._bad()
                 return
@@ -390,7 +385,7 @@ class ControlLoop:
                 name = EMCY_NAMES.get(code, "vendor specific")
                 raise SafetyStop(f"EMCY from drive node {self.node_id}: code 0x{code:04X} ({name}), "
                                  f"error register 0x{reg:02X}")
-        elif aid == ids[4]:
+        elif aid == self.heartbeat_id:
             if dlc != 1:
                 self._bad()
                 return
@@ -567,9 +562,9 @@ class ControlLoop:
                 self.send_sync()
                 self.collect(self.clock() + self.window)
             i = self._row
-            if i >= 0 and self._got == GOT_ALL:
-                self.records.statusword[i] = self._sw
-                self.records.y[i] = self.scaling.link_rad(self._q2)
+            if i >= 0 and self._got == self._got_all:
+                self.records.statusword[i] = self._sample[pdomap.SW]
+                self.records.y[i] = self.scaling.link_rad(self._sample[pdomap.Q2])
             if cw is None:
                 with contextlib.suppress(Exception):
                     self._send(self._nmt_preop)

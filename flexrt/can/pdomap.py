@@ -1,0 +1,97 @@
+"""The cyclic process-data layouts the master maps at bring-up, and how the loop reads them.
+
+Two layouts (``drive.pdo_layout``):
+
+``standard``
+    docs/can-protocol.md's table: TPDO1 statusword, torque actual, mode display (5 bytes); TPDO2 motor position and
+    velocity (8); TPDO3 link position (4). A sample is the three frames, in that order, after each SYNC.
+``compact``
+    One 8-byte TPDO1: statusword u16, link position i32, torque actual i16; TPDO2 and TPDO3 disabled. Everything the
+    control step needs in one frame: a cycle is SYNC + TPDO1 + RPDO1, about 237-285 us of bus time at 1 Mbit/s
+    instead of 403-485 us (24-29 % load at 1 kHz rather than 40-49 %), and two frames fewer through every hop of
+    a software bus. The motor-side encoder is not sampled (its record columns stay NaN).
+
+RPDO1 (controlword, target torque) is the same in both. The mapping entries are CiA 301's
+``index << 16 | subindex << 8 | bits``; each TPDO's fields name slots of the loop's sample (:data:`SAMPLE_FIELDS`).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+from flexrt.can import cia402 as c
+from flexrt.can import codec
+from flexrt.can.drive_eds import RPDO_COMM, RPDO_MAP, TPDO_COMM, TPDO_MAP
+
+# slots of one sample (raw integers), in the loop's preallocated list
+SW, TQ, MODE, Q1, DQ1, Q2 = range(6)
+SAMPLE_FIELDS = ("statusword", "torque_actual", "mode_display", "motor_position", "motor_velocity", "link_position")
+LAYOUTS = ("standard", "compact")
+
+
+def mapping(index: int, sub: int, bits: int) -> int:
+    """A PDO mapping entry: object index, subindex and length [bits]."""
+    return (index << 16) | (sub << 8) | bits
+
+
+@dataclass(frozen=True)
+class Pdo:
+    """One PDO of a layout: name, communication and mapping indices, COB-ID; ``entries`` None = disabled.
+
+    TPDOs also carry their payload ``layout`` and the sample slots its values go to, in payload order.
+    """
+
+    name: str
+    comm: int
+    map: int
+    cob_id: int
+    entries: tuple[int, ...] | None
+    layout: struct.Struct | None = None
+    fields: tuple[int, ...] = ()
+
+    @property
+    def enabled(self) -> bool:
+        return self.entries is not None
+
+
+STATUSWORD = mapping(c.OD_STATUSWORD, 0, 16)
+TORQUE_ACTUAL = mapping(c.OD_TORQUE_ACTUAL, 0, 16)
+MODES_DISPLAY = mapping(c.OD_MODES_DISPLAY, 0, 8)
+POSITION = mapping(c.OD_POSITION_ACTUAL, 0, 32)
+VELOCITY = mapping(c.OD_VELOCITY_ACTUAL, 0, 32)
+LINK_POSITION = mapping(c.OD_ADDITIONAL_POSITION, 1, 32)
+CONTROLWORD = mapping(c.OD_CONTROLWORD, 0, 16)
+TARGET_TORQUE = mapping(c.OD_TARGET_TORQUE, 0, 16)
+
+
+def rpdo(node_id: int) -> Pdo:
+    """RPDO1: controlword, target torque (both layouts)."""
+    return Pdo("RPDO1", RPDO_COMM, RPDO_MAP, codec.RPDO1_BASE + node_id, (CONTROLWORD, TARGET_TORQUE))
+
+
+def tpdos(node_id: int, layout: str = "standard") -> tuple[Pdo, ...]:
+    """TPDO1-3 of ``layout``, in the order the drive sends them; disabled ones have ``entries`` None."""
+    ids = (codec.TPDO1_BASE + node_id, codec.TPDO2_BASE + node_id, codec.TPDO3_BASE + node_id)
+    comm = (TPDO_COMM, TPDO_COMM + 1, TPDO_COMM + 2)
+    maps = (TPDO_MAP, TPDO_MAP + 1, TPDO_MAP + 2)
+    if layout == "standard":
+        return (
+            Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, TORQUE_ACTUAL, MODES_DISPLAY), codec.TPDO1,
+                (SW, TQ, MODE)),
+            Pdo("TPDO2", comm[1], maps[1], ids[1], (POSITION, VELOCITY), codec.TPDO2, (Q1, DQ1)),
+            Pdo("TPDO3", comm[2], maps[2], ids[2], (LINK_POSITION,), codec.TPDO3, (Q2,)),
+        )
+    if layout == "compact":
+        return (
+            Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, LINK_POSITION, TORQUE_ACTUAL), codec.TPDO_COMPACT,
+                (SW, Q2, TQ)),
+            Pdo("TPDO2", comm[1], maps[1], ids[1], None),
+            Pdo("TPDO3", comm[2], maps[2], ids[2], None),
+        )
+    raise ValueError(f"unknown PDO layout {layout!r} (one of {', '.join(LAYOUTS)})")
+
+
+def sample_pdos(node_id: int, layout: str = "standard") -> tuple[Pdo, ...]:
+    """The TPDOs that make up one sample, in order."""
+    return tuple(p for p in tpdos(node_id, layout) if p.enabled)
