@@ -80,3 +80,29 @@ def test_filters_track_a_held_beta() -> None:
     np.testing.assert_allclose(f.s[1:6:2], [0.0, 0.0, 0.0], atol=1e-9)
     A, B = filter_system(K, C.a23, 800.0, 0.9)
     assert np.all(np.linalg.eigvals(A).real < 0)
+
+
+def test_coast_predicts_under_the_held_torque_not_the_pending_command(root) -> None:
+    """A skipped period has no SYNC: the drive keeps the torque it applied at the last SYNC (the command of the
+    sample before), and the latest command only acts from the next SYNC. The step's coast feeds its observer
+    exactly that, and the next sample then feeds the pending command."""
+    from flexrt.config import load_config
+    from flexrt.control.runtime import build_control_step
+    from flexrt.sim.closed_loop import simulate
+
+    cfg = load_config(root / "config" / "default.yaml")
+    a, b = build_control_step(cfg, "design_a"), build_control_step(cfg, "design_a")
+    ys = simulate(cfg, "design_a", duration=0.06)["y"]  # what the link encoder reads in the reference run
+    us = [a(k, float(ys[k])) for k in range(50)]
+    for k in range(50):
+        b(k, float(ys[k]))
+    assert us[49] != us[48]  # the pending command differs from the held torque
+    a.coast(50)
+    a.coast(51)
+    obs = b.observer
+    for _ in range(2):
+        obs.update(obs.xh[0], us[48])  # the torque applied at SYNC 49, still acting: no SYNC since
+    np.testing.assert_array_equal(a.observer.xh, obs.xh)
+    a(52, float(ys[52]))
+    obs.update(float(ys[52]), us[49])  # SYNC 52 applied the pending command
+    np.testing.assert_array_equal(a.observer.xh, obs.xh)

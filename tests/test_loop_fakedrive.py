@@ -52,7 +52,7 @@ class PdStep:
         self.dhat = 0.0
         self.calls: list[int] = []
 
-    def coast(self) -> None:
+    def coast(self, k: int) -> None:
         pass
 
     def __call__(self, k: int, y: float | None) -> float:

@@ -84,7 +84,7 @@ class ControlStep(Protocol):
 
     def __call__(self, k: int, y: float | None) -> float: ...  # y None: no sample this period (coast)
 
-    def coast(self) -> None: ...  # a period passed with no sample and no new command (skipped)
+    def coast(self, k: int) -> None: ...  # period k passed with no SYNC (skipped): nothing sent, the drive held
 
 
 class Phase(Enum):
@@ -232,8 +232,8 @@ class ControlLoop:
             if self.phase is Phase.CONTROL:
                 # no SYNC went out for the skipped periods (no catch-up burst), but time passed under the held
                 # torque: the step coasts through them so that its observer stays on the plant's time
-                for _ in range(expirations - 1):
-                    self.step.coast()
+                for cycle in range(self.cycle - expirations + 1, self.cycle):
+                    self.step.coast(cycle - self._k0_cycle)
         if self.phase is Phase.ENABLING:
             flags |= FLAG_ENABLING
         elif self.phase is Phase.STOPPING:

@@ -75,6 +75,7 @@ class ControlStep:
         self.observer.reset(self.x0)
         self.law.reset()
         self.u_prev: Any = 0.0  # the command of the previous sample (acting now when delay = 1)
+        self.u_acting: Any = 0.0  # the torque the observer was last fed (what a skipped period keeps acting)
         self.u_f: Any = 0.0  # low-pass state
         self.u_law: Any = 0.0  # unshaped law output of the last step
         self.xhat: tuple[Any, ...] = self.observer.xh  # estimate of x(t_k) before the update
@@ -88,15 +89,30 @@ class ControlStep:
         the law runs on it. ``x_true``/``d_true`` (offline diagnostic only): the law gets the true states and
         disturbances.
         """
+        return self._advance(k, y, x_true, d_true, True)
+
+    def coast(self, k: int) -> None:
+        """Period k passed with no SYNC at all (the loop overran and skipped it): nothing is sent.
+
+        A drive applies a received command only at the next SYNC, so over the skipped period it still holds the
+        torque that was acting before, not the last command; the observer predicts under that torque. The law
+        and the low-pass run on the prediction and their outputs are dropped, so that their filters stay on the
+        plant's time. The last command stays pending: it acts from the next SYNC.
+        """
+        self._advance(k, None, None, None, False)
+
+    def _advance(self, k: int, y: Any, x_true: tuple[Any, ...] | None, d_true: tuple[Any, Any] | None,
+                 command: bool) -> Any:
         obs = self.observer
         prior = obs.xh
         if y is None:
             y = prior[0]
-        self.xhat = prior
         t = k * self.T
         updated = self.delay == 1 and self.delay_aware
-        if updated:
-            obs.update(y, self.u_prev)
+        if updated:  # the torque acting over [t_k, t_{k+1}): applied at this SYNC, or still held (no SYNC)
+            acting = self.u_prev if command else self.u_acting
+            obs.update(y, acting)
+            self.u_acting = acting
         if x_true is not None:
             r, x1, xs = self.reference(t), y, x_true
         elif self.predictor:
@@ -114,15 +130,14 @@ class ControlStep:
         if self.quantise:
             u = self.scaling.quantise_torque(u, ops)
         if not updated:
-            obs.update(y, u)
-        self.u_prev = u
-        self.dhat = obs.lumped_hat()
+            acting = u if command else self.u_acting
+            obs.update(y, acting)
+            self.u_acting = acting
+        if command:
+            self.xhat = prior
+            self.u_prev = u
+            self.dhat = obs.lumped_hat()
         return u
-
-    def coast(self) -> None:
-        """A period passed with no sample and no new command (the drive held the last one): predict only."""
-        obs = self.observer
-        obs.update(obs.xh[0], self.u_prev)
 
     # --- full state, for the linearised stability check -------------------------------------------------
     def state_vector(self) -> list[Any]:
