@@ -171,6 +171,11 @@ class HilConfig:
     bus_priority: int = 70
     emulator_cpu: int | None = None  # the emulated drive process
     emulator_priority: int = 60
+    # PM QoS, applied only when `realtime` is true. cpu_latency_us: a system-wide request held by the controller
+    # while it runs (/dev/cpu_dma_latency, as cyclictest does) [us]; 0 keeps every idle CPU polling rather than
+    # halting; None: no request. poll_cpus (flexrt hil): only these CPUs idle by polling during the bench.
+    cpu_latency_us: int | None = None
+    poll_cpus: tuple[int, ...] = ()
     sdo_timeout: float = 0.5  # [s]
     bootup_timeout: float = 3.0  # [s]
 
@@ -372,6 +377,9 @@ def validate(cfg: RunConfig) -> RunConfig:
     for name in ("cpu", "bus_cpu", "emulator_cpu"):
         v = getattr(h, name)
         _check(v is None or v >= 0, f"hil.{name}", f"must be a CPU number >= 0 or null, got {v}")
+    _check(h.cpu_latency_us is None or 0 <= h.cpu_latency_us <= 2_000_000_000, "hil.cpu_latency_us",
+           f"must be null or a latency in [0, 2e9] us, got {h.cpu_latency_us}")
+    _check(all(c >= 0 for c in h.poll_cpus), "hil.poll_cpus", f"CPU numbers are >= 0, got {list(h.poll_cpus)}")
     for name in ("bus_priority", "emulator_priority"):
         v = getattr(h, name)
         _check(0 <= v <= 79, f"hil.{name}", f"must be in [0, 79] (0: normal scheduler; the loop runs at 80), got {v}")

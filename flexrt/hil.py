@@ -41,6 +41,7 @@ import numpy as np
 import yaml
 
 from flexrt.can.bus import open_bus, resolve_bus
+from flexrt.can.timing import polling_idle
 from flexrt.config import RunConfig, to_mapping, validate
 from flexrt.errors import FlexrtError
 
@@ -214,6 +215,10 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
         bus_text = resolved.description
         log(f"flexrt hil: bus {bus_text}")
         h = cfg.hil
+        if h.realtime and h.poll_cpus:
+            polling = stack.enter_context(polling_idle(h.poll_cpus, lambda s: log(f"flexrt hil: {s}")))
+            if polling:
+                log(f"flexrt hil: CPU {', '.join(map(str, polling))} idle by polling during the run (PM QoS)")
         if h.realtime and resolved.server is not None and resolved.server.pid is not None:
             # before any client connects: the per-client threads inherit CPU and policy
             place_process(resolved.server.pid, h.bus_cpu, h.bus_priority, "bus server", log)

@@ -8,7 +8,17 @@ import time
 
 import pytest
 
-from flexrt.can.timing import SleepTimer, TimerFd, enter_realtime, frozen_gc, leave_realtime, make_timer
+from flexrt.can.timing import (
+    RealtimeReport,
+    SleepTimer,
+    TimerFd,
+    cpu_latency,
+    enter_realtime,
+    frozen_gc,
+    leave_realtime,
+    make_timer,
+    polling_idle,
+)
 
 
 def test_timerfd_keeps_the_grid_and_counts_a_stall() -> None:
@@ -76,3 +86,31 @@ def test_frozen_gc_disables_and_restores() -> None:
     with frozen_gc():
         assert not gc.isenabled() and gc.get_freeze_count() > 0
     assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_polling_idle_sets_and_restores_each_cpu_whatever_the_exit(tmp_path) -> None:
+    (tmp_path / "cpu0").write_text("0\n")
+    (tmp_path / "cpu2").write_text("25\n")
+    path = str(tmp_path / "cpu{}")
+    said: list[str] = []
+    with pytest.raises(RuntimeError), polling_idle([0, 1, 2], said.append, path) as done:
+        assert done == [0, 2]  # no CPU 1 here: said, skipped
+        assert (tmp_path / "cpu0").read_text() == "n/a" and (tmp_path / "cpu2").read_text() == "n/a"
+        raise RuntimeError("the bench failed")
+    assert (tmp_path / "cpu0").read_text() == "0" and (tmp_path / "cpu2").read_text() == "25"
+    assert len(said) == 1 and "CPU 1 keeps its idle states" in said[0]
+
+
+def test_cpu_latency_holds_the_request_while_open(tmp_path) -> None:
+    f = tmp_path / "cpu_dma_latency"
+    f.write_bytes(b"")
+    rep = RealtimeReport()
+    with cpu_latency(0, rep, str(f)) as granted:
+        assert granted == 0 and rep.cpu_latency_us == 0
+        assert f.read_bytes() == (0).to_bytes(4, "little")  # the kernel's binary s32 form
+    with cpu_latency(None, rep) as granted:
+        assert granted is None
+    rep = RealtimeReport()
+    with cpu_latency(0, rep, str(tmp_path / "missing" / "x")) as granted:
+        assert granted is None and rep.cpu_latency_us is None
+    assert rep.notes and "CPU latency request refused" in rep.notes[0]

@@ -15,7 +15,7 @@ import ctypes.util
 import gc
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -196,6 +196,7 @@ class RealtimeReport:
     priority: int = 0
     cpu: int | None = None
     timer_slack_ns: int | None = None
+    cpu_latency_us: int | None = None  # the PM QoS request held (cpu_latency), None: none
     notes: list[str] = field(default_factory=list)
 
 
@@ -224,6 +225,81 @@ def enter_realtime(realtime: bool = True, cpu: int | None = None, priority: int 
         except (OSError, AttributeError) as e:
             rep.notes.append(f"SCHED_FIFO refused ({e}); running under the normal scheduler")
     return rep
+
+
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+
+
+@contextlib.contextmanager
+def cpu_latency(max_us: int | None, report: RealtimeReport | None = None,
+                path: str = CPU_DMA_LATENCY) -> Iterator[int | None]:
+    """Hold a PM QoS CPU latency request of ``max_us`` [us] (None: none) while the block runs.
+
+    The kernel then keeps every CPU out of idle states whose exit latency exceeds it: with 0, idle CPUs poll
+    instead of halting. This is what cyclictest and rt-tests do by default. On a VM it matters most: waking a
+    halted vCPU is a trip through the hypervisor, tens to hundreds of microseconds, paid by every frame that
+    wakes a blocked process. The request lasts while the file is open (closed on exit, whatever the exit path);
+    refused (not root, no such file) -> yields None and notes why in ``report``.
+    """
+    if max_us is None:
+        yield None
+        return
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as e:
+        if report is not None:
+            report.notes.append(f"CPU latency request refused ({path}: {e.strerror or e})")
+        yield None
+        return
+    granted: int | None = max_us
+    try:
+        os.write(fd, max_us.to_bytes(4, "little", signed=True))
+    except OSError as e:
+        granted = None
+        if report is not None:
+            report.notes.append(f"CPU latency request refused ({path}: {e.strerror or e})")
+    if report is not None:
+        report.cpu_latency_us = granted
+    try:
+        yield granted
+    finally:
+        os.close(fd)
+
+
+CPU_RESUME_LATENCY = "/sys/devices/system/cpu/cpu{}/power/pm_qos_resume_latency_us"
+NO_IDLE = "n/a"  # this file's word for "no resume latency tolerated": the CPU idles by polling
+
+
+@contextlib.contextmanager
+def polling_idle(cpus: Sequence[int], say: Callable[[str], None] = print,
+                 path: str = CPU_RESUME_LATENCY) -> Iterator[list[int]]:
+    """While the block runs, ``cpus`` idle by polling instead of halting (their PM QoS resume latency set to
+    "n/a"); each CPU's previous setting is restored on the way out, whatever the exit path. Yields the CPUs
+    actually set; a refusal (not root, no such CPU) is said and skipped.
+
+    The per-CPU form of :func:`cpu_latency`: on a VM a halted vCPU takes a trip through the hypervisor to wake
+    (tens to hundreds of microseconds, paid by every frame that wakes a blocked process), while a vCPU that
+    never halts counts as fully busy to the host; keeping every vCPU busy invites the host's CPU throttling
+    (stalls of ~2 ms every 100 ms, measured here). So only the CPUs that carry the frame hops should poll.
+    """
+    done: list[tuple[int, str]] = []
+    try:
+        for cpu in cpus:
+            f = path.format(cpu)
+            try:
+                with open(f) as fh:
+                    before = fh.read().strip()
+                with open(f, "w") as fh:
+                    fh.write(NO_IDLE)
+            except OSError as e:
+                say(f"note: CPU {cpu} keeps its idle states ({f}: {e.strerror or e})")
+                continue
+            done.append((cpu, before))
+        yield [cpu for cpu, _ in done]
+    finally:
+        for cpu, before in reversed(done):
+            with contextlib.suppress(OSError), open(path.format(cpu), "w") as fh:
+                fh.write(before)
 
 
 def leave_realtime() -> None:

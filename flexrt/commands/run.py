@@ -19,7 +19,7 @@ from flexrt.can.bringup import DriveSession, bringup_filters
 from flexrt.can.bus import ResolvedBus, open_bus, resolve_bus, with_override
 from flexrt.can.loop import ControlLoop, ControlStep, LoopResult, StepFactory, loop_filters, stop_on_signals
 from flexrt.can.records import timing_summary
-from flexrt.can.timing import RealtimeReport, enter_realtime, frozen_gc, leave_realtime, make_timer
+from flexrt.can.timing import RealtimeReport, cpu_latency, enter_realtime, frozen_gc, leave_realtime, make_timer
 from flexrt.config import RunConfig, load_config
 from flexrt.model.build import drive_scaling
 
@@ -116,6 +116,8 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             session.hand_over()
             rt = enter_realtime(cfg.hil.realtime, cfg.hil.cpu)
             stack.callback(leave_realtime)
+            if cfg.hil.realtime:
+                stack.enter_context(cpu_latency(cfg.hil.cpu_latency_us, rt))
             with stop_on_signals(loop), frozen_gc():
                 result = loop.run(timer, time.monotonic() + 0.05)
         except BaseException as e:  # noqa: BLE001 - reported after the records are written
@@ -151,6 +153,7 @@ def write_outputs(cfg: RunConfig, out_dir: Path, loop: ControlLoop | None, resul
         "cpu": rt.cpu,
         "timer": timer_kind,
         "timer_slack_ns": rt.timer_slack_ns,
+        "cpu_latency_us": rt.cpu_latency_us,
         "notes": rt.notes,
         "bus": resolved.description if resolved is not None else None,
         "drive": asdict(info) if info is not None else None,
