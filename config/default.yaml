@@ -35,6 +35,9 @@ drive:
   heartbeat_timeout_ms: 300
   sync_timeout_periods: 20
   clock: wall
+  # one 8-byte TPDO1 (statusword, link position, torque actual) instead of TPDO1-3: a third less bus time per
+  # cycle and two frames fewer through the loopback bus's hops (flexrt/can/pdomap.py, docs/design.md)
+  pdo_layout: compact
 
 sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true}
 
@@ -61,7 +64,9 @@ controllers:
 
 metrics: {window: [2.0, 10.0]}
 bus: {interface: auto}
-# deadline 0.75 T: the loopback bus's SYNC -> TPDO3 is ~350-500 us (p50) here; the RPDO still leaves >= ~100 us
+# deadline 0.75 T: the loopback bus's SYNC -> TPDO is ~150-300 us (p50) here; the RPDO still leaves >= ~100 us
 # before the next SYNC. Placement: bus server + emulator on CPU 0 (server above the drive), the loop alone on CPU 1.
+# poll_cpus: CPU 0, which carries every frame hop, idles by polling during the bench (a halted vCPU's wake-up is a
+# hypervisor round trip); CPU 1 keeps halting, because two never-idle vCPUs draw the host's throttling.
 hil: {controller: design_a, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,
-      cpu: 1, bus_cpu: 0, bus_priority: 70, emulator_cpu: 0, emulator_priority: 60}
+      cpu: 1, bus_cpu: 0, bus_priority: 70, emulator_cpu: 0, emulator_priority: 60, poll_cpus: [0]}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -113,11 +114,17 @@ def test_hil_real_time_run(tmp_path: Path) -> None:
     timing percentiles with generous margin (never the max) and tracking against the offline simulation."""
     pytest.importorskip("emulator")
     cfg_path = ROOT / "config" / "default.yaml"
-    cfg = load_config(cfg_path)
+    base = load_config(cfg_path)
+    # The drive's watchdogs have their own tests (lockstep, exact). Here a stall of this VM longer than the
+    # default 20 periods without SYNC (seen once in CI) would end the run by the watchdog's design: give them
+    # 200 ms so that the test measures timing and tracking, which is what it is for.
+    cfg = dataclasses.replace(base, drive=dataclasses.replace(base.drive, sync_timeout_periods=200,
+                                                              heartbeat_timeout_ms=1000))
     out = tmp_path / "run"
     res = hil.run_hil(cfg, cfg_path, out, duration=3.0, log=lambda s: None, echo_children=False)
-    assert res.exit_codes == {"emulator": 0, "controller": 0}, res.controller_error
-    t = res.timing
+    t = res.timing or {}
+    assert res.exit_codes == {"emulator": 0, "controller": 0}, (
+        res.controller_error, {key: t.get(key) for key in ("cycles", "missed", "overruns", "skipped_periods")})
     assert t["completed"] and t["cycles"] + t["skipped_periods"] == 3000
     assert t["missed_fraction"] <= 0.10  # generous: the benchmark measures ~1-3 % on this VM's loopback bus
     assert t["wake_lateness_us"]["p99"] <= 250  # target 50 us; margin for noisy 2-core VMs
