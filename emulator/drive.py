@@ -12,7 +12,7 @@ On each SYNC k (see ``docs`` of the protocol and the plant timing):
     (b) sample the encoders,
     (c) apply the newest synchronous RPDO received since SYNC k-1 (controlword, then the target torque is
         latched: clamped to +-0x6072, quantised) - the torque acting from now on,
-    (d) send TPDO1, TPDO2, TPDO3 in that order, and record the row.
+    (d) send the enabled TPDOs (as mapped) in order TPDO1, TPDO2, TPDO3, and record the row.
 
 Brake: the plant stays at ``cfg.plant.initial_state`` until the first SYNC in Operation enabled while NMT
 operational; that SYNC is plant time 0.

@@ -11,12 +11,12 @@ t                    s        nominal time relative to control start (cycle - cy
 wake_lateness_us     us       wake-up time minus the absolute deadline of the cycle
 sample_to_command_us us       complete sample (last TPDO's bus/kernel receive stamp) -> RPDO1 sent; NaN if none
 compute_us           us       duration of the control step; NaN if not called
-y                    rad      link angle from TPDO3; NaN if missed
+y                    rad      link angle (0x60E4:01, from the sample TPDOs); NaN if missed
 u                    N m      torque commanded in this cycle's RPDO1
 xhat                 rad, /s  observer estimate (q1, dq1, q2, dq2) after the step; NaN if not called
 dhat                 N m      lumped disturbance estimate; NaN if not called
-q1                   rad      motor position from TPDO2; NaN if missed
-dq1                  rad/s    motor velocity from TPDO2; NaN if missed
+q1                   rad      motor position (standard layout: TPDO2); NaN if missed or not mapped
+dq1                  rad/s    motor velocity (standard layout: TPDO2); NaN if missed or not mapped
 tau_actual           N m      torque actual value from TPDO1; NaN if missed
 statusword           -        0x6041 from TPDO1 (0 if missed)
 controlword          -        0x6040 sent in this cycle's RPDO1

@@ -27,6 +27,7 @@ from vcanlib import (
     Candump,
     Frame,
     child_env,
+    link_frame,
     out_dir,
     read_log,
     tool,
@@ -36,7 +37,8 @@ pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("need_vcan")]
 
 DURATION = float(os.environ.get("FLEXRT_VCAN_BENCH_DURATION", "1.0"))  # [s] of control
 NODE = 1
-SYNC, TPDO3, RPDO1, NMT = 0x080, 0x380 + NODE, 0x200 + NODE, 0x000
+SYNC, RPDO1, NMT = 0x080, 0x200 + NODE, 0x000
+LINK = link_frame()  # the sample's link-position TPDO (drive.pdo_layout of the config)
 FLAG_MISSED, FLAG_LATE = 1, 64
 
 
@@ -115,8 +117,8 @@ def test_bench_end_to_end_tracks_like_the_offline_simulation(bench: Bench) -> No
 
 
 def test_candump_capture_decodes_to_the_recorded_samples(bench: Bench) -> None:
-    """candump's TPDO3 link counts -> y of every control cycle; RPDO1 -> controlword and torque u; TPDO3 ->
-    the link counts the emulator recorded for the same SYNC."""
+    """candump's link counts (the sample's TPDO) -> y of every control cycle; RPDO1 -> controlword and torque u;
+    the link counts -> what the emulator recorded for the same SYNC."""
     sc = _scaling()
     wins = _windows(bench.capture)
     rec, plant = bench.rec, bench.plant
@@ -136,9 +138,9 @@ def test_candump_capture_decodes_to_the_recorded_samples(bench: Bench) -> None:
         if rec["flags"][j] & (FLAG_MISSED | FLAG_LATE):
             continue
         before = w[: w.index(rpdos[0])]
-        t3 = [f for f in before if f.can_id == TPDO3 and len(f.data) == 4]
-        assert t3, f"cycle {j}: a sample was used but no TPDO3 precedes the RPDO1"
-        counts = int.from_bytes(t3[-1].data, "little", signed=True)
+        t3 = [f for f in before if LINK.matches(f)]
+        assert t3, f"cycle {j}: a sample was used but no link-position TPDO precedes the RPDO1"
+        counts = LINK.counts(t3[-1])
         assert sc.link_rad(counts) == rec["y"][j], (j, counts, rec["y"][j])
         plant_mismatch += counts != plant["link_counts"][j]
         checked_y += 1
@@ -155,7 +157,7 @@ def test_bus_log_is_the_candump_capture(bench: Bench) -> None:
     captured, with the same kernel timestamps."""
     logged = read_log(bench.out / "run" / "bus.log")
     cap = bench.capture
-    assert len(logged) > 5 * round(DURATION * 1000)
+    assert len(logged) > 3 * round(DURATION * 1000)  # SYNC, the sample TPDO(s) and RPDO1 in every cycle
     assert [f.key for f in logged] == [f.key for f in cap]
     dts = [abs(a.ts - b.ts) for a, b in zip(logged, cap, strict=True)]
     assert max(dts) <= 2e-6, max(dts)  # the same skb stamp, formatted by two programs
@@ -175,7 +177,7 @@ def test_bus_log_replays_with_canplayer(bench: Bench) -> None:
     assert done.returncode == 0, done.stderr
     got = [f.key for f in dump.frames()]
     assert got == want, (len(got), len(want))
-    assert {SYNC, TPDO3, RPDO1} <= {k[0] for k in got}
+    assert {SYNC, LINK.cob_id, RPDO1} <= {k[0] for k in got}
     ts = [f.ts for f in dump.frames()]
     span_log, span_replay = part_span(src), ts[-1] - ts[0]
     assert 0.8 * span_log <= span_replay <= 1.5 * span_log + 1.0, (span_log, span_replay)  # timestamps were used
@@ -187,15 +189,16 @@ def part_span(path: Path) -> float:
 
 
 def test_sample_to_command_is_measured_from_kernel_receive_stamps(bench: Bench) -> None:
-    """records.sample_to_command_us starts at the TPDO3's kernel receive stamp: it matches the bus's own
-    RPDO1 stamp minus TPDO3 stamp (candump sees the same skb stamps), not the later user-space dequeue."""
+    """records.sample_to_command_us starts at the sample's last TPDO's kernel receive stamp: it matches the bus's
+    own RPDO1 stamp minus that TPDO's stamp (candump sees the same skb stamps), not the later user-space
+    dequeue."""
     wins = _windows(bench.capture)
     rec = bench.rec
     diffs = []
     for j in np.nonzero((rec["k"] >= 0) & ((rec["flags"] & (FLAG_MISSED | FLAG_LATE)) == 0))[0]:
         w = wins[j]
         rpdo = next(f for f in w if f.can_id == RPDO1 and len(f.data) == 4)
-        t3 = [f for f in w[: w.index(rpdo)] if f.can_id == TPDO3]
+        t3 = [f for f in w[: w.index(rpdo)] if LINK.matches(f)]
         bus_us = (rpdo.ts - t3[-1].ts) * 1e6
         diffs.append(float(rec["sample_to_command_us"][j]) - bus_us)
     diffs.sort()

@@ -17,12 +17,25 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from vcanlib import CAN_ERR_FLAG, CHANNEL, CONFIG, Candump, Frame, MiniBench, cangen, out_dir, run_mini_bench, tool
+from vcanlib import (
+    CAN_ERR_FLAG,
+    CHANNEL,
+    CONFIG,
+    Candump,
+    Frame,
+    MiniBench,
+    cangen,
+    link_frame,
+    out_dir,
+    run_mini_bench,
+    tool,
+)
 
 pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("need_vcan")]
 
 NODE = 1
-SYNC, TPDO3, RPDO1, NMT = 0x080, 0x380 + NODE, 0x200 + NODE, 0x000
+SYNC, RPDO1, NMT = 0x080, 0x200 + NODE, 0x000
+LINK = link_frame()  # the sample's link-position TPDO (drive.pdo_layout of the config)
 FLAG_MISSED, FLAG_OVERRUN, FLAG_BAD, FLAG_STOPPING, FLAG_SEND_FAILED, FLAG_LATE = 1, 2, 4, 16, 32, 64
 SAFETY_STOP_EXIT = 4
 # reasons a controller may legitimately stop for under random foreign traffic (random NMT / SYNC / RPDO frames)
@@ -101,7 +114,7 @@ def _clear_end(run: Run) -> str:
 # ------------------------------------------------------------------------------------------------ floods
 
 FLOOD_RANDOM = 400  # frames, 1 per 4 ms: random 11-bit IDs, random DLC 0-8, random data
-FLOOD_TPDO3 = 200  # 0x381 with DLC 2 (TPDO3 is 4): towards the controller
+FLOOD_SAMPLE = 200  # the link-position TPDO's ID with DLC 2 (it is 4 or 8): towards the controller
 FLOOD_RPDO1 = 50  # 0x201 with DLC 3 (RPDO1 is 4): towards the drive
 
 
@@ -112,7 +125,7 @@ def flood_run(need_vcan: None, tmp_path_factory: pytest.TempPathFactory) -> Run:
     def during(bench: MiniBench) -> None:
         # deterministic first (the controller counts them and controls on), then random IDs (a random EMCY, NMT
         # or heartbeat frame may stop the run, safely), then the drive's RPDO1 with DLC 3 (EMCY 0x8210 -> stop)
-        with cangen("-I", f"{TPDO3:X}", "-L", "2", "-D", "r", "-n", str(FLOOD_TPDO3), "-g", "5"):
+        with cangen("-I", f"{LINK.cob_id:X}", "-L", "2", "-D", "r", "-n", str(FLOOD_SAMPLE), "-g", "5"):
             pass
         with cangen("-I", "r", "-L", "r", "-D", "r", "-n", str(FLOOD_RANDOM), "-g", "4"):
             pass
@@ -134,13 +147,13 @@ def test_flood_no_crash_safe_end_complete_records(flood_run: Run) -> None:
     _records_complete(r, 500)
     _last_commands_safe(r)
     sent = {f.can_id for f in r.capture}
-    assert TPDO3 in sent and RPDO1 in sent and len(sent) > 100  # the floods were on the bus
+    assert LINK.cob_id in sent and RPDO1 in sent and len(sent) > 100  # the floods were on the bus
 
 
 def test_flood_malformed_frames_are_counted(flood_run: Run) -> None:
     r = flood_run
-    wrong_tpdo3 = sum(1 for f in r.capture if f.can_id == TPDO3 and not f.extended and len(f.data) != 4)
-    assert wrong_tpdo3 >= FLOOD_TPDO3
+    wrong = sum(1 for f in r.capture if f.can_id == LINK.cob_id and not f.extended and len(f.data) != LINK.dlc)
+    assert wrong >= FLOOD_SAMPLE
     assert r.timing["bad_frames"] > 0 and r.timing["counters"]["bad_frames"] == r.timing["bad_frames"]
     assert (r.rec["flags"] & FLAG_BAD).any()
     # the drive: foreign IDs ignored; wrong-length RPDO1 counted and answered with EMCY 0x8210 - if it was still
@@ -213,8 +226,7 @@ def test_flood_controller_uses_only_well_formed_tpdos(flood_run: Run) -> None:
             wins.append([])
         elif wins:
             wins[-1].append(f)
-    valid_y = {sc.link_rad(int.from_bytes(f.data, "little", signed=True)) for f in cap
-               if f.can_id == TPDO3 and not f.extended and len(f.data) == 4}
+    valid_y = {sc.link_rad(LINK.counts(f)) for f in cap if LINK.matches(f)}
     assert good.sum() >= 30
     assert ((rec["flags"][rec["k"] >= 0] & FLAG_BAD) != 0).sum() >= 5  # controlled on through the bad frames
     assert all(y in valid_y for y in rec["y"][good])
@@ -222,8 +234,8 @@ def test_flood_controller_uses_only_well_formed_tpdos(flood_run: Run) -> None:
         for jj in np.nonzero(good)[0]:
             w = wins[jj]
             first_rpdo = next(i for i, f in enumerate(w) if f.can_id == RPDO1 and len(f.data) == 4)
-            t3 = [f for f in w[:first_rpdo] if f.can_id == TPDO3 and len(f.data) == 4]
-            assert sc.link_rad(int.from_bytes(t3[-1].data, "little", signed=True)) == rec["y"][jj]
+            t3 = [f for f in w[:first_rpdo] if LINK.matches(f)]
+            assert sc.link_rad(LINK.counts(t3[-1])) == rec["y"][jj]
 
 
 # ------------------------------------------------------------------------------------------------ ENOBUFS

@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("FLEXRT_VCAN_CHANNEL", "vcan0")
 IN_VM = os.environ.get("VCAN_VM_GUEST") == "1"
 CONFIG = ROOT / "config" / "default.yaml"
-# Slow motion for the TCG micro-VM: one SYNC -> TPDO3 round trip there is ~5 ms median (p99.9 ~60 ms), so a
+# Slow motion for the TCG micro-VM: one SYNC -> TPDO round trip there is ~5 ms median (p99.9 ~60 ms), so a
 # 40 ms wall period with the 0.75 deadline leaves no or very few misses.
 TIME_SCALE = float(os.environ.get("FLEXRT_VCAN_TIME_SCALE", "40"))
 MARKER_ID = 0x5A5  # candump start-up marker (sent before any bench process runs)
@@ -98,6 +98,34 @@ class Frame:
     @property
     def key(self) -> tuple[int, bool, bool, bytes]:
         return (self.can_id, self.extended, self.error, self.data)
+
+
+@dataclass(frozen=True)
+class LinkFrame:
+    """The drive's TPDO that carries the link position in the config's ``drive.pdo_layout`` (TPDO3 in the
+    standard layout, the 8-byte TPDO1 in the compact one): the last frame of every sample."""
+
+    cob_id: int
+    dlc: int
+    _unpack: Callable[[bytes], tuple[int, ...]]
+    _slot: int
+
+    def matches(self, f: Frame) -> bool:
+        return f.can_id == self.cob_id and not f.extended and not f.error and len(f.data) == self.dlc
+
+    def counts(self, f: Frame) -> int:
+        """The link position [counts] a well-formed frame carries."""
+        return self._unpack(f.data)[self._slot]
+
+
+def link_frame(config: Path = CONFIG) -> LinkFrame:
+    from flexrt.can import pdomap
+    from flexrt.config import load_config
+
+    cfg = load_config(config)
+    pdo = next(p for p in pdomap.sample_pdos(cfg.drive.node_id, cfg.drive.pdo_layout) if pdomap.Q2 in p.fields)
+    assert pdo.layout is not None
+    return LinkFrame(pdo.cob_id, pdo.layout.size, pdo.layout.unpack, pdo.fields.index(pdomap.Q2))
 
 
 def parse_candump_line(line: str) -> tuple[str, Frame]:
