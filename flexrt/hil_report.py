@@ -8,6 +8,7 @@ the i-th released plant row belong to the same SYNC.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ def bench_trace(cfg: RunConfig, name: str, records_path: Path, plant_path: Path)
     with np.load(records_path) as r:
         ctl = r["k"] >= 0
         y, u, xh, dhat = r["y"][ctl], r["u"][ctl], r["xhat"][ctl], r["dhat"][ctl]
+        meta = json.loads(str(r["meta"])) if "meta" in r.files else {}
     with np.load(plant_path) as p:
         released = np.isfinite(p["t"])
         tp, x, tau = p["t"][released], p["x"][released], p["tau"][released]
@@ -47,7 +49,10 @@ def bench_trace(cfg: RunConfig, name: str, records_path: Path, plant_path: Path)
         data["r"][i] = ref(t)[0]
         d1, d2 = true_disturbances(plant, nominal, tuple(float(v) for v in x[i]), t, float(tau[i]))
         data["d_lumped"][i] = d2 + ratio * d1
-    return Trace(name, cfg.controllers[name].kind, data, n)
+    tr = Trace(name, cfg.controllers[name].kind, data, n)
+    if meta.get("diverged_at") is not None:  # the controller stopped on its divergence check
+        tr.diverged, tr.diverged_at = True, float(meta["diverged_at"])
+    return tr
 
 
 def _common_window(cfg: RunConfig, duration: float) -> tuple[float, float]:
@@ -68,7 +73,8 @@ def finish_bench_folder(cfg: RunConfig, out: Path, records_path: Path, plant_pat
     m_off = trace_metrics(offline, window)
     n = min(bench.n, offline.n)
     cmp: dict[str, Any] = {"controller": name, "window": list(window), "samples_compared": n,
-                           "rms_e1_bench": m_bench["rms_e1"], "rms_e1_offline": m_off["rms_e1"]}
+                           "rms_e1_bench": m_bench["rms_e1"], "rms_e1_offline": m_off["rms_e1"],
+                           "bench_diverged_at": bench.diverged_at, "offline_diverged_at": offline.diverged_at}
     if m_bench["rms_e1"] is not None and m_off["rms_e1"] is not None:
         cmp["rms_e1_difference"] = m_bench["rms_e1"] - m_off["rms_e1"]
         cmp["rms_e1_relative_difference"] = cmp["rms_e1_difference"] / m_off["rms_e1"]
@@ -91,6 +97,11 @@ def finish_bench_folder(cfg: RunConfig, out: Path, records_path: Path, plant_pat
 def describe(cmp: dict[str, Any]) -> str:
     """One line for the console."""
     b, o = cmp.get("rms_e1_bench"), cmp.get("rms_e1_offline")
+    db, do = cmp.get("bench_diverged_at"), cmp.get("offline_diverged_at")
+    if db is not None or do is not None:
+        def when(t: float | None) -> str:
+            return "did not diverge" if t is None else f"diverged at {t:.3f} s"
+        return f"bench vs offline: the bench {when(db)} (stopped with torque 0), the offline simulation {when(do)}"
     if b is None or o is None or (isinstance(b, float) and math.isnan(b)):
         return "bench vs offline: no comparison (the bench run diverged or was too short)"
     rel = cmp.get("rms_e1_relative_difference", float("nan"))

@@ -7,6 +7,7 @@ The real control loop, the real ControlStep and the real emulated drive, stepped
 from __future__ import annotations
 
 import dataclasses
+import json
 import uuid
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from flexrt.can.bus import open_bus
 from flexrt.can.loop import ControlLoop, loop_filters
 from flexrt.config import BusConfig, RunConfig, load_config
 from flexrt.control.runtime import build_control_step
+from flexrt.errors import SafetyStop
 from flexrt.hil_report import finish_bench_folder
 from flexrt.model.build import drive_scaling
 from flexrt.sim.closed_loop import simulate
@@ -29,10 +31,11 @@ emulator_drive = pytest.importorskip("emulator.drive")
 emulator_testing = pytest.importorskip("emulator.testing")
 
 
-def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a",
-                 stalls: dict[int, int] | None = None) -> tuple[Path, Path]:
+def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls: dict[int, int] | None = None,
+                 stop: str | None = None) -> tuple[Path, Path]:
     """Bring-up and the whole run of ``cfg`` with the real loop, step and emulated drive in lockstep on the virtual
-    bus (``stalls``: timer wait number -> periods lost before it); returns the records and plant record paths."""
+    bus (``stalls``: timer wait number -> periods lost before it); returns the records and plant record paths.
+    The run must complete, or with ``stop`` end in a SafetyStop matching that pattern (after its stop sequence)."""
     channel = f"bench-sim-{uuid.uuid4().hex[:8]}"
     fake = emulator_testing.FakeClock()
     clock = SharedClock(fake)
@@ -49,11 +52,15 @@ def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a",
         Polled(drive).process()
         step = build_control_step(cfg, controller)
         loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), clock=clock)  # type: ignore[arg-type]
-        result = loop.run(FakeTimer(cfg.period, clock, stalls))  # type: ignore[arg-type]
-        assert result.completed, result.reason
+        if stop is None:
+            result = loop.run(FakeTimer(cfg.period, clock, stalls))  # type: ignore[arg-type]
+            assert result.completed, result.reason
+        else:
+            with pytest.raises(SafetyStop, match=stop):
+                loop.run(FakeTimer(cfg.period, clock, stalls))  # type: ignore[arg-type]
         records = out / "records.npz"
         plant = out / "plant.npz"
-        loop.records.save(records, {})
+        loop.records.save(records, {"diverged_at": loop.diverged_at})  # as flexrt run writes it
         drive.save_record(plant)
     finally:
         session.close()
@@ -87,3 +94,27 @@ def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path, l
     # the run folder's comparison says so too
     cmp = finish_bench_folder(cfg, tmp_path, records, plant, cfg.hil.duration, plots_on=False)
     assert cmp["identical"] is True and cmp["rms_e1_relative_difference"] == 0.0
+
+
+def test_paper_design_on_the_bench_stops_as_diverged_with_torque_zero(root: Path, tmp_path: Path) -> None:
+    """config/paper.yaml diverges offline at 0.003 s; on the bench the controller sees its own estimate and law
+    output leave the sane bounds, sends no such command and stops safely: torque 0, then 0x06 and 0x00."""
+    base = load_config(root / "config" / "paper.yaml")
+    cfg = dataclasses.replace(
+        base, drive=dataclasses.replace(base.drive, clock="sync", heartbeat_timeout_ms=60000),
+        hil=dataclasses.replace(base.hil, duration=1.0, realtime=False))
+    name = cfg.hil_controller()
+    records, plant = run_lockstep(cfg, tmp_path, name, stop=r"the controller diverged at t = 0\.00\d s")
+    rec = np.load(records)
+    ctl = rec["k"] >= 0
+    assert 0 < ctl.sum() < 20  # it stopped within the first samples, as the simulation diverges
+    sent = rec["u"][ctl]
+    assert np.isfinite(sent).all() and (np.abs(sent) <= cfg.drive.max_torque_permille / 1000.0).all()
+    # the stop sequence after the control rows: torque 0 with controlword 0x06, then 0x00
+    assert list(rec["controlword"][~ctl][-3:]) == [0x06, 0x00, 0x00]
+    assert list(rec["u"][~ctl][-3:]) == [0.0, 0.0, 0.0]
+    # the run folder says so, beside the offline simulation of the same config
+    cmp = finish_bench_folder(cfg, tmp_path, records, plant, cfg.hil.duration, plots_on=False)
+    assert cmp["bench_diverged_at"] == pytest.approx(0.003) and cmp["offline_diverged_at"] == pytest.approx(0.003)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["controllers"][name]["diverged"] is True and metrics["offline"][name]["diverged"] is True

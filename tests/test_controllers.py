@@ -106,3 +106,19 @@ def test_coast_predicts_under_the_held_torque_not_the_pending_command(root) -> N
     a(52, float(ys[52]))
     obs.update(float(ys[52]), us[49])  # SYNC 52 applied the pending command
     np.testing.assert_array_equal(a.observer.xh, obs.xh)
+
+
+def test_beyond_bounds_catches_large_and_non_finite_values_on_both_backends() -> None:
+    from flexrt.config import DivergenceConfig
+    from flexrt.control.divergence import beyond_bounds
+    from flexrt.ops import ARRAY, SCALAR
+
+    div = DivergenceConfig(max_angle=100.0, max_rate=1e4, max_torque=1e6)
+    sane = (1.0, -50.0, 1.0, 20.0)
+    assert not beyond_bounds(sane, 0.5, div, SCALAR)
+    for x, u in (((101.0, 0.0, 0.0, 0.0), 0.0), ((0.0, 0.0, 0.0, -2e4), 0.0), (sane, 2e6),
+                 ((0.0, float("nan"), 0.0, 0.0), 0.0), (sane, float("inf"))):
+        assert beyond_bounds(x, u, div, SCALAR), (x, u)
+    xs = tuple(np.array([v, v, v]) for v in sane)
+    us = np.array([0.0, np.nan, 3e6])
+    np.testing.assert_array_equal(beyond_bounds(xs, us, div, ARRAY), [False, True, True])

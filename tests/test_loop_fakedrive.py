@@ -55,6 +55,9 @@ class PdStep:
     def coast(self, k: int) -> None:
         pass
 
+    def diverged(self) -> bool:
+        return not all(math.isfinite(v) for v in self.xhat)
+
     def __call__(self, k: int, y: float | None) -> float:
         if y is None:  # a missed sample: extrapolate
             y = 0.0 if self.y_prev is None else self.y_prev

@@ -191,17 +191,13 @@ def test_missed_samples_stop_after_k(rig_factory) -> None:
     loop = rig.loop
     loop.run_until = None
     rig.drive.k.respond = True
-    # silence the drive once control runs
-    orig = rig.step.__call__
+    class Silencing(PdStep):  # silences the drive once control runs
+        def __call__(self, k: int, y: float | None) -> float:
+            if k == 10:
+                rig.drive.k.respond = False
+            return super().__call__(k, y)
 
-    def step(k: int, y: float) -> float:
-        if k == 10:
-            rig.drive.k.respond = False
-        return orig(k, y)
-
-    loop.step = step  # type: ignore[assignment]
-    step.reset = rig.step.reset  # type: ignore[attr-defined]
-    step.xhat, step.dhat = (0.0,) * 4, 0.0  # type: ignore[attr-defined]
+    loop.step = Silencing(rig.cfg)
     with pytest.raises(SafetyStop, match=r"no samples from drive node 1 for 5 periods"):
         loop.run(rig.timer)
     rec = loop.records
@@ -307,14 +303,13 @@ def test_stop_request_ends_with_the_stop_sequence(rig_factory) -> None:
 def test_exception_in_the_step_still_stops_safely(rig_factory) -> None:
     rig = rig_factory(duration=1.0)
 
-    def boom(k: int, y: float) -> float:
-        if k == 5:
-            raise ZeroDivisionError("law blew up")
-        return 0.1
+    class Boom(PdStep):
+        def __call__(self, k: int, y: float | None) -> float:
+            if k == 5:
+                raise ZeroDivisionError("law blew up")
+            return 0.1
 
-    boom.reset = lambda: None  # type: ignore[attr-defined]
-    boom.xhat, boom.dhat = (0.0,) * 4, 0.0  # type: ignore[attr-defined]
-    rig.loop.step = boom  # type: ignore[assignment]
+    rig.loop.step = Boom(rig.cfg)
     with pytest.raises(ZeroDivisionError):
         rig.loop.run(rig.timer)
     assert_safe_end(rig.frames())

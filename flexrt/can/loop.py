@@ -86,6 +86,8 @@ class ControlStep(Protocol):
 
     def coast(self, k: int) -> None: ...  # period k passed with no SYNC (skipped): nothing sent, the drive held
 
+    def diverged(self) -> bool: ...  # estimate or law output beyond sane bounds, or not finite
+
 
 class Phase(Enum):
     ENABLING = "enabling"
@@ -199,6 +201,7 @@ class ControlLoop:
         self._consecutive_send_failures = 0
         self._nmt_operational_seen = False
         self._last_heartbeat = clock()
+        self.diverged_at: float | None = None  # [s] control time at which the step diverged (run stopped)
         self._stop_request: str | None = None
         self._stop_signal: int | None = None
         self.end_reason = ""
@@ -331,6 +334,8 @@ class ControlLoop:
         t0 = clock()
         u = self.step(k, y)
         t1 = clock()
+        if self.step.diverged():
+            self._diverged(i, k)
         raw = int(self.scaling.torque_raw(u))
         self.u = u
         self.torque_raw = raw
@@ -463,6 +468,8 @@ class ControlLoop:
         if self.phase is Phase.CONTROL:
             k = self.k = self.cycle - self._k0_cycle
             u = self.step(k, None)
+            if self.step.diverged():
+                self._diverged(i, k)
             self.u = u
             self.torque_raw = int(self.scaling.torque_raw(u))
             if i >= 0:
@@ -476,6 +483,13 @@ class ControlLoop:
         if self.phase is Phase.CONTROL and self.k + 1 >= self.n_control:
             self.phase = Phase.STOPPING
             self.end_reason = "completed"
+
+    def _diverged(self, i: int, k: int) -> None:
+        """The control step's output is unusable: no RPDO with it; the stop sequence sends torque 0."""
+        self._finish_row(i)
+        self.diverged_at = k * self.period
+        raise SafetyStop(f"the controller diverged at t = {k * self.period:.3f} s (estimate or law output beyond "
+                         f"the divergence bounds, or not finite); torque set to 0")
 
     def _enabling(self, i: int, sw: int) -> None:
         state = c.decode_state(sw)

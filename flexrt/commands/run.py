@@ -142,6 +142,7 @@ def write_outputs(cfg: RunConfig, out_dir: Path, loop: ControlLoop | None, resul
         timing["bad_frames"] = loop.bad_frames
         timing["late_frames"] = loop.late_frames
         timing["counters"] = loop.counters()
+        timing["diverged_at"] = loop.diverged_at
     else:
         timing.update({"cycles": 0, "missed": 0, "overruns": 0, "bad_frames": 0})
     timing.update({

@@ -13,6 +13,7 @@ from typing import Any
 
 from flexrt.can.codec import Scaling
 from flexrt.config import ControllerConfig, RunConfig
+from flexrt.control.divergence import beyond_bounds
 from flexrt.control.laws import CommandFilteredBackstepping, SlidingModeBackstepping
 from flexrt.control.observer import Ilo, IloGains, design_ilo, design_poles
 from flexrt.errors import ConfigError
@@ -69,6 +70,7 @@ class ControlStep:
         self.lowpass_a = math.exp(-cc.torque_lowpass * T) if cc.torque_lowpass else 0.0
         self.u_max = self.scaling.max_torque
         self.x0 = tuple(cfg.plant.initial_state)
+        self.divergence = cfg.divergence
         self.reset()
 
     def reset(self) -> None:
@@ -138,6 +140,11 @@ class ControlStep:
             self.u_prev = u
             self.dhat = obs.lumped_hat()
         return u
+
+    def diverged(self) -> Any:
+        """The observer's estimate or the last law output beyond the config's sane bounds, or not finite: what
+        a controller that sees only the bus can tell of a divergence (the offline run checks the plant too)."""
+        return beyond_bounds(self.observer.xh, self.u_law, self.divergence, self.ops)
 
     # --- full state, for the linearised stability check -------------------------------------------------
     def state_vector(self) -> list[Any]:

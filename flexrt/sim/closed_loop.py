@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from flexrt.config import RunConfig
+from flexrt.control.divergence import beyond_bounds
 from flexrt.control.runtime import ControlStep
 from flexrt.model.build import make_plant, nominal_params, true_params
 from flexrt.model.plant import Plant, PlantParams
@@ -54,16 +55,8 @@ def true_disturbances(plant: Plant, nominal: PlantParams, x: tuple[Any, ...], t:
 
 
 def _diverged(x: tuple[Any, ...], xh: tuple[Any, ...], u: Any, cfg: RunConfig, ops: Any) -> Any:
-    """A state or estimate beyond the sane bounds, a law output beyond max_torque, or a non-finite value."""
-    lim_a, lim_r = cfg.divergence.max_angle, cfg.divergence.max_rate
-    bad = (ops.absmax(x[0]) > lim_a) | (ops.absmax(x[2]) > lim_a)
-    bad = bad | (ops.absmax(x[1]) > lim_r) | (ops.absmax(x[3]) > lim_r)
-    bad = bad | (ops.absmax(u) > cfg.divergence.max_torque)
-    bad = bad | (ops.absmax(xh[0]) > lim_a) | (ops.absmax(xh[2]) > lim_a)
-    bad = bad | (ops.absmax(xh[1]) > lim_r) | (ops.absmax(xh[3]) > lim_r)
-    for v in (*x, *xh, u):
-        bad = bad | ~ops.isfinite(v) if ops is ARRAY else (bad or not ops.isfinite(v))
-    return bad
+    """The true plant or the controller's estimates beyond the sane bounds, or the law output (beyond_bounds)."""
+    return beyond_bounds(x, u, cfg.divergence, ops) | beyond_bounds(xh, u, cfg.divergence, ops)
 
 
 def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
