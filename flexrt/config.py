@@ -162,6 +162,7 @@ class HilConfig:
     duration: float = 20.0  # [s] of control after bring-up
     deadline_fraction: float = 0.75  # TPDOs awaited until this fraction of the period (RPDO1 then has the rest)
     max_missed: int = 20  # consecutive missed samples before a safe stop
+    max_following_error: float | None = 0.5  # [rad] |y - x1d| beyond this: safe stop (None: off)
     realtime: bool = True  # SCHED_FIFO when permitted
     time_scale: float = 1.0  # wall period = time_scale * period (sync clock only: a slow-motion bench)
     cpu: int | None = None  # pin the control loop to this CPU
@@ -371,6 +372,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(h.duration > 0, "hil.duration", f"must be positive, got {h.duration}")
     _check(0.05 <= h.deadline_fraction <= 0.95, "hil.deadline_fraction", "must be in [0.05, 0.95]")
     _check(h.max_missed >= 1, "hil.max_missed", f"must be at least 1, got {h.max_missed}")
+    _check(h.max_following_error is None or h.max_following_error > 0, "hil.max_following_error",
+           f"must be null or positive [rad], got {h.max_following_error}")
     _check(1.0 <= h.time_scale <= 1000.0, "hil.time_scale", f"must be in [1, 1000], got {h.time_scale}")
     _check(h.time_scale == 1.0 or d.clock == "sync", "hil.time_scale",
            "slowing the bench down needs drive.clock: sync (the plant advances one period per SYNC)")

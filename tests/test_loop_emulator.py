@@ -50,8 +50,10 @@ class Polled:
 
 @pytest.fixture
 def bench():
+    # the stand-in PD holds 0.5 rad and ignores the config's sine reference: no following-error limit here
     cfg = emulator_testing.bench_config(drive={"heartbeat_timeout_ms": 60000},
-                                        hil={"duration": 0.3, "max_missed": 5, "realtime": False})
+                                        hil={"duration": 0.3, "max_missed": 5, "realtime": False,
+                                             "max_following_error": None})
     channel = f"emu-loop-{uuid.uuid4().hex[:8]}"
     fake = emulator_testing.FakeClock()
     clock = SharedClock(fake)

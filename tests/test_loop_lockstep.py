@@ -314,3 +314,18 @@ def test_exception_in_the_step_still_stops_safely(rig_factory) -> None:
         rig.loop.run(rig.timer)
     assert_safe_end(rig.frames())
     assert rig.drive.state == "SOD"
+
+
+def test_following_error_beyond_the_limit_stops_safely(rig_factory) -> None:
+    """The law drives the arm away from the reference (PD to -0.5 rad while x1d rises to +0.5 rad): past
+    hil.max_following_error the loop stops, and the drive ends at torque 0, shut down."""
+    rig = rig_factory(cfg=make_cfg(max_following_error=0.05), duration=0.5)
+    rig.loop.step = PdStep(rig.cfg, target=-0.5)
+    with pytest.raises(SafetyStop, match=r"following error -0\.0[5-9]\d rad at t = 0\.\d{3} s, beyond "
+                                         r"hil\.max_following_error 0\.05 rad"):
+        rig.loop.run(rig.timer)
+    assert_safe_end(rig.frames())
+    rec = rig.loop.records
+    ctl = rec.k[: rec.n] >= 0
+    assert 0 < ctl.sum() < 500  # stopped well before the end
+

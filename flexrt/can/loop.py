@@ -54,6 +54,7 @@ from flexrt.can.records import (
 from flexrt.can.timing import Clock, PeriodicTimer
 from flexrt.config import RunConfig
 from flexrt.errors import BringUpError, SafetyStop
+from flexrt.model.build import make_reference
 
 # enabling handshake: command -> the state that confirms it
 ENABLE_STEPS = {
@@ -143,6 +144,8 @@ class ControlLoop:
         self.duration = cfg.hil.duration if duration is None else duration
         self.n_control = max(1, round(self.duration / self.period))
         self.max_missed = cfg.hil.max_missed
+        self.max_following_error = cfg.hil.max_following_error
+        self._reference = make_reference(cfg)
         self.enable_cycles = max(1, math.ceil(enable_timeout / self.wall_period))
         self.enable_timeout = enable_timeout
         if heartbeat_timeout is not None and heartbeat_timeout < 0:
@@ -331,6 +334,13 @@ class ControlLoop:
         k = self.k = self.cycle - self._k0_cycle
         clock = self.clock
         y = self.scaling.link_rad(sample[pdomap.Q2])
+        lim = self.max_following_error
+        if lim is not None:
+            e = y - self._reference(k * self.period)[0]
+            if not -lim <= e <= lim:
+                self._finish_row(i)
+                raise SafetyStop(f"following error {e:+.3f} rad at t = {k * self.period:.3f} s, beyond "
+                                 f"hil.max_following_error {lim:g} rad")
         t0 = clock()
         u = self.step(k, y)
         t1 = clock()

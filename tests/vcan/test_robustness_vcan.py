@@ -43,7 +43,8 @@ CLEAR_REASONS = re.compile(
     r"^(completed|EMCY from drive node 1: code 0x[0-9A-F]{4} \(.+\), error register 0x[0-9A-F]{2}"
     r"|drive node 1 left NMT operational \(heartbeat: .+\)|drive node 1 left operation enabled: .+"
     r"|drive node 1 reports a fault .+|no samples from drive node 1 for \d+ periods"
-    r"|no heartbeat from drive node 1 for .+|CAN error frame on the bus .+)$")
+    r"|no heartbeat from drive node 1 for .+|CAN error frame on the bus .+"
+    r"|following error [+-]\d\.\d{3} rad at t = \d+\.\d{3} s, beyond hil\.max_following_error .+)$")
 
 
 @dataclass
