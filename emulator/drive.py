@@ -503,10 +503,21 @@ class DriveNode:
             dt = ts - prev
         return min(max(dt, 0.0), MAX_STEP)
 
+    def _latched_at(self, msg: can.Message, now: float) -> float:
+        """When the SYNC reached the bus, on the drive clock: a drive latches its encoders on SYNC reception,
+        not when its firmware gets to the frame. The frame's receive stamp (socketcan: the kernel's; loopback
+        hub: the hub's; both on ``time.time()``) moved back by its age. Only on the process's real clock: an
+        injected clock (lockstep tests) has no relation to the stamps, and keeps ``now``."""
+        if self.clock is not time.monotonic:
+            return now
+        age = time.time() - msg.timestamp
+        return now - age if 0.0 < age < 0.5 else now
+
     def _on_sync(self, msg: can.Message, now: float) -> None:
         if len(msg.data) > 1:
             self.counters.ignored_frames += 1
             return
+        now = self._latched_at(msg, now)
         c = self.counters
         c.syncs += 1
         dt = self._sync_dt(msg, now)

@@ -317,3 +317,32 @@ def test_record_file(tmp_path) -> None:
         assert z["statusword"][-1] & 0x6F == 0x27
         assert int(z["meta_syncs"]) == 13 and float(z["meta_period"]) == b.drive.period
         assert str(z["meta_clock"]) == "sync"
+
+
+def test_wall_clock_latches_at_the_sync_receive_stamp_not_when_handled() -> None:
+    """A drive process that gets to a SYNC late (here 30 ms) still samples at the SYNC's receive time, as a
+    drive's hardware latch does: its record holds the bus stamp on the drive clock, not the handling time."""
+    import time
+    import uuid
+
+    from emulator.drive import DriveNode
+
+    cfg = bench_config(drive={"clock": "wall"})
+    channel = f"latch-{uuid.uuid4().hex[:8]}"
+    drive_bus, master = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    try:
+        drive = DriveNode(cfg, drive_bus)  # the process's own clock, time.monotonic
+        drive.start()
+        while drive.poll(0.0):
+            pass
+        sent = time.monotonic()
+        master.send(can.Message(arbitration_id=codec.SYNC_ID, dlc=0, data=b"", is_extended_id=False))
+        time.sleep(0.03)
+        drive.poll(0.0)
+        handled = time.monotonic()
+        wall = drive.recorder.arrays()["wall"]
+        assert len(wall) == 1
+        assert abs(wall[0] - sent) < 0.005 and handled - wall[0] > 0.025
+    finally:
+        drive_bus.shutdown()
+        master.shutdown()
