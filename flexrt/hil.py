@@ -137,6 +137,7 @@ class HilResult:
     timing: dict[str, Any] | None
     summary: dict[str, Any] | None
     controller_error: str | None = None
+    interrupted: bool = False  # Ctrl-C / SIGINT: everything was stopped, the run folder written anyway
 
 
 def emulator_command(config: Path, interface: str, channel: str | None, record: Path, clock: str | None) -> list[str]:
@@ -209,6 +210,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     children: list[Child] = []
     echo = (lambda s: log(f"  {s}")) if echo_children else None
     bus_text = ""
+    interrupted = False
     with contextlib.ExitStack() as stack:
         resolved = stack.enter_context(resolve_bus(cfg.bus, server_log=out_dir / "bus-server.log",
                                                    bus_log=out_dir / "bus.log"))
@@ -253,6 +255,9 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
             code = controller.wait(duration * cfg.hil.time_scale + BRINGUP_MARGIN)
             if code is None:
                 log("flexrt hil: controller did not finish in time; stopping it")
+        except KeyboardInterrupt:
+            interrupted = True
+            log("flexrt hil: interrupted; stopping the controller first (its stop sequence zeroes the torque)")
         finally:
             # controller first (its stop sequence zeroes the torque), then the drive, then logger and server
             for child in reversed(children):
@@ -267,7 +272,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     summary = (finish_run_folder(cfg, out_dir, records, plant) if report and records.exists() and plant.exists()
                else None)
     ctrl_error = timing.get("error") if timing else None
-    return HilResult(bus_text, codes, out_dir, timing, summary, ctrl_error)
+    return HilResult(bus_text, codes, out_dir, timing, summary, ctrl_error, interrupted)
 
 
 def _quiet(fn: Callable[[], Any]) -> Callable[[], None]:

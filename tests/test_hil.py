@@ -139,3 +139,41 @@ def test_hil_real_time_run(tmp_path: Path) -> None:
                  "fig3_tracking.png", "config.yaml"):
         assert (out / name).exists(), name
     assert (out / "bus.log").stat().st_size > 1000
+
+
+@pytest.mark.realtime
+def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Path) -> None:
+    """SIGINT to `flexrt hil` mid-run (what Ctrl-C in a terminal sends): exit 130 with one line, no traceback,
+    no process left; the controller's stop sequence ran (torque 0, then 0x06 and 0x00) and the run folder holds
+    the records and the comparison with the offline simulation of what was run."""
+    import re
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(ROOT / "config" / "default.yaml"),
+                             "--duration", "20", "--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        lines.append(line)
+        if "controller started" in line:
+            break
+    time.sleep(2.5)  # bring-up (~0.5 s), then control
+    proc.send_signal(signal.SIGINT)
+    rest, err = proc.communicate(timeout=60)
+    text = "".join(lines) + rest
+    assert proc.returncode == 130, (text, err)
+    assert "Traceback" not in err and "Traceback" not in text
+    assert err.strip().splitlines()[-1].startswith("flexrt hil: interrupted; stopped by SIGINT")
+    pids = [int(p) for p in re.findall(r"pid (\d+)", text)]
+    assert len(pids) >= 2 and not any(_alive(p) for p in pids)  # bus server, emulator, controller
+    rec = np.load(out / "records.npz")
+    ctl = rec["k"] >= 0
+    assert 500 < ctl.sum() < 19000
+    assert list(rec["controlword"][-3:]) == [0x06, 0x00, 0x00] and list(rec["u"][-3:]) == [0.0, 0.0, 0.0]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["comparison"]["rms_e1_bench"] is not None
+    assert "bench vs offline" in text or "RMS e1 bench" in text

@@ -7,6 +7,7 @@ timing.png, and the logs of each process.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,10 @@ def handler(args: argparse.Namespace) -> int:
     if res.summary:
         print(f"  {describe(res.summary)}")
     print(f"  -> {out}")
+    if res.interrupted:
+        print(f"flexrt hil: interrupted; {t.get('end') or 'the controller had not started'}; run folder kept",
+              file=sys.stderr)
+        return 130
     ctrl = res.exit_codes.get("controller")
     if ctrl != 0:
         why = res.controller_error or f"exit code {ctrl}"
