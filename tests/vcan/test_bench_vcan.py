@@ -158,14 +158,8 @@ def test_bus_log_is_the_candump_capture(bench: Bench) -> None:
     logged = read_log(bench.out / "run" / "bus.log")
     cap = bench.capture
     assert len(logged) > 3 * round(DURATION * 1000)  # SYNC, the sample TPDO(s) and RPDO1 in every cycle
-    # The kernel hands a frame to its sockets one after another in one receive pass, which a real-time process
-    # woken by an earlier socket may preempt; so two sockets can see two frames in different orders (seen in
-    # CI: the logger got a TPDO1 before the SYNC it answered, stamped 4 ms apart). The kernel stamp is one per
-    # frame: in stamp order the two records must hold the same frames.
-    def by_stamp(frames: list[Frame]) -> list[Frame]:
-        return sorted(frames, key=lambda f: (round(f.ts, 6), f.key))
-
-    logged, cap = by_stamp(logged), by_stamp(cap)
+    # in kernel-stamp order, as the capture is (Candump.frames: per-socket read order is not the bus's)
+    logged = sorted(logged, key=lambda f: f.ts)
     assert [f.key for f in logged] == [f.key for f in cap]
     dts = [abs(a.ts - b.ts) for a, b in zip(logged, cap, strict=True)]
     assert max(dts) <= 2e-6, max(dts)  # the same skb stamp, formatted by two programs

@@ -197,7 +197,14 @@ class Candump:
         self.stop()
 
     def frames(self) -> list[Frame]:
-        return [f for f in read_log(self.path) if f.can_id != MARKER_ID or f.extended]
+        """The captured frames (start-up marker dropped) in kernel-stamp order.
+
+        The kernel hands a frame to its sockets one after another in one receive pass, which a real-time process
+        woken by an earlier socket may preempt. So a socket can read a frame's answer before the frame (seen in
+        CI: candump, and once the bench's logger, read a TPDO1 before the SYNC it answered, stamped earlier).
+        Each frame has one stamp, taken before that pass: stamp order is the bus's order."""
+        frames = [f for f in read_log(self.path) if f.can_id != MARKER_ID or f.extended]
+        return sorted(frames, key=lambda f: f.ts)  # stable: frames with one stamp keep their order
 
 
 # ------------------------------------------------------------------------------------------------ processes
