@@ -10,8 +10,9 @@ One cycle (period T) in phases, so that a lockstep test can interleave a drive e
 :meth:`ControlLoop.run` drives the phases from a periodic timer and always ends with :meth:`ControlLoop.stop_sequence`
 (torque 0, controlword 0x06 then 0x00, NMT pre-operational, SYNC stopped). Problems inside the cycle are counted;
 only watchdogs (K consecutive missed samples, fault bit, EMCY, error frame, persistent transmit failure, heartbeat
-loss) end a run, with :class:`~flexrt.errors.SafetyStop`. The bus is the loop's own, filtered to the drive's
-sample TPDOs, EMCY and heartbeat (:func:`loop_filters`). Which TPDOs make a sample is ``drive.pdo_layout``
+loss, following error beyond ``hil.max_following_error``, the step's estimate or law output beyond the
+``divergence`` bounds) end a run, with :class:`~flexrt.errors.SafetyStop`. The bus is the loop's own, filtered to
+the drive's sample TPDOs, EMCY and heartbeat (:func:`loop_filters`). Which TPDOs make a sample is ``drive.pdo_layout``
 (:mod:`flexrt.can.pdomap`): TPDO1-3 (``standard``) or one 8-byte TPDO1 (``compact``).
 
 Stale frames: a TPDO of an earlier cycle is never used. Frames queued before SYNC are drained and dropped; after
