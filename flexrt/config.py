@@ -174,7 +174,8 @@ class HilConfig:
     emulator_priority: int = 60
     # PM QoS, applied only when `realtime` is true. cpu_latency_us: a system-wide request held by the controller
     # while it runs (/dev/cpu_dma_latency, as cyclictest does) [us]; 0 keeps every idle CPU polling rather than
-    # halting; None: no request. poll_cpus (flexrt hil): only these CPUs idle by polling during the bench.
+    # halting; None: no request. poll_cpus (flexrt hil): only these CPUs idle by polling during the bench (real
+    # speed only: not in slow motion, time_scale > 1).
     cpu_latency_us: int | None = None
     poll_cpus: tuple[int, ...] = ()
     sdo_timeout: float = 0.5  # [s]

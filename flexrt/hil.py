@@ -217,7 +217,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
         bus_text = resolved.description
         log(f"flexrt hil: bus {bus_text}")
         h = cfg.hil
-        if h.realtime and h.poll_cpus:
+        if h.realtime and h.poll_cpus and h.time_scale == 1.0:  # slow motion has no microseconds to win
             polling = stack.enter_context(polling_idle(h.poll_cpus, lambda s: log(f"flexrt hil: {s}")))
             if polling:
                 log(f"flexrt hil: CPU {', '.join(map(str, polling))} idle by polling during the run (PM QoS)")

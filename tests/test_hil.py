@@ -177,3 +177,37 @@ def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Pa
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["comparison"]["rms_e1_bench"] is not None
     assert "bench vs offline" in text or "RMS e1 bench" in text
+
+
+@pytest.mark.parametrize("time_scale", [1.0, 40.0])
+def test_bench_cpu_polling_only_at_real_speed_and_restored_on_failure(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch,
+                                                                       time_scale: float) -> None:
+    """hil.poll_cpus: at real speed CPU 0 idles by polling for the run (when this machine lets us) and gets its
+    setting back even when the bench fails; in slow motion it is left alone."""
+    from flexrt.can.timing import CPU_RESUME_LATENCY
+
+    monkeypatch.setattr(hil, "READY_TIMEOUT", 1.0)
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    assert cfg.hil.poll_cpus == (0,)
+    f = Path(CPU_RESUME_LATENCY.format(0))
+    before = f.read_text() if f.exists() else None
+    writable = before is not None and os.access(f, os.W_OK)
+    said: list[str] = []
+    seen: list[str] = []
+
+    def log(s: str) -> None:
+        said.append(s)
+        if "idle by polling" in s:
+            seen.append(f.read_text().strip())  # the setting while the bench runs
+
+    with pytest.raises(hil.HilError, match=r"emulator not ready after 1 s"):
+        hil.run_hil(cfg, ROOT / "config" / "default.yaml", tmp_path, duration=1.0, echo_children=False,
+                    clock="sync", time_scale=time_scale,
+                    emulator_cmd=[sys.executable, "-c", "import time; time.sleep(60)"], log=log)
+    polled = any("idle by polling" in s for s in said)
+    assert polled == (writable and time_scale == 1.0), said
+    if polled:
+        assert "n/a" in seen
+    if before is not None:
+        assert f.read_text() == before  # restored on the failing exit path
