@@ -244,15 +244,10 @@ def cpu_latency(max_us: int | None, report: RealtimeReport | None = None,
     if max_us is None:
         yield None
         return
-    try:
-        fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
-    except OSError as e:
-        if report is not None:
-            report.notes.append(f"CPU latency request refused ({path}: {e.strerror or e})")
-        yield None
-        return
+    fd = -1
     granted: int | None = max_us
     try:
+        fd = os.open(path, os.O_WRONLY | os.O_CLOEXEC)
         os.write(fd, max_us.to_bytes(4, "little", signed=True))
     except OSError as e:
         granted = None
@@ -263,7 +258,8 @@ def cpu_latency(max_us: int | None, report: RealtimeReport | None = None,
     try:
         yield granted
     finally:
-        os.close(fd)
+        if fd >= 0:
+            os.close(fd)
 
 
 CPU_RESUME_LATENCY = "/sys/devices/system/cpu/cpu{}/power/pm_qos_resume_latency_us"
