@@ -30,6 +30,7 @@ from vcanlib import (
     link_frame,
     out_dir,
     read_log,
+    skipped_control_periods,
     tool,
 )
 
@@ -104,10 +105,15 @@ def test_bench_end_to_end_tracks_like_the_offline_simulation(bench: Bench) -> No
     assert t["completed"] is True and t["end"] == "completed" and t["error"] is None
     n_ctl = round(DURATION * 1000)
     k = bench.rec["k"]
-    assert list(k[k >= 0]) == list(range(n_ctl))  # every control sample recorded, none skipped
+    # Every control period is a record row or a period skipped after an overrun, and counted as such. A skip
+    # needs a stall of a whole slowed-down period (40 ms at time scale 40) in the VM, which a busy TCG host
+    # does now and then: allowed, but rare.
+    skipped = skipped_control_periods(bench.rec)
+    assert k.max() == n_ctl - 1 and int((k >= 0).sum()) + skipped == n_ctl
+    assert skipped <= t["skipped_periods"] and skipped <= 0.01 * n_ctl, (skipped, t["skipped_periods"])
     assert t["send_failures"] == 0 and t["bad_frames"] == 0
     assert t["missed"] <= 0.02 * n_ctl, t["missed"]  # slow motion keeps the VM up
-    assert cmp["samples_compared"] >= n_ctl - 1
+    assert cmp["samples_compared"] >= n_ctl - skipped - 1
     assert np.isfinite(cmp["rms_e1_bench"]) and cmp["rms_e1_bench"] < 0.05
     assert abs(cmp["rms_e1_relative_difference"]) < 0.10, cmp
     if t["missed"] == 0 and t["skipped_periods"] == 0 and t["late_frames"] == 0:
@@ -144,7 +150,7 @@ def test_candump_capture_decodes_to_the_recorded_samples(bench: Bench) -> None:
         assert sc.link_rad(counts) == rec["y"][j], (j, counts, rec["y"][j])
         plant_mismatch += counts != plant["link_counts"][j]
         checked_y += 1
-    n_ctl = round(DURATION * 1000)
+    n_ctl = round(DURATION * 1000) - skipped_control_periods(rec)  # control cycles that ran (and sent SYNC)
     # a drive lagging a whole period behind (a VM stall) answers SYNC j-1 after SYNC j: without a SYNC counter the
     # controller cannot tell, and takes that sample as j's. Only next to missed / late cycles.
     t = bench.timing

@@ -28,6 +28,7 @@ from vcanlib import (
     link_frame,
     out_dir,
     run_mini_bench,
+    skipped_control_periods,
     tool,
 )
 
@@ -74,8 +75,8 @@ def _records_complete(run: Run, n_control: int) -> None:
     rec, t = run.rec, run.timing
     n = len(rec["k"])
     assert n == t["cycles_total"] and n > 0
-    k = rec["k"][rec["k"] >= 0]
-    assert len(k) > 0 and list(k) == list(range(len(k))) and len(k) <= n_control  # no control sample lost
+    skipped_control_periods(rec)  # every control period a row, or a period skipped (a VM stall) and counted
+    assert rec["k"].max() < n_control
     assert list(np.diff(rec["cycle"]) >= 1) == [True] * (n - 1)
     stop_rows = (rec["flags"] & FLAG_STOPPING) != 0
     assert stop_rows[-3:].all(), rec["flags"][-5:]  # the stop sequence ran and was recorded

@@ -128,6 +128,24 @@ def link_frame(config: Path = CONFIG) -> LinkFrame:
     return LinkFrame(pdo.cob_id, pdo.layout.size, pdo.layout.unpack, pdo.fields.index(pdomap.Q2))
 
 
+def skipped_control_periods(rec: dict[str, Any]) -> int:
+    """Check that every control period of a run's records.npz is accounted for, and count the skipped ones.
+
+    A control period is either a row (its ``k``) or a period the loop skipped after an overrun (a VM stall longer
+    than a period): ``k`` starts at 0 and strictly increases, and each gap in it is exactly the ``skipped`` count
+    recorded on the row after the gap. Returns the number of skipped control periods."""
+    import numpy as np
+
+    rows = np.nonzero(rec["k"] >= 0)[0]
+    assert len(rows) > 0, "no control rows"
+    k = rec["k"][rows]
+    assert k[0] == 0, k[:5]
+    gaps = np.diff(k) - 1
+    assert (gaps >= 0).all(), "k goes back"
+    assert list(gaps) == list(rec["skipped"][rows[1:]]), "a gap in k that the loop did not count as skipped"
+    return int(gaps.sum())
+
+
 def parse_candump_line(line: str) -> tuple[str, Frame]:
     m = CANDUMP_RE.match(line.strip())
     assert m, f"not a candump -L line: {line!r}"
