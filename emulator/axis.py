@@ -16,8 +16,9 @@ class Axis:
     """True plant held by a brake at ``x0`` until :meth:`release`; afterwards it always integrates.
 
     ``t`` is plant time [s] since the release (the time the disturbance ``tau_d(t)`` is evaluated at).
-    With a fixed ``period`` [s] (the ``sync`` clock) step k runs ``plant.advance(x, k * period, tau, period)``
-    and ``t = (k + 1) * period`` - computed, not accumulated, as an offline simulation indexes its samples.
+    With a fixed ``period`` [s] (the ``sync`` clock) :meth:`advance` runs whole periods (``dt`` rounded to a
+    multiple, at least one); period k is ``plant.advance(x, k * period, tau, period)`` and then
+    ``t = (k + 1) * period`` - computed, not accumulated, as an offline simulation indexes its samples.
     Without (``wall`` clock) each :meth:`advance` integrates the given ``dt`` and ``t`` accumulates.
     """
 
@@ -40,15 +41,16 @@ class Axis:
         self.steps = 0
 
     def advance(self, dt: float, tau: float) -> None:
-        """Integrate ``dt`` [s] (one ``period`` if fixed) with motor torque ``tau`` [N m] held.
+        """Integrate ``dt`` [s] (whole periods if ``period`` is fixed) with motor torque ``tau`` [N m] held.
 
         Nothing happens while the brake holds or after the state left the encoder range.
         """
         if not self.released or not self.healthy:
             return
         if self.period is not None:
-            self.x = self.plant.advance(self.x, self.steps * self.period, tau, self.period)
-            self.steps += 1
+            for _ in range(max(1, round(dt / self.period))):
+                self.x = self.plant.advance(self.x, self.steps * self.period, tau, self.period)
+                self.steps += 1
             self.t = self.steps * self.period
         elif dt > 0.0:
             self.x = self.plant.advance(self.x, self.t, tau, dt)

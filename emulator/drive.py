@@ -8,7 +8,8 @@ canopen's ``LocalNode`` called from here, so no thread of canopen's runs either.
 On each SYNC k (see ``docs`` of the protocol and the plant timing):
 
     (a) advance the plant from SYNC k-1 to now under the torque held during that interval
-        (``sync`` clock: exactly one period ``cfg.period``; ``wall`` clock: the time elapsed),
+        (``sync`` clock: whole periods ``cfg.period`` - one, unless the master skipped periods, see
+        :class:`SyncGrid`; ``wall`` clock: the time elapsed),
     (b) sample the encoders,
     (c) apply the newest synchronous RPDO received since SYNC k-1 (controlword, then the target torque is
         latched: clamped to +-0x6072, quantised) - the torque acting from now on,
@@ -64,6 +65,40 @@ OD_DIAGNOSTICS = 0x2000
 SUPPORTED_MODES = (0, cia402.MODE_CST)
 CATCH_UP_PERIODS = 3  # without SYNC for this long, tick() keeps the torque ramp (and a wall-clock plant) going
 MAX_STEP = 1.0  # [s] longest single plant advance (a suspended process does not stall the node for minutes)
+
+
+class SyncGrid:
+    """The master's period grid, seen through SYNC arrival times: how many periods each SYNC moves on (sync clock).
+
+    A master on absolute deadlines sends SYNC j at ``origin + j * wall_period + lateness``, its wake-up lateness
+    being below one period (later than that and its timer counts the period as skipped: no SYNC for it). So the
+    lower envelope of ``time - j * wall_period`` over the SYNCs seen is the grid's origin, and a SYNC belongs to
+    period ``floor((time - origin) / wall_period)``: one period more than the last SYNC, or more when the master
+    skipped some. A SYNC earlier on the grid than any before still moves on one period (and lowers the envelope).
+    A gap longer than ``restart_periods`` (the stream stopped; the drive's SYNC watchdog has acted) restarts the
+    grid at that SYNC.
+    """
+
+    SLACK = 1e-3  # [periods] of float rounding allowed below the envelope (lockstep clocks sit exactly on it)
+
+    def __init__(self, wall_period: float, restart_periods: int) -> None:
+        self.wall_period = wall_period
+        self.restart_periods = restart_periods
+        self._origin: float | None = None
+        self._j = 0
+        self._last = 0.0
+
+    def periods(self, now: float) -> int:
+        """Periods from the previous SYNC to this one, at drive time ``now`` [s] (1 for the first)."""
+        origin, wp = self._origin, self.wall_period
+        if origin is None or now - self._last > self.restart_periods * wp:
+            self._origin, self._j, self._last = now, 0, now
+            return 1
+        j = max(self._j + 1, math.floor((now - origin) / wp + self.SLACK))
+        self._origin = min(origin, now - j * wp)
+        n = j - self._j
+        self._j, self._last = j, now
+        return n
 ABORT_VALUE_RANGE = 0x06090030
 
 # CiA 301 error register bits per error-code class
@@ -165,6 +200,7 @@ class DriveNode:
         self._t0: float | None = None  # drive time of the SYNC that released the brake [s] (wall clock)
         self._sync_seen_at = 0.0
         self._last_sync_ts: float | None = None
+        self._grid = SyncGrid(self.wall_period, self.timeout_periods)
         self._load_parameters()
         self._rebuild_dispatch()
 
@@ -485,14 +521,15 @@ class DriveNode:
     # ------------------------------------------------------------------------------------------ SYNC
 
     def _sync_dt(self, msg: can.Message, now: float) -> float:
-        """Plant step of this SYNC [s]: one period (sync clock) or the time since the last update (wall clock).
+        """Plant step of this SYNC [s]: whole periods on the master's SYNC grid (sync clock) or the time since
+        the last update (wall clock).
 
         Wall clock, once the brake is released: the plant is brought to this SYNC's time on the drive's clock
         measured from the releasing SYNC (absolute, so the plant's time never drifts from the controller's,
         whatever rounding or catch-up happened on the way). Before that: the local time since the last update.
         """
         if self.clock_mode == "sync":
-            return self.period
+            return self._grid.periods(now) * self.period
         if self.axis.released and self._t0 is not None:
             return min(max(now - self._t0 - self.axis.t, 0.0), MAX_STEP)
         local = now - self._last_update

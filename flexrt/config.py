@@ -377,7 +377,7 @@ def validate(cfg: RunConfig) -> RunConfig:
            f"must be null or positive [rad], got {h.max_following_error}")
     _check(1.0 <= h.time_scale <= 1000.0, "hil.time_scale", f"must be in [1, 1000], got {h.time_scale}")
     _check(h.time_scale == 1.0 or d.clock == "sync", "hil.time_scale",
-           "slowing the bench down needs drive.clock: sync (the plant advances one period per SYNC)")
+           "slowing the bench down needs drive.clock: sync (the plant advances by whole SYNC periods)")
     for name in ("cpu", "bus_cpu", "emulator_cpu"):
         v = getattr(h, name)
         _check(v is None or v >= 0, f"hil.{name}", f"must be a CPU number >= 0 or null, got {v}")

@@ -96,6 +96,33 @@ def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path, l
     assert cmp["identical"] is True and cmp["rms_e1_relative_difference"] == 0.0
 
 
+@pytest.mark.parametrize("stalls", [{121: 1}, {600: 3}])
+def test_sync_mode_bench_with_skipped_periods_stays_on_the_controllers_time(root: Path, tmp_path: Path,
+                                                                           stalls: dict[int, int]) -> None:
+    """An overrun skips periods (no SYNC for them). The sync-clock plant moves on by the periods that passed on
+    the master's grid, as the controller coasts through them: plant time stays k T for every control sample, and
+    tracking stays that of the offline simulation (one lost period used to leave the plant a period behind the
+    controller for the rest of the run: +50 % RMS e1)."""
+    base = load_config(root / "config" / "default.yaml")
+    cfg = dataclasses.replace(
+        base,
+        drive=dataclasses.replace(base.drive, clock="sync", heartbeat_timeout_ms=60000),
+        hil=dataclasses.replace(base.hil, duration=1.0, realtime=False),
+    )
+    records, plant = run_lockstep(cfg, tmp_path, stalls=stalls)
+    rec, p = np.load(records), np.load(plant)
+    lost = sum(stalls.values())
+    ctl = np.flatnonzero(rec["k"] >= 0)
+    assert len(ctl) == 1000 - lost and int(rec["skipped"][ctl].sum()) == lost
+    # one plant row per SYNC, as one record row per cycle; a control row's sample is plant time k T
+    assert len(p["t"]) == len(rec["k"])
+    np.testing.assert_allclose(p["t"][ctl], rec["k"][ctl] * cfg.period, rtol=0, atol=1e-12)
+    cmp = finish_bench_folder(cfg, tmp_path, records, plant, cfg.hil.duration, plots_on=False)
+    print(f"skipped {stalls}: RMS e1 bench {cmp['rms_e1_bench'] * 1e3:.3f} mrad, offline "
+          f"{cmp['rms_e1_offline'] * 1e3:.3f} mrad ({cmp['rms_e1_relative_difference']:+.2%})")
+    assert abs(cmp["rms_e1_relative_difference"]) < 0.03, cmp
+
+
 def test_paper_design_on_the_bench_stops_as_diverged_with_torque_zero(root: Path, tmp_path: Path) -> None:
     """config/paper.yaml diverges offline at 0.003 s; on the bench the controller sees its own estimate and law
     output leave the sane bounds, sends no such command and stops safely: torque 0, then 0x06 and 0x00."""

@@ -9,6 +9,7 @@ import can
 import numpy as np
 import pytest
 
+from emulator.drive import SyncGrid
 from emulator.testing import Bench, bench_config
 from flexrt.can import cia402, codec
 from flexrt.model.build import drive_scaling, make_plant
@@ -151,6 +152,38 @@ def test_wall_clock_advances_by_elapsed_time() -> None:
             b.master.cycle(OE, 100)
         t = b.drive.recorder.arrays()["t"]
         assert np.allclose(np.diff(t[-5:]), [T, T, 2 * T, T], rtol=0, atol=1e-12)
+
+
+def test_sync_clock_advances_by_the_periods_the_master_skipped() -> None:
+    """A master that overran skips periods without SYNC; on the sync clock the plant still moves on by the periods
+    that passed on the master's grid (not one per SYNC), so it stays on the controller's time."""
+    with Bench(clock_mode="sync", canopen_master=False) as b:
+        b.start()
+        b.enable()
+        T = b.drive.period
+        for gap in (1, 1, 2, 1, 4, 1):
+            b.clock.advance((gap - 1) * T)
+            b.master.cycle(OE, 100)
+        t = b.drive.recorder.arrays()["t"]
+        assert list(np.round(np.diff(t[-7:]) / T, 9)) == [1, 1, 2, 1, 4, 1]
+        assert t[-1] == round(t[-1] / T) * T  # whole periods, computed as the offline simulation indexes them
+
+
+def test_sync_grid_counts_skipped_periods_not_lateness() -> None:
+    wp = 0.040  # a 1 ms period at time scale 40
+    g = SyncGrid(wp, restart_periods=20)
+    t0 = 100.0
+    late = [0.002, 0.0, 0.030, 0.001, 0.038, 0.0005]  # wake-up lateness below one period: no skip
+    assert [g.periods(t0 + j * wp + lat) for j, lat in enumerate(late)] == [1] * 6
+    # the first SYNC was 2 ms late, so the envelope had to come down; a SYNC later than all the others is still
+    # its own period, and one skipped period (no SYNC for j = 6) counts two
+    assert g.periods(t0 + 7 * wp + 0.003) == 2
+    assert g.periods(t0 + 8 * wp) == 1
+    assert g.periods(t0 + 12 * wp + 0.039) == 4  # three skipped, the next SYNC late by almost a period
+    assert g.periods(t0 + 13 * wp) == 1
+    # the stream stopped for longer than the SYNC watchdog: a new grid, at a new phase
+    assert g.periods(t0 + 60 * wp + 0.017) == 1
+    assert [g.periods(t0 + j * wp + 0.017) for j in range(61, 64)] == [1, 1, 1]
 
 
 def ramp_after(b: Bench, frames_per_cycle: int = 60, controlword: int | None = None) -> list[int]:
