@@ -43,6 +43,39 @@ def test_timerfd_keeps_the_grid_and_counts_a_stall() -> None:
         timer.close()
 
 
+class StallAfterRead(TimerFd):
+    """A real timerfd, with a stall of ``stall`` [s] after its ``at``-th read (a preempted or halted vCPU there)."""
+
+    def __init__(self, period: float, at: int, stall: float) -> None:
+        super().__init__(period)
+        self.at, self.stall, self.reads = at, stall, 0
+
+    def _read(self) -> int:
+        n = super()._read()
+        self.reads += 1
+        if self.reads == self.at:
+            time.sleep(self.stall)
+        return n
+
+
+def test_timerfd_stall_after_the_read_moves_the_cycle_to_the_period_it_is_in() -> None:
+    """The expiration was read on time, then the process stalled past the next deadline: wait() must not report
+    the old deadline (its SYNC would go out a period late, indistinguishable on the bus from the next period's)."""
+    T = 0.010
+    timer = StallAfterRead(T, at=5, stall=2.4 * T)
+    try:
+        timer.start(time.monotonic() + T)
+        exps, inside = [], []
+        for _ in range(12):
+            exps.append(timer.wait())
+            inside.append(0.0 <= time.monotonic() - timer.deadline < T)
+        assert exps[4] >= 3, exps  # its own deadline and the two the stall ran over
+        assert sum(exps) - len(exps) >= 2  # the skipped periods are counted
+        assert inside.count(True) >= 9, inside  # waits return inside their period (a percentile: VM stalls)
+    finally:
+        timer.close()
+
+
 def test_sleep_timer_with_an_injected_clock_skips_periods() -> None:
     now = [10.0]
     slept: list[float] = []

@@ -106,14 +106,26 @@ class TimerFd:
         self._n = -1  # the first expiration is deadline 0
 
     def wait(self) -> int:
-        expirations = int.from_bytes(os.read(self._fd, 8), "little")
-        self._n += expirations
-        if self._spin_ns:
-            target = self._t0_ns + self._n * self._period_ns
-            now = time.monotonic_ns
-            while now() < target:
-                pass
-        return expirations
+        """Expirations since the last wait; on return the clock is inside the returned deadline's period.
+
+        A stall right after the read (a preempted or halted CPU) can carry the wake past the next deadline; that
+        period's slot is gone too, so its expiration (pending on the timerfd by then) is taken as well: a cycle
+        never starts - and its SYNC never goes out - in a later period than the deadline it reports."""
+        total = 0
+        period_ns, now = self._period_ns, time.monotonic_ns
+        while True:
+            expirations = self._read()
+            self._n += expirations
+            total += expirations
+            target = self._t0_ns + self._n * period_ns
+            if self._spin_ns:
+                while now() < target:
+                    pass
+            if now() < target + period_ns:
+                return total
+
+    def _read(self) -> int:
+        return int.from_bytes(os.read(self._fd, 8), "little")
 
     @property
     def deadline(self) -> float:
