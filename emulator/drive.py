@@ -40,6 +40,7 @@ from emulator.nmt import HeartbeatConsumer, HeartbeatProducer, NmtAction, NmtSla
 from emulator.od import ALL_AREAS, COMMUNICATION_AREA, DriveObjects, Key, startup_values
 from emulator.record import Recorder
 from emulator.statemachine import SW_CST_TARGET_USED, SW_INTERNAL_LIMIT, StateMachine
+from emulator.syncgrid import SyncGrid
 from flexrt.can import cia402, codec
 from flexrt.config import RunConfig
 from flexrt.errors import ConfigError
@@ -65,40 +66,6 @@ OD_DIAGNOSTICS = 0x2000
 SUPPORTED_MODES = (0, cia402.MODE_CST)
 CATCH_UP_PERIODS = 3  # without SYNC for this long, tick() keeps the torque ramp (and a wall-clock plant) going
 MAX_STEP = 1.0  # [s] longest single plant advance (a suspended process does not stall the node for minutes)
-
-
-class SyncGrid:
-    """The master's period grid, seen through SYNC arrival times: how many periods each SYNC moves on (sync clock).
-
-    A master on absolute deadlines sends SYNC j at ``origin + j * wall_period + lateness``, its wake-up lateness
-    being below one period (later than that and its timer counts the period as skipped: no SYNC for it). So the
-    lower envelope of ``time - j * wall_period`` over the SYNCs seen is the grid's origin, and a SYNC belongs to
-    period ``floor((time - origin) / wall_period)``: one period more than the last SYNC, or more when the master
-    skipped some. A SYNC earlier on the grid than any before still moves on one period (and lowers the envelope).
-    A gap longer than ``restart_periods`` (the stream stopped; the drive's SYNC watchdog has acted) restarts the
-    grid at that SYNC.
-    """
-
-    SLACK = 1e-3  # [periods] of float rounding allowed below the envelope (lockstep clocks sit exactly on it)
-
-    def __init__(self, wall_period: float, restart_periods: int) -> None:
-        self.wall_period = wall_period
-        self.restart_periods = restart_periods
-        self._origin: float | None = None
-        self._j = 0
-        self._last = 0.0
-
-    def periods(self, now: float) -> int:
-        """Periods from the previous SYNC to this one, at drive time ``now`` [s] (1 for the first)."""
-        origin, wp = self._origin, self.wall_period
-        if origin is None or now - self._last > self.restart_periods * wp:
-            self._origin, self._j, self._last = now, 0, now
-            return 1
-        j = max(self._j + 1, math.floor((now - origin) / wp + self.SLACK))
-        self._origin = min(origin, now - j * wp)
-        n = j - self._j
-        self._j, self._last = j, now
-        return n
 ABORT_VALUE_RANGE = 0x06090030
 
 # CiA 301 error register bits per error-code class

@@ -9,7 +9,7 @@ import can
 import numpy as np
 import pytest
 
-from emulator.drive import SyncGrid
+from emulator.syncgrid import SyncGrid
 from emulator.testing import Bench, bench_config
 from flexrt.can import cia402, codec
 from flexrt.model.build import drive_scaling, make_plant
