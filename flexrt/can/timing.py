@@ -118,10 +118,11 @@ class TimerFd:
             self._n += expirations
             total += expirations
             target = self._t0_ns + self._n * period_ns
+            t = now()
             if self._spin_ns:
-                while now() < target:
-                    pass
-            if now() < target + period_ns:
+                while t < target:
+                    t = now()
+            if t < target + period_ns:
                 return total
 
     def _read(self) -> int:
