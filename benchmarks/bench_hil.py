@@ -17,9 +17,9 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from flexrt.app.hil import run_hil  # noqa: E402
+from flexrt.app.report import describe  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
-from flexrt.hil import run_hil  # noqa: E402
-from flexrt.hil_report import describe  # noqa: E402
 
 
 def fmt(s: dict | None) -> str:

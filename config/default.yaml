@@ -36,7 +36,7 @@ drive:
   sync_timeout_periods: 20
   clock: wall
   # one 8-byte TPDO1 (statusword, link position, torque actual) instead of TPDO1-3: a third less bus time per
-  # cycle and two frames fewer through the loopback bus's hops (flexrt/can/pdomap.py, docs/design.md)
+  # cycle and two frames fewer through the loopback bus's hops (flexrt/master/pdomap.py, docs/design.md)
   pdo_layout: compact
 
 sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true}

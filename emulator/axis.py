@@ -1,15 +1,16 @@
 """The arm behind the drive: the true plant with a holding brake, the two encoders, and the torque stage.
 
 SI values inside (rad, rad/s, N m, s); counts and per-mille appear only in :meth:`Axis.encoders` and
-:class:`TorqueStage`'s raw fields, converted with :class:`flexrt.can.codec.Scaling`.
+:class:`TorqueStage`'s raw fields, converted with :class:`flexrt.protocol.Scaling`.
 """
 
 from __future__ import annotations
 
 import math
 
-from flexrt.can.codec import INT32_MAX, INT32_MIN, TWO_PI, Scaling
 from flexrt.model.plant import Plant, State
+from flexrt.model.scaling import TWO_PI, Scaling
+from flexrt.protocol.codec import INT32_MAX, INT32_MIN
 
 
 class Axis:

@@ -37,20 +37,20 @@ from canopen.sdo import SdoAbortedError
 from emulator import pdo
 from emulator.axis import Axis, TorqueStage
 from emulator.nmt import HeartbeatConsumer, HeartbeatProducer, NmtAction, NmtSlave, NmtState
-from emulator.od import ALL_AREAS, COMMUNICATION_AREA, DriveObjects, Key, startup_values
+from emulator.od import DriveObjects, Key, startup_values
 from emulator.record import Recorder
-from emulator.statemachine import SW_CST_TARGET_USED, SW_INTERNAL_LIMIT, StateMachine
+from emulator.statemachine import StateMachine
 from emulator.syncgrid import SyncGrid
-from flexrt.can import cia402, codec
 from flexrt.config import RunConfig
 from flexrt.errors import ConfigError
 from flexrt.model.build import drive_scaling, make_plant
+from flexrt.protocol import cia301, cia402, codec
 
 log = logging.getLogger(__name__)
 
 # process values (index, subindex)
-K_ERROR_REGISTER: Key = (cia402.OD_ERROR_REGISTER, 0)
-K_ERROR_CODE: Key = (0x603F, 0)
+K_ERROR_REGISTER: Key = (cia301.OD_ERROR_REGISTER, 0)
+K_ERROR_CODE: Key = (cia402.OD_ERROR_CODE, 0)
 K_CONTROLWORD: Key = (cia402.OD_CONTROLWORD, 0)
 K_STATUSWORD: Key = (cia402.OD_STATUSWORD, 0)
 K_MODES: Key = (cia402.OD_MODES, 0)
@@ -66,21 +66,6 @@ OD_DIAGNOSTICS = 0x2000
 SUPPORTED_MODES = (0, cia402.MODE_CST)
 CATCH_UP_PERIODS = 3  # without SYNC for this long, tick() keeps the torque ramp (and a wall-clock plant) going
 MAX_STEP = 1.0  # [s] longest single plant advance (a suspended process does not stall the node for minutes)
-ABORT_VALUE_RANGE = 0x06090030
-
-# CiA 301 error register bits per error-code class
-_ERR_GENERIC, _ERR_CURRENT, _ERR_COMMUNICATION, _ERR_PROFILE = 0x01, 0x02, 0x10, 0x20
-
-
-def _register_bits(code: int) -> int:
-    if code >> 12 == 0x2:
-        return _ERR_GENERIC | _ERR_CURRENT
-    if code >> 12 == 0x8 and code != cia402.EMCY_CONTROL:
-        return _ERR_GENERIC | _ERR_COMMUNICATION
-    if code >> 12 in (0x7, 0x8):
-        return _ERR_GENERIC | _ERR_PROFILE
-    return _ERR_GENERIC
-
 
 @dataclass
 class DriveCounters:
@@ -233,17 +218,17 @@ class DriveNode:
         if self.nmt.state is NmtState.INITIALISING:
             return
         if self.heartbeat.due(now):
-            self._send(codec.HEARTBEAT_BASE + self.node_id, codec.HEARTBEAT.pack(self.nmt.state.value))
+            self._send(cia301.HEARTBEAT_BASE + self.node_id, codec.HEARTBEAT.pack(self.nmt.state.value))
         if self.consumer.expired(now):
-            self._comm_loss(cia402.EMCY_HEARTBEAT_LOSS)
+            self._comm_loss(cia301.EMCY_HEARTBEAT_LOSS)
         silent = now - self._sync_seen_at
         if self.sm.enabled and not self._sync_alarm and silent > self.timeout_periods * self.wall_period:
             self._sync_alarm = True
-            self._comm_loss(cia402.EMCY_RPDO_TIMEOUT)
+            self._comm_loss(cia301.EMCY_RPDO_TIMEOUT)
         if now - self._last_update > CATCH_UP_PERIODS * self.wall_period:
             self._catch_up(now)
 
-    def raise_fault(self, code: int = cia402.EMCY_CONTROL) -> None:
+    def raise_fault(self, code: int = cia301.EMCY_CONTROL) -> None:
         """Internal fault: EMCY ``code``, Fault reaction active (torque ramp), then Fault."""
         self._emcy(code)
         self.sm.fault()
@@ -268,10 +253,10 @@ class DriveNode:
     # ------------------------------------------------------------------------------------------ NMT
 
     def _boot(self, now: float) -> None:
-        self._send(codec.HEARTBEAT_BASE + self.node_id, codec.HEARTBEAT.pack(codec.HB_BOOTUP))
+        self._send(cia301.HEARTBEAT_BASE + self.node_id, codec.HEARTBEAT.pack(cia301.HB_BOOTUP))
         self.nmt.boot()
-        self.heartbeat.configure(self.objs.stored(cia402.OD_PRODUCER_HEARTBEAT), now)
-        self.consumer.configure(self.objs.stored(cia402.OD_CONSUMER_HEARTBEAT, 1))
+        self.heartbeat.configure(self.objs.stored(cia301.OD_PRODUCER_HEARTBEAT), now)
+        self.consumer.configure(self.objs.stored(cia301.OD_CONSUMER_HEARTBEAT, 1))
         self._load_pdos()
         self._rebuild_dispatch()
 
@@ -296,7 +281,7 @@ class DriveNode:
 
     def _reset(self, now: float, application: bool) -> None:
         """Reset node (application + communication) or reset communication, then boot-up."""
-        self.objs.restore(ALL_AREAS if application else COMMUNICATION_AREA)
+        self.objs.restore(cia301.ALL_AREAS if application else cia301.COMMUNICATION_AREA)
         if application:
             self.sm.power_on()
             self._target_raw = 0
@@ -315,9 +300,9 @@ class DriveNode:
 
     def _rebuild_dispatch(self) -> None:
         handlers: dict[int, Callable[[can.Message, float], None]] = {
-            codec.NMT_ID: self._on_nmt,
-            codec.SYNC_ID: self._on_sync,
-            codec.SDO_RX_BASE + self.node_id: self._on_sdo,
+            cia301.NMT_ID: self._on_nmt,
+            cia301.SYNC_ID: self._on_sync,
+            cia301.SDO_RX_BASE + self.node_id: self._on_sdo,
         }
         if self.consumer.cob_id is not None:
             handlers[self.consumer.cob_id] = self._on_heartbeat
@@ -362,26 +347,26 @@ class DriveNode:
             self._pv[K_TARGET_TORQUE] = self._target_raw = value
         elif key == K_MODES:
             if value not in SUPPORTED_MODES:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
+                raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
             self._set_mode(value)
         elif key == K_MAX_TORQUE:
             if value > 32767:
-                raise SdoAbortedError(0x06090031)
+                raise SdoAbortedError(cia301.ABORT_VALUE_HIGH)
             self._pv[K_MAX_TORQUE] = self.torque.max_permille = value
         elif index == cia402.OD_TORQUE_SLOPE:
             self.torque.slope_permille_s = value
         elif index == cia402.OD_ABORT_CONNECTION:
-            if not 0 <= value <= 3:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            if not 0 <= value <= cia402.ABORT_OPTION_MAX:
+                raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
             self._abort_option = value
         elif index == cia402.OD_QUICK_STOP_OPTION:
-            if not 0 <= value <= 8:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            if not 0 <= value <= cia402.QUICK_STOP_OPTION_MAX:
+                raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
             self.sm.quick_stop_option = value
-        elif key == (cia402.OD_CONSUMER_HEARTBEAT, 1):
+        elif key == (cia301.OD_CONSUMER_HEARTBEAT, 1):
             self.consumer.configure(value)
             self._rebuild_dispatch()
-        elif index == cia402.OD_PRODUCER_HEARTBEAT:
+        elif index == cia301.OD_PRODUCER_HEARTBEAT:
             self.heartbeat.configure(value, self._now)
 
     def _load_parameters(self) -> None:
@@ -423,7 +408,7 @@ class DriveNode:
             self.counters.malformed_rpdos += 1
             if not self._rpdo_bad:
                 self._rpdo_bad = True
-                self._emcy(cia402.EMCY_PDO_LENGTH)
+                self._emcy(cia301.EMCY_PDO_LENGTH)
             return
         self._rpdo_bad = False
         values = layout.codec.unpack(bytes(msg.data))
@@ -483,7 +468,7 @@ class DriveNode:
         if (expected and self.sm.enabled and not self._rpdo_alarm
                 and self._syncs_without_rpdo >= self.timeout_periods):
             self._rpdo_alarm = True
-            self._comm_loss(cia402.EMCY_RPDO_TIMEOUT)
+            self._comm_loss(cia301.EMCY_RPDO_TIMEOUT)
 
     # ------------------------------------------------------------------------------------------ SYNC
 
@@ -532,7 +517,7 @@ class DriveNode:
         counts = self.axis.encoders()
         if not self.axis.healthy and not self._encoder_fault:
             self._encoder_fault = True
-            self.raise_fault(cia402.EMCY_ENCODER)
+            self.raise_fault(cia301.EMCY_ENCODER)
         operational = self.nmt.operational
         # (c) synchronous process data, watchdog, brake, torque from now on
         if operational:
@@ -588,7 +573,8 @@ class DriveNode:
                 sm.stop_complete()
         else:
             self.torque.off()
-        extra = (SW_CST_TARGET_USED if self.torque_enabled else 0) | (SW_INTERNAL_LIMIT if self.torque.limited else 0)
+        extra = ((cia402.SW_CST_TARGET_USED if self.torque_enabled else 0)
+                 | (cia402.SW_INTERNAL_LIMIT if self.torque.limited else 0))
         self._pv[K_STATUSWORD] = sm.statusword(warning=self._error_register != 0, extra=extra)
         self._pv[K_TORQUE_ACTUAL] = self.torque.applied_raw
 
@@ -600,7 +586,7 @@ class DriveNode:
         self._settle(0.0)
 
     def _emcy(self, code: int) -> None:
-        self._error_register |= _register_bits(code)
+        self._error_register |= cia301.error_register_bits(code)
         self._pv[K_ERROR_REGISTER] = self._error_register
         self._pv[K_ERROR_CODE] = code
         self._send_emcy(code)
@@ -611,12 +597,12 @@ class DriveNode:
             self._error_register = 0
             self._pv[K_ERROR_REGISTER] = 0
             self._pv[K_ERROR_CODE] = 0
-            self._send_emcy(cia402.EMCY_NO_ERROR)
+            self._send_emcy(cia301.EMCY_NO_ERROR)
 
     def _send_emcy(self, code: int) -> None:
         if self.nmt.state in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
             self.counters.emcys += 1
-            self._send(codec.EMCY_BASE + self.node_id, codec.EMCY.pack(code, self._error_register, bytes(5)))
+            self._send(cia301.EMCY_BASE + self.node_id, codec.EMCY.pack(code, self._error_register, bytes(5)))
 
     def _send(self, cob_id: int, data: bytes) -> None:
         try:

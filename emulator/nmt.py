@@ -8,16 +8,16 @@ from __future__ import annotations
 
 from enum import Enum
 
-from flexrt.can import codec
+from flexrt.protocol import cia301
 
 
 class NmtState(Enum):
     """NMT states with their heartbeat codes."""
 
-    INITIALISING = codec.HB_BOOTUP
-    PRE_OPERATIONAL = codec.HB_PRE_OPERATIONAL
-    OPERATIONAL = codec.HB_OPERATIONAL
-    STOPPED = codec.HB_STOPPED
+    INITIALISING = cia301.HB_BOOTUP
+    PRE_OPERATIONAL = cia301.HB_PRE_OPERATIONAL
+    OPERATIONAL = cia301.HB_OPERATIONAL
+    STOPPED = cia301.HB_STOPPED
 
 
 class NmtAction(Enum):
@@ -49,17 +49,17 @@ class NmtSlave:
         if node not in (0, self.node_id):
             return None
         was_operational = self.operational
-        if command == codec.NMT_START:
+        if command == cia301.NMT_START:
             self.state = NmtState.OPERATIONAL
             return None if was_operational else NmtAction.ENTER_OPERATIONAL
-        if command == codec.NMT_STOP:
+        if command == cia301.NMT_STOP:
             self.state = NmtState.STOPPED
-        elif command == codec.NMT_PRE_OPERATIONAL:
+        elif command == cia301.NMT_PRE_OPERATIONAL:
             self.state = NmtState.PRE_OPERATIONAL
-        elif command == codec.NMT_RESET_NODE:
+        elif command == cia301.NMT_RESET_NODE:
             self.state = NmtState.INITIALISING
             return NmtAction.RESET_NODE
-        elif command == codec.NMT_RESET_COMM:
+        elif command == cia301.NMT_RESET_COMM:
             self.state = NmtState.INITIALISING
             return NmtAction.RESET_COMMUNICATION
         else:
@@ -114,7 +114,7 @@ class HeartbeatConsumer:
     @property
     def cob_id(self) -> int | None:
         """COB-ID watched, or None when disabled."""
-        return codec.HEARTBEAT_BASE + self.node if self.node else None
+        return cia301.HEARTBEAT_BASE + self.node if self.node else None
 
     def heard(self, now: float) -> None:
         """A heartbeat (or boot-up) of the watched node arrived at ``now`` [s]."""

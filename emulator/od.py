@@ -12,23 +12,21 @@ from pathlib import Path
 from canopen import LocalNode
 from canopen.objectdictionary import ODVariable
 
-from flexrt.can import cia402
 from flexrt.config import DriveConfig
+from flexrt.protocol import cia301, cia402
 
 EDS_PATH = Path(__file__).with_name("flexrt_drive.eds")
 
 Key = tuple[int, int]  # (index, subindex)
 
-COMMUNICATION_AREA = (0x1000, 0x1FFF)
-ALL_AREAS = (0x0000, 0xFFFF)
 
 
 def startup_values(drive: DriveConfig) -> dict[Key, int]:
     """Object values taken from the ``drive`` section of the run configuration (raw integers)."""
     return {
-        (cia402.OD_PRODUCER_HEARTBEAT, 0): drive.heartbeat_ms,
-        (cia402.OD_IDENTITY, 1): drive.vendor_id,
-        (cia402.OD_IDENTITY, 2): drive.product_code,
+        (cia301.OD_PRODUCER_HEARTBEAT, 0): drive.heartbeat_ms,
+        (cia301.OD_IDENTITY, 1): drive.vendor_id,
+        (cia301.OD_IDENTITY, 2): drive.product_code,
         (cia402.OD_MAX_TORQUE, 0): drive.max_torque_permille,
         (cia402.OD_RATED_TORQUE, 0): drive.rated_torque_mNm,
         (cia402.OD_TORQUE_SLOPE, 0): drive.torque_slope_permille_s,
@@ -51,7 +49,7 @@ class DriveObjects(LocalNode):
         super().__init__(node_id, str(EDS_PATH))
         self._write_callbacks.remove(self.nmt.on_write)  # no send_periodic heartbeat from canopen
         self._startup = dict(startup)
-        self.restore(ALL_AREAS)
+        self.restore(cia301.ALL_AREAS)
 
     def variable(self, index: int, subindex: int = 0) -> ODVariable:
         """The OD entry (raises ``SdoAbortedError`` if it does not exist)."""

@@ -17,33 +17,17 @@ from canopen import objectdictionary as odt
 from canopen.sdo import SdoAbortedError
 
 from emulator.od import DriveObjects, Key
+from flexrt.protocol import cia301
 
-RPDO_COMM = (0x1400,)
-RPDO_MAP = (0x1600,)
-TPDO_COMM = (0x1800, 0x1801, 0x1802)
-TPDO_MAP = (0x1A00, 0x1A01, 0x1A02)
-
-COB_INVALID = 1 << 31
-COB_NO_RTR = 1 << 30
-COB_EXTENDED = 1 << 29
-MAX_ENTRIES = 8
-MAX_BITS = 64
-
-ABORT_UNSUPPORTED = 0x06010000
-ABORT_CANNOT_MAP = 0x06040041
-ABORT_PDO_LENGTH = 0x06040042
-ABORT_VALUE_RANGE = 0x06090030
-ABORT_VALUE_HIGH = 0x06090031
-ABORT_DEVICE_STATE = 0x08000022
+RPDO_COMM = (cia301.RPDO_COMM,)  # the emulated drive has RPDO1 and TPDO1-3
+RPDO_MAP = (cia301.RPDO_MAP,)
+TPDO_COMM = tuple(cia301.TPDO_COMM + n for n in range(3))
+TPDO_MAP = tuple(cia301.TPDO_MAP + n for n in range(3))
 
 _FORMATS = {
     odt.INTEGER8: "b", odt.UNSIGNED8: "B", odt.INTEGER16: "h", odt.UNSIGNED16: "H",
     odt.INTEGER32: "i", odt.UNSIGNED32: "I",
 }
-
-# CiA 301 restricted COB-IDs (plus SYNC 0x080, which the predefined set gives no PDO)
-_RESTRICTED = ((0x000, 0x000), (0x001, 0x07F), (0x080, 0x080), (0x101, 0x180), (0x581, 0x5FF),
-               (0x601, 0x67F), (0x6E0, 0x6FF), (0x701, 0x77F), (0x780, 0x7FF))
 
 
 def is_rpdo_comm(index: int) -> bool:
@@ -54,29 +38,21 @@ def is_pdo_object(index: int) -> bool:
     return index in RPDO_COMM or index in RPDO_MAP or index in TPDO_COMM or index in TPDO_MAP
 
 
-def _valid_transmission_type(t: int) -> bool:
-    return 0 <= t <= 240 or t in (254, 255)
-
-
 def _comm_of(index: int) -> int:
-    return index - 0x200  # 0x1600 -> 0x1400, 0x1A00 -> 0x1800
-
-
-def _is_receive(index: int) -> bool:
-    return 0x1400 <= index <= 0x15FF or 0x1600 <= index <= 0x17FF
+    return index - cia301.MAP_OFFSET  # 0x1600 -> 0x1400, 0x1A00 -> 0x1800
 
 
 def _entry(objs: DriveObjects, value: int, receive: bool) -> tuple[Key, str, int]:
     """(key, struct format char, bits) of a mapping entry; raises SdoAbortedError if it cannot be mapped."""
-    index, subindex, bits = value >> 16, (value >> 8) & 0xFF, value & 0xFF
+    index, subindex, bits = cia301.unmapping(value)
     try:
         var = objs.variable(index, subindex)
     except SdoAbortedError:
-        raise SdoAbortedError(ABORT_CANNOT_MAP) from None
+        raise SdoAbortedError(cia301.ABORT_CANNOT_MAP) from None
     fmt = _FORMATS.get(var.data_type)
     allowed = var.writable if receive else var.readable
     if not var.pdo_mappable or fmt is None or not allowed or bits != len(var):
-        raise SdoAbortedError(ABORT_CANNOT_MAP)
+        raise SdoAbortedError(cia301.ABORT_CANNOT_MAP)
     return (index, subindex), fmt, bits
 
 
@@ -84,35 +60,35 @@ def check_write(objs: DriveObjects, index: int, subindex: int, value: int) -> No
     """Raise ``SdoAbortedError`` if writing ``value`` to a PDO parameter breaks the CiA 301 rules."""
     if index in RPDO_COMM or index in TPDO_COMM:
         if subindex == 1:
-            if value & COB_EXTENDED:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
+            if value & cia301.COB_EXTENDED:
+                raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
             old = objs.stored(index, 1)
-            valid_now = not old & COB_INVALID
-            if valid_now and not value & COB_INVALID and (value & 0x7FF) != (old & 0x7FF):
-                raise SdoAbortedError(ABORT_VALUE_RANGE)  # COB-ID change of a valid PDO
-            if not value & COB_INVALID and any(lo <= (value & 0x7FF) <= hi for lo, hi in _RESTRICTED):
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
-        elif subindex == 2 and not _valid_transmission_type(value):
-            raise SdoAbortedError(ABORT_VALUE_RANGE)
+            cob, valid = value & cia301.COB_ID_MASK, not value & cia301.COB_INVALID
+            if valid and not old & cia301.COB_INVALID and cob != old & cia301.COB_ID_MASK:
+                raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)  # COB-ID change of a valid PDO
+            if valid and any(lo <= cob <= hi for lo, hi in cia301.RESTRICTED_COB_IDS):
+                raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
+        elif subindex == 2 and not cia301.valid_transmission_type(value):
+            raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
         return
     if index in RPDO_MAP or index in TPDO_MAP:
-        receive = _is_receive(index)
-        if not objs.stored(_comm_of(index), 1) & COB_INVALID:
-            raise SdoAbortedError(ABORT_DEVICE_STATE)  # mapping of a valid PDO
+        receive = cia301.is_receive_pdo_parameter(index)
+        if not objs.stored(_comm_of(index), 1) & cia301.COB_INVALID:
+            raise SdoAbortedError(cia301.ABORT_DEVICE_STATE)  # mapping of a valid PDO
         if subindex == 0:
-            if value > MAX_ENTRIES:
-                raise SdoAbortedError(ABORT_VALUE_HIGH)
+            if value > cia301.MAX_MAP_ENTRIES:
+                raise SdoAbortedError(cia301.ABORT_VALUE_HIGH)
             total = 0
             for sub in range(1, value + 1):
                 entry = objs.stored(index, sub)
                 if entry == 0:
-                    raise SdoAbortedError(ABORT_CANNOT_MAP)
+                    raise SdoAbortedError(cia301.ABORT_CANNOT_MAP)
                 total += _entry(objs, entry, receive)[2]
-            if total > MAX_BITS:
-                raise SdoAbortedError(ABORT_PDO_LENGTH)
+            if total > cia301.MAX_PDO_BITS:
+                raise SdoAbortedError(cia301.ABORT_PDO_LENGTH)
         else:
             if objs.stored(index, 0) != 0:
-                raise SdoAbortedError(ABORT_DEVICE_STATE)  # entries change only while sub 0 is 0
+                raise SdoAbortedError(cia301.ABORT_DEVICE_STATE)  # entries change only while sub 0 is 0
             if value != 0:
                 _entry(objs, value, receive)
 
@@ -141,23 +117,23 @@ class PdoLayout:
 
 def read_layout(objs: DriveObjects, comm_index: int, map_index: int, number: int) -> PdoLayout:
     """The layout configured in the OD now; an inconsistent configuration gives a disabled PDO."""
-    receive = _is_receive(comm_index)
+    receive = cia301.is_receive_pdo_parameter(comm_index)
     cob = objs.stored(comm_index, 1)
     trans = objs.stored(comm_index, 2)
     keys: list[Key] = []
     fmt = "<"
-    enabled = not cob & COB_INVALID and not cob & COB_EXTENDED and _valid_transmission_type(trans)
+    enabled = not cob & cia301.COB_INVALID and not cob & cia301.COB_EXTENDED and cia301.valid_transmission_type(trans)
     try:
-        for sub in range(1, min(objs.stored(map_index, 0), MAX_ENTRIES) + 1):
+        for sub in range(1, min(objs.stored(map_index, 0), cia301.MAX_MAP_ENTRIES) + 1):
             key, char, _ = _entry(objs, objs.stored(map_index, sub), receive)
             keys.append(key)
             fmt += char
     except SdoAbortedError:
         enabled, keys, fmt = False, [], "<"
     codec = struct.Struct(fmt)
-    if codec.size * 8 > MAX_BITS:
+    if codec.size * 8 > cia301.MAX_PDO_BITS:
         enabled, keys, codec = False, [], struct.Struct("<")
-    return PdoLayout(number, cob & 0x7FF, enabled, trans, tuple(keys), codec)
+    return PdoLayout(number, cob & cia301.COB_ID_MASK, enabled, trans, tuple(keys), codec)
 
 
 def read_rpdos(objs: DriveObjects) -> list[PdoLayout]:

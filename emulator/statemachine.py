@@ -27,19 +27,17 @@ from __future__ import annotations
 
 from enum import Enum
 
-from flexrt.can.cia402 import STATUS_BITS, SW_REMOTE, SW_WARNING, DriveState
-
-SW_VOLTAGE_ENABLED = 1 << 4
-SW_INTERNAL_LIMIT = 1 << 11
-SW_CST_TARGET_USED = 1 << 12  # CST mode: 1 = target torque is followed
-
-CW_FAULT_RESET_BIT = 1 << 7
-
-# 0x6007 abort connection option codes
-ABORT_NO_ACTION = 0
-ABORT_FAULT = 1
-ABORT_DISABLE_VOLTAGE = 2
-ABORT_QUICK_STOP = 3
+from flexrt.protocol.cia402 import (
+    ABORT_DISABLE_VOLTAGE,
+    ABORT_FAULT,
+    ABORT_QUICK_STOP,
+    CW_FAULT_RESET_BIT,
+    STATUS_BITS,
+    SW_REMOTE,
+    SW_VOLTAGE_ENABLED,
+    SW_WARNING,
+    DriveState,
+)
 
 _VOLTAGE_ENABLED_STATES = frozenset({
     DriveState.READY_TO_SWITCH_ON,

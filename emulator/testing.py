@@ -18,8 +18,8 @@ import canopen
 
 from emulator.drive import DriveNode
 from emulator.od import EDS_PATH
-from flexrt.can import cia402, codec
 from flexrt.config import RunConfig, from_mapping
+from flexrt.protocol import cia301, cia402, codec
 
 
 def bench_config(drive: dict[str, Any] | None = None, **sections: Any) -> RunConfig:
@@ -95,16 +95,16 @@ class CycleMaster:
         return drain(self.bus)
 
     def nmt(self, command: int) -> list[can.Message]:
-        self.send(codec.NMT_ID, codec.NMT.pack(command, self.node_id))
+        self.send(cia301.NMT_ID, codec.NMT.pack(command, self.node_id))
         return self.step()
 
     def cycle(self, controlword: int | None = None, torque_raw: int = 0, sync: bool = True) -> list[can.Message]:
         """One period: advance the clock, optional RPDO1 (controlword, target torque), SYNC; returns the answers."""
         self.clock.advance(self.drive.period)
         if controlword is not None:
-            self.send(codec.RPDO1_BASE + self.node_id, codec.RPDO1.pack(controlword, torque_raw))
+            self.send(cia301.RPDO1_BASE + self.node_id, codec.RPDO1.pack(controlword, torque_raw))
         if sync:
-            self.send(codec.SYNC_ID)
+            self.send(cia301.SYNC_ID)
         return self.step()
 
     def tpdos(self, frames: list[can.Message]) -> dict[int, bytes]:
@@ -143,7 +143,7 @@ class Bench:
 
     def enable(self, torque_raw: int = 0) -> list[can.Message]:
         """NMT start, then shutdown / switch on / enable operation over RPDO1, one SYNC each."""
-        self.master.nmt(codec.NMT_START)
+        self.master.nmt(cia301.NMT_START)
         frames: list[can.Message] = []
         for cw in (cia402.CW_SHUTDOWN, cia402.CW_SWITCH_ON, cia402.CW_ENABLE_OPERATION):
             frames = self.master.cycle(cw, torque_raw)

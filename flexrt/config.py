@@ -80,7 +80,7 @@ class DriveConfig:
     vendor_id: int = 0x00000F1E
     product_code: int = 0x00402001
     clock: Literal["wall", "sync"] = "wall"  # emulator plant clock
-    pdo_layout: Literal["standard", "compact"] = "standard"  # cyclic TPDOs the master maps (flexrt.can.pdomap)
+    pdo_layout: Literal["standard", "compact"] = "standard"  # cyclic TPDOs the master maps (flexrt.master.pdomap)
 
 
 @dataclass(frozen=True)

@@ -17,13 +17,13 @@ import pytest
 from test_loop_emulator import Polled, SharedClock
 from test_loop_lockstep import FakeTimer, LockstepBus
 
-from flexrt.can.bringup import DriveSession, bringup_filters
-from flexrt.can.bus import open_bus
-from flexrt.can.loop import ControlLoop, loop_filters
+from flexrt.app.report import finish_bench_folder
+from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig, RunConfig, load_config
 from flexrt.control.runtime import build_control_step
 from flexrt.errors import SafetyStop
-from flexrt.hil_report import finish_bench_folder
+from flexrt.master.bringup import DriveSession, bringup_filters
+from flexrt.master.loop import ControlLoop, loop_filters
 from flexrt.model.build import drive_scaling
 from flexrt.sim.closed_loop import simulate
 

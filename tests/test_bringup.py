@@ -10,13 +10,13 @@ import can
 import pytest
 from test_loop_fakedrive import FakeDrive, Knobs, make_cfg
 
-from flexrt.can import cia402 as c
-from flexrt.can import codec
-from flexrt.can.bringup import MASTER_NODE_ID, DriveSession, bringup_filters
-from flexrt.can.bus import open_bus
-from flexrt.can.pdomap import mapping
+from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig
 from flexrt.errors import BringUpError
+from flexrt.master.bringup import MASTER_NODE_ID, DriveSession, bringup_filters
+from flexrt.protocol import cia301
+from flexrt.protocol import cia402 as c
+from flexrt.protocol.cia301 import mapping
 
 _channels = itertools.count()
 
@@ -66,21 +66,21 @@ def test_bringup_writes_the_protocol_and_starts_the_node(make) -> None:
     assert u32(drive, 0x1016, 1) == (MASTER_NODE_ID << 16) | cfg.drive.heartbeat_timeout_ms
     assert drive.written(c.OD_MODES, 0) == bytes([10])
     time.sleep(0.05)
-    assert drive.nmt == codec.HB_OPERATIONAL
+    assert drive.nmt == cia301.HB_OPERATIONAL
     frames = []
     while (m := sniffer.recv(0.0)) is not None:
         frames.append(m)
     nmt = [bytes(m.data) for m in frames if m.arbitration_id == 0]
-    assert nmt[0] == bytes([codec.NMT_RESET_COMM, 1]) and nmt[-1] == bytes([codec.NMT_START, 1])
+    assert nmt[0] == bytes([cia301.NMT_RESET_COMM, 1]) and nmt[-1] == bytes([cia301.NMT_START, 1])
     # the master heartbeat runs (0x700 + master id), and never SYNC or RPDO during bring-up
     time.sleep(0.25)
     while (m := sniffer.recv(0.0)) is not None:
         frames.append(m)
     ids = {m.arbitration_id for m in frames}
-    assert 0x700 + MASTER_NODE_ID in ids and codec.SYNC_ID not in ids and 0x201 not in ids
+    assert 0x700 + MASTER_NODE_ID in ids and cia301.SYNC_ID not in ids and 0x201 not in ids
     session.close()
     time.sleep(0.05)
-    assert drive.nmt == codec.HB_PRE_OPERATIONAL
+    assert drive.nmt == cia301.HB_PRE_OPERATIONAL
 
 
 @pytest.mark.parametrize("knobs, message", [
@@ -99,7 +99,7 @@ def test_bringup_failures_name_the_step(make, knobs: Knobs, message: str) -> Non
 
 
 def test_bringup_identity_mismatch(make) -> None:
-    _, drive, session, _ = make(Knobs(extra={(c.OD_IDENTITY, 1): 0x1234}))
+    _, drive, session, _ = make(Knobs(extra={(cia301.OD_IDENTITY, 1): 0x1234}))
     with pytest.raises(BringUpError, match=r"'read 0x1018 identity': vendor/product 0x00001234/"):
         session.bring_up()
 
@@ -117,7 +117,7 @@ def test_our_object_dictionary_matches_the_emulator_eds() -> None:
 
     import canopen
 
-    from flexrt.can.drive_eds import expected_od
+    from flexrt.protocol.objects import expected_od
 
     eds = Path(__file__).resolve().parents[1] / "emulator" / "flexrt_drive.eds"
     if not eds.exists():

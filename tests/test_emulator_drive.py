@@ -11,8 +11,8 @@ import pytest
 
 from emulator.syncgrid import SyncGrid
 from emulator.testing import Bench, bench_config
-from flexrt.can import cia402, codec
 from flexrt.model.build import drive_scaling, make_plant
+from flexrt.protocol import cia301, cia402, codec
 
 S = cia402.DriveState
 OE = cia402.CW_ENABLE_OPERATION
@@ -30,18 +30,18 @@ def emcys(frames: list[can.Message], node_id: int = 1) -> list[tuple[int, int]]:
 def test_torque_applied_only_in_operation_enabled_and_nmt_operational() -> None:
     with Bench(canopen_master=False) as b:
         b.start()
-        b.master.nmt(codec.NMT_START)
+        b.master.nmt(cia301.NMT_START)
         for cw in (0, cia402.CW_SHUTDOWN, cia402.CW_SWITCH_ON):
             sw, tq, _ = tpdo1(b.master.cycle(cw, 300))
             assert tq == 0 and b.drive.applied_torque == 0.0
         sw, tq, _ = tpdo1(b.master.cycle(OE, 300))
         assert cia402.decode_state(sw) is S.OPERATION_ENABLED and tq == 300
         assert b.drive.applied_torque == pytest.approx(0.3)
-        b.master.nmt(codec.NMT_PRE_OPERATIONAL)
+        b.master.nmt(cia301.NMT_PRE_OPERATIONAL)
         assert b.drive.applied_torque == 0.0
         assert b.master.cycle(OE, 300) == []  # no PDOs, RPDO not processed
         assert b.drive.applied_torque == 0.0 and b.drive.state is S.OPERATION_ENABLED
-        b.master.nmt(codec.NMT_START)
+        b.master.nmt(cia301.NMT_START)
         b.master.cycle(OE, 250)
         assert b.drive.torque.applied_raw == 250
         sw, tq, _ = tpdo1(b.master.cycle(cia402.CW_SWITCH_ON, 250))  # disable operation
@@ -69,7 +69,7 @@ def test_brake_holds_plant_until_operation_enabled() -> None:
     cfg = bench_config(plant={"initial_state": list(x0)})
     with Bench(cfg, canopen_master=False) as b:
         b.start()
-        b.master.nmt(codec.NMT_START)
+        b.master.nmt(cia301.NMT_START)
         for _ in range(5):
             b.master.cycle(0, 500)
         b.master.cycle(cia402.CW_SHUTDOWN, 500)
@@ -209,7 +209,7 @@ def test_rpdo_timeout_emcy_and_quick_stop_ramp() -> None:
             seen.append(emcys(f))
             sw, tq, _ = tpdo1(f)
         assert seen[:4] == [[]] * 4
-        assert seen[4] == [(cia402.EMCY_RPDO_TIMEOUT, 0x11)]  # communication + generic error bits
+        assert seen[4] == [(cia301.EMCY_RPDO_TIMEOUT, 0x11)]  # communication + generic error bits
         assert cia402.decode_state(sw) is S.QUICK_STOP_ACTIVE and tq == 290  # 10 per-mille per 1 ms period
         torques = ramp_after(b)
         assert torques == list(range(280, -1, -10))
@@ -226,7 +226,7 @@ def test_sync_timeout_emcy_and_ramp_without_syncs() -> None:
         b.clock.advance(0.0045)
         assert emcys(b.master.step()) == []
         b.clock.advance(0.001)  # 5.5 periods without SYNC
-        assert emcys(b.master.step()) == [(cia402.EMCY_RPDO_TIMEOUT, 0x11)]
+        assert emcys(b.master.step()) == [(cia301.EMCY_RPDO_TIMEOUT, 0x11)]
         assert b.drive.state is S.QUICK_STOP_ACTIVE
         b.clock.advance(0.010)
         b.master.step()
@@ -250,7 +250,7 @@ def test_heartbeat_loss_emcy_and_quick_stop() -> None:
         frames = []
         for _ in range(15):
             frames += b.master.cycle(OE, 300)
-        assert emcys(frames) == [(cia402.EMCY_HEARTBEAT_LOSS, 0x11)]
+        assert emcys(frames) == [(cia301.EMCY_HEARTBEAT_LOSS, 0x11)]
         assert b.drive.state is S.QUICK_STOP_ACTIVE
         assert b.drive.torque.applied_raw < 300
         ramp_after(b, controlword=OE)
@@ -278,9 +278,9 @@ def test_fault_reaction_fault_and_reset_edge_over_rpdo() -> None:
         b.start()
         b.enable()
         b.master.cycle(OE, 100)
-        b.drive.raise_fault(cia402.EMCY_OVERCURRENT)
+        b.drive.raise_fault(cia301.EMCY_OVERCURRENT)
         f = b.master.cycle(OE, 100)
-        assert emcys(f) == [(cia402.EMCY_OVERCURRENT, 0x03)]
+        assert emcys(f) == [(cia301.EMCY_OVERCURRENT, 0x03)]
         for _ in range(20):
             sw, tq, _ = tpdo1(b.master.cycle(OE, 100))
         assert cia402.decode_state(sw) is S.FAULT and tq == 0
@@ -308,12 +308,12 @@ def test_malformed_rpdo_counted_not_applied() -> None:
             f += b.master.cycle(None)
         assert b.drive.counters.malformed_rpdos == 3
         assert b.drive.objs.value(0x2000, 3) == 3  # also readable over SDO (manufacturer diagnostics)
-        assert emcys(f) == [(cia402.EMCY_PDO_LENGTH, 0x11)]  # once per episode
+        assert emcys(f) == [(cia301.EMCY_PDO_LENGTH, 0x11)]  # once per episode
         assert b.drive.torque.applied_raw == 100
         b.master.cycle(OE, 120)
         b.master.send(0x201, b"\x00")
         f = b.master.cycle(None)
-        assert emcys(f) == [(cia402.EMCY_PDO_LENGTH, 0x11)] and b.drive.torque.applied_raw == 120
+        assert emcys(f) == [(cia301.EMCY_PDO_LENGTH, 0x11)] and b.drive.torque.applied_raw == 120
 
 
 def test_unknown_and_hostile_frames_never_crash() -> None:
@@ -369,7 +369,7 @@ def test_wall_clock_latches_at_the_sync_receive_stamp_not_when_handled() -> None
         while drive.poll(0.0):
             pass
         sent = time.monotonic()
-        master.send(can.Message(arbitration_id=codec.SYNC_ID, dlc=0, data=b"", is_extended_id=False))
+        master.send(can.Message(arbitration_id=cia301.SYNC_ID, dlc=0, data=b"", is_extended_id=False))
         time.sleep(0.03)
         drive.poll(0.0)
         handled = time.monotonic()

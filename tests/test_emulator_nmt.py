@@ -5,7 +5,7 @@ from __future__ import annotations
 import can
 
 from emulator.testing import Bench, bench_config
-from flexrt.can import codec
+from flexrt.protocol import cia301, codec
 
 
 def frames_on(frames: list[can.Message], cob_id: int) -> list[bytes]:
@@ -21,7 +21,7 @@ def test_bootup_on_start_and_after_reset_communication_with_canopen_master() -> 
             b.node.nmt.state = "RESET COMMUNICATION"
             b.node.nmt.wait_for_bootup(2.0)  # canopen's master sees the boot-up frame
             assert b.node.sdo[0x1017].raw == 100  # communication area restored from the config
-        assert b.drive.nmt.state.value == codec.HB_PRE_OPERATIONAL
+        assert b.drive.nmt.state.value == cia301.HB_PRE_OPERATIONAL
 
 
 def test_reset_node_restores_application_objects_and_boots() -> None:
@@ -47,13 +47,13 @@ def test_heartbeat_period_and_state_codes() -> None:
             b.clock.advance(0.001)
             beats += frames_on(b.master.step(), hb)
         assert beats == [b"\x7f"] * 3
-        assert frames_on(b.master.nmt(codec.NMT_START), hb) == []
+        assert frames_on(b.master.nmt(cia301.NMT_START), hb) == []
         beats = []
         for _ in range(10):
             b.clock.advance(0.001)
             beats += frames_on(b.master.step(), hb)
         assert beats == [b"\x05"]
-        b.master.nmt(codec.NMT_STOP)
+        b.master.nmt(cia301.NMT_STOP)
         beats = []
         for _ in range(10):
             b.clock.advance(0.001)
@@ -85,20 +85,20 @@ def test_heartbeat_period_written_over_sdo() -> None:
 def test_stopped_node_ignores_sdo_and_sync_pdos_but_other_nodes_commands_are_ignored() -> None:
     with Bench(canopen_master=False) as b:
         b.start()
-        b.master.nmt(codec.NMT_START)
+        b.master.nmt(cia301.NMT_START)
         assert b.drive.nmt.operational
-        b.master.send(codec.NMT_ID, codec.NMT.pack(codec.NMT_STOP, b.node_id + 1))  # another node
+        b.master.send(cia301.NMT_ID, codec.NMT.pack(cia301.NMT_STOP, b.node_id + 1))  # another node
         b.master.step()
         assert b.drive.nmt.operational
-        b.master.send(codec.NMT_ID, codec.NMT.pack(codec.NMT_STOP, 0))  # broadcast
+        b.master.send(cia301.NMT_ID, codec.NMT.pack(cia301.NMT_STOP, 0))  # broadcast
         b.master.step()
-        assert b.drive.nmt.state.value == codec.HB_STOPPED
+        assert b.drive.nmt.state.value == cia301.HB_STOPPED
         b.master.send(0x600 + b.node_id, bytes([0x40, 0x00, 0x10, 0, 0, 0, 0, 0]))
         assert b.master.cycle() == []  # no SDO answer, no TPDO in stopped
-        b.master.send(codec.NMT_ID, codec.NMT.pack(codec.NMT_PRE_OPERATIONAL, b.node_id))
+        b.master.send(cia301.NMT_ID, codec.NMT.pack(cia301.NMT_PRE_OPERATIONAL, b.node_id))
         b.master.step()
         assert b.master.cycle() == []  # pre-operational: SYNC, but no PDOs
-        b.master.send(codec.NMT_ID, bytes([0x01]))  # malformed NMT
-        b.master.send(codec.NMT_ID, codec.NMT.pack(0x55, b.node_id))  # unknown command
+        b.master.send(cia301.NMT_ID, bytes([0x01]))  # malformed NMT
+        b.master.send(cia301.NMT_ID, codec.NMT.pack(0x55, b.node_id))  # unknown command
         b.master.step()
-        assert b.drive.nmt.state.value == codec.HB_PRE_OPERATIONAL
+        assert b.drive.nmt.state.value == cia301.HB_PRE_OPERATIONAL

@@ -10,7 +10,7 @@ from canopen.sdo import SdoAbortedError
 
 from emulator import EDS_PATH
 from emulator.testing import Bench, bench_config
-from flexrt.can import cia402
+from flexrt.protocol import cia402
 
 
 def test_eds_loads_and_has_the_profile_objects() -> None:

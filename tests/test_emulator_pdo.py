@@ -8,13 +8,13 @@ import pytest
 from canopen.sdo import SdoAbortedError
 
 from emulator.testing import Bench
-from flexrt.can import cia402, codec
+from flexrt.protocol import cia301, cia402, codec
 
 
 def test_sync_answers_tpdo1_2_3_in_order_with_default_layout() -> None:
     with Bench(canopen_master=False) as b:
         b.start()
-        b.master.nmt(codec.NMT_START)
+        b.master.nmt(cia301.NMT_START)
         frames = b.master.cycle(0, 0)
         assert [m.arbitration_id for m in frames] == [0x181, 0x281, 0x381]
         assert [len(m.data) for m in frames] == [5, 8, 4]
@@ -72,12 +72,12 @@ def test_remap_with_canopen_remote_node_changes_layouts() -> None:
             node.sdo[0x6040].raw = cia402.CW_SHUTDOWN
             node.sdo[0x6040].raw = cia402.CW_ENABLE_OPERATION
         b.master.step()
-        b.master.nmt(codec.NMT_START)
+        b.master.nmt(cia301.NMT_START)
         ids = []
         for _ in range(4):
             b.clock.advance(b.drive.period)
             b.master.send(0x201, struct.pack("<h", 150))
-            b.master.send(codec.SYNC_ID)
+            b.master.send(cia301.SYNC_ID)
             frames = b.master.step()
             ids.append([m.arbitration_id for m in frames])
             first = frames[0]
@@ -128,7 +128,7 @@ def test_mapping_rules_are_enforced() -> None:
             with pytest.raises(SdoAbortedError):
                 sdo[0x1800][1].raw = 0x00000191  # changing the COB-ID of a valid PDO
         b.master.step()
-        b.master.nmt(codec.NMT_START)
+        b.master.nmt(cia301.NMT_START)
         frames = b.master.cycle(0, 0)
         assert [m.arbitration_id for m in frames] == [0x190, 0x281, 0x381]
         assert len(frames[0].data) == 8
@@ -137,7 +137,7 @@ def test_mapping_rules_are_enforced() -> None:
 def test_remap_while_operational_takes_effect_at_once() -> None:
     with Bench() as b:
         b.start()
-        b.master.nmt(codec.NMT_START)
+        b.master.nmt(cia301.NMT_START)
         assert [m.arbitration_id for m in b.master.cycle(0, 0)] == [0x181, 0x281, 0x381]
         with b.serving():
             b.node.sdo[0x1802][1].raw = 0x80000381

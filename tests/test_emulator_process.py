@@ -19,7 +19,7 @@ import pytest
 
 from emulator import EDS_PATH
 from emulator.__main__ import READY_LINE
-from flexrt.can import codec
+from flexrt.protocol import cia301
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = """\
@@ -103,7 +103,7 @@ def test_process_serves_sdo_and_writes_record_on_signal(tmp_path: Path, remote_s
             assert node.sdo[0x6076].raw == 500
             node.nmt.state = "OPERATIONAL"
             for _ in range(5):
-                network.send_message(codec.SYNC_ID, b"")
+                network.send_message(cia301.SYNC_ID, b"")
                 time.sleep(0.01)
         finally:
             network.disconnect()

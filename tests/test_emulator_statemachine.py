@@ -10,7 +10,7 @@ from emulator.statemachine import (
     StateMachine,
     decode_command,
 )
-from flexrt.can.cia402 import (
+from flexrt.protocol.cia402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
     CW_FAULT_RESET,

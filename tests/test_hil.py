@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from test_loop_fakedrive import PdStep, make_cfg
 
-import flexrt.hil as hil
-from flexrt.can.bus import open_bus, resolve_bus, vcan0_up
-from flexrt.can.loopback import LoopbackServer
-from flexrt.commands.run import execute
+import flexrt.app.hil as hil
+from flexrt.app.run import execute
+from flexrt.bus.loopback import LoopbackServer
+from flexrt.bus.resolve import open_bus, resolve_bus, vcan0_up
 from flexrt.config import BusConfig, load_config
 from flexrt.errors import BusError
 
@@ -185,7 +185,7 @@ def test_bench_cpu_polling_only_at_real_speed_and_restored_on_failure(tmp_path: 
                                                                        time_scale: float) -> None:
     """hil.poll_cpus: at real speed CPU 0 idles by polling for the run (when this machine lets us) and gets its
     setting back even when the bench fails; in slow motion it is left alone."""
-    from flexrt.can.timing import CPU_RESUME_LATENCY
+    from flexrt.rt.process import CPU_RESUME_LATENCY
 
     monkeypatch.setattr(hil, "READY_TIMEOUT", 1.0)
     cfg = load_config(ROOT / "config" / "default.yaml")

@@ -10,11 +10,11 @@ import pytest
 from test_loop_fakedrive import PdStep
 from test_loop_lockstep import FakeTimer, LockstepBus, assert_safe_end
 
-from flexrt.can.bringup import DriveSession, bringup_filters
-from flexrt.can.bus import open_bus
-from flexrt.can.loop import ControlLoop, loop_filters
+from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig
 from flexrt.errors import SafetyStop
+from flexrt.master.bringup import DriveSession, bringup_filters
+from flexrt.master.loop import ControlLoop, loop_filters
 from flexrt.model.build import drive_scaling
 
 emulator_drive = pytest.importorskip("emulator.drive")

@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 import can
 import canopen
 
-from flexrt.can import cia402 as c
-from flexrt.can import codec
-from flexrt.can.drive_eds import expected_od
 from flexrt.config import RunConfig, from_mapping
+from flexrt.protocol import cia301, codec
+from flexrt.protocol import cia402 as c
+from flexrt.protocol.objects import expected_od
 
 SW = {"SOD": 0x0250, "RTSO": 0x0231, "SO": 0x0233, "OE": 0x0237, "FAULT": 0x0208}
 PD_GAINS = (40.0, 2.0)  # [N m/rad], [N m s/rad]
@@ -92,9 +92,9 @@ class FakeDrive:
         d = cfg.drive
         self.n = n = d.node_id
         values = {
-            (c.OD_DEVICE_TYPE, 0): self.k.device_type, (c.OD_SUPPORTED_MODES, 0): self.k.supported_modes,
-            (c.OD_RATED_TORQUE, 0): self.k.rated_torque_mNm, (c.OD_IDENTITY, 1): d.vendor_id,
-            (c.OD_IDENTITY, 2): d.product_code, (c.OD_POSITION_ENCODER_RES, 1): d.motor_counts_per_rev,
+            (cia301.OD_DEVICE_TYPE, 0): self.k.device_type, (c.OD_SUPPORTED_MODES, 0): self.k.supported_modes,
+            (c.OD_RATED_TORQUE, 0): self.k.rated_torque_mNm, (cia301.OD_IDENTITY, 1): d.vendor_id,
+            (cia301.OD_IDENTITY, 2): d.product_code, (c.OD_POSITION_ENCODER_RES, 1): d.motor_counts_per_rev,
             (c.OD_POSITION_ENCODER_RES, 2): 1, (c.OD_ADDITIONAL_ENCODER_INC, 0x01): d.link_counts_per_rev,
             (c.OD_MAX_TORQUE, 0): 1000, **self.k.extra,
         }
@@ -104,11 +104,11 @@ class FakeDrive:
         self.network = canopen.Network(can.Bus(interface=interface, channel=channel))
         self.network.NOTIFIER_CYCLE = 0.1
         self.network.add_node(self.node)
-        self.network.subscribe(codec.NMT_ID, self._on_nmt)
+        self.network.subscribe(cia301.NMT_ID, self._on_nmt)
         self.network.connect()
         # no receive filters: on the virtual bus a filtered-out frame ends recv(0) early; handle() filters
         self.pdo_bus = can.Bus(interface=interface, channel=channel)
-        self.nmt = codec.HB_PRE_OPERATIONAL
+        self.nmt = cia301.HB_PRE_OPERATIONAL
         self.state = "SOD"
         self.rpdo = (0, 0)
         self.syncs = 0
@@ -127,15 +127,15 @@ class FakeDrive:
         cmd, node = data[0], data[1]
         if node not in (0, self.n):
             return
-        if cmd in (codec.NMT_RESET_COMM, codec.NMT_RESET_NODE):
-            self.nmt = codec.HB_PRE_OPERATIONAL
+        if cmd in (cia301.NMT_RESET_COMM, cia301.NMT_RESET_NODE):
+            self.nmt = cia301.HB_PRE_OPERATIONAL
             self.state = "SOD"
             if self.k.bootup:
-                self.network.send_message(codec.HEARTBEAT_BASE + self.n, [codec.HB_BOOTUP])
-        elif cmd == codec.NMT_START:
-            self.nmt = codec.HB_OPERATIONAL
-        elif cmd == codec.NMT_PRE_OPERATIONAL:
-            self.nmt = codec.HB_PRE_OPERATIONAL
+                self.network.send_message(cia301.HEARTBEAT_BASE + self.n, [cia301.HB_BOOTUP])
+        elif cmd == cia301.NMT_START:
+            self.nmt = cia301.HB_OPERATIONAL
+        elif cmd == cia301.NMT_PRE_OPERATIONAL:
+            self.nmt = cia301.HB_PRE_OPERATIONAL
 
     def written(self, index: int, sub: int) -> bytes | None:
         return self.node.data_store.get(index, {}).get(sub)
@@ -153,17 +153,17 @@ class FakeDrive:
 
     def handle(self, msg: can.Message) -> None:
         aid = msg.arbitration_id
-        if aid == codec.NMT_ID:
+        if aid == cia301.NMT_ID:
             return  # handled by the canopen network
-        if aid == codec.RPDO1_BASE + self.n and len(msg.data) == 4:
+        if aid == cia301.RPDO1_BASE + self.n and len(msg.data) == 4:
             self.rpdo = codec.RPDO1.unpack(msg.data)
-        elif aid == codec.SYNC_ID:
+        elif aid == cia301.SYNC_ID:
             self.on_sync()
 
     def on_sync(self) -> None:
         self.syncs += 1
         s = self.syncs
-        if self.nmt != codec.HB_OPERATIONAL:
+        if self.nmt != cia301.HB_OPERATIONAL:
             return
         cw, raw = self.rpdo
         self.applied.append((cw, raw))
@@ -179,10 +179,10 @@ class FakeDrive:
         n = self.n
         send = self.pdo_bus.send
         if self.k.emcy_at_sync is not None and s == self.k.emcy_at_sync:
-            send(can.Message(arbitration_id=codec.EMCY_BASE + n, is_extended_id=False,
-                             data=codec.EMCY.pack(c.EMCY_ENCODER, 0x01, b"\0" * 5)))
+            send(can.Message(arbitration_id=cia301.EMCY_BASE + n, is_extended_id=False,
+                             data=codec.EMCY.pack(cia301.EMCY_ENCODER, 0x01, b"\0" * 5)))
         if s % self.k.heartbeat_every == 1:
-            send(can.Message(arbitration_id=codec.HEARTBEAT_BASE + n, data=[self.nmt], is_extended_id=False))
+            send(can.Message(arbitration_id=cia301.HEARTBEAT_BASE + n, data=[self.nmt], is_extended_id=False))
         if not self.k.respond:
             return
         counts = math.floor(self.q * self.cfg.drive.link_counts_per_rev / (2 * math.pi))
@@ -190,12 +190,12 @@ class FakeDrive:
         tp1 = codec.TPDO1.pack(sw, raw if self.state == "OE" else 0, c.MODE_CST)
         if self.k.bad_dlc_at_sync is not None and s == self.k.bad_dlc_at_sync:
             tp1 = tp1[:4]
-        send(can.Message(arbitration_id=codec.TPDO1_BASE + n, data=tp1, is_extended_id=False))
-        send(can.Message(arbitration_id=codec.TPDO2_BASE + n, data=codec.TPDO2.pack(counts, 0), is_extended_id=False))
-        send(can.Message(arbitration_id=codec.TPDO3_BASE + n, data=codec.TPDO3.pack(counts), is_extended_id=False))
+        send(can.Message(arbitration_id=cia301.TPDO1_BASE + n, data=tp1, is_extended_id=False))
+        send(can.Message(arbitration_id=cia301.TPDO2_BASE + n, data=codec.TPDO2.pack(counts, 0), is_extended_id=False))
+        send(can.Message(arbitration_id=cia301.TPDO3_BASE + n, data=codec.TPDO3.pack(counts), is_extended_id=False))
         if self.k.emcy_from_sync is not None and s >= self.k.emcy_from_sync:
-            send(can.Message(arbitration_id=codec.EMCY_BASE + n, is_extended_id=False,
-                             data=codec.EMCY.pack(c.EMCY_ENCODER, 0x01, b"\0" * 5)))
+            send(can.Message(arbitration_id=cia301.EMCY_BASE + n, is_extended_id=False,
+                             data=codec.EMCY.pack(cia301.EMCY_ENCODER, 0x01, b"\0" * 5)))
 
     def _state_machine(self, cw: int) -> None:
         st = self.state
@@ -235,7 +235,7 @@ def test_fake_drive_state_machine() -> None:
     cfg = make_cfg()
     drive = FakeDrive(cfg, "fake-self-test")
     try:
-        drive.nmt = codec.HB_OPERATIONAL
+        drive.nmt = cia301.HB_OPERATIONAL
         for cw, want in ((0x00, "SOD"), (0x06, "RTSO"), (0x07, "SO"), (0x0F, "OE"), (0x06, "RTSO"), (0x00, "SOD")):
             drive.rpdo = (cw, 0)
             drive.on_sync()

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from test_loop_fakedrive import FakeDrive, Knobs, PdStep, make_cfg
 
-from flexrt.can import codec
-from flexrt.can.bringup import DriveSession, bringup_filters
-from flexrt.can.bus import open_bus
-from flexrt.can.loop import ControlLoop, Phase, loop_filters
-from flexrt.can.records import FLAG_BAD_FRAME, FLAG_MISSED, FLAG_OVERRUN, FLAG_STOPPING
+from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig, RunConfig
 from flexrt.errors import BringUpError, SafetyStop
+from flexrt.master.bringup import DriveSession, bringup_filters
+from flexrt.master.loop import ControlLoop, Phase, loop_filters
+from flexrt.master.records import FLAG_BAD_FRAME, FLAG_MISSED, FLAG_OVERRUN, FLAG_STOPPING
 from flexrt.model.build import drive_scaling
+from flexrt.protocol import cia301, codec
 
 _channels = itertools.count()
 
@@ -38,11 +38,11 @@ class LockstepBus:
         self.fail_sends = 0
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self.fail_sends and msg.arbitration_id == codec.RPDO1_BASE + 1:
+        if self.fail_sends and msg.arbitration_id == cia301.RPDO1_BASE + 1:
             self.fail_sends -= 1
             raise can.CanOperationError("Failed to transmit: No buffer space available [Error Code 105]")
         self.bus.send(msg)
-        if msg.arbitration_id == codec.SYNC_ID:
+        if msg.arbitration_id == cia301.SYNC_ID:
             self.drive.process()
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
@@ -99,7 +99,7 @@ class Rig:
         self.session = DriveSession(cfg, open_bus(bus_cfg, bringup_filters(1)))
         self.session.bring_up()
         end = time.monotonic() + 2.0
-        while self.drive.nmt != codec.HB_OPERATIONAL and time.monotonic() < end:  # NMT start crosses a thread
+        while self.drive.nmt != cia301.HB_OPERATIONAL and time.monotonic() < end:  # NMT start crosses a thread
             time.sleep(0.001)
         self.step = PdStep(cfg)
         self.loop = ControlLoop(cfg, self.loop_bus, self.step, drive_scaling(cfg), duration=duration,
@@ -134,7 +134,7 @@ def rig_factory():
 
 
 def rpdos(frames: list[can.Message]) -> list[tuple[int, int]]:
-    return [codec.RPDO1.unpack(m.data) for m in frames if m.arbitration_id == codec.RPDO1_BASE + 1]
+    return [codec.RPDO1.unpack(m.data) for m in frames if m.arbitration_id == cia301.RPDO1_BASE + 1]
 
 
 def assert_safe_end(frames: list[can.Message]) -> None:
@@ -142,9 +142,9 @@ def assert_safe_end(frames: list[can.Message]) -> None:
     cmds = rpdos(frames)
     assert cmds[-3][1] == 0 and cmds[-2] == (0x06, 0) and cmds[-1] == (0x00, 0)
     ids = [m.arbitration_id for m in frames]
-    last_nmt = max(i for i, m in enumerate(frames) if m.arbitration_id == codec.NMT_ID
-                   and bytes(m.data) == bytes([codec.NMT_PRE_OPERATIONAL, 1]))
-    assert codec.SYNC_ID not in ids[last_nmt + 1:]
+    last_nmt = max(i for i, m in enumerate(frames) if m.arbitration_id == cia301.NMT_ID
+                   and bytes(m.data) == bytes([cia301.NMT_PRE_OPERATIONAL, 1]))
+    assert cia301.SYNC_ID not in ids[last_nmt + 1:]
 
 
 def test_phases_by_hand_enable_then_control(rig_factory) -> None:
@@ -183,7 +183,7 @@ def test_run_completes_tracks_and_ends_safely(rig_factory) -> None:
     assert ((rec.flags[: rec.n] & FLAG_STOPPING) != 0).sum() == 3
     assert_safe_end(rig.frames())
     time.sleep(0.05)  # the drive handles NMT in its network thread
-    assert rig.drive.state == "SOD" and rig.drive.nmt == codec.HB_PRE_OPERATIONAL
+    assert rig.drive.state == "SOD" and rig.drive.nmt == cia301.HB_PRE_OPERATIONAL
 
 
 def test_missed_samples_stop_after_k(rig_factory) -> None:
@@ -229,11 +229,11 @@ def test_emcys_during_the_stop_do_not_abort_its_syncs(rig_factory) -> None:
     assert_safe_end(frames)
     ids = [m.arbitration_id for m in frames]
     rpdo_at = [i for i, m in enumerate(frames) if m.arbitration_id == 0x201]
-    nmt_at = max(i for i, m in enumerate(frames) if m.arbitration_id == codec.NMT_ID)
+    nmt_at = max(i for i, m in enumerate(frames) if m.arbitration_id == cia301.NMT_ID)
     # torque 0, 0x06, 0x00, NMT pre-operational: a SYNC between each and the next
     marks = [*rpdo_at[-3:], nmt_at]
     for a, b in zip(marks, marks[1:], strict=False):
-        assert codec.SYNC_ID in ids[a + 1:b], "a stop command without a SYNC after it is never applied"
+        assert cia301.SYNC_ID in ids[a + 1:b], "a stop command without a SYNC after it is never applied"
 
 
 def test_bad_dlc_is_counted_not_used(rig_factory) -> None:
@@ -256,7 +256,7 @@ def test_overrun_skips_periods_never_bursts(rig_factory) -> None:
     assert rig.loop.overruns == 1 and rig.loop.skipped == 3
     # k and the cycle index jump by 4 at the overrun: no catch-up cycles
     assert rec.cycle[over[0]] - rec.cycle[over[0] - 1] == 4
-    syncs = sum(1 for m in rig.frames() if m.arbitration_id == codec.SYNC_ID)
+    syncs = sum(1 for m in rig.frames() if m.arbitration_id == cia301.SYNC_ID)
     assert syncs == rec.n
 
 

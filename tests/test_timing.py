@@ -8,17 +8,8 @@ import time
 
 import pytest
 
-from flexrt.can.timing import (
-    RealtimeReport,
-    SleepTimer,
-    TimerFd,
-    cpu_latency,
-    enter_realtime,
-    frozen_gc,
-    leave_realtime,
-    make_timer,
-    polling_idle,
-)
+from flexrt.rt.process import RealtimeReport, cpu_latency, enter_realtime, frozen_gc, leave_realtime, polling_idle
+from flexrt.rt.timer import SleepTimer, TimerFd, make_timer
 
 
 def test_timerfd_keeps_the_grid_and_counts_a_stall() -> None:

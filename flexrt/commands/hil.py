@@ -11,9 +11,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from flexrt.app.hil import HilError, run_hil
+from flexrt.app.report import describe
+from flexrt.app.run import fmt_percentiles
 from flexrt.config import load_config
-from flexrt.hil import HilError, run_hil
-from flexrt.hil_report import describe
 
 
 def register(subparsers: Any) -> None:
@@ -29,12 +30,6 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=handler)
 
 
-def _fmt(stats: dict[str, Any] | None) -> str:
-    if not stats or stats.get("p50") is None:
-        return "-"
-    return f"p50 {stats['p50']:.0f} / p99 {stats['p99']:.0f} / p99.9 {stats['p999']:.0f} / max {stats['max']:.0f} us"
-
-
 def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     out = args.out or Path("runs") / f"{cfg.name}-hil"
@@ -45,8 +40,8 @@ def handler(args: argparse.Namespace) -> int:
         print(f"flexrt hil: {t.get('cycles', 0)} cycles, missed {t.get('missed', 0)}"
               f"{f' ({100 * frac:.3f} %)' if frac is not None else ''}, overruns {t.get('overruns', 0)}, "
               f"{t.get('scheduler')}")
-        print(f"  wake lateness      {_fmt(t.get('wake_lateness_us'))}")
-        print(f"  sample-to-command  {_fmt(t.get('sample_to_command_us'))}")
+        print(f"  wake lateness      {fmt_percentiles(t.get('wake_lateness_us'))}")
+        print(f"  sample-to-command  {fmt_percentiles(t.get('sample_to_command_us'))}")
     if res.summary:
         print(f"  {describe(res.summary)}")
     print(f"  -> {out}")

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from flexrt.bus.vcan import VcanError, vcan_down, vcan_status, vcan_up
 from flexrt.errors import FlexrtError
-from flexrt.vcan import VcanError, vcan_down, vcan_status, vcan_up
 
 
 class VcanCommandError(FlexrtError):

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from flexrt.can.codec import Scaling
 from flexrt.config import ControllerConfig, RunConfig
 from flexrt.control.divergence import beyond_bounds
 from flexrt.control.laws import CommandFilteredBackstepping, SlidingModeBackstepping
@@ -19,6 +18,7 @@ from flexrt.control.observer import Ilo, IloGains, design_ilo, design_poles
 from flexrt.errors import ConfigError
 from flexrt.model.build import Reference, drive_scaling, make_reference, max_disturbance, nominal_params
 from flexrt.model.plant import PlantParams
+from flexrt.model.scaling import Scaling
 from flexrt.ops import SCALAR, Ops
 
 

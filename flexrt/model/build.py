@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from flexrt.can.codec import Scaling
 from flexrt.config import RunConfig
 from flexrt.model.plant import Plant, PlantParams
+from flexrt.model.scaling import Scaling
 from flexrt.model.signals import (
     SineDisturbance,
     SineReference,

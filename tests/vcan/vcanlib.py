@@ -24,7 +24,7 @@ from typing import Any
 
 import pytest
 
-from flexrt.hil import Child
+from flexrt.app.hil import Child
 
 ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("FLEXRT_VCAN_CHANNEL", "vcan0")
@@ -119,8 +119,8 @@ class LinkFrame:
 
 
 def link_frame(config: Path = CONFIG) -> LinkFrame:
-    from flexrt.can import pdomap
     from flexrt.config import load_config
+    from flexrt.master import pdomap
 
     cfg = load_config(config)
     pdo = next(p for p in pdomap.sample_pdos(cfg.drive.node_id, cfg.drive.pdo_layout) if pdomap.Q2 in p.fields)
@@ -229,7 +229,7 @@ class Candump:
 
 
 class Proc(Child):
-    """The bench's own :class:`flexrt.hil.Child` (own process group, output into a log file and kept as lines),
+    """The bench's own :class:`flexrt.app.hil.Child` (own process group, output into a log file and kept as lines),
     with this tier's environment and a wait for a line."""
 
     def __init__(self, name: str, cmd: list[str], log: Path, env: dict[str, str]) -> None:

@@ -1,54 +1,18 @@
-"""Frame layouts and unit scaling: the only place where integers (counts, per-mille, bits) exist.
+"""The drive's sensing and actuation model: encoder counts and per-mille torque <-> SI values.
 
-Each process-data layout is a precompiled :class:`struct.Struct`; :class:`Scaling` converts between SI values
-and the raw integers with the drive's own parameters (encoder counts/rev, rated torque 0x6076, max torque 0x6072).
-COB-IDs follow CiA 301's predefined connection set for node id ``N``.
+One model for the offline simulation (what the controller sees of the true plant), the control step (the torque
+a command becomes) and the emulated drive (its encoders and torque stage). Integers appear only as the raw
+values of the drive's objects (0x60E4, 0x6064 counts; 0x6071 / 0x6077 per-mille of 0x6076).
 """
 
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
 from typing import Any
 
 from flexrt.ops import SCALAR, Ops
 
-# --- COB-ID bases (add the node id) -------------------------------------------------------------
-NMT_ID = 0x000
-SYNC_ID = 0x080
-EMCY_BASE = 0x080
-TPDO1_BASE = 0x180
-RPDO1_BASE = 0x200
-TPDO2_BASE = 0x280
-TPDO3_BASE = 0x380
-SDO_TX_BASE = 0x580  # drive -> master
-SDO_RX_BASE = 0x600  # master -> drive
-HEARTBEAT_BASE = 0x700
-
-# --- NMT commands and heartbeat states ----------------------------------------------------------
-NMT_START = 0x01
-NMT_STOP = 0x02
-NMT_PRE_OPERATIONAL = 0x80
-NMT_RESET_NODE = 0x81
-NMT_RESET_COMM = 0x82
-HB_BOOTUP = 0x00
-HB_STOPPED = 0x04
-HB_OPERATIONAL = 0x05
-HB_PRE_OPERATIONAL = 0x7F
-
-# --- process data layouts (little-endian) --------------------------------------------------------
-TPDO1 = struct.Struct("<Hhb")  # statusword 0x6041, torque actual 0x6077 (per-mille), mode display 0x6061
-TPDO2 = struct.Struct("<ii")  # motor position 0x6064 [counts], motor velocity 0x606C [counts/s]
-TPDO3 = struct.Struct("<i")  # link position 0x60E4:01 [counts]
-TPDO_COMPACT = struct.Struct("<Hih")  # compact TPDO1: statusword, link position [counts], torque actual (pdomap)
-RPDO1 = struct.Struct("<Hh")  # controlword 0x6040, target torque 0x6071 (per-mille)
-EMCY = struct.Struct("<HB5s")  # error code, error register 0x1001, vendor bytes
-NMT = struct.Struct("<BB")  # command, node id (0 = all)
-HEARTBEAT = struct.Struct("<B")
-
-INT16_MIN, INT16_MAX = -32768, 32767
-INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 TWO_PI = 2.0 * math.pi
 
 
@@ -104,7 +68,3 @@ class Scaling:
     def quantise_torque(self, tau: Any, ops: Ops = SCALAR) -> Any:
         """The torque a drive applies for a commanded tau [N m]."""
         return self.torque_si(self.torque_raw(tau, ops))
-
-
-def clamp_i32(v: int) -> int:
-    return INT32_MIN if v < INT32_MIN else (INT32_MAX if v > INT32_MAX else v)

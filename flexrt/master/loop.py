@@ -13,7 +13,7 @@ only watchdogs (K consecutive missed samples, fault bit, EMCY, error frame, pers
 loss, following error beyond ``hil.max_following_error``, the step's estimate or law output beyond the
 ``divergence`` bounds) end a run, with :class:`~flexrt.errors.SafetyStop`. The bus is the loop's own, filtered to
 the drive's sample TPDOs, EMCY and heartbeat (:func:`loop_filters`). Which TPDOs make a sample is ``drive.pdo_layout``
-(:mod:`flexrt.can.pdomap`): TPDO1-3 (``standard``) or one 8-byte TPDO1 (``compact``).
+(:mod:`flexrt.master.pdomap`): TPDO1-3 (``standard``) or one 8-byte TPDO1 (``compact``).
 
 Stale frames: a TPDO of an earlier cycle is never used. Frames queued before SYNC are drained and dropped; after
 SYNC a sample must arrive in the drive's order TPDO1, TPDO2, TPDO3 (a TPDO2/3 without its TPDO1 is the tail of an
@@ -39,10 +39,11 @@ from typing import Protocol
 
 import can
 
-from flexrt.can import cia402 as c
-from flexrt.can import codec, pdomap
-from flexrt.can.bus import exact_filters
-from flexrt.can.records import (
+from flexrt.bus.resolve import exact_filters
+from flexrt.config import RunConfig
+from flexrt.errors import BringUpError, SafetyStop
+from flexrt.master import pdomap
+from flexrt.master.records import (
     FLAG_BAD_FRAME,
     FLAG_ENABLING,
     FLAG_LATE_FRAME,
@@ -52,10 +53,11 @@ from flexrt.can.records import (
     FLAG_STOPPING,
     CycleRecords,
 )
-from flexrt.can.timing import Clock, PeriodicTimer
-from flexrt.config import RunConfig
-from flexrt.errors import BringUpError, SafetyStop
 from flexrt.model.build import make_reference
+from flexrt.model.scaling import Scaling
+from flexrt.protocol import cia301, codec
+from flexrt.protocol import cia402 as c
+from flexrt.rt.timer import Clock, PeriodicTimer
 
 # enabling handshake: command -> the state that confirms it
 ENABLE_STEPS = {
@@ -65,16 +67,6 @@ ENABLE_STEPS = {
 }
 NEXT_COMMAND = {c.CW_DISABLE_VOLTAGE: c.CW_SHUTDOWN, c.CW_SHUTDOWN: c.CW_SWITCH_ON,
                 c.CW_SWITCH_ON: c.CW_ENABLE_OPERATION}
-
-EMCY_NAMES = {
-    c.EMCY_CAN_OVERRUN: "CAN overrun", c.EMCY_HEARTBEAT_LOSS: "heartbeat loss",
-    c.EMCY_BUS_OFF_RECOVERED: "recovered from bus-off", c.EMCY_PDO_LENGTH: "PDO length error",
-    c.EMCY_RPDO_TIMEOUT: "RPDO timeout", c.EMCY_ENCODER: "encoder fault", c.EMCY_OVERCURRENT: "over-current",
-    c.EMCY_CONTROL: "control",
-}
-NMT_STATE_NAMES = {codec.HB_BOOTUP: "boot-up", codec.HB_STOPPED: "stopped", codec.HB_OPERATIONAL: "operational",
-                   codec.HB_PRE_OPERATIONAL: "pre-operational"}
-
 
 class ControlStep(Protocol):
     """The control law: ``u = step(k, y)`` [N m] from the link angle y [rad] at t_k = k T."""
@@ -111,7 +103,7 @@ def loop_filters(node_id: int, layout: str = "standard") -> list[dict]:
     """Receive filters of the cycle's Bus: exactly the sample's TPDOs (``layout``), EMCY and heartbeat of the
     drive."""
     return exact_filters([p.cob_id for p in pdomap.sample_pdos(node_id, layout)]
-                         + [codec.EMCY_BASE + node_id, codec.HEARTBEAT_BASE + node_id])
+                         + [cia301.EMCY_BASE + node_id, cia301.HEARTBEAT_BASE + node_id])
 
 
 def records_capacity(cfg: RunConfig, duration: float, enable_timeout: float) -> int:
@@ -129,7 +121,7 @@ class ControlLoop:
     (None: off; default max(3 heartbeat periods, 0x1016 timeout)).
     """
 
-    def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlStep, scaling: codec.Scaling, *,
+    def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlStep, scaling: Scaling, *,
                  duration: float | None = None, clock: Clock = time.monotonic, records: CycleRecords | None = None,
                  enable_timeout: float = 2.0, heartbeat_timeout: float | None = -1.0,
                  max_send_failures: int = 3, master_heartbeat: tuple[int, float] | None = None) -> None:
@@ -155,7 +147,7 @@ class ControlLoop:
         self.max_send_failures = max_send_failures
         self.clock = clock
         self.records = records or CycleRecords(records_capacity(cfg, self.duration, enable_timeout), cfg.period)
-        self.emcy_id, self.heartbeat_id = codec.EMCY_BASE + n, codec.HEARTBEAT_BASE + n
+        self.emcy_id, self.heartbeat_id = cia301.EMCY_BASE + n, cia301.HEARTBEAT_BASE + n
         # the sample's TPDOs (drive.pdo_layout), in the drive's order: COB-ID -> (its bit, the bits that must
         # precede it, DLC, unpack, sample slots)
         pdos = pdomap.sample_pdos(n, d.pdo_layout)
@@ -164,10 +156,10 @@ class ControlLoop:
         self._got_all = (1 << len(pdos)) - 1
         self._has_motor = any(pdomap.Q1 in p.fields for p in pdos)
         # prebuilt frames, reused every cycle
-        self._sync = can.Message(arbitration_id=codec.SYNC_ID, dlc=0, data=b"", is_extended_id=False)
-        self._rpdo = can.Message(arbitration_id=codec.RPDO1_BASE + n, data=bytearray(codec.RPDO1.size),
+        self._sync = can.Message(arbitration_id=cia301.SYNC_ID, dlc=0, data=b"", is_extended_id=False)
+        self._rpdo = can.Message(arbitration_id=cia301.RPDO1_BASE + n, data=bytearray(codec.RPDO1.size),
                                  is_extended_id=False)
-        self._nmt_preop = can.Message(arbitration_id=codec.NMT_ID, data=codec.NMT.pack(codec.NMT_PRE_OPERATIONAL, n),
+        self._nmt_preop = can.Message(arbitration_id=cia301.NMT_ID, data=codec.NMT.pack(cia301.NMT_PRE_OPERATIONAL, n),
                                       is_extended_id=False)
         self._pack_rpdo = codec.RPDO1.pack_into
         self._heartbeat: can.Message | None = None
@@ -175,8 +167,8 @@ class ControlLoop:
         self._next_heartbeat = -math.inf
         if master_heartbeat is not None:
             master_id, self._heartbeat_period = master_heartbeat
-            self._heartbeat = can.Message(arbitration_id=codec.HEARTBEAT_BASE + master_id,
-                                          data=bytes([codec.HB_OPERATIONAL]), is_extended_id=False)
+            self._heartbeat = can.Message(arbitration_id=cia301.HEARTBEAT_BASE + master_id,
+                                          data=bytes([cia301.HB_OPERATIONAL]), is_extended_id=False)
         self._sync_wall = 0.0  # time.time() just before this cycle's SYNC was sent
         self._wall = time.time
         self.heartbeat_failures = 0
@@ -326,7 +318,7 @@ class ControlLoop:
         if sw & c.SW_FAULT:
             self._finish_row(i)
             raise SafetyStop(f"drive node {self.node_id} reports a fault (statusword 0x{sw:04X})")
-        if sw & 0x6F != 0x27:
+        if not c.operation_enabled(sw):
             state = c.decode_state(sw)
             self._finish_row(i)
             raise SafetyStop(f"drive node {self.node_id} left operation enabled: "
@@ -397,8 +389,8 @@ class ControlLoop:
                 self._bad()
                 return
             code, reg, _ = codec.EMCY.unpack_from(data)
-            if code != c.EMCY_NO_ERROR:
-                name = EMCY_NAMES.get(code, "vendor specific")
+            if code != cia301.EMCY_NO_ERROR:
+                name = cia301.EMCY_NAMES.get(code, "vendor specific")
                 raise SafetyStop(f"EMCY from drive node {self.node_id}: code 0x{code:04X} ({name}), "
                                  f"error register 0x{reg:02X}")
         elif aid == self.heartbeat_id:
@@ -407,11 +399,11 @@ class ControlLoop:
                 return
             self._last_heartbeat = self.clock()
             state = data[0] & 0x7F
-            if state == codec.HB_OPERATIONAL:
+            if state == cia301.HB_OPERATIONAL:
                 self._nmt_operational_seen = True
             elif self._nmt_operational_seen and self.phase is not Phase.STOPPING:
                 raise SafetyStop(f"drive node {self.node_id} left NMT operational (heartbeat: "
-                                 f"{NMT_STATE_NAMES.get(state, hex(state))})")
+                                 f"{cia301.HB_STATE_NAMES.get(state, hex(state))})")
         else:
             self._bad()
 

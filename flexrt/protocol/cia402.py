@@ -1,4 +1,4 @@
-"""CiA 402 drive profile: statusword states, controlword commands, modes, object indices."""
+"""CiA 402 drive profile facts: controlword commands, statusword bits and states, modes, objects, option codes."""
 
 from __future__ import annotations
 
@@ -15,14 +15,11 @@ CW_FAULT_RESET = 0x0080
 # Modes of operation (0x6060 / 0x6061)
 MODE_CST = 10
 
+CW_FAULT_RESET_BIT = 1 << 7  # fault reset acts on the rising edge of this bit
+
 # Object indices used by bring-up and the emulator
-OD_DEVICE_TYPE = 0x1000
-OD_ERROR_REGISTER = 0x1001
-OD_SYNC_PERIOD = 0x1006
-OD_CONSUMER_HEARTBEAT = 0x1016
-OD_PRODUCER_HEARTBEAT = 0x1017
-OD_IDENTITY = 0x1018
 OD_ABORT_CONNECTION = 0x6007
+OD_ERROR_CODE = 0x603F
 OD_CONTROLWORD = 0x6040
 OD_STATUSWORD = 0x6041
 OD_QUICK_STOP_OPTION = 0x605A
@@ -45,11 +42,22 @@ OD_SUPPORTED_MODES = 0x6502
 DEVICE_TYPE_402 = 0x00020192  # profile 402 (low 16 bits = 0x0192), servo drive type bits
 SUPPORTED_MODES_CST_BIT = 1 << 9
 
+# 0x6007 abort connection option codes (reaction to a communication loss)
+ABORT_NO_ACTION = 0
+ABORT_FAULT = 1
+ABORT_DISABLE_VOLTAGE = 2
+ABORT_QUICK_STOP = 3
+ABORT_OPTION_MAX = 3
+QUICK_STOP_OPTION_MAX = 8  # 0x605A: 0 disable drive function, 1..4 stop then switch on disabled, 5..8 stay
+
 # Statusword bits
 SW_FAULT = 1 << 3
+SW_VOLTAGE_ENABLED = 1 << 4
 SW_WARNING = 1 << 7
 SW_REMOTE = 1 << 9
 SW_TARGET_REACHED = 1 << 10
+SW_INTERNAL_LIMIT = 1 << 11
+SW_CST_TARGET_USED = 1 << 12  # CST mode: 1 = the target torque is followed
 
 
 class DriveState(Enum):
@@ -63,16 +71,18 @@ class DriveState(Enum):
     FAULT = "fault"
 
 
+_MASK_SHORT = 0x4F  # bits 0-3 and 6
+_MASK_LONG = 0x6F  # bits 0-3, 5 and 6
 # (mask, value, state) in the order CiA 402 lists them
 _DECODE = (
-    (0x4F, 0x00, DriveState.NOT_READY),
-    (0x4F, 0x40, DriveState.SWITCH_ON_DISABLED),
-    (0x6F, 0x21, DriveState.READY_TO_SWITCH_ON),
-    (0x6F, 0x23, DriveState.SWITCHED_ON),
-    (0x6F, 0x27, DriveState.OPERATION_ENABLED),
-    (0x6F, 0x07, DriveState.QUICK_STOP_ACTIVE),
-    (0x4F, 0x0F, DriveState.FAULT_REACTION_ACTIVE),
-    (0x4F, 0x08, DriveState.FAULT),
+    (_MASK_SHORT, 0x00, DriveState.NOT_READY),
+    (_MASK_SHORT, 0x40, DriveState.SWITCH_ON_DISABLED),
+    (_MASK_LONG, 0x21, DriveState.READY_TO_SWITCH_ON),
+    (_MASK_LONG, 0x23, DriveState.SWITCHED_ON),
+    (_MASK_LONG, 0x27, DriveState.OPERATION_ENABLED),
+    (_MASK_LONG, 0x07, DriveState.QUICK_STOP_ACTIVE),
+    (_MASK_SHORT, 0x0F, DriveState.FAULT_REACTION_ACTIVE),
+    (_MASK_SHORT, 0x08, DriveState.FAULT),
 )
 
 # Statusword low bits the drive reports in each state (bit 4 voltage enabled and bit 5 quick stop as usual)
@@ -96,13 +106,6 @@ def decode_state(statusword: int) -> DriveState | None:
     return None
 
 
-# Emergency error codes (CiA 301 / 402)
-EMCY_CAN_OVERRUN = 0x8110
-EMCY_HEARTBEAT_LOSS = 0x8130
-EMCY_BUS_OFF_RECOVERED = 0x8140
-EMCY_PDO_LENGTH = 0x8210
-EMCY_RPDO_TIMEOUT = 0x8250
-EMCY_ENCODER = 0x7305
-EMCY_OVERCURRENT = 0x2220
-EMCY_CONTROL = 0x8A00
-EMCY_NO_ERROR = 0x0000
+def operation_enabled(statusword: int) -> bool:
+    """The statusword reports Operation enabled (the one state in which the drive follows the target)."""
+    return statusword & _MASK_LONG == STATUS_BITS[DriveState.OPERATION_ENABLED]

@@ -7,7 +7,7 @@ Exactly the sequence of docs/can-protocol.md: NMT reset communication -> boot-up
 bus once the control loop takes over (the loop sends the heartbeat from then on), :meth:`DriveSession.close`
 ends a session that never got that far.
 
-The CiA 402 enabling handshake (0x06, 0x07, 0x0F) happens in the cycle, see :mod:`flexrt.can.loop`.
+The CiA 402 enabling handshake (0x06, 0x07, 0x0F) happens in the cycle, see :mod:`flexrt.master.loop`.
 """
 
 from __future__ import annotations
@@ -21,16 +21,14 @@ from dataclasses import dataclass
 import can
 import canopen
 
-from flexrt.can import cia402 as c
-from flexrt.can import codec, pdomap
-from flexrt.can.drive_eds import expected_od
 from flexrt.config import RunConfig
 from flexrt.errors import BringUpError
+from flexrt.master import pdomap
+from flexrt.protocol import cia301
+from flexrt.protocol import cia402 as c
+from flexrt.protocol.objects import expected_od
 
 MASTER_NODE_ID = 0x7F  # the controller's own node id (its heartbeat is 0x700 + this)
-PDO_INVALID = 0x80000000  # COB-ID bit 31: PDO disabled
-TRANSMISSION_SYNC = 1  # synchronous, every SYNC
-ABORT_CONNECTION_QUICK_STOP = 3  # 0x6007: quick stop on a communication loss
 QUICK_STOP_OPTION = 2  # 0x605A: quick stop ramp (0x6087 in torque mode), then switch on disabled
 
 U8, U16, U32, I8, I16 = (struct.Struct(f) for f in ("<B", "<H", "<I", "<b", "<h"))
@@ -56,7 +54,7 @@ class MasterHeartbeat:
         self.period = period
         self.failures = 0
         self._bus = bus
-        self._msg = can.Message(arbitration_id=codec.HEARTBEAT_BASE + master_id, data=[codec.HB_OPERATIONAL],
+        self._msg = can.Message(arbitration_id=cia301.HEARTBEAT_BASE + master_id, data=[cia301.HB_OPERATIONAL],
                                 is_extended_id=False)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="flexrt-master-heartbeat", daemon=True)
@@ -104,7 +102,7 @@ class DriveSession:
     # ------------------------------------------------------------------ helpers
 
     def _on_heartbeat(self, state: int) -> None:
-        if state == codec.HB_BOOTUP:
+        if state == cia301.HB_BOOTUP:
             self._bootup.set()
 
     @contextlib.contextmanager
@@ -145,19 +143,19 @@ class DriveSession:
         name = "NMT reset communication"
         self._bootup.clear()
         with self.step(name):
-            self.node.nmt.send_command(codec.NMT_RESET_COMM)
+            self.node.nmt.send_command(cia301.NMT_RESET_COMM)
         if not self._bootup.wait(hil.bootup_timeout):
             raise self.fail("wait for boot-up", f"no boot-up from node {self.node_id} within {hil.bootup_timeout:g} s")
 
         name = "read 0x1000 device type"
-        device_type = self.read(name, c.OD_DEVICE_TYPE, 0, U32)
+        device_type = self.read(name, cia301.OD_DEVICE_TYPE, 0, U32)
         if device_type & 0xFFFF != c.DEVICE_TYPE_402 & 0xFFFF:
             raise self.fail(name, f"not a CiA 402 drive: device type 0x{device_type:08X} (profile "
                             f"{device_type & 0xFFFF}, expected 402)")
 
         name = "read 0x1018 identity"
-        vendor = self.read(name, c.OD_IDENTITY, 1, U32)
-        product = self.read(name, c.OD_IDENTITY, 2, U32)
+        vendor = self.read(name, cia301.OD_IDENTITY, 1, U32)
+        product = self.read(name, cia301.OD_IDENTITY, 2, U32)
         if (vendor, product) != (d.vendor_id, d.product_code):
             raise self.fail(name, f"vendor/product 0x{vendor:08X}/0x{product:08X}, configured "
                             f"0x{d.vendor_id:08X}/0x{d.product_code:08X}")
@@ -187,14 +185,14 @@ class DriveSession:
 
         self.configure_pdos()
         period_us = round(self.cfg.period * 1e6)
-        self.write("write 0x1006 SYNC period", c.OD_SYNC_PERIOD, 0, U32, period_us)
-        self.write("write 0x1017 producer heartbeat", c.OD_PRODUCER_HEARTBEAT, 0, U16, d.heartbeat_ms)
+        self.write("write 0x1006 SYNC period", cia301.OD_SYNC_PERIOD, 0, U32, period_us)
+        self.write("write 0x1017 producer heartbeat", cia301.OD_PRODUCER_HEARTBEAT, 0, U16, d.heartbeat_ms)
         if self.heartbeat is None:
             self.heartbeat = MasterHeartbeat(self.network.bus, self.master_id, d.heartbeat_ms / 1000.0)
             self.heartbeat.start()
-        self.write("write 0x1016 consumer heartbeat", c.OD_CONSUMER_HEARTBEAT, 1, U32,
+        self.write("write 0x1016 consumer heartbeat", cia301.OD_CONSUMER_HEARTBEAT, 1, U32,
                    (self.master_id << 16) | d.heartbeat_timeout_ms)
-        self.write("write 0x6007 abort connection option", c.OD_ABORT_CONNECTION, 0, I16, ABORT_CONNECTION_QUICK_STOP)
+        self.write("write 0x6007 abort connection option", c.OD_ABORT_CONNECTION, 0, I16, c.ABORT_QUICK_STOP)
         self.write("write 0x605A quick stop option", c.OD_QUICK_STOP_OPTION, 0, I16, QUICK_STOP_OPTION)
         self.write("write 0x6087 torque slope", c.OD_TORQUE_SLOPE, 0, U32, d.torque_slope_permille_s)
         self.write("write 0x6072 max torque", c.OD_MAX_TORQUE, 0, U16, d.max_torque_permille)
@@ -206,7 +204,7 @@ class DriveSession:
             raise self.fail(name, f"mode {mode}, expected {c.MODE_CST} (cyclic synchronous torque)")
 
         with self.step("NMT start"):
-            self.node.nmt.send_command(codec.NMT_START)
+            self.node.nmt.send_command(cia301.NMT_START)
         self.started = True
         return DriveInfo(device_type, vendor, product, modes, rated, inc // revs, link)
 
@@ -215,14 +213,14 @@ class DriveSession:
         order); a TPDO the layout does not use stays disabled."""
         layout = self.cfg.drive.pdo_layout
         for p in (pdomap.rpdo(self.node_id), *pdomap.tpdos(self.node_id, layout)):
-            self.write(f"disable {p.name}", p.comm, 1, U32, p.cob_id | PDO_INVALID)
+            self.write(f"disable {p.name}", p.comm, 1, U32, p.cob_id | cia301.COB_INVALID)
             if p.entries is None:
                 continue
             self.write(f"map {p.name}", p.map, 0, U8, 0)
             for i, entry in enumerate(p.entries, 1):
                 self.write(f"map {p.name}", p.map, i, U32, entry)
             self.write(f"map {p.name}", p.map, 0, U8, len(p.entries))
-            self.write(f"transmission type {p.name}", p.comm, 2, U8, TRANSMISSION_SYNC)
+            self.write(f"transmission type {p.name}", p.comm, 2, U8, cia301.TRANSMISSION_SYNC)
             self.write(f"enable {p.name}", p.comm, 1, U32, p.cob_id)
 
     # ------------------------------------------------------------------ end
@@ -231,7 +229,7 @@ class DriveSession:
         """Bring-up done: stop the heartbeat thread and close the bus; the control loop takes over from here.
 
         The drive stays NMT operational; the loop then sends the master heartbeat itself (raw frames, see
-        :class:`~flexrt.can.loop.ControlLoop` ``master_heartbeat``) and the stop sequence's NMT pre-operational.
+        :class:`~flexrt.master.loop.ControlLoop` ``master_heartbeat``) and the stop sequence's NMT pre-operational.
         One Bus (and thread) fewer during the cycle matters on the python-can-remote loopback bus, where every
         connected client slows the fan-out of every frame. :meth:`close` afterwards only finishes the disconnect.
         """
@@ -247,7 +245,7 @@ class DriveSession:
         try:
             if self.started:
                 with contextlib.suppress(Exception):
-                    self.node.nmt.send_command(codec.NMT_PRE_OPERATIONAL)
+                    self.node.nmt.send_command(cia301.NMT_PRE_OPERATIONAL)
         finally:
             self.hand_over()  # heartbeat stopped, bus disconnected
 
@@ -260,5 +258,5 @@ class DriveSession:
 
 def bringup_filters(node_id: int) -> list[dict[str, int | bool]]:
     """Receive filters of the bring-up Bus: the drive's SDO responses and its heartbeat."""
-    return [{"can_id": codec.SDO_TX_BASE + node_id, "can_mask": 0x7FF, "extended": False},
-            {"can_id": codec.HEARTBEAT_BASE + node_id, "can_mask": 0x7FF, "extended": False}]
+    return [{"can_id": cia301.SDO_TX_BASE + node_id, "can_mask": 0x7FF, "extended": False},
+            {"can_id": cia301.HEARTBEAT_BASE + node_id, "can_mask": 0x7FF, "extended": False}]

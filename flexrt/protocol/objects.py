@@ -10,16 +10,17 @@ from __future__ import annotations
 
 from canopen import objectdictionary as od
 
-from flexrt.can import cia402 as c
+from flexrt.protocol import cia301
+from flexrt.protocol import cia402 as c
 
 U8, U16, U32, I8, I16, I32 = od.UNSIGNED8, od.UNSIGNED16, od.UNSIGNED32, od.INTEGER8, od.INTEGER16, od.INTEGER32
 
 # index -> (name, [(subindex, name, type, access)]); subindex None = a plain variable
 _VARIABLES: dict[int, tuple[str, int, str]] = {
-    c.OD_DEVICE_TYPE: ("Device type", U32, "ro"),
-    c.OD_ERROR_REGISTER: ("Error register", U8, "ro"),
-    c.OD_SYNC_PERIOD: ("Communication cycle period", U32, "rw"),
-    c.OD_PRODUCER_HEARTBEAT: ("Producer heartbeat time", U16, "rw"),
+    cia301.OD_DEVICE_TYPE: ("Device type", U32, "ro"),
+    cia301.OD_ERROR_REGISTER: ("Error register", U8, "ro"),
+    cia301.OD_SYNC_PERIOD: ("Communication cycle period", U32, "rw"),
+    cia301.OD_PRODUCER_HEARTBEAT: ("Producer heartbeat time", U16, "rw"),
     c.OD_ABORT_CONNECTION: ("Abort connection option code", I16, "rw"),
     c.OD_CONTROLWORD: ("Controlword", U16, "rw"),
     c.OD_STATUSWORD: ("Statusword", U16, "ro"),
@@ -37,9 +38,9 @@ _VARIABLES: dict[int, tuple[str, int, str]] = {
 }
 
 _RECORDS: dict[int, tuple[str, list[tuple[int, str, int, str]]]] = {
-    c.OD_IDENTITY: ("Identity object", [(1, "Vendor-ID", U32, "ro"), (2, "Product code", U32, "ro"),
+    cia301.OD_IDENTITY: ("Identity object", [(1, "Vendor-ID", U32, "ro"), (2, "Product code", U32, "ro"),
                                         (3, "Revision number", U32, "ro"), (4, "Serial number", U32, "ro")]),
-    c.OD_CONSUMER_HEARTBEAT: ("Consumer heartbeat time", [(1, "Consumer heartbeat time 1", U32, "rw")]),
+    cia301.OD_CONSUMER_HEARTBEAT: ("Consumer heartbeat time", [(1, "Consumer heartbeat time 1", U32, "rw")]),
     c.OD_POSITION_ENCODER_RES: ("Position encoder resolution", [(1, "Encoder increments", U32, "rw"),
                                                                 (2, "Motor revolutions", U32, "rw")]),
     c.OD_ADDITIONAL_POSITION: ("Additional position actual value", [(1, "Link position", I32, "ro")]),
@@ -49,9 +50,9 @@ _RECORDS: dict[int, tuple[str, list[tuple[int, str, int, str]]]] = {
                                   [(1, "Link encoder revolutions", U32, "rw")]),
 }
 
-RPDO_COMM, RPDO_MAP, TPDO_COMM, TPDO_MAP = 0x1400, 0x1600, 0x1800, 0x1A00
+RPDO_COMM, RPDO_MAP, TPDO_COMM, TPDO_MAP = cia301.RPDO_COMM, cia301.RPDO_MAP, cia301.TPDO_COMM, cia301.TPDO_MAP
 PDO_COMM_SUBS = [(1, "COB-ID used by PDO", U32, "rw"), (2, "Transmission type", U8, "rw")]
-PDO_MAP_ENTRIES = 8
+PDO_MAP_ENTRIES = cia301.MAX_MAP_ENTRIES
 
 
 def _var(name: str, index: int, sub: int, dtype: int, access: str, default: int | None) -> od.ODVariable:

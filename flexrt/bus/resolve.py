@@ -13,7 +13,7 @@ from typing import Any
 
 import can
 
-from flexrt.can.loopback import LoopbackServer
+from flexrt.bus.loopback import LoopbackServer
 from flexrt.config import BusConfig
 from flexrt.errors import BusError
 

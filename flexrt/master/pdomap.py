@@ -20,19 +20,13 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
-from flexrt.can import cia402 as c
-from flexrt.can import codec
-from flexrt.can.drive_eds import RPDO_COMM, RPDO_MAP, TPDO_COMM, TPDO_MAP
+from flexrt.protocol import cia301, codec
+from flexrt.protocol import cia402 as c
 
 # slots of one sample (raw integers), in the loop's preallocated list
 SW, TQ, MODE, Q1, DQ1, Q2 = range(6)
 SAMPLE_FIELDS = ("statusword", "torque_actual", "mode_display", "motor_position", "motor_velocity", "link_position")
 LAYOUTS = ("standard", "compact")
-
-
-def mapping(index: int, sub: int, bits: int) -> int:
-    """A PDO mapping entry: object index, subindex and length [bits]."""
-    return (index << 16) | (sub << 8) | bits
 
 
 @dataclass(frozen=True)
@@ -55,26 +49,26 @@ class Pdo:
         return self.entries is not None
 
 
-STATUSWORD = mapping(c.OD_STATUSWORD, 0, 16)
-TORQUE_ACTUAL = mapping(c.OD_TORQUE_ACTUAL, 0, 16)
-MODES_DISPLAY = mapping(c.OD_MODES_DISPLAY, 0, 8)
-POSITION = mapping(c.OD_POSITION_ACTUAL, 0, 32)
-VELOCITY = mapping(c.OD_VELOCITY_ACTUAL, 0, 32)
-LINK_POSITION = mapping(c.OD_ADDITIONAL_POSITION, 1, 32)
-CONTROLWORD = mapping(c.OD_CONTROLWORD, 0, 16)
-TARGET_TORQUE = mapping(c.OD_TARGET_TORQUE, 0, 16)
+STATUSWORD = cia301.mapping(c.OD_STATUSWORD, 0, 16)
+TORQUE_ACTUAL = cia301.mapping(c.OD_TORQUE_ACTUAL, 0, 16)
+MODES_DISPLAY = cia301.mapping(c.OD_MODES_DISPLAY, 0, 8)
+POSITION = cia301.mapping(c.OD_POSITION_ACTUAL, 0, 32)
+VELOCITY = cia301.mapping(c.OD_VELOCITY_ACTUAL, 0, 32)
+LINK_POSITION = cia301.mapping(c.OD_ADDITIONAL_POSITION, 1, 32)
+CONTROLWORD = cia301.mapping(c.OD_CONTROLWORD, 0, 16)
+TARGET_TORQUE = cia301.mapping(c.OD_TARGET_TORQUE, 0, 16)
 
 
 def rpdo(node_id: int) -> Pdo:
     """RPDO1: controlword, target torque (both layouts)."""
-    return Pdo("RPDO1", RPDO_COMM, RPDO_MAP, codec.RPDO1_BASE + node_id, (CONTROLWORD, TARGET_TORQUE))
+    return Pdo("RPDO1", cia301.RPDO_COMM, cia301.RPDO_MAP, cia301.RPDO1_BASE + node_id, (CONTROLWORD, TARGET_TORQUE))
 
 
 def tpdos(node_id: int, layout: str = "standard") -> tuple[Pdo, ...]:
     """TPDO1-3 of ``layout``, in the order the drive sends them; disabled ones have ``entries`` None."""
-    ids = (codec.TPDO1_BASE + node_id, codec.TPDO2_BASE + node_id, codec.TPDO3_BASE + node_id)
-    comm = (TPDO_COMM, TPDO_COMM + 1, TPDO_COMM + 2)
-    maps = (TPDO_MAP, TPDO_MAP + 1, TPDO_MAP + 2)
+    ids = tuple(base + node_id for base in cia301.TPDO_BASES)
+    comm = tuple(cia301.TPDO_COMM + n for n in range(3))
+    maps = tuple(cia301.TPDO_MAP + n for n in range(3))
     if layout == "standard":
         return (
             Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, TORQUE_ACTUAL, MODES_DISPLAY), codec.TPDO1,

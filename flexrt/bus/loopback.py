@@ -4,7 +4,7 @@ Used when no SocketCAN ``vcan0`` exists. The server runs as its own process (in 
 can be stopped with everything it started); clients connect with ``interface="remote"`` and
 ``channel="ws://127.0.0.1:PORT/"``.
 
-The process is ``python -m flexrt.can.loopback --channel NAME --port P [--log bus.log]``: python-can-remote's own
+The process is ``python -m flexrt.bus.loopback --channel NAME --port P [--log bus.log]``: python-can-remote's own
 ``can_remote.server.RemoteServer`` (virtual backend) run in-process, plus, with ``--log``, the bus log (a
 ``can.Logger``, candump -L format) fed from a ``virtual`` Bus on the same channel inside that process. The server
 forwards every frame to every websocket client through per-client threads, so each extra client costs every
@@ -104,7 +104,7 @@ class LoopbackServer:
         return self.proc.pid if self.proc is not None else None
 
     def start(self) -> LoopbackServer:
-        cmd = [sys.executable, "-m", "flexrt.can.loopback", "--channel", self.name, "--port", str(self.port)]
+        cmd = [sys.executable, "-m", "flexrt.bus.loopback", "--channel", self.name, "--port", str(self.port)]
         if self.bus_log is not None:
             cmd += ["--log", str(self.bus_log)]
         root = str(Path(__file__).resolve().parents[2])
@@ -215,7 +215,7 @@ def serve(channel: str, port: int, log: Path | None = None, host: str = HOST, st
     """The loopback bus on ``host:port``: the single-threaded hub (default) or python-can-remote's own server.
 
     Both speak python-can-remote's protocol to its stock ``RemoteBus`` clients; ``log`` receives every frame
-    (candump -L). The hub (:mod:`flexrt.can.wshub`) forwards in one thread; ``stock`` runs
+    (candump -L). The hub (:mod:`flexrt.bus.wshub`) forwards in one thread; ``stock`` runs
     ``can_remote.server.RemoteServer`` (virtual backend, two threads per client) with the in-process logger.
     """
 
@@ -225,7 +225,7 @@ def serve(channel: str, port: int, log: Path | None = None, host: str = HOST, st
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     if not stock:
-        from flexrt.can.wshub import WebsocketHub, frame_logger
+        from flexrt.bus.wshub import WebsocketHub, frame_logger
 
         on_frame, close_log = frame_logger(str(log)) if log is not None else (None, None)
         hub = WebsocketHub(host, port, f"flexrt loopback hub on ws://{host}:{port}/", on_frame)
@@ -270,7 +270,7 @@ def serve(channel: str, port: int, log: Path | None = None, host: str = HOST, st
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m flexrt.can.loopback", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m flexrt.bus.loopback", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--channel", required=True, help="virtual channel name")
     p.add_argument("--port", type=int, required=True, help="TCP port on 127.0.0.1")

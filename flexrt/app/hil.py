@@ -4,7 +4,7 @@ Flow of :func:`run_hil`:
 
 1. resolve the bus (``auto``: vcan0 if up, else the embedded loopback hub (python-can-remote protocol) on 127.0.0.1);
 2. the bus log ``DIR/bus.log`` (candump -L, every frame, bring-up SDO included): on the embedded loopback server it
-   is written inside the server process (:mod:`flexrt.can.loopback`; no extra websocket client, which would slow
+   is written inside the server process (:mod:`flexrt.bus.loopback`; no extra websocket client, which would slow
    every frame's fan-out); on socketcan and configured buses by a ``can.Logger`` on a Bus of its own here;
 3. start the emulator ``python -m emulator CONFIG --interface I --channel C --record DIR/plant.npz [--clock M]``
    and wait for its ``flexrt-emulator: ready`` line;
@@ -40,10 +40,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from flexrt.can.bus import open_bus, resolve_bus
-from flexrt.can.timing import polling_idle
+from flexrt.bus.resolve import open_bus, resolve_bus
 from flexrt.config import RunConfig, to_mapping, validate
 from flexrt.errors import FlexrtError
+from flexrt.rt.process import polling_idle
 
 EMULATOR_READY = "flexrt-emulator: ready"
 READY_TIMEOUT = 60.0  # [s] for the emulator to listen (its imports take 15-90 s cold in the TCG micro-VM)
@@ -311,6 +311,6 @@ def plot_timing(records_path: Path, png: Path) -> None:
 
 def finish_run_folder(cfg: RunConfig, out_dir: Path, records_path: Path, plant_path: Path) -> dict:
     """The sim-style run folder of the bench (trace, metrics.json with the offline simulation, plots)."""
-    from flexrt.hil_report import finish_bench_folder
+    from flexrt.app.report import finish_bench_folder
 
     return finish_bench_folder(cfg, out_dir, records_path, plant_path, cfg.hil.duration)

@@ -1,0 +1,173 @@
+"""``flexrt run``: bring the drive up, run the control cycle on the CAN bus, stop safely, write the records.
+
+:func:`execute` writes ``records.npz`` (per-cycle records, see :mod:`flexrt.master.records`) and ``timing.json``
+into the output folder whatever happens, and returns the error (if any) for the caller to report.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flexrt.bus.resolve import ResolvedBus, open_bus, resolve_bus
+from flexrt.config import RunConfig
+from flexrt.master.bringup import DriveSession, bringup_filters
+from flexrt.master.loop import ControlLoop, ControlStep, LoopResult, StepFactory, loop_filters, stop_on_signals
+from flexrt.master.records import timing_summary
+from flexrt.model.build import drive_scaling
+from flexrt.rt.process import RealtimeReport, cpu_latency, enter_realtime, frozen_gc, leave_realtime
+from flexrt.rt.timer import make_timer
+
+SPIN = 150e-6  # [s] busy wait before each deadline (absorbs the VM's ~50 us timer wake-up latency)
+SPIN_MAX_FRACTION = 0.2  # of the period
+RECORDS_FILE = "records.npz"
+TIMING_FILE = "timing.json"
+
+
+@dataclass
+class RunOutcome:
+    """What a run did; ``timing`` is what went into timing.json."""
+
+    result: LoopResult | None
+    timing: dict[str, Any]
+    out_dir: Path
+    error: BaseException | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def default_step_factory(cfg: RunConfig, name: str) -> ControlStep:
+    from flexrt.control.runtime import build_control_step  # the lead's control law
+
+    return build_control_step(cfg, name)
+
+
+def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus_cfg: Any = None,
+            step_factory: StepFactory | None = None, log: Any = None) -> RunOutcome:
+    """Resolve the bus, bring up, cycle for ``duration`` [s], stop; records and timing.json always written.
+
+    Errors (BringUpError, SafetyStop, BusError, ...) are returned in ``RunOutcome.error`` after the files are
+    written; the caller decides how to report them.
+    """
+    say = log or (lambda *a, **k: None)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    duration = cfg.hil.duration if duration is None else duration
+    loop: ControlLoop | None = None
+    result: LoopResult | None = None
+    error: BaseException | None = None
+    rt = RealtimeReport()
+    resolved: ResolvedBus | None = None
+    timer_kind = ""
+    info: Any = None
+    with contextlib.ExitStack() as stack:
+        try:
+            resolved = stack.enter_context(resolve_bus(bus_cfg or cfg.bus))
+            say(f"flexrt run: bus {resolved.description}")
+            name = cfg.hil_controller()
+            step = (step_factory or default_step_factory)(cfg, name)
+            step(0, 0.0)  # warm-up (first-call costs), then back to the initial state
+            step.reset()
+            node = cfg.drive.node_id
+            loop_bus = open_bus(resolved.config, loop_filters(node, cfg.drive.pdo_layout))
+            stack.callback(loop_bus.shutdown)
+            session = DriveSession(cfg, open_bus(resolved.config, bringup_filters(node)))
+            stack.callback(session.close)
+            info = session.bring_up()
+            say(f"flexrt run: drive node {node} up (vendor 0x{info.vendor_id:08X}, product 0x{info.product_code:08X},"
+                f" CST), controller {name!r}, {cfg.rate_hz:g} Hz for {duration:g} s")
+            loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), duration=duration,
+                               master_heartbeat=(session.master_id, cfg.drive.heartbeat_ms / 1000.0))
+            wall = cfg.period * cfg.hil.time_scale
+            timer = make_timer(wall, min(SPIN, SPIN_MAX_FRACTION * wall) if cfg.hil.realtime else 0.0)
+            stack.callback(timer.close)
+            timer_kind = timer.kind
+            # the loop's bus alone from here: heartbeat and the stop's NMT are the loop's raw frames
+            session.hand_over()
+            rt = enter_realtime(cfg.hil.realtime, cfg.hil.cpu)
+            stack.callback(leave_realtime)
+            if cfg.hil.realtime:
+                stack.enter_context(cpu_latency(cfg.hil.cpu_latency_us, rt))
+            with stop_on_signals(loop), frozen_gc():
+                result = loop.run(timer, time.monotonic() + 0.05)
+        except BaseException as e:  # noqa: BLE001 - reported after the records are written
+            error = e
+        finally:
+            leave_realtime()
+    timing = write_outputs(cfg, out_dir, loop, result, error, rt, resolved, timer_kind, info)
+    if isinstance(error, KeyboardInterrupt):
+        raise error
+    return RunOutcome(result, timing, out_dir, error, rt.notes)
+
+
+def write_outputs(cfg: RunConfig, out_dir: Path, loop: ControlLoop | None, result: LoopResult | None,
+                  error: BaseException | None, rt: RealtimeReport, resolved: ResolvedBus | None, timer_kind: str,
+                  info: Any) -> dict[str, Any]:
+    """records.npz (if the loop ran) and timing.json (always)."""
+    timing: dict[str, Any] = {"rate_hz": cfg.rate_hz, "period_s": cfg.period, "node_id": cfg.drive.node_id,
+                              "controller": _safe(cfg.hil_controller)}
+    if loop is not None:
+        summary = timing_summary(loop.records)
+        timing.update(summary)
+        timing["bad_frames"] = loop.bad_frames
+        timing["late_frames"] = loop.late_frames
+        timing["counters"] = loop.counters()
+        timing["diverged_at"] = loop.diverged_at
+    else:
+        timing.update({"cycles": 0, "missed": 0, "overruns": 0, "bad_frames": 0})
+    timing.update({
+        "completed": bool(result and result.completed),
+        "end": (result.reason if result else None) or (_one_line(error) if error else "not started"),
+        "error": _one_line(error) if error else None,
+        "scheduler": rt.scheduler,
+        "priority": rt.priority,
+        "cpu": rt.cpu,
+        "timer": timer_kind,
+        "timer_slack_ns": rt.timer_slack_ns,
+        "cpu_latency_us": rt.cpu_latency_us,
+        "notes": rt.notes,
+        "bus": resolved.description if resolved is not None else None,
+        "drive": asdict(info) if info is not None else None,
+    })
+    if loop is not None:
+        loop.records.save(out_dir / RECORDS_FILE, timing)
+    (out_dir / TIMING_FILE).write_text(json.dumps(timing, indent=2) + "\n")
+    return timing
+
+
+def _safe(fn: Any) -> Any:
+    try:
+        return fn()
+    except Exception:  # noqa: BLE001
+        return None
+
+
+def _one_line(e: BaseException | None) -> str:
+    if e is None:
+        return ""
+    if isinstance(e, KeyboardInterrupt):
+        return "interrupted"
+    text = str(e).strip().splitlines()
+    return text[0] if text else type(e).__name__
+
+
+def fmt_percentiles(stats: dict[str, Any] | None) -> str:
+    if not stats or stats.get("p50") is None:
+        return "-"
+    return f"p50 {stats['p50']:.0f} / p99 {stats['p99']:.0f} / p99.9 {stats['p999']:.0f} / max {stats['max']:.0f} us"
+
+
+def print_summary(outcome: RunOutcome) -> None:
+    t = outcome.timing
+    print(f"flexrt run: {t.get('cycles', 0)} cycles at {t['rate_hz']:g} Hz, missed {t.get('missed', 0)}, "
+          f"overruns {t.get('overruns', 0)}, bad frames {t.get('bad_frames', 0)}; {t['scheduler']}, {t['timer']}")
+    print(f"  wake lateness      {fmt_percentiles(t.get('wake_lateness_us'))}")
+    print(f"  sample-to-command  {fmt_percentiles(t.get('sample_to_command_us'))}")
+    print(f"  compute            {fmt_percentiles(t.get('compute_us'))}")
+    for note in outcome.notes:
+        print(f"  note: {note}")
+    print(f"  -> {outcome.out_dir / RECORDS_FILE}, {outcome.out_dir / TIMING_FILE}")
+

@@ -1,0 +1,1 @@
+"""The CAN bus: resolving ``interface: auto``, the embedded loopback hub, vcan interfaces."""

@@ -1,0 +1,1 @@
+"""The CANopen master: bring-up, PDO mapping, the control cycle (read -> update -> write), watchdogs, records."""
