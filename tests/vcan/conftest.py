@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from vcanlib import CHANNEL, IN_VM, iface_up
+
+from tests.vcan.vcanlib import CHANNEL, IN_VM, iface_up
 
 
 @pytest.fixture(scope="module")

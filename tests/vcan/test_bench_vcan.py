@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from vcanlib import (
+
+from tests.vcan.vcanlib import (
     CONFIG,
     ROOT,
     TIME_SCALE,

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from vcanlib import (
+
+from tests.vcan.vcanlib import (
     CAN_ERR_FLAG,
     CHANNEL,
     CONFIG,

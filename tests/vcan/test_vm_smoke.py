@@ -21,7 +21,7 @@ import pytest
 
 can = pytest.importorskip("can")
 
-from vcanlib import CHANNEL, tool  # noqa: E402
+from tests.vcan.vcanlib import CHANNEL, tool  # noqa: E402
 
 pytestmark = [pytest.mark.vcan, pytest.mark.usefixtures("need_vcan")]
 

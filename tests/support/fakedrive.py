@@ -3,7 +3,7 @@
 SDO and NMT come from a ``canopen.LocalNode`` on its own bus; the process data run in lockstep
 (:meth:`FakeDrive.process`) or in a thread / separate process (:meth:`FakeDrive.serve`). The plant is a damped
 inertia driven by the applied torque (enough to close a loop around). Knobs inject the failures the tests need.
-Run as a script it serves on a python-can-remote URL: ``python tests/test_loop_fakedrive.py ws://127.0.0.1:PORT/``.
+Run as a script it serves on a python-can-remote URL: ``python -m tests.support.fakedrive ws://127.0.0.1:PORT/``.
 """
 
 from __future__ import annotations
@@ -17,56 +17,13 @@ from dataclasses import dataclass, field
 import can
 import canopen
 
-from flexrt.config import RunConfig, from_mapping
+from flexrt.config import RunConfig
 from flexrt.protocol import cia301, codec
 from flexrt.protocol import cia402 as c
 from flexrt.protocol.objects import expected_od
+from tests.support.config import make_config
 
 SW = {"SOD": 0x0250, "RTSO": 0x0231, "SO": 0x0233, "OE": 0x0237, "FAULT": 0x0208}
-PD_GAINS = (40.0, 2.0)  # [N m/rad], [N m s/rad]
-
-
-def make_cfg(rate_hz: float = 1000.0, **hil: object) -> RunConfig:
-    """A small valid config for the tests (one controller entry; the stand-in law ignores it)."""
-    h = {"duration": 0.2, "max_missed": 5, "sdo_timeout": 0.2, "bootup_timeout": 0.5, "realtime": False}
-    h.update(hil)
-    return from_mapping({
-        "rate_hz": rate_hz,
-        "controllers": {"pd": {"kind": "cfb_paper", "observer": {"design": {"radius": 400.0}}}},
-        "reference": {"kind": "smooth_step", "start": 0.0, "end": 0.5, "t0": 0.0, "rise_time": 0.1},
-        "hil": h,
-    })
-
-
-class PdStep:
-    """Stand-in control law: PD on the link angle towards 0.5 rad, with the step(k, y) interface."""
-
-    def __init__(self, cfg: RunConfig, name: str = "pd", target: float = 0.5) -> None:
-        self.T = cfg.period
-        self.target = target
-        self.reset()
-
-    def reset(self) -> None:
-        self.y_prev: float | None = None
-        self.xhat = (0.0, 0.0, 0.0, 0.0)
-        self.dhat = 0.0
-        self.calls: list[int] = []
-
-    def coast(self, k: int) -> None:
-        pass
-
-    def diverged(self) -> bool:
-        return not all(math.isfinite(v) for v in self.xhat)
-
-    def __call__(self, k: int, y: float | None) -> float:
-        if y is None:  # a missed sample: extrapolate
-            y = 0.0 if self.y_prev is None else self.y_prev
-        v = 0.0 if self.y_prev is None else (y - self.y_prev) / self.T
-        self.y_prev = y
-        self.calls.append(k)
-        self.xhat = (y, v, y, v)
-        u = PD_GAINS[0] * (self.target - y) - PD_GAINS[1] * v
-        return round(max(-1.0, min(1.0, u)) * 1000.0) / 1000.0
 
 
 @dataclass
@@ -228,31 +185,10 @@ class FakeDrive:
         self.pdo_bus.shutdown()
 
 
-# ------------------------------------------------------------------------------------ the stand-in's own checks
-
-
-def test_fake_drive_state_machine() -> None:
-    cfg = make_cfg()
-    drive = FakeDrive(cfg, "fake-self-test")
-    try:
-        drive.nmt = cia301.HB_OPERATIONAL
-        for cw, want in ((0x00, "SOD"), (0x06, "RTSO"), (0x07, "SO"), (0x0F, "OE"), (0x06, "RTSO"), (0x00, "SOD")):
-            drive.rpdo = (cw, 0)
-            drive.on_sync()
-            assert drive.state == want
-    finally:
-        drive.close()
-
-
-def test_pd_stand_in_drives_towards_target() -> None:
-    step = PdStep(make_cfg())
-    assert step(0, 0.0) > 0 and step(1, 1.0) < 0
-
-
 if __name__ == "__main__":  # a drive process on a python-can-remote bus
     url = sys.argv[1]
     rate = float(sys.argv[2]) if len(sys.argv) > 2 else 1000.0
-    fake = FakeDrive(make_cfg(rate), url, interface="remote")
+    fake = FakeDrive(make_config(rate), url, interface="remote")
     print("fake-drive: ready", flush=True)
     try:
         fake.serve()

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import can
 
-from emulator.testing import Bench, bench_config
 from flexrt.protocol import cia301, codec
+from tests.support.config import make_config
+from tests.support.drive import Bench
 
 
 def frames_on(frames: list[can.Message], cob_id: int) -> list[bytes]:
@@ -38,7 +39,7 @@ def test_reset_node_restores_application_objects_and_boots() -> None:
 
 
 def test_heartbeat_period_and_state_codes() -> None:
-    cfg = bench_config(drive={"heartbeat_ms": 10})
+    cfg = make_config(drive={"heartbeat_ms": 10})
     with Bench(cfg, canopen_master=False) as b:
         b.start()
         hb = 0x700 + b.node_id
@@ -62,7 +63,7 @@ def test_heartbeat_period_and_state_codes() -> None:
 
 
 def test_heartbeat_late_poll_is_not_bursted() -> None:
-    cfg = bench_config(drive={"heartbeat_ms": 10})
+    cfg = make_config(drive={"heartbeat_ms": 10})
     with Bench(cfg, canopen_master=False) as b:
         b.start()
         b.clock.advance(0.095)  # the node was not polled for 9.5 periods
@@ -70,7 +71,7 @@ def test_heartbeat_late_poll_is_not_bursted() -> None:
 
 
 def test_heartbeat_period_written_over_sdo() -> None:
-    with Bench(bench_config(drive={"heartbeat_ms": 1000})) as b:
+    with Bench(make_config(drive={"heartbeat_ms": 1000})) as b:
         b.start()
         with b.serving():
             b.node.sdo[0x1017].raw = 5

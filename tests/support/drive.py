@@ -1,4 +1,4 @@
-"""Lockstep helpers for tests: a fake clock, a serving thread for SDO bring-up, a raw cycle master.
+"""The emulated drive in lockstep: a serving thread for SDO bring-up, a raw cycle master, the three-bus bench.
 
 A lockstep test puts the drive and a master on ``virtual`` buses of one channel: the drive on its own bus, the
 canopen ``RemoteNode`` (SDO, NMT) on a second, the raw cycle (SYNC, RPDO1, TPDO capture) on a third. While the
@@ -11,39 +11,17 @@ from __future__ import annotations
 import threading
 import uuid
 from types import TracebackType
-from typing import Any
 
 import can
 import canopen
 
 from emulator.drive import DriveNode
 from emulator.od import EDS_PATH
-from flexrt.config import RunConfig, from_mapping
+from flexrt.config import RunConfig
 from flexrt.protocol import cia301, cia402, codec
-
-
-def bench_config(drive: dict[str, Any] | None = None, **sections: Any) -> RunConfig:
-    """A valid run configuration for emulator tests (sync clock unless ``drive`` says otherwise)."""
-    data: dict[str, Any] = {
-        "controllers": {"c": {"kind": "cfb_paper", "observer": {"design": {}}}},
-        "drive": {"clock": "sync", **(drive or {})},
-    }
-    data.update(sections)
-    return from_mapping(data)
-
-
-class FakeClock:
-    """Injected time source [s]; only :meth:`advance` moves it."""
-
-    def __init__(self, start: float = 100.0) -> None:
-        self.now = start
-
-    def __call__(self) -> float:
-        return self.now
-
-    def advance(self, dt: float) -> float:
-        self.now += dt
-        return self.now
+from tests.support.clock import FakeClock
+from tests.support.config import make_config
+from tests.support.lockstep import drain
 
 
 class Serving:
@@ -66,14 +44,6 @@ class Serving:
     def __exit__(self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None) -> None:
         self._stop.set()
         self._thread.join(5.0)
-
-
-def drain(bus: can.BusABC) -> list[can.Message]:
-    """All frames already queued on a virtual bus."""
-    out = []
-    while (msg := bus.recv(0.0)) is not None:
-        out.append(msg)
-    return out
 
 
 class CycleMaster:
@@ -117,7 +87,7 @@ class Bench:
 
     def __init__(self, cfg: RunConfig | None = None, *, clock_mode: str | None = None, node_id: int | None = None,
                  canopen_master: bool = True) -> None:
-        self.cfg = cfg or bench_config()
+        self.cfg = cfg or make_config()
         self.channel = f"emu-{uuid.uuid4().hex[:10]}"
         self.clock = FakeClock()
         self.drive_bus = can.Bus(interface="virtual", channel=self.channel)

@@ -9,8 +9,9 @@ import pytest
 from canopen.sdo import SdoAbortedError
 
 from emulator import EDS_PATH
-from emulator.testing import Bench, bench_config
 from flexrt.protocol import cia402
+from tests.support.config import make_config
+from tests.support.drive import Bench
 
 
 def test_eds_loads_and_has_the_profile_objects() -> None:
@@ -53,7 +54,7 @@ def test_eds_sections_list_every_object() -> None:
 
 
 def test_sdo_reads_return_the_configured_drive() -> None:
-    cfg = bench_config(drive={"rated_torque_mNm": 250, "link_counts_per_rev": 2**20, "motor_counts_per_rev": 4096,
+    cfg = make_config(drive={"rated_torque_mNm": 250, "link_counts_per_rev": 2**20, "motor_counts_per_rev": 4096,
                               "max_torque_permille": 1500, "vendor_id": 0x1234, "product_code": 0x42,
                               "heartbeat_ms": 50, "node_id": 7})
     with Bench(cfg) as b:

@@ -21,7 +21,7 @@ from emulator import EDS_PATH
 from emulator.__main__ import READY_LINE
 from flexrt.protocol import cia301
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIG = """\
 rate_hz: 1000
 drive:

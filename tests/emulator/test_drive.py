@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from emulator.syncgrid import SyncGrid
-from emulator.testing import Bench, bench_config
 from flexrt.model.build import drive_scaling, make_plant
 from flexrt.protocol import cia301, cia402, codec
+from tests.support.config import make_config
+from tests.support.drive import Bench
 
 S = cia402.DriveState
 OE = cia402.CW_ENABLE_OPERATION
@@ -66,7 +67,7 @@ def test_target_torque_clamped_to_max_torque() -> None:
 
 def test_brake_holds_plant_until_operation_enabled() -> None:
     x0 = (0.4, 0.0, 0.4, 0.0)  # gravity would swing it down at once
-    cfg = bench_config(plant={"initial_state": list(x0)})
+    cfg = make_config(plant={"initial_state": list(x0)})
     with Bench(cfg, canopen_master=False) as b:
         b.start()
         b.master.nmt(cia301.NMT_START)
@@ -91,7 +92,7 @@ def test_brake_holds_plant_until_operation_enabled() -> None:
 
 
 def run_sequence(cfg_seed: int = 0) -> tuple[Bench, list[int], list[list[can.Message]]]:
-    cfg = bench_config(disturbance={"kind": "sine", "amplitude": 0.05, "omega": 20.0},
+    cfg = make_config(disturbance={"kind": "sine", "amplitude": 0.05, "omega": 20.0},
                        plant={"initial_state": [0.1, 0.0, 0.05, 0.0]})
     b = Bench(cfg, canopen_master=False)
     b.start()
@@ -197,7 +198,7 @@ def ramp_after(b: Bench, frames_per_cycle: int = 60, controlword: int | None = N
 
 
 def test_rpdo_timeout_emcy_and_quick_stop_ramp() -> None:
-    cfg = bench_config(drive={"sync_timeout_periods": 5, "torque_slope_permille_s": 10000})
+    cfg = make_config(drive={"sync_timeout_periods": 5, "torque_slope_permille_s": 10000})
     with Bench(cfg, canopen_master=False) as b:
         b.start()
         b.enable()
@@ -218,7 +219,7 @@ def test_rpdo_timeout_emcy_and_quick_stop_ramp() -> None:
 
 
 def test_sync_timeout_emcy_and_ramp_without_syncs() -> None:
-    cfg = bench_config(drive={"sync_timeout_periods": 5, "torque_slope_permille_s": 10000})
+    cfg = make_config(drive={"sync_timeout_periods": 5, "torque_slope_permille_s": 10000})
     with Bench(cfg, canopen_master=False) as b:
         b.start()
         b.enable()
@@ -360,7 +361,7 @@ def test_wall_clock_latches_at_the_sync_receive_stamp_not_when_handled() -> None
 
     from emulator.drive import DriveNode
 
-    cfg = bench_config(drive={"clock": "wall"})
+    cfg = make_config(drive={"clock": "wall"})
     channel = f"latch-{uuid.uuid4().hex[:8]}"
     drive_bus, master = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
     try:

@@ -14,9 +14,8 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from test_loop_emulator import Polled, SharedClock
-from test_loop_lockstep import FakeTimer, LockstepBus
 
+from emulator.drive import DriveNode
 from flexrt.app.report import finish_bench_folder
 from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig, RunConfig, load_config
@@ -26,9 +25,9 @@ from flexrt.master.bringup import DriveSession, bringup_filters
 from flexrt.master.loop import ControlLoop, loop_filters
 from flexrt.model.build import drive_scaling
 from flexrt.sim.closed_loop import simulate
-
-emulator_drive = pytest.importorskip("emulator.drive")
-emulator_testing = pytest.importorskip("emulator.testing")
+from tests.support.clock import FakeClock
+from tests.support.drive import Serving
+from tests.support.lockstep import FakeTimer, LockstepBus, poller
 
 
 def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls: dict[int, int] | None = None,
@@ -37,27 +36,25 @@ def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls
     bus (``stalls``: timer wait number -> periods lost before it); returns the records and plant record paths.
     The run must complete, or with ``stop`` end in a SafetyStop matching that pattern (after its stop sequence)."""
     channel = f"bench-sim-{uuid.uuid4().hex[:8]}"
-    fake = emulator_testing.FakeClock()
-    clock = SharedClock(fake)
+    clock = FakeClock()
     drive_bus = can.Bus(interface="virtual", channel=channel)
-    drive = emulator_drive.DriveNode(cfg, drive_bus, clock=fake)
+    drive = DriveNode(cfg, drive_bus, clock=clock)
     bus_cfg = BusConfig("virtual", channel)
-    loop_bus = LockstepBus(open_bus(bus_cfg, loop_filters(1, cfg.drive.pdo_layout)), clock,  # type: ignore[arg-type]
-                           Polled(drive))
+    loop_bus = LockstepBus(channel, clock, poller(drive), loop_filters(1, cfg.drive.pdo_layout))
     session = DriveSession(cfg, open_bus(bus_cfg, bringup_filters(1)))
     try:
         drive.start()
-        with emulator_testing.Serving(drive):
+        with Serving(drive):
             session.bring_up()
-        Polled(drive).process()
+        poller(drive)()
         step = build_control_step(cfg, controller)
-        loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), clock=clock)  # type: ignore[arg-type]
+        loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), clock=clock)
         if stop is None:
-            result = loop.run(FakeTimer(cfg.period, clock, stalls))  # type: ignore[arg-type]
+            result = loop.run(FakeTimer(cfg.period, clock, stalls))
             assert result.completed, result.reason
         else:
             with pytest.raises(SafetyStop, match=stop):
-                loop.run(FakeTimer(cfg.period, clock, stalls))  # type: ignore[arg-type]
+                loop.run(FakeTimer(cfg.period, clock, stalls))
         records = out / "records.npz"
         plant = out / "plant.npz"
         loop.records.save(records, {"diverged_at": loop.diverged_at})  # as flexrt run writes it

@@ -8,12 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_bench_equals_sim import run_lockstep
 
 from flexrt.config import RunConfig, load_config
 from flexrt.model.build import make_reference
-
-pytest.importorskip("emulator.drive")
+from tests.app.test_bench_equals_sim import run_lockstep
 
 STALL_AT = 600  # timer wait number (~0.6 s into control, while the link moves at ~5 rad/s)
 

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_loop_fakedrive import PdStep, make_cfg
 
 import flexrt.app.hil as hil
 from flexrt.app.run import execute
@@ -19,8 +18,10 @@ from flexrt.bus.loopback import LoopbackServer
 from flexrt.bus.resolve import open_bus, resolve_bus, vcan0_up
 from flexrt.config import BusConfig, load_config
 from flexrt.errors import BusError
+from tests.support.config import make_config
+from tests.support.pd import PdStep
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _alive(pid: int) -> bool:
@@ -62,9 +63,9 @@ def test_auto_resolves_to_a_loopback_server_and_stops_it() -> None:
 def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
     """The controller here, a drive process on the python-can-remote server: bring-up, enable, control, stop."""
     rate = 200.0
-    cfg = make_cfg(rate, duration=1.0)
+    cfg = make_config(rate, hil={"duration": 1.0})
     with LoopbackServer() as srv:
-        drive = subprocess.Popen([sys.executable, str(ROOT / "tests" / "test_loop_fakedrive.py"), srv.url, str(rate)],
+        drive = subprocess.Popen([sys.executable, "-m", "tests.support.fakedrive", srv.url, str(rate)],
                                  stdout=subprocess.PIPE, text=True, start_new_session=True,
                                  env=dict(os.environ, PYTHONPATH=str(ROOT)))
         try:

@@ -8,7 +8,6 @@ import time
 import can
 import numpy as np
 import pytest
-from test_loop_fakedrive import FakeDrive, Knobs, PdStep, make_cfg
 
 from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig, RunConfig
@@ -17,85 +16,25 @@ from flexrt.master.bringup import DriveSession, bringup_filters
 from flexrt.master.loop import ControlLoop, Phase, loop_filters
 from flexrt.master.records import FLAG_BAD_FRAME, FLAG_MISSED, FLAG_OVERRUN, FLAG_STOPPING
 from flexrt.model.build import drive_scaling
-from flexrt.protocol import cia301, codec
+from flexrt.protocol import cia301
+from tests.support.clock import FakeClock
+from tests.support.config import make_config
+from tests.support.fakedrive import FakeDrive, Knobs
+from tests.support.lockstep import FakeTimer, LockstepBus, assert_safe_end
+from tests.support.pd import PdStep
 
 _channels = itertools.count()
 
 
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-class LockstepBus:
-    """The loop's bus: the drive answers each SYNC at once; a recv timeout advances the fake clock instead."""
-
-    def __init__(self, bus: can.BusABC, clock: FakeClock, drive: FakeDrive) -> None:
-        self.bus, self.clock, self.drive = bus, clock, drive
-        self.fail_sends = 0
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self.fail_sends and msg.arbitration_id == cia301.RPDO1_BASE + 1:
-            self.fail_sends -= 1
-            raise can.CanOperationError("Failed to transmit: No buffer space available [Error Code 105]")
-        self.bus.send(msg)
-        if msg.arbitration_id == cia301.SYNC_ID:
-            self.drive.process()
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        msg = self.bus.recv(0.0)
-        while msg is None and not self.bus.queue.empty():  # virtual bus: a filtered-out frame ends recv(0)
-            msg = self.bus.recv(0.0)
-        if msg is None and timeout:
-            self.clock.t += timeout
-        return msg
-
-    def shutdown(self) -> None:
-        self.bus.shutdown()
-
-
-class FakeTimer:
-    """Deadlines t0 + n T on the fake clock; ``stalls`` maps a wait number to extra periods lost before it."""
-
-    kind = "fake"
-
-    def __init__(self, period: float, clock: FakeClock, stalls: dict[int, int] | None = None) -> None:
-        self.period, self.clock, self.stalls = period, clock, stalls or {}
-        self.n = -1
-        self.waits = 0
-        self.t0 = 0.0
-
-    def start(self, t0: float | None = None) -> None:
-        self.t0 = self.clock.t + self.period if t0 is None else t0
-        self.n = -1
-
-    def wait(self) -> int:
-        self.waits += 1
-        exp = 1 + self.stalls.get(self.waits, 0)
-        self.n += exp
-        self.clock.t = max(self.clock.t, self.deadline) + 2e-6  # wakes 2 us late
-        return exp
-
-    @property
-    def deadline(self) -> float:
-        return self.t0 + self.n * self.period
-
-    def close(self) -> None:
-        pass
-
-
 class Rig:
     def __init__(self, cfg: RunConfig | None = None, knobs: Knobs | None = None, duration: float = 0.1) -> None:
-        self.cfg = cfg = cfg or make_cfg()
+        self.cfg = cfg = cfg or make_config()
         channel = f"lockstep-{next(_channels)}"
         self.drive = FakeDrive(cfg, channel, knobs=knobs)
         self.sniffer = can.Bus(interface="virtual", channel=channel)
         bus_cfg = BusConfig("virtual", channel)
         self.clock = FakeClock()
-        self.loop_bus = LockstepBus(open_bus(bus_cfg, loop_filters(1)), self.clock, self.drive)
+        self.loop_bus = LockstepBus(channel, self.clock, self.drive.process, loop_filters(1))
         self.session = DriveSession(cfg, open_bus(bus_cfg, bringup_filters(1)))
         self.session.bring_up()
         end = time.monotonic() + 2.0
@@ -131,20 +70,6 @@ def rig_factory():
     yield make
     for r in rigs:
         r.close()
-
-
-def rpdos(frames: list[can.Message]) -> list[tuple[int, int]]:
-    return [codec.RPDO1.unpack(m.data) for m in frames if m.arbitration_id == cia301.RPDO1_BASE + 1]
-
-
-def assert_safe_end(frames: list[can.Message]) -> None:
-    """Torque 0, then controlword 0x06 and 0x00 with torque 0, then NMT pre-operational, no SYNC after it."""
-    cmds = rpdos(frames)
-    assert cmds[-3][1] == 0 and cmds[-2] == (0x06, 0) and cmds[-1] == (0x00, 0)
-    ids = [m.arbitration_id for m in frames]
-    last_nmt = max(i for i, m in enumerate(frames) if m.arbitration_id == cia301.NMT_ID
-                   and bytes(m.data) == bytes([cia301.NMT_PRE_OPERATIONAL, 1]))
-    assert cia301.SYNC_ID not in ids[last_nmt + 1:]
 
 
 def test_phases_by_hand_enable_then_control(rig_factory) -> None:
@@ -319,7 +244,7 @@ def test_exception_in_the_step_still_stops_safely(rig_factory) -> None:
 def test_following_error_beyond_the_limit_stops_safely(rig_factory) -> None:
     """The law drives the arm away from the reference (PD to -0.5 rad while x1d rises to +0.5 rad): past
     hil.max_following_error the loop stops, and the drive ends at torque 0, shut down."""
-    rig = rig_factory(cfg=make_cfg(max_following_error=0.05), duration=0.5)
+    rig = rig_factory(cfg=make_config(hil={"max_following_error": 0.05}), duration=0.5)
     rig.loop.step = PdStep(rig.cfg, target=-0.5)
     with pytest.raises(SafetyStop, match=r"following error -0\.0[5-9]\d rad at t = 0\.\d{3} s, beyond "
                                          r"hil\.max_following_error 0\.05 rad"):

@@ -8,7 +8,6 @@ import time
 
 import can
 import pytest
-from test_loop_fakedrive import FakeDrive, Knobs, make_cfg
 
 from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig
@@ -17,12 +16,14 @@ from flexrt.master.bringup import MASTER_NODE_ID, DriveSession, bringup_filters
 from flexrt.protocol import cia301
 from flexrt.protocol import cia402 as c
 from flexrt.protocol.cia301 import mapping
+from tests.support.config import make_config
+from tests.support.fakedrive import FakeDrive, Knobs
 
 _channels = itertools.count()
 
 
 def session_for(knobs: Knobs | None = None, **hil: object):
-    cfg = make_cfg(**hil)
+    cfg = make_config(hil=hil)
     channel = f"bringup-{next(_channels)}"
     drive = FakeDrive(cfg, channel, knobs=knobs)
     sniffer = can.Bus(interface="virtual", channel=channel)
@@ -119,7 +120,7 @@ def test_our_object_dictionary_matches_the_emulator_eds() -> None:
 
     from flexrt.protocol.objects import expected_od
 
-    eds = Path(__file__).resolve().parents[1] / "emulator" / "flexrt_drive.eds"
+    eds = Path(__file__).resolve().parents[2] / "emulator" / "flexrt_drive.eds"
     if not eds.exists():
         pytest.skip("emulator/flexrt_drive.eds not there yet")
     theirs = canopen.import_od(str(eds), 1)

@@ -7,79 +7,45 @@ import uuid
 import can
 import numpy as np
 import pytest
-from test_loop_fakedrive import PdStep
-from test_loop_lockstep import FakeTimer, LockstepBus, assert_safe_end
 
+from emulator.drive import DriveNode
 from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig
 from flexrt.errors import SafetyStop
 from flexrt.master.bringup import DriveSession, bringup_filters
 from flexrt.master.loop import ControlLoop, loop_filters
 from flexrt.model.build import drive_scaling
-
-emulator_drive = pytest.importorskip("emulator.drive")
-emulator_testing = pytest.importorskip("emulator.testing")
-
-
-class SharedClock:
-    """One fake time for the loop and the drive: ``t`` (loop side) is the drive's ``now``."""
-
-    def __init__(self, fake) -> None:
-        self.fake = fake
-
-    @property
-    def t(self) -> float:
-        return self.fake.now
-
-    @t.setter
-    def t(self, value: float) -> None:
-        self.fake.now = value
-
-    def __call__(self) -> float:
-        return self.fake.now
-
-
-class Polled:
-    def __init__(self, drive) -> None:
-        self.drive = drive
-
-    def process(self) -> None:
-        while self.drive.poll(0.0):
-            pass
+from tests.support.clock import FakeClock
+from tests.support.config import make_config
+from tests.support.drive import Serving
+from tests.support.lockstep import FakeTimer, LockstepBus, assert_safe_end, drain, poller
+from tests.support.pd import PdStep
 
 
 @pytest.fixture
 def bench():
     # the stand-in PD holds 0.5 rad and ignores the config's sine reference: no following-error limit here
-    cfg = emulator_testing.bench_config(drive={"heartbeat_timeout_ms": 60000},
+    cfg = make_config(drive={"heartbeat_timeout_ms": 60000},
                                         hil={"duration": 0.3, "max_missed": 5, "realtime": False,
                                              "max_following_error": None})
     channel = f"emu-loop-{uuid.uuid4().hex[:8]}"
-    fake = emulator_testing.FakeClock()
-    clock = SharedClock(fake)
+    clock = FakeClock()
     drive_bus = can.Bus(interface="virtual", channel=channel)
     sniffer = can.Bus(interface="virtual", channel=channel)
-    drive = emulator_drive.DriveNode(cfg, drive_bus, clock=fake)
+    drive = DriveNode(cfg, drive_bus, clock=clock)
     bus_cfg = BusConfig("virtual", channel)
-    loop_bus = LockstepBus(open_bus(bus_cfg, loop_filters(1)), clock, Polled(drive))  # type: ignore[arg-type]
+    loop_bus = LockstepBus(channel, clock, poller(drive), loop_filters(1))
     session = DriveSession(cfg, open_bus(bus_cfg, bringup_filters(1)))
     drive.start()
-    with emulator_testing.Serving(drive):
+    with Serving(drive):
         session.bring_up()
-    Polled(drive).process()  # NMT start
+    poller(drive)()  # NMT start
     loop = ControlLoop(cfg, loop_bus, PdStep(cfg), drive_scaling(cfg), clock=clock)
     yield cfg, drive, loop, FakeTimer(cfg.period, clock), sniffer  # type: ignore[arg-type]
     session.close()
     loop_bus.shutdown()
     drive_bus.shutdown()
     sniffer.shutdown()
-
-
-def drain(bus: can.BusABC) -> list[can.Message]:
-    out = []
-    while (m := bus.recv(0.0)) is not None:
-        out.append(m)
-    return out
 
 
 def test_bringup_enable_control_and_safe_stop_with_the_emulator(bench) -> None:
@@ -93,7 +59,7 @@ def test_bringup_enable_control_and_safe_stop_with_the_emulator(bench) -> None:
     assert np.all(np.isfinite(y)) and np.max(np.abs(y)) < 5.0  # bounded under the PD stand-in
     assert np.all(rec.statusword[: rec.n][ctl] & 0x6F == 0x27)
     assert_safe_end(drain(sniffer))
-    Polled(drive).process()
+    poller(drive)()
     assert drive.state.name == "SWITCH_ON_DISABLED" and not drive.torque_enabled
 
 

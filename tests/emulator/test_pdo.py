@@ -7,8 +7,8 @@ import struct
 import pytest
 from canopen.sdo import SdoAbortedError
 
-from emulator.testing import Bench
 from flexrt.protocol import cia301, cia402, codec
+from tests.support.drive import Bench
 
 
 def test_sync_answers_tpdo1_2_3_in_order_with_default_layout() -> None:

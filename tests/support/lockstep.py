@@ -1,0 +1,124 @@
+"""Lockstep of the control loop and a drive on python-can's virtual bus, with the injected :class:`FakeClock`.
+
+:class:`LockstepBus` is the loop's bus (a :class:`can.BusABC`, the shape of python-can's ``VirtualBus``): every SYNC
+it sends lets the drive handle its frames at once, and a receive that would wait moves the fake clock on by the
+timeout instead of sleeping. :class:`FakeTimer` gives the loop its deadlines on the same clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from flexrt.protocol import cia301, codec
+from tests.support.clock import FakeClock
+
+
+class LockstepBus(can.BusABC):
+    """A virtual-bus node on ``channel`` whose time is ``clock``; ``on_sync()`` runs after each SYNC sent.
+
+    ``fail_sends`` RPDO1 transmits (of node ``node_id``) fail with ENOBUFS, as a full SocketCAN queue does.
+    """
+
+    def __init__(self, channel: str, clock: FakeClock, on_sync: Callable[[], Any],
+                 can_filters: list[dict[str, Any]] | None = None, node_id: int = 1) -> None:
+        self._bus = can.Bus(interface="virtual", channel=channel)
+        self.clock = clock
+        self.on_sync = on_sync
+        self.rpdo_id = cia301.RPDO1_BASE + node_id
+        self.fail_sends = 0
+        super().__init__(channel=channel, can_filters=can_filters)
+        self.channel_info = f"lockstep {channel}"
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.fail_sends and msg.arbitration_id == self.rpdo_id:
+            self.fail_sends -= 1
+            raise can.CanOperationError("Failed to transmit: No buffer space available [Error Code 105]")
+        self._bus.send(msg)
+        if msg.arbitration_id == cia301.SYNC_ID:
+            self.on_sync()
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return self._bus.recv(0.0), False
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame that passes the filters; none queued: the fake clock moves on by ``timeout``.
+
+        Overrides ``BusABC.recv``, whose timeout runs on the real clock."""
+        while True:
+            msg, _ = self._recv_internal(0.0)
+            if msg is None:
+                if timeout:
+                    self.clock.advance(timeout)
+                return None
+            if self._matches_filters(msg):
+                return msg
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self._bus.shutdown()
+
+
+class FakeTimer:
+    """Deadlines t0 + n T on the fake clock; ``stalls`` maps a wait number to extra periods lost before it."""
+
+    kind = "fake"
+
+    def __init__(self, period: float, clock: FakeClock, stalls: dict[int, int] | None = None) -> None:
+        self.period, self.clock, self.stalls = period, clock, stalls or {}
+        self.n = -1
+        self.waits = 0
+        self.t0 = 0.0
+
+    def start(self, t0: float | None = None) -> None:
+        self.t0 = self.clock.now + self.period if t0 is None else t0
+        self.n = -1
+
+    def wait(self) -> int:
+        self.waits += 1
+        exp = 1 + self.stalls.get(self.waits, 0)
+        self.n += exp
+        self.clock.now = max(self.clock.now, self.deadline) + 2e-6  # wakes 2 us late
+        return exp
+
+    @property
+    def deadline(self) -> float:
+        return self.t0 + self.n * self.period
+
+    def close(self) -> None:
+        pass
+
+
+def poller(drive: Any) -> Callable[[], None]:
+    """``on_sync`` for an emulated :class:`~emulator.drive.DriveNode`: handle everything queued, now."""
+
+    def process() -> None:
+        while drive.poll(0.0):
+            pass
+
+    return process
+
+
+def drain(bus: can.BusABC) -> list[can.Message]:
+    """All frames already queued on a virtual bus."""
+    out = []
+    while (msg := bus.recv(0.0)) is not None:
+        out.append(msg)
+    return out
+
+
+def rpdos(frames: list[can.Message], node_id: int = 1) -> list[tuple[int, int]]:
+    """(controlword, torque raw) of every RPDO1 among ``frames``."""
+    return [codec.RPDO1.unpack(m.data) for m in frames if m.arbitration_id == cia301.RPDO1_BASE + node_id]
+
+
+def assert_safe_end(frames: list[can.Message], node_id: int = 1) -> None:
+    """Torque 0, then controlword 0x06 and 0x00 with torque 0, then NMT pre-operational, no SYNC after it."""
+    cmds = rpdos(frames, node_id)
+    assert cmds[-3][1] == 0 and cmds[-2] == (0x06, 0) and cmds[-1] == (0x00, 0)
+    ids = [m.arbitration_id for m in frames]
+    last_nmt = max(i for i, m in enumerate(frames) if m.arbitration_id == cia301.NMT_ID
+                   and bytes(m.data) == bytes([cia301.NMT_PRE_OPERATIONAL, node_id]))
+    assert cia301.SYNC_ID not in ids[last_nmt + 1:]

@@ -1,0 +1,40 @@
+"""A stand-in control law for the cycle's tests: PD on the link angle, with the ``ControlStep`` interface."""
+
+from __future__ import annotations
+
+import math
+
+from flexrt.config import RunConfig
+
+PD_GAINS = (40.0, 2.0)  # [N m/rad], [N m s/rad]
+
+
+class PdStep:
+    """PD towards ``target`` [rad]; a missed sample (y None) holds the last angle. ``calls`` lists the k's."""
+
+    def __init__(self, cfg: RunConfig, name: str = "pd", target: float = 0.5) -> None:
+        self.T = cfg.period
+        self.target = target
+        self.reset()
+
+    def reset(self) -> None:
+        self.y_prev: float | None = None
+        self.xhat = (0.0, 0.0, 0.0, 0.0)
+        self.dhat = 0.0
+        self.calls: list[int] = []
+
+    def coast(self, k: int) -> None:
+        pass
+
+    def diverged(self) -> bool:
+        return not all(math.isfinite(v) for v in self.xhat)
+
+    def __call__(self, k: int, y: float | None) -> float:
+        if y is None:
+            y = 0.0 if self.y_prev is None else self.y_prev
+        v = 0.0 if self.y_prev is None else (y - self.y_prev) / self.T
+        self.y_prev = y
+        self.calls.append(k)
+        self.xhat = (y, v, y, v)
+        u = PD_GAINS[0] * (self.target - y) - PD_GAINS[1] * v
+        return round(max(-1.0, min(1.0, u)) * 1000.0) / 1000.0
