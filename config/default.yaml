@@ -33,11 +33,13 @@ drive:
   max_torque_permille: 1000     # 0x6072: above the 0.81 N m start-up peak
   heartbeat_ms: 100
   heartbeat_timeout_ms: 300
-  sync_timeout_periods: 20
-  clock: wall
   # one 8-byte TPDO1 (statusword, link position, torque actual) instead of TPDO1-3: a third less bus time per
   # cycle and two frames fewer through the loopback bus's hops (flexrt/master/pdomap.py, docs/design.md)
   pdo_layout: compact
+
+emulator:                       # the emulated drive only (flexrt hil, flexrt-emulator)
+  clock: wall                   # the plant follows the drive's clock; sync: whole periods of the SYNC grid
+  sync_timeout_periods: 20      # no SYNC / RPDO for 20 periods while enabled: EMCY 0x8250, quick stop
 
 sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true}
 

@@ -32,7 +32,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--interface", help="python-can interface (default: bus.interface of the config)")
     p.add_argument("--channel", help="python-can channel (default: bus.channel of the config)")
     p.add_argument("--record", metavar="PATH", help="write the per-SYNC record (.npz) here on exit")
-    p.add_argument("--clock", choices=("wall", "sync"), help="plant clock (default: drive.clock of the config)")
+    p.add_argument("--clock", choices=("wall", "sync"), help="plant clock (default: emulator.clock of the config)")
     p.add_argument("--node-id", type=int, help="CANopen node id (default: drive.node_id of the config)")
     return p
 

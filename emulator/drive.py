@@ -95,17 +95,17 @@ class _SdoLink:
 class DriveNode:
     """The emulated drive on ``bus``.
 
-    cfg: run configuration (``drive``, ``plant``, ``disturbance``, ``rate_hz`` are used).
+    cfg: run configuration (``drive``, ``emulator``, ``plant``, ``disturbance``, ``rate_hz`` are used).
     clock: the time source [s] of :meth:`poll` (``time.monotonic`` in the process, a fake clock in tests).
-    clock_mode: ``"sync"`` or ``"wall"`` (default ``cfg.drive.clock``); node_id: default ``cfg.drive.node_id``.
+    clock_mode: ``"sync"`` or ``"wall"`` (default ``cfg.emulator.clock``); node_id: default ``cfg.drive.node_id``.
     record: keep the per-SYNC record (:mod:`emulator.record`).
     """
 
     def __init__(self, cfg: RunConfig, bus: can.BusABC, *, clock: Callable[[], float] = time.monotonic,
                  clock_mode: str | None = None, node_id: int | None = None, record: bool = True) -> None:
-        self.clock_mode = clock_mode or cfg.drive.clock
+        self.clock_mode = clock_mode or cfg.emulator.clock
         if self.clock_mode not in ("wall", "sync"):
-            raise ConfigError(f"drive.clock: must be 'wall' or 'sync', got {self.clock_mode!r}")
+            raise ConfigError(f"emulator.clock: must be 'wall' or 'sync', got {self.clock_mode!r}")
         self.node_id = cfg.drive.node_id if node_id is None else node_id
         if not 1 <= self.node_id <= 127:
             raise ConfigError(f"drive.node_id: must be in [1, 127], got {self.node_id}")
@@ -114,7 +114,7 @@ class DriveNode:
         self.clock = clock
         self.period = cfg.period
         self.wall_period = cfg.period * cfg.hil.time_scale  # SYNC spacing on the wall clock [s]
-        self.timeout_periods = cfg.drive.sync_timeout_periods
+        self.timeout_periods = cfg.emulator.sync_timeout_periods
         self.scaling = drive_scaling(cfg)
         self.counters = DriveCounters()
         self.objs = DriveObjects(self.node_id, startup_values(cfg.drive))

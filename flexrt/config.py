@@ -66,7 +66,7 @@ class DisturbanceConfig:
 
 @dataclass(frozen=True)
 class DriveConfig:
-    """The servo drive's parameters (emulated, or expected from a real drive at bring-up)."""
+    """What the master expects of the servo drive and writes to it at bring-up (a real drive or the emulator)."""
 
     node_id: int = 1
     link_counts_per_rev: int = 2**17
@@ -75,12 +75,18 @@ class DriveConfig:
     max_torque_permille: int = 1000  # 0x6072
     heartbeat_ms: int = 100  # 0x1017 of the drive; the master's own heartbeat period too
     heartbeat_timeout_ms: int = 300  # 0x1016: the drive's watch on the master's heartbeat
-    sync_timeout_periods: int = 20  # emulator watchdog: no SYNC / no RPDO for this many periods
     torque_slope_permille_s: int = 10000  # 0x6087: quick-stop ramp to zero [per-mille/s]
     vendor_id: int = 0x00000F1E
     product_code: int = 0x00402001
-    clock: Literal["wall", "sync"] = "wall"  # emulator plant clock
-    pdo_layout: Literal["standard", "compact"] = "standard"  # cyclic TPDOs the master maps (flexrt.master.pdomap)
+    pdo_layout: Literal["standard", "compact"] = "compact"  # cyclic TPDOs the master maps (flexrt.master.pdomap)
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """The emulated drive only (a real drive has its own firmware for these): plant clock and watchdogs."""
+
+    clock: Literal["wall", "sync"] = "wall"  # wall: the plant follows time; sync: whole periods of the SYNC grid
+    sync_timeout_periods: int = 20  # no SYNC / no RPDO for this many periods while enabled: EMCY 0x8250
 
 
 @dataclass(frozen=True)
@@ -196,6 +202,7 @@ class RunConfig:
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     drive: DriveConfig = field(default_factory=DriveConfig)
+    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
     sensing: SensingConfig = field(default_factory=SensingConfig)
     controllers: dict[str, ControllerConfig] = field(default_factory=dict)
     divergence: DivergenceConfig = field(default_factory=DivergenceConfig)
@@ -359,10 +366,12 @@ def validate(cfg: RunConfig) -> RunConfig:
     d = cfg.drive
     _check(1 <= d.node_id <= 127, "drive.node_id", f"must be in [1, 127], got {d.node_id}")
     for name in ("link_counts_per_rev", "motor_counts_per_rev", "rated_torque_mNm", "heartbeat_ms",
-                 "heartbeat_timeout_ms", "sync_timeout_periods", "torque_slope_permille_s"):
+                 "heartbeat_timeout_ms", "torque_slope_permille_s"):
         _check(getattr(d, name) > 0, f"drive.{name}", f"must be positive, got {getattr(d, name)}")
     _check(0 < d.max_torque_permille <= 32767, "drive.max_torque_permille", "must be in [1, 32767]")
     _check(d.heartbeat_ms <= 65535 and d.heartbeat_timeout_ms <= 65535, "drive.heartbeat_ms", "must fit in u16")
+    _check(cfg.emulator.sync_timeout_periods > 0, "emulator.sync_timeout_periods",
+           f"must be positive, got {cfg.emulator.sync_timeout_periods}")
     _check(cfg.sensing.delay_periods in (0, 1), "sensing.delay_periods", "must be 0 or 1")
     _check(len(cfg.controllers) > 0, "controllers", "at least one controller is needed")
     for name, c in cfg.controllers.items():
@@ -376,8 +385,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(h.max_following_error is None or h.max_following_error > 0, "hil.max_following_error",
            f"must be null or positive [rad], got {h.max_following_error}")
     _check(1.0 <= h.time_scale <= 1000.0, "hil.time_scale", f"must be in [1, 1000], got {h.time_scale}")
-    _check(h.time_scale == 1.0 or d.clock == "sync", "hil.time_scale",
-           "slowing the bench down needs drive.clock: sync (the plant advances by whole SYNC periods)")
+    _check(h.time_scale == 1.0 or cfg.emulator.clock == "sync", "hil.time_scale",
+           "slowing the bench down needs emulator.clock: sync (the plant advances by whole SYNC periods)")
     for name in ("cpu", "bus_cpu", "emulator_cpu"):
         v = getattr(h, name)
         _check(v is None or v >= 0, f"hil.{name}", f"must be a CPU number >= 0 or null, got {v}")

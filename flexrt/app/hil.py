@@ -187,7 +187,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
             log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True) -> HilResult:
     """Run emulator + controller on one bus for ``duration`` [s] of control; see the module docstring.
 
-    ``clock`` / ``time_scale`` override ``drive.clock`` / ``hil.time_scale``; the resolved config is written to
+    ``clock`` / ``time_scale`` override ``emulator.clock`` / ``hil.time_scale``; the resolved config is written to
     ``DIR/config.yaml`` and both processes run from it. ``emulator_cmd`` replaces the emulator command (tests);
     interface/channel are appended as ``--interface I --channel C``. ``report``: the sim-style run folder with
     the offline comparison. Returns exit codes and the run's timing; never leaves a child running.
@@ -198,7 +198,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     out_dir.mkdir(parents=True, exist_ok=True)
     duration = cfg.hil.duration if duration is None else duration
     cfg = dataclasses.replace(
-        cfg, drive=dataclasses.replace(cfg.drive, clock=clock or cfg.drive.clock),
+        cfg, emulator=dataclasses.replace(cfg.emulator, clock=clock or cfg.emulator.clock),
         hil=dataclasses.replace(cfg.hil, duration=duration,
                                 time_scale=cfg.hil.time_scale if time_scale is None else time_scale))
     cfg = validate(cfg)

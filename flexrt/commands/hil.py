@@ -24,7 +24,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--duration", type=float, default=None, help="seconds of control (default hil.duration)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-hil)")
     p.add_argument("--clock", choices=("wall", "sync"), default=None,
-                   help="emulator plant clock (default drive.clock)")
+                   help="emulator plant clock (default emulator.clock)")
     p.add_argument("--time-scale", type=float, default=None,
                    help="slow motion: wall period = this x the control period (needs --clock sync)")
     p.set_defaults(func=handler)

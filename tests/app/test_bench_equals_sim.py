@@ -71,7 +71,8 @@ def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path, l
     base = load_config(root / "config" / "default.yaml")
     cfg = dataclasses.replace(
         base,
-        drive=dataclasses.replace(base.drive, clock="sync", heartbeat_timeout_ms=60000, pdo_layout=layout),
+        drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000, pdo_layout=layout),
+        emulator=dataclasses.replace(base.emulator, clock="sync"),
         hil=dataclasses.replace(base.hil, duration=1.5, realtime=False),
         metrics=dataclasses.replace(base.metrics, window=(0.5, 1.5)),
     )
@@ -103,7 +104,8 @@ def test_sync_mode_bench_with_skipped_periods_stays_on_the_controllers_time(root
     base = load_config(root / "config" / "default.yaml")
     cfg = dataclasses.replace(
         base,
-        drive=dataclasses.replace(base.drive, clock="sync", heartbeat_timeout_ms=60000),
+        drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
+        emulator=dataclasses.replace(base.emulator, clock="sync"),
         hil=dataclasses.replace(base.hil, duration=1.0, realtime=False),
     )
     records, plant = run_lockstep(cfg, tmp_path, stalls=stalls)
@@ -125,7 +127,8 @@ def test_paper_design_on_the_bench_stops_as_diverged_with_torque_zero(root: Path
     output leave the sane bounds, sends no such command and stops safely: torque 0, then 0x06 and 0x00."""
     base = load_config(root / "config" / "paper.yaml")
     cfg = dataclasses.replace(
-        base, drive=dataclasses.replace(base.drive, clock="sync", heartbeat_timeout_ms=60000),
+        base, drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
+        emulator=dataclasses.replace(base.emulator, clock="sync"),
         hil=dataclasses.replace(base.hil, duration=1.0, realtime=False))
     name = cfg.hil_controller()
     records, plant = run_lockstep(cfg, tmp_path, name, stop=r"the controller diverged at t = 0\.00\d s")

@@ -63,7 +63,7 @@ def test_auto_resolves_to_a_loopback_server_and_stops_it() -> None:
 def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
     """The controller here, a drive process on the python-can-remote server: bring-up, enable, control, stop."""
     rate = 200.0
-    cfg = make_config(rate, hil={"duration": 1.0})
+    cfg = make_config(rate, drive={"pdo_layout": "standard"}, hil={"duration": 1.0})  # the fake drive: TPDO1-3
     with LoopbackServer() as srv:
         drive = subprocess.Popen([sys.executable, "-m", "tests.support.fakedrive", srv.url, str(rate)],
                                  stdout=subprocess.PIPE, text=True, start_new_session=True,
@@ -119,8 +119,8 @@ def test_hil_real_time_run(tmp_path: Path) -> None:
     # The drive's watchdogs have their own tests (lockstep, exact). Here a stall of this VM longer than the
     # default 20 periods without SYNC (seen once in CI) would end the run by the watchdog's design: give them
     # 200 ms so that the test measures timing and tracking, which is what it is for.
-    cfg = dataclasses.replace(base, drive=dataclasses.replace(base.drive, sync_timeout_periods=200,
-                                                              heartbeat_timeout_ms=1000))
+    cfg = dataclasses.replace(base, drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=1000),
+                              emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200))
     out = tmp_path / "run"
     res = hil.run_hil(cfg, cfg_path, out, duration=3.0, log=lambda s: None, echo_children=False)
     t = res.timing or {}

@@ -198,7 +198,7 @@ def ramp_after(b: Bench, frames_per_cycle: int = 60, controlword: int | None = N
 
 
 def test_rpdo_timeout_emcy_and_quick_stop_ramp() -> None:
-    cfg = make_config(drive={"sync_timeout_periods": 5, "torque_slope_permille_s": 10000})
+    cfg = make_config(drive={"torque_slope_permille_s": 10000}, emulator={"sync_timeout_periods": 5})
     with Bench(cfg, canopen_master=False) as b:
         b.start()
         b.enable()
@@ -219,7 +219,7 @@ def test_rpdo_timeout_emcy_and_quick_stop_ramp() -> None:
 
 
 def test_sync_timeout_emcy_and_ramp_without_syncs() -> None:
-    cfg = make_config(drive={"sync_timeout_periods": 5, "torque_slope_permille_s": 10000})
+    cfg = make_config(drive={"torque_slope_permille_s": 10000}, emulator={"sync_timeout_periods": 5})
     with Bench(cfg, canopen_master=False) as b:
         b.start()
         b.enable()
@@ -361,7 +361,7 @@ def test_wall_clock_latches_at_the_sync_receive_stamp_not_when_handled() -> None
 
     from emulator.drive import DriveNode
 
-    cfg = make_config(drive={"clock": "wall"})
+    cfg = make_config(emulator={"clock": "wall"})
     channel = f"latch-{uuid.uuid4().hex[:8]}"
     drive_bus, master = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
     try:

@@ -24,8 +24,9 @@ from flexrt.protocol import cia301
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = """\
 rate_hz: 1000
-drive:
+emulator:
   clock: sync
+drive:
   node_id: 3
   rated_torque_mNm: 500
 controllers:

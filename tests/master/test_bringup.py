@@ -23,7 +23,7 @@ _channels = itertools.count()
 
 
 def session_for(knobs: Knobs | None = None, **hil: object):
-    cfg = make_config(hil=hil)
+    cfg = make_config(drive={"pdo_layout": "standard"}, hil=hil)
     channel = f"bringup-{next(_channels)}"
     drive = FakeDrive(cfg, channel, knobs=knobs)
     sniffer = can.Bus(interface="virtual", channel=channel)

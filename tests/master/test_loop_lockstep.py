@@ -28,7 +28,7 @@ _channels = itertools.count()
 
 class Rig:
     def __init__(self, cfg: RunConfig | None = None, knobs: Knobs | None = None, duration: float = 0.1) -> None:
-        self.cfg = cfg = cfg or make_config()
+        self.cfg = cfg = cfg or make_config(drive={"pdo_layout": "standard"})  # the fake drive sends TPDO1-3
         channel = f"lockstep-{next(_channels)}"
         self.drive = FakeDrive(cfg, channel, knobs=knobs)
         self.sniffer = can.Bus(interface="virtual", channel=channel)
@@ -244,7 +244,8 @@ def test_exception_in_the_step_still_stops_safely(rig_factory) -> None:
 def test_following_error_beyond_the_limit_stops_safely(rig_factory) -> None:
     """The law drives the arm away from the reference (PD to -0.5 rad while x1d rises to +0.5 rad): past
     hil.max_following_error the loop stops, and the drive ends at torque 0, shut down."""
-    rig = rig_factory(cfg=make_config(hil={"max_following_error": 0.05}), duration=0.5)
+    cfg = make_config(drive={"pdo_layout": "standard"}, hil={"max_following_error": 0.05})
+    rig = rig_factory(cfg=cfg, duration=0.5)
     rig.loop.step = PdStep(rig.cfg, target=-0.5)
     with pytest.raises(SafetyStop, match=r"following error -0\.0[5-9]\d rad at t = 0\.\d{3} s, beyond "
                                          r"hil\.max_following_error 0\.05 rad"):

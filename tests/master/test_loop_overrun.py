@@ -20,7 +20,8 @@ def wall_clock_config(root: Path) -> RunConfig:
     base = load_config(root / "config" / "default.yaml")
     return dataclasses.replace(
         base,
-        drive=dataclasses.replace(base.drive, clock="wall", heartbeat_timeout_ms=60000),
+        drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
+        emulator=dataclasses.replace(base.emulator, clock="wall"),
         hil=dataclasses.replace(base.hil, duration=1.2, realtime=False),
     )
 

@@ -11,14 +11,17 @@ TEST_HIL = {"duration": 0.2, "max_missed": 5, "sdo_timeout": 0.2, "bootup_timeou
 
 
 def make_config(rate_hz: float = 1000.0, *, drive: dict[str, Any] | None = None,
-                hil: dict[str, Any] | None = None, **sections: Any) -> RunConfig:
+                emulator: dict[str, Any] | None = None, hil: dict[str, Any] | None = None,
+                **sections: Any) -> RunConfig:
     """A valid config: one ``cfb_paper`` controller, the emulator on its ``sync`` clock, a smooth-step reference,
-    :data:`TEST_HIL`; ``drive`` and ``hil`` update those sections, other keyword sections replace theirs."""
+    :data:`TEST_HIL`; ``drive``, ``emulator`` and ``hil`` update those sections, other keyword sections replace
+    theirs."""
     data: dict[str, Any] = {
         "rate_hz": rate_hz,
         "controllers": {"c": {"kind": "cfb_paper", "observer": {"design": {"radius": 400.0}}}},
         "reference": {"kind": "smooth_step", "start": 0.0, "end": 0.5, "t0": 0.0, "rise_time": 0.1},
-        "drive": {"clock": "sync", **(drive or {})},
+        "drive": dict(drive or {}),
+        "emulator": {"clock": "sync", **(emulator or {})},
         "hil": {**TEST_HIL, **(hil or {})},
     }
     data.update(sections)

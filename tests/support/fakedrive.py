@@ -188,7 +188,7 @@ class FakeDrive:
 if __name__ == "__main__":  # a drive process on a python-can-remote bus
     url = sys.argv[1]
     rate = float(sys.argv[2]) if len(sys.argv) > 2 else 1000.0
-    fake = FakeDrive(make_config(rate), url, interface="remote")
+    fake = FakeDrive(make_config(rate, drive={"pdo_layout": "standard"}), url, interface="remote")
     print("fake-drive: ready", flush=True)
     try:
         fake.serve()

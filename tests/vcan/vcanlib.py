@@ -272,7 +272,7 @@ def write_config(out: Path, duration: float, time_scale: float = TIME_SCALE) -> 
     from flexrt.config import load_config, to_mapping, validate
 
     cfg = load_config(CONFIG)
-    cfg = dataclasses.replace(cfg, drive=dataclasses.replace(cfg.drive, clock="sync"),
+    cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, clock="sync"),
                               hil=dataclasses.replace(cfg.hil, duration=duration, time_scale=time_scale))
     cfg = validate(cfg)
     path = out / "config.yaml"
