@@ -31,3 +31,9 @@ class BusError(FlexrtError):
     """The CAN bus could not be opened or failed."""
 
     exit_code = 5
+
+
+class HilError(FlexrtError):
+    """The bench's orchestration failed: a process did not start, or ended badly."""
+
+    exit_code = 6

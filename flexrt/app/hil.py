@@ -11,7 +11,7 @@ Flow of :func:`run_hil`:
 4. start the controller ``python -m flexrt run CONFIG --out DIR --interface I --channel C --duration S`` and wait;
 5. stop everything (controller, emulator: SIGINT to the process group, then SIGTERM/SIGKILL after timeouts; the
    logger; the server), on every path including Ctrl-C: no orphan processes;
-6. ``timing.png`` from the records, and :func:`finish_run_folder` (the hook for the simulation comparison).
+6. ``timing.png`` from the records, and :func:`finish_run_folder` (the offline simulation beside the bench run).
 
 Every child runs in its own process group (``start_new_session``) with its output in ``DIR/<name>.log``.
 
@@ -26,107 +26,25 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
 import signal
-import subprocess
 import sys
-import threading
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
+from flexrt.app.processes import Child, child_env, place_process
+from flexrt.app.report import plot_timing
 from flexrt.bus.resolve import open_bus, resolve_bus
 from flexrt.config import RunConfig, to_mapping, validate
-from flexrt.errors import FlexrtError
+from flexrt.errors import HilError
 from flexrt.rt.process import polling_idle
 
 EMULATOR_READY = "flexrt-emulator: ready"
 READY_TIMEOUT = 60.0  # [s] for the emulator to listen (its imports take 15-90 s cold in the TCG micro-VM)
 BRINGUP_MARGIN = 60.0  # [s] beyond the wall-clock duration (duration x time_scale) before the controller is stopped
-STOP_TIMEOUT = 5.0  # [s] per signal when stopping a child
-
-
-class HilError(FlexrtError):
-    """The HIL orchestration failed (a process did not start or ended badly)."""
-
-    exit_code = 6
-
-
-@dataclass
-class Child:
-    """A child process in its own process group, its output copied to a log file (and optionally echoed)."""
-
-    name: str
-    cmd: list[str]
-    log_path: Path
-    echo: Callable[[str], None] | None = None
-    proc: subprocess.Popen | None = None
-    lines: list[str] = field(default_factory=list)
-    ready: threading.Event = field(default_factory=threading.Event)
-    ready_line: str | None = None
-    _thread: threading.Thread | None = None
-
-    def start(self, env: dict[str, str] | None = None) -> Child:
-        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, start_new_session=True, env=env, text=True,
-                                     bufsize=1)
-        self._thread = threading.Thread(target=self._pump, name=f"hil-{self.name}-output", daemon=True)
-        self._thread.start()
-        return self
-
-    def _pump(self) -> None:
-        assert self.proc is not None and self.proc.stdout is not None
-        with open(self.log_path, "a") as log:
-            for line in self.proc.stdout:
-                log.write(line)
-                log.flush()
-                text = line.rstrip("\n")
-                self.lines.append(text)
-                if self.ready_line is not None and text.strip() == self.ready_line:
-                    self.ready.set()
-                if self.echo is not None:
-                    self.echo(text)
-
-    def wait_ready(self, timeout: float) -> None:
-        end = time.monotonic() + timeout
-        while not self.ready.wait(0.05):
-            if self.proc is not None and self.proc.poll() is not None:
-                raise HilError(f"{self.name} exited with code {self.proc.returncode} before it was ready"
-                               f"{self._last_line()}")
-            if time.monotonic() > end:
-                raise HilError(f"{self.name} not ready after {timeout:g} s{self._last_line()}")
-
-    def _last_line(self) -> str:
-        return f": {self.lines[-1]}" if self.lines else ""
-
-    def wait(self, timeout: float) -> int | None:
-        assert self.proc is not None
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def stop(self, first: int = signal.SIGINT, timeout: float = STOP_TIMEOUT) -> int | None:
-        """Signal the process group (``first``, then SIGTERM, then SIGKILL); reap; returns the exit code."""
-        if self.proc is None:
-            return None
-        for sig in (first, signal.SIGTERM, signal.SIGKILL):
-            if self.proc.poll() is not None:
-                break
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(self.proc.pid, sig)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(timeout)
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(self.proc.pid, signal.SIGKILL)  # anything the child left in its group
-        if self._thread is not None:
-            self._thread.join(2.0)
-        return self.proc.returncode
 
 
 @dataclass
@@ -158,30 +76,6 @@ def controller_command(config: Path, out_dir: Path, interface: str, channel: str
     return cmd
 
 
-def _child_env() -> dict[str, str]:
-    """The children import flexrt and emulator from this checkout."""
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def place_process(pid: int, cpu: int | None, priority: int, name: str, say: Callable[[str], None]) -> None:
-    """Pin ``pid`` (its main thread; threads it starts later inherit) to ``cpu`` and run it under SCHED_FIFO
-    ``priority`` (0: leave the normal scheduler); a refusal is noted and the bench goes on."""
-    if cpu is not None:
-        try:
-            os.sched_setaffinity(pid, {cpu})
-        except (OSError, ValueError, AttributeError) as e:
-            say(f"flexrt hil: note: {name} not pinned to CPU {cpu} ({e})")
-    if priority > 0:
-        try:
-            os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, AttributeError) as e:
-            say(f"flexrt hil: note: {name} stays under the normal scheduler ({e})")
-
-
 def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float | None = None,
             clock: str | None = None, time_scale: float | None = None, emulator_cmd: list[str] | None = None,
             log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True) -> HilResult:
@@ -205,7 +99,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     config_path = out_dir / "config.yaml"
     config_path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     config_path = config_path.resolve()
-    env = _child_env()
+    env = child_env()
     codes: dict[str, int | None] = {}
     children: list[Child] = []
     echo = (lambda s: log(f"  {s}")) if echo_children else None
@@ -282,35 +176,11 @@ def _quiet(fn: Callable[[], Any]) -> Callable[[], None]:
     return call
 
 
-def plot_timing(records_path: Path, png: Path) -> None:
-    """Histograms of wake lateness and sample-to-command latency over the control cycles (Agg backend)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    with np.load(records_path) as r:
-        ctl = r["k"] >= 0
-        series = [("wake lateness", r["wake_lateness_us"][ctl]), ("sample to command", r["sample_to_command_us"][ctl])]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for ax, (name, v) in zip(axes, series, strict=True):
-        v = v[np.isfinite(v)]
-        if v.size:
-            ax.hist(v, bins=100, log=True, color="tab:blue")
-            for q, style in ((50, "--"), (99, "-"), (99.9, ":")):
-                x = float(np.percentile(v, q))
-                ax.axvline(x, color="tab:red", linestyle=style, label=f"p{q:g} = {x:.0f} us")
-            ax.legend()
-        ax.set_title(f"{name} ({v.size} cycles)")
-        ax.set_xlabel("us")
-        ax.set_ylabel("cycles")
-    fig.tight_layout()
-    fig.savefig(png, dpi=100)
-    plt.close(fig)
-
-
 def finish_run_folder(cfg: RunConfig, out_dir: Path, records_path: Path, plant_path: Path) -> dict:
     """The sim-style run folder of the bench (trace, metrics.json with the offline simulation, plots)."""
     from flexrt.app.report import finish_bench_folder
 
     return finish_bench_folder(cfg, out_dir, records_path, plant_path, cfg.hil.duration)
+
+
+__all__ = ["Child", "HilError", "HilResult", "place_process", "run_hil", "finish_run_folder"]

@@ -1,5 +1,5 @@
 """The bench's run folder: the bench trace (controller records + true plant from the emulator), its metrics,
-the offline simulation of the same config beside it, their difference, and the sim-style plots.
+the offline simulation of the same config beside it, their difference, the sim-style plots and timing.png.
 
 Alignment: every control cycle sends one SYNC and the emulator records one row per SYNC; the first control
 sample (k = 0) is the SYNC at which the drive released its brake (plant time 0). So the i-th control row and
@@ -108,3 +108,30 @@ def describe(cmp: dict[str, Any]) -> str:
     same = " (sample for sample identical)" if cmp.get("identical") else ""
     return (f"RMS e1 bench {1e3 * b:.3f} mrad, offline {1e3 * o:.3f} mrad, difference {100 * rel:+.1f} %{same} "
             f"over t in [{cmp['window'][0]:g}, {cmp['window'][1]:g}] s")
+
+
+def plot_timing(records_path: Path, png: Path) -> None:
+    """Histograms of wake lateness and sample-to-command latency over the control cycles (Agg backend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with np.load(records_path) as r:
+        ctl = r["k"] >= 0
+        series = [("wake lateness", r["wake_lateness_us"][ctl]), ("sample to command", r["sample_to_command_us"][ctl])]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, (name, v) in zip(axes, series, strict=True):
+        v = v[np.isfinite(v)]
+        if v.size:
+            ax.hist(v, bins=100, log=True, color="tab:blue")
+            for q, style in ((50, "--"), (99, "-"), (99.9, ":")):
+                x = float(np.percentile(v, q))
+                ax.axvline(x, color="tab:red", linestyle=style, label=f"p{q:g} = {x:.0f} us")
+            ax.legend()
+        ax.set_title(f"{name} ({v.size} cycles)")
+        ax.set_xlabel("us")
+        ax.set_ylabel("cycles")
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)

@@ -1,16 +1,13 @@
-"""The embedded loopback bus: a hub speaking python-can-remote's protocol on 127.0.0.1 for several processes.
+"""The embedded loopback bus: a server process on 127.0.0.1 speaking python-can-remote's protocol.
 
-Used when no SocketCAN ``vcan0`` exists. The server runs as its own process (in its own process group, so it
-can be stopped with everything it started); clients connect with ``interface="remote"`` and
-``channel="ws://127.0.0.1:PORT/"``.
+Used where no SocketCAN ``vcan0`` exists. :class:`LoopbackServer` starts the process in its own process group (so
+it is stopped with everything it started) on a free port; every client opens
+``can.Bus(interface="remote", channel=server.url)``.
 
-The process is ``python -m flexrt.bus.loopback --channel NAME --port P [--log bus.log]``: python-can-remote's own
-``can_remote.server.RemoteServer`` (virtual backend) run in-process, plus, with ``--log``, the bus log (a
-``can.Logger``, candump -L format) fed from a ``virtual`` Bus on the same channel inside that process. The server
-forwards every frame to every websocket client through per-client threads, so each extra client costs every
-frame's latency (~250 us p50 each on the 2-vCPU VM); the in-process logger costs no websocket client and drains
-its queue in batches (one thread wake-up per ``LOG_BATCH`` s, not one per frame). SIGTERM/SIGINT: the log is
-drained, flushed and closed, exit 0.
+The process is ``python -m flexrt.bus.loopback --channel NAME --port P [--log bus.log] [--stock]``: the
+single-threaded hub of :mod:`flexrt.bus.wshub` by default, or python-can-remote's own threaded server
+(:mod:`flexrt.bus.stock_server`). With ``--log`` it writes every frame it forwards (candump -L format).
+SIGTERM/SIGINT: the log is flushed and closed, exit 0.
 """
 
 from __future__ import annotations
@@ -23,13 +20,10 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 from flexrt.errors import BusError
 
 HOST = "127.0.0.1"
-LOG_BATCH = 0.02  # [s] between drains of the in-process bus log
-SWITCH_INTERVAL = 0.0002  # [s] GIL switch interval of the server process (default 5 ms)
 
 
 def free_port(host: str = HOST) -> int:
@@ -80,7 +74,7 @@ def _signal_group(proc: subprocess.Popen, sig: int) -> None:
 
 
 class LoopbackServer:
-    """``python -m can_remote -i virtual`` bound to 127.0.0.1 on a free port, as a context manager.
+    """The loopback server process bound to 127.0.0.1 on a free port, as a context manager.
 
     ``url`` is the channel for ``can.Bus(interface="remote", channel=url)``. ``log`` receives the server's output
     (default: discarded); ``bus_log`` (a ``.log`` path): the server process writes every frame there (candump -L).
@@ -142,81 +136,11 @@ class LoopbackServer:
 # ---------------------------------------------------------------------------------------------- the server process
 
 
-class _BatchLogger:
-    """Every frame on the in-process virtual channel into a ``can.Logger``, drained every ``LOG_BATCH`` s."""
-
-    def __init__(self, channel: str, path: Path) -> None:
-        import threading
-
-        import can
-
-        self._bus = can.Bus(interface="virtual", channel=channel)
-        self._writer = can.Logger(str(path))
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="flexrt-bus-log", daemon=True)
-        self._thread.start()
-
-    def _drain(self) -> None:
-        recv, write = self._bus.recv, self._writer
-        while (msg := recv(0.0)) is not None:
-            write(msg)
-
-    def _run(self) -> None:
-        while not self._stop.wait(LOG_BATCH):
-            self._drain()
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        with contextlib.suppress(Exception):
-            self._drain()
-        with contextlib.suppress(Exception):
-            self._writer.stop()  # flushes and closes the file
-        with contextlib.suppress(Exception):
-            self._bus.shutdown()
-
-
-def buffered_websocket_reads() -> None:
-    """Server side: read each client's socket in chunks instead of 3-4 small ``recv_into`` per frame.
-
-    python-can-remote's ``WebSocket`` reads a frame as header, mask and payload with one system call each; every
-    call releases and re-takes the GIL, which the server's other threads (two per client) then contend for. The
-    frames and the protocol are unchanged; only the server process's reading is buffered (``wait`` knows about
-    the buffer).
-    """
-    from can_remote import websocket as ws
-
-    if getattr(ws.WebSocket, "_flexrt_buffered", False):
-        return
-    plain_wait = ws.WebSocket.wait
-
-    def read_exactly(self: Any, n: int) -> bytearray:
-        buf = self.__dict__.setdefault("_flexrt_rbuf", bytearray())
-        while len(buf) < n:
-            chunk = self.socket.recv(65536)
-            if not chunk:
-                raise ws.WebsocketClosed(1006, "Socket closed unexpectedly")
-            buf += chunk
-        out = buf[:n]
-        del buf[:n]
-        return out
-
-    def wait(self: Any, timeout: float | None = None) -> bool:
-        if self.__dict__.get("_flexrt_rbuf"):
-            return True
-        return plain_wait(self, timeout)
-
-    ws.WebSocket._read_exactly = read_exactly
-    ws.WebSocket.wait = wait
-    ws.WebSocket._flexrt_buffered = True
-
-
 def serve(channel: str, port: int, log: Path | None = None, host: str = HOST, stock: bool = False) -> int:
     """The loopback bus on ``host:port``: the single-threaded hub (default) or python-can-remote's own server.
 
     Both speak python-can-remote's protocol to its stock ``RemoteBus`` clients; ``log`` receives every frame
-    (candump -L). The hub (:mod:`flexrt.bus.wshub`) forwards in one thread; ``stock`` runs
-    ``can_remote.server.RemoteServer`` (virtual backend, two threads per client) with the in-process logger.
+    (candump -L). Returns the exit code (0 after SIGTERM / SIGINT).
     """
 
     def on_signal(signum: int, frame: object) -> None:
@@ -242,29 +166,9 @@ def serve(channel: str, port: int, log: Path | None = None, host: str = HOST, st
             if close_log is not None:
                 close_log()
         return 0
-    from can_remote.server import RemoteServer
+    from flexrt.bus.stock_server import serve_stock
 
-    sys.setswitchinterval(SWITCH_INTERVAL)
-    buffered_websocket_reads()
-    logger = _BatchLogger(channel, log) if log is not None else None
-    server = None
-    try:
-        server = RemoteServer(host, port, channel=channel, interface="virtual")
-        print(f"flexrt loopback: python-can-remote server on ws://{host}:{port}/ (virtual channel {channel!r})"
-              + (f", bus log {log}" if log is not None else ""), flush=True)
-        server.serve_forever(poll_interval=0.5)
-    except SystemExit:
-        pass
-    finally:
-        # block further signals while the log is closed
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        if logger is not None:
-            logger.close()
-        if server is not None:
-            with contextlib.suppress(Exception):
-                server.server_close()
-    return 0
+    return serve_stock(channel, port, log, host)
 
 
 def main(argv: list[str] | None = None) -> int:

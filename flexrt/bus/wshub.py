@@ -1,12 +1,10 @@
 """A single-threaded hub speaking python-can-remote's websocket protocol: the loopback CAN bus of the bench.
 
 Clients are python-can-remote's own ``RemoteBus`` (``can.Bus(interface="remote", channel="ws://127.0.0.1:P/")``),
-unchanged. The stock server (``python -m can_remote``) forwards every frame through a python-can ``virtual`` bus
-and two threads per client; on these 2-vCPU VMs each thread hand-off costs tens of microseconds and every extra
-client adds ~250 us to a frame's p50 latency, which a 1 kHz SYNC cycle cannot afford. The hub instead waits on
-all client sockets with one ``selectors`` loop and writes each frame straight to the other clients' sockets,
-in the order received, with the server-side ``can_filters`` of each client's bus request applied, and
-optionally appends it to a ``can.Logger`` (candump -L format).
+unchanged. The hub waits on all client sockets with one ``selectors`` loop and writes each frame straight to the
+other clients' sockets, in the order received, with the server-side ``can_filters`` of each client's bus request
+applied, and optionally appends it to a ``can.Logger`` (candump -L format). Unlike the stock server (two threads
+per client, see docs/design.md "On the bus") no frame crosses a thread.
 
 Protocol (``can.binary+json.v1``, as python-can-remote 0.3): HTTP upgrade, then websocket frames; the client
 sends ``{"type": "bus_request", "payload": {"config": {...}}}`` (text), the hub answers ``bus_response``; CAN

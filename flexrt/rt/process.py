@@ -62,10 +62,8 @@ def cpu_latency(max_us: int | None, report: RealtimeReport | None = None,
     """Hold a PM QoS CPU latency request of ``max_us`` [us] (None: none) while the block runs.
 
     The kernel then keeps every CPU out of idle states whose exit latency exceeds it: with 0, idle CPUs poll
-    instead of halting. This is what cyclictest and rt-tests do by default. On a VM it matters most: waking a
-    halted vCPU is a trip through the hypervisor, tens to hundreds of microseconds, paid by every frame that
-    wakes a blocked process. The request lasts while the file is open (closed on exit, whatever the exit path);
-    refused (not root, no such file) -> yields None and notes why in ``report``.
+    instead of halting, as cyclictest does by default. The request lasts while the file is open (closed on exit,
+    whatever the exit path); refused (not root, no such file) -> yields None and notes why in ``report``.
     """
     if max_us is None:
         yield None
@@ -99,10 +97,8 @@ def polling_idle(cpus: Sequence[int], say: Callable[[str], None] = print,
     "n/a"); each CPU's previous setting is restored on the way out, whatever the exit path. Yields the CPUs
     actually set; a refusal (not root, no such CPU) is said and skipped.
 
-    The per-CPU form of :func:`cpu_latency`: on a VM a halted vCPU takes a trip through the hypervisor to wake
-    (tens to hundreds of microseconds, paid by every frame that wakes a blocked process), while a vCPU that
-    never halts counts as fully busy to the host; keeping every vCPU busy invites the host's CPU throttling
-    (stalls of ~2 ms every 100 ms, measured here). So only the CPUs that carry the frame hops should poll.
+    The per-CPU form of :func:`cpu_latency`, for the CPUs that carry the frame hops only (docs/design.md,
+    "On the bus", says why not all of them).
     """
     done: list[tuple[int, str]] = []
     try:

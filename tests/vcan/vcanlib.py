@@ -24,7 +24,7 @@ from typing import Any
 
 import pytest
 
-from flexrt.app.hil import Child
+from flexrt.app.processes import Child
 
 ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("FLEXRT_VCAN_CHANNEL", "vcan0")

@@ -1,0 +1,115 @@
+"""python-can-remote's own server as the loopback bus (``python -m flexrt.bus.loopback --stock``).
+
+``can_remote.server.RemoteServer`` on a ``virtual`` backend, run in-process, with two changes that leave the
+protocol untouched: its websocket reads are buffered (:func:`buffered_websocket_reads`) and, with a log, every
+frame goes to a ``can.Logger`` fed from a ``virtual`` Bus on the same channel inside the process
+(:class:`_BatchLogger`, drained every :data:`LOG_BATCH` s rather than woken per frame). The default loopback bus
+is the single-threaded hub (:mod:`flexrt.bus.wshub`); docs/design.md ("On the bus") says why.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+LOG_BATCH = 0.02  # [s] between drains of the in-process bus log
+SWITCH_INTERVAL = 0.0002  # [s] GIL switch interval of the server process (default 5 ms)
+
+
+class _BatchLogger:
+    """Every frame on the in-process virtual channel into a ``can.Logger``, drained every ``LOG_BATCH`` s."""
+
+    def __init__(self, channel: str, path: Path) -> None:
+        import threading
+
+        import can
+
+        self._bus = can.Bus(interface="virtual", channel=channel)
+        self._writer = can.Logger(str(path))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="flexrt-bus-log", daemon=True)
+        self._thread.start()
+
+    def _drain(self) -> None:
+        recv, write = self._bus.recv, self._writer
+        while (msg := recv(0.0)) is not None:
+            write(msg)
+
+    def _run(self) -> None:
+        while not self._stop.wait(LOG_BATCH):
+            self._drain()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        with contextlib.suppress(Exception):
+            self._drain()
+        with contextlib.suppress(Exception):
+            self._writer.stop()  # flushes and closes the file
+        with contextlib.suppress(Exception):
+            self._bus.shutdown()
+
+
+def buffered_websocket_reads() -> None:
+    """Server side: read each client's socket in chunks instead of 3-4 small ``recv_into`` per frame.
+
+    python-can-remote's ``WebSocket`` reads a frame as header, mask and payload with one system call each; every
+    call releases and re-takes the GIL, which the server's other threads (two per client) then contend for. The
+    frames and the protocol are unchanged; only the server process's reading is buffered (``wait`` knows about
+    the buffer).
+    """
+    from can_remote import websocket as ws
+
+    if getattr(ws.WebSocket, "_flexrt_buffered", False):
+        return
+    plain_wait = ws.WebSocket.wait
+
+    def read_exactly(self: Any, n: int) -> bytearray:
+        buf = self.__dict__.setdefault("_flexrt_rbuf", bytearray())
+        while len(buf) < n:
+            chunk = self.socket.recv(65536)
+            if not chunk:
+                raise ws.WebsocketClosed(1006, "Socket closed unexpectedly")
+            buf += chunk
+        out = buf[:n]
+        del buf[:n]
+        return out
+
+    def wait(self: Any, timeout: float | None = None) -> bool:
+        if self.__dict__.get("_flexrt_rbuf"):
+            return True
+        return plain_wait(self, timeout)
+
+    ws.WebSocket._read_exactly = read_exactly
+    ws.WebSocket.wait = wait
+    ws.WebSocket._flexrt_buffered = True
+
+
+def serve_stock(channel: str, port: int, log: Path | None, host: str) -> int:
+    """Serve until SIGTERM / SIGINT (the caller installed handlers raising SystemExit); returns 0."""
+    from can_remote.server import RemoteServer
+
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    buffered_websocket_reads()
+    logger = _BatchLogger(channel, log) if log is not None else None
+    server = None
+    try:
+        server = RemoteServer(host, port, channel=channel, interface="virtual")
+        print(f"flexrt loopback: python-can-remote server on ws://{host}:{port}/ (virtual channel {channel!r})"
+              + (f", bus log {log}" if log is not None else ""), flush=True)
+        server.serve_forever(poll_interval=0.5)
+    except SystemExit:
+        pass
+    finally:
+        # block further signals while the log is closed
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if logger is not None:
+            logger.close()
+        if server is not None:
+            with contextlib.suppress(Exception):
+                server.server_close()
+    return 0
