@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import Any
 
 from flexrt.control.command_filter import CommandFilters
-from flexrt.model.plant import PlantParams
+from flexrt.model.plant import PlantParams, friction
 from flexrt.ops import SCALAR, Ops
 
 
@@ -71,8 +71,7 @@ class CommandFilteredBackstepping:
             s[4], s[5] = b3, 0.0 * b3
         v3 = e3 - s[8]
         # step 4
-        tanh = ops.tanh
-        f = -p.a1 * tanh(p.c1 * xh4) - p.a2 * (tanh(p.c2 * xh4) - tanh(p.c3 * xh4))
+        f = friction(xh4, p, ops)
         if self.delta:
             e4 = (xh4 - xh2) - s[4]
             tau = (-k4 * e4 + s[5] + (c.a41 + c.a23) * (xh3 - xh1) + c.a22 * sin1 + d1 - d2 - v3) / c.b41 - f
@@ -118,8 +117,7 @@ class SlidingModeBackstepping:
         z2 = xh2
         z3 = co.a23 * (xh3 - xh1) + co.a22 * sin1  # x2'
         z4 = co.a23 * (xh4 - xh2) + co.a22 * cos1 * xh2  # x2''
-        tanh = ops.tanh
-        f = -p.a1 * tanh(p.c1 * xh4) - p.a2 * (tanh(p.c2 * xh4) - tanh(p.c3 * xh4))
+        f = friction(xh4, p, ops)
         x4dot = co.a41 * xh1 + co.a42 * xh3 + co.b41 * f  # without the torque
         drift = co.a23 * (x4dot - z3) + co.a22 * (cos1 * z3 - sin1 * xh2 * xh2)  # x2''' = drift + a23 b41 u
         eps1, eps2, eps3, eps4 = x1 - r[0], z2 - r[1], z3 - r[2], z4 - r[3]

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from flexrt.control.linear import compile_affine, zoh
-from flexrt.model.plant import Coefficients, PlantParams
+from flexrt.model.plant import Coefficients, PlantParams, friction
 from flexrt.ops import SCALAR, Ops
 
 C_ROW = np.array([[1.0, 0.0, 0.0, 0.0]])
@@ -138,11 +138,8 @@ class Ilo:
         g = self._learn(*self.gamma, e)
         c = self.coeff
         L0, L1, L2, L3 = self._L
-        p = self.params
         if self.friction_in_model:
-            tanh = self.ops.tanh
-            f = -p.a1 * tanh(p.c1 * xh4) - p.a2 * (tanh(p.c2 * xh4) - tanh(p.c3 * xh4))
-            w3 = c.b41 * (u + f) + L3 * e + g[3]
+            w3 = c.b41 * (u + friction(xh4, self.params, self.ops)) + L3 * e + g[3]
         else:
             w3 = c.b41 * u + L3 * e + g[3]
         self.xh = self._propagate(

@@ -67,7 +67,13 @@ class Coefficients:
 
 
 def friction(v: Any, p: PlantParams, ops: Ops = SCALAR) -> Any:
-    """Resistive friction torque f(v) of eq. 2 [N m] at motor rate v [rad/s]."""
+    """Resistive friction torque f(v) of eq. 2 [N m] at motor rate v [rad/s]; odd in v, f(0) = 0.
+
+    The one definition of the friction law: the true plant, the observer's model, both control laws' friction
+    compensation and the true-disturbance trace all call it, so they cannot disagree. ``v`` is a float with
+    :data:`~flexrt.ops.SCALAR` or an array (one entry per Monte Carlo plant) with :data:`~flexrt.ops.ARRAY`;
+    ``p`` supplies a1, a2 [N m] and c1, c2, c3 [s/rad].
+    """
     tanh = ops.tanh
     return -p.a1 * tanh(p.c1 * v) - p.a2 * (tanh(p.c2 * v) - tanh(p.c3 * v))
 
@@ -111,10 +117,8 @@ class Plant:
     def derivative(self, x: State, t: float, u: Any) -> State:
         """dx/dt at state x, time t [s], motor torque u [N m] (disturbance added here)."""
         q1, w1, q2, w2 = x
-        p = self.params
-        tanh = self.ops.tanh
         spring = self.K * (q1 - q2)
-        f = -p.a1 * tanh(p.c1 * w2) - p.a2 * (tanh(p.c2 * w2) - tanh(p.c3 * w2))
+        f = friction(w2, self.params, self.ops)
         return (
             w1,
             (-spring - self.mgl * self.ops.sin(q1)) * self._inv_i,

@@ -18,7 +18,7 @@ from flexrt.config import RunConfig
 from flexrt.control.divergence import beyond_bounds
 from flexrt.control.runtime import ControlStep
 from flexrt.model.build import make_plant, nominal_params, true_params
-from flexrt.model.plant import Plant, PlantParams
+from flexrt.model.plant import Plant, PlantParams, friction
 from flexrt.ops import ARRAY, SCALAR
 
 TRACE_FIELDS = ("t", "r", "y", "q1", "dq1", "q2", "dq2", "xh1", "xh2", "xh3", "xh4", "u", "u_law",
@@ -46,9 +46,7 @@ def true_disturbances(plant: Plant, nominal: PlantParams, x: tuple[Any, ...], t:
     c = nominal.coefficients()
     q1, w1, q2, w2 = x
     acc1, acc2 = plant.accelerations(x, t, u)
-    p = nominal
-    tanh = plant.ops.tanh
-    f = -p.a1 * tanh(p.c1 * w2) - p.a2 * (tanh(p.c2 * w2) - tanh(p.c3 * w2))
+    f = friction(w2, nominal, plant.ops)
     d1 = acc1 - (c.a21 * q1 + c.a22 * plant.ops.sin(q1) + c.a23 * q2)
     d2 = acc2 - (c.a41 * q1 + c.a42 * q2 + c.b41 * (u + f))
     return d1, d2
