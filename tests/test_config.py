@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from flexrt.config import ConfigError, from_mapping, load_config
+from flexrt.config import from_mapping, load_config
+from flexrt.errors import ConfigError
 
 GOOD = {"controllers": {"a": {"kind": "cfb_delta", "observer": {"design": {"radius": 400.0}}}}}
 

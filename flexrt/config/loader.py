@@ -1,0 +1,169 @@
+"""YAML -> typed sections: coercion by the dataclasses' type hints, with dotted-path errors.
+
+Unknown keys, wrong types and missing required keys raise :class:`~flexrt.errors.ConfigError` whose message starts
+with the dotted key path (``plant.stifness: unknown key (did you mean 'stiffness'?)``). Floats accept ints and
+numeric strings such as ``1e-3`` (which PyYAML reads as a string) and must be finite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from flexrt.config.checks import validate
+from flexrt.config.sections import RunConfig
+from flexrt.errors import ConfigError
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp)).replace("typing.", "")
+
+
+def _coerce(value: Any, tp: Any, path: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(value, a, path)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: expected one of "
+                          + ", ".join(_type_name(a) for a in args if a is not type(None)) + f", got {value!r}")
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{path}: must be one of {', '.join(map(repr, args))}, got {value!r}")
+        return value
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, path)
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: expected a mapping, got {type(value).__name__}")
+        _, vt = args
+        return {str(k): _coerce(v, vt, f"{path}.{k}") for k, v in value.items()}
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{path}: expected a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path}: expected {len(args)} values, got {len(value)}")
+        return tuple(_coerce(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool):
+            raise ConfigError(f"{path}: expected a number, got {value!r}")
+        try:
+            out = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{path}: expected a number, got {value!r}") from None
+        if not math.isfinite(out):
+            raise ConfigError(f"{path}: must be finite, got {value!r}")
+        return out
+    if tp is complex:
+        if isinstance(value, list | tuple) and len(value) == 2:
+            return complex(_coerce(value[0], float, path), _coerce(value[1], float, path))
+        if isinstance(value, str):
+            try:
+                return complex(value.replace(" ", "").replace("i", "j"))
+            except ValueError:
+                raise ConfigError(f"{path}: expected a complex number like -400 or '-323.6+235.1j'") from None
+        return complex(_coerce(value, float, path))
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{path}: unsupported type {tp}")  # pragma: no cover - schema bug
+
+
+def _build(cls: Any, data: Any, path: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path or 'config'}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        sub = f"{path}.{key}" if path else str(key)
+        if key not in fields:
+            near = [n for n in fields if _similar(str(key), n)]
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise ConfigError(f"{sub}: unknown key{hint}")
+        kwargs[key] = _coerce(value, hints[key], sub)
+    missing = [
+        n for n, f in fields.items()
+        if n not in kwargs and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
+    if missing:
+        raise ConfigError(f"{path + '.' if path else ''}{missing[0]}: required key missing")
+    return cls(**kwargs)
+
+
+def _similar(a: str, b: str) -> bool:
+    a, b = a.lower(), b.lower()
+    if a == b:
+        return True
+    if abs(len(a) - len(b)) > 2:
+        return False
+    # Levenshtein distance <= 2
+    prev = list(range(len(b) + 1))
+    for i, ca in enumerate(a, 1):
+        cur = [i]
+        for j, cb in enumerate(b, 1):
+            cur.append(min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (ca != cb)))
+        prev = cur
+    return prev[-1] <= 2
+
+
+def from_mapping(data: Any, source: str = "config") -> RunConfig:
+    return validate(_build(RunConfig, data, ""))
+
+
+def load_config(path: str | Path) -> RunConfig:
+    """Read and validate a YAML run configuration; raises ConfigError with the key path on any mistake."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}:{where} invalid YAML ({getattr(e, 'problem', e)})") from None
+    return from_mapping(data, str(path))
+
+
+def to_mapping(cfg: Any) -> Any:
+    """Plain-data form (for the resolved config written to a run folder)."""
+    if dataclasses.is_dataclass(cfg):
+        return {f.name: to_mapping(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+    if isinstance(cfg, dict):
+        return {k: to_mapping(v) for k, v in cfg.items()}
+    if isinstance(cfg, tuple | list):
+        return [to_mapping(v) for v in cfg]
+    if isinstance(cfg, complex):
+        return str(cfg)
+    return cfg

@@ -1,0 +1,206 @@
+"""The run configuration's sections: frozen dataclasses, one per YAML section, with their defaults.
+
+SI units throughout; a field's name says the unit where it is not SI (``rated_torque_mNm``). Range checks are in
+:mod:`flexrt.config.checks`, loading in :mod:`flexrt.config.loader`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Nominal model (what observer and controllers know) and the true plant's deviation from it."""
+
+    I: float = 1.35e-4
+    J: float = 2.16e-3
+    K: float = 7.47
+    M: float = 0.2
+    L: float = 0.02
+    g: float = 9.8
+    a1: float = 0.0163
+    a2: float = 0.00811
+    c1: float = 15.0
+    c2: float = 15.0
+    c3: float = 1.5
+    # true plant = nominal * (1 + perturbation) for I, J, K, MgL
+    perturbation: dict[str, float] = field(default_factory=lambda: {"I": 0.15, "J": -0.15, "K": -0.15, "MgL": 0.15})
+    substeps: int = 10  # RK4 steps per control period
+    initial_state: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    kind: Literal["sine", "smooth_step"] = "sine"
+    amplitude: float = 2.0 * math.pi  # sine [rad]
+    omega: float = 1.0  # sine [rad/s]
+    offset: float = 0.0  # sine [rad]
+    start: float = 0.0  # smooth_step [rad]
+    end: float = 1.0  # smooth_step [rad]
+    t0: float = 0.5  # smooth_step start time [s]
+    rise_time: float = 1.0  # smooth_step duration [s]
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    kind: Literal["zero", "sine", "step"] = "sine"
+    amplitude: float = 0.1  # [N m]
+    omega: float = 1.0  # sine [rad/s]
+    time: float = 1.0  # step time [s]
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """What the master expects of the servo drive and writes to it at bring-up (a real drive or the emulator)."""
+
+    node_id: int = 1
+    link_counts_per_rev: int = 2**17
+    motor_counts_per_rev: int = 2**17
+    rated_torque_mNm: int = 1000  # 0x6076
+    max_torque_permille: int = 1000  # 0x6072
+    heartbeat_ms: int = 100  # 0x1017 of the drive; the master's own heartbeat period too
+    heartbeat_timeout_ms: int = 300  # 0x1016: the drive's watch on the master's heartbeat
+    torque_slope_permille_s: int = 10000  # 0x6087: quick-stop ramp to zero [per-mille/s]
+    vendor_id: int = 0x00000F1E
+    product_code: int = 0x00402001
+    pdo_layout: Literal["standard", "compact"] = "compact"  # cyclic TPDOs the master maps (flexrt.master.pdomap)
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """The emulated drive only (a real drive has its own firmware for these): plant clock and watchdogs."""
+
+    clock: Literal["wall", "sync"] = "wall"  # wall: the plant follows time; sync: whole periods of the SYNC grid
+    sync_timeout_periods: int = 20  # no SYNC / no RPDO for this many periods while enabled: EMCY 0x8250
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """Digital timing and quantisation of the offline simulation (defaults: what the drive does)."""
+
+    delay_periods: int = 1  # torque computed from sample k acts from t_{k+1} (1) or t_k (0)
+    quantise_link: bool = True
+    quantise_torque: bool = True
+
+
+@dataclass(frozen=True)
+class ObserverDesignConfig:
+    """Pole placement of the matched-channel ILO (eq. 7) for the configured sample period."""
+
+    channel: int = 4  # learning channel (state index 1..4 carrying the lumped disturbance)
+    pattern: Literal["coincident", "butterworth", "explicit"] = "butterworth"
+    radius: float = 400.0  # [rad/s] (coincident: all poles at s = -radius)
+    poles: tuple[complex, ...] = ()  # explicit continuous-time poles [rad/s], 5 of them
+
+
+@dataclass(frozen=True)
+class ObserverGainsConfig:
+    """Raw ILO gains as in eq. 7: L (4), mu1 (4 diagonal or 4x4), mu2 (4)."""
+
+    L: tuple[float, ...] = ()
+    mu1: tuple[Any, ...] = ()
+    mu2: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    friction_in_model: bool = True
+    delay_aware: bool = True  # fed the torque actually acting (u_{k-1} with a one-period delay)
+    design: ObserverDesignConfig | None = None
+    gains: ObserverGainsConfig | None = None
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    wn: float = 800.0  # command filter natural frequency [rad/s]
+    zeta: float = 0.9
+    initialise: bool = True  # b_i,1c(0) = b_i(0), sequentially
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    kind: Literal["cfb_paper", "cfb_delta", "smc_backstepping"]
+    k: tuple[float, ...] = (53.1, 42.4, 51.7, 67.7)
+    kappa: float = 0.01  # cfb_delta: replaces a23 in eq. 26
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    predictor: bool = False  # cfb_delta: control law on the observer's prediction for t_{k+1}
+    torque_lowpass: float | None = None  # first-order low-pass on the torque [rad/s]; None = off
+    eta: float | None = None  # smc: switching gain [N m]; None = 1.2 max|tau_d| + 0.05
+    boundary_layer: float | None = None  # smc: saturation width on s; None = sign
+    true_states: bool = False  # offline diagnostic: the law gets the true states and disturbances
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+
+
+@dataclass(frozen=True)
+class DivergenceConfig:
+    max_angle: float = 100.0  # |q1|, |q2| beyond this [rad] = diverged
+    max_rate: float = 1.0e4  # |dq1|, |dq2| [rad/s]
+    max_torque: float = 1.0e6  # |control law output| before the torque limit [N m]
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """Passed to python-can as-is, except interface ``auto`` (vcan0 if up, else an embedded loopback server)."""
+
+    interface: str = "auto"
+    channel: str | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    controller: str | None = None  # which entry of `controllers` runs on the bus (default: the first)
+    duration: float = 20.0  # [s] of control after bring-up
+    deadline_fraction: float = 0.75  # TPDOs awaited until this fraction of the period (RPDO1 then has the rest)
+    max_missed: int = 20  # consecutive missed samples before a safe stop
+    max_following_error: float | None = 0.5  # [rad] |y - x1d| beyond this: safe stop (None: off)
+    realtime: bool = True  # SCHED_FIFO when permitted
+    time_scale: float = 1.0  # wall period = time_scale * period (sync clock only: a slow-motion bench)
+    cpu: int | None = None  # pin the control loop to this CPU
+    # placement of the bench's other processes (flexrt hil): CPU to pin to (None: any), SCHED_FIFO priority
+    # (0: normal scheduler); the controller runs at SCHED_FIFO 80. Applied only when `realtime` is true.
+    bus_cpu: int | None = None  # the embedded python-can-remote server (loopback bus only)
+    bus_priority: int = 70
+    emulator_cpu: int | None = None  # the emulated drive process
+    emulator_priority: int = 60
+    # PM QoS, applied only when `realtime` is true. cpu_latency_us: a system-wide request held by the controller
+    # while it runs (/dev/cpu_dma_latency, as cyclictest does) [us]; 0 keeps every idle CPU polling rather than
+    # halting; None: no request. poll_cpus (flexrt hil): only these CPUs idle by polling during the bench (real
+    # speed only: not in slow motion, time_scale > 1).
+    cpu_latency_us: int | None = None
+    poll_cpus: tuple[int, ...] = ()
+    sdo_timeout: float = 0.5  # [s]
+    bootup_timeout: float = 3.0  # [s]
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    window: tuple[float, float] = (2.0, 10.0)  # metrics over t in [start, end] [s]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    name: str = "run"
+    rate_hz: float = 1000.0
+    duration: float = 10.0  # offline simulation length [s]
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    drive: DriveConfig = field(default_factory=DriveConfig)
+    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
+    controllers: dict[str, ControllerConfig] = field(default_factory=dict)
+    divergence: DivergenceConfig = field(default_factory=DivergenceConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    bus: BusConfig = field(default_factory=BusConfig)
+    hil: HilConfig = field(default_factory=HilConfig)
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+    def hil_controller(self) -> str:
+        return self.hil.controller or next(iter(self.controllers))
