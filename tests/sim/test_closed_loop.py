@@ -1,4 +1,5 @@
-"""Closed-loop simulation against the reference figures of control-design.md, divergence, Monte Carlo, check."""
+"""Closed-loop simulation: its deterministic figures pinned, the section-5 reference, divergence, Monte Carlo,
+check."""
 
 from __future__ import annotations
 
@@ -7,55 +8,67 @@ import dataclasses
 import numpy as np
 import pytest
 
-from flexrt.config import from_mapping, load_config
+from flexrt.config import load_config
 from flexrt.sim.closed_loop import simulate, simulate_batch
 from flexrt.sim.metrics import trace_metrics
 from flexrt.sim.montecarlo import run_monte_carlo
 from flexrt.sim.stability import check
 
+# The simulation is deterministic: the figures of config/default.yaml are pinned to what the code computes, to
+# 1e-6 relative (ulp-level changes of an input move them by < 3e-7 here). A changed figure is a changed
+# behaviour: if it is meant, update the pins here and the quoted figures (tests/sim/test_reference_figures.py).
+PIN = 1e-6
 
-@pytest.fixture(scope="module")
-def default_cfg(root):
-    return load_config(root / "config" / "default.yaml")
 
-
-@pytest.fixture(scope="module")
-def default_metrics(default_cfg):
-    return {n: trace_metrics(simulate(default_cfg, n), default_cfg.metrics.window) for n in default_cfg.controllers}
+def _pinned(m: dict, want: dict[str, float]) -> None:
+    got = {k: m[k] for k in want}
+    assert got == pytest.approx(want, rel=PIN)
 
 
 def test_default_design_a_meets_section_7(default_metrics) -> None:
+    """Design A under real drive timing (control-design.md section 7, an independent reproduction: 4.80 / 9.53
+    mrad, 0.0950 N m, 2.45 N m/s). The observer is fed the torque the drive applies (low-passed, clamped, int16
+    LSB, one period late); fed the unshaped law output instead, RMS e1 would be 4.556 mrad."""
     m = default_metrics["design_a"]
     assert not m["diverged"]
-    assert m["rms_e1"] == pytest.approx(4.80e-3, rel=0.10)
-    assert m["max_e1"] == pytest.approx(9.53e-3, rel=0.10)
-    assert m["rms_tau"] == pytest.approx(0.0950, rel=0.10)
-    assert m["tv_tau"] == pytest.approx(2.45, rel=0.10)
-    # the estimates are good: lumped disturbance error well below its ~100 rad/s^2 scale
-    assert m["rms_err_x3"] < 5e-3
+    _pinned(m, {
+        "rms_e1": 4.816635e-3,  # rad
+        "max_e1": 9.591429e-3,  # rad
+        "rms_tau": 0.09499801,  # N m
+        "tv_tau": 2.398675,  # N m/s
+        "rms_err_x2": 1.008314e-2,  # rad/s
+        "rms_err_x3": 1.244731e-3,  # rad
+        "rms_err_x4": 1.733254e-2,  # rad/s
+        "rms_err_lumped_d": 1.931942,  # rad/s^2
+    })
+    # the estimates are good: the lumped disturbance error is 6 % of its 31 rad/s^2 RMS
+    assert m["rms_err_lumped_d"] < 0.1 * 31.2
 
 
 def test_default_smc_baseline_is_clearly_worse(default_metrics) -> None:
     a, s = default_metrics["design_a"], default_metrics["smc"]
     assert not s["diverged"]
+    _pinned(s, {
+        "rms_e1": 2.859358e-2,
+        "max_e1": 4.595007e-2,
+        "rms_tau": 0.2187396,
+        "tv_tau": 140.2199,
+        "rms_err_x2": 1.081867e-2,
+        "rms_err_x3": 1.237064e-3,
+        "rms_err_x4": 2.745018e-2,
+        "rms_err_lumped_d": 16.59585,
+    })
     assert s["rms_e1"] > 3 * a["rms_e1"]
     assert s["tv_tau"] > 30 * a["tv_tau"]
+    # no disturbance estimate in the law, and its chattering torque spoils the observer's
+    assert s["rms_err_lumped_d"] > 5 * a["rms_err_lumped_d"]
 
 
-def test_section_5_ideal_sensing_no_delay(root) -> None:
-    cfg = from_mapping({
-        "sensing": {"delay_periods": 0, "quantise_link": False, "quantise_torque": False},
-        "controllers": {
-            "cfb": {"kind": "cfb_delta", "filter": {"wn": 600.0},
-                    "observer": {"delay_aware": True, "design": {"pattern": "coincident", "radius": 1300.0}}},
-            "smc": {"kind": "smc_backstepping",
-                    "observer": {"delay_aware": True, "design": {"pattern": "coincident", "radius": 1300.0}}},
-        },
-    })
-    cfb = trace_metrics(simulate(cfg, "cfb"), cfg.metrics.window)
+def test_section_5_ideal_sensing_no_delay(section5_metrics) -> None:
+    """control-design.md section 5, an independent reproduction: flexrt within 5 % of it (2.3 % for CFB-delta)."""
+    cfb, smc = section5_metrics["cfb"], section5_metrics["smc"]
     assert cfb["rms_e1"] == pytest.approx(4.55e-3, rel=0.05)
     assert cfb["tv_tau"] == pytest.approx(0.15, rel=0.10)
-    smc = trace_metrics(simulate(cfg, "smc"), cfg.metrics.window)
     assert smc["rms_e1"] == pytest.approx(17.2e-3, rel=0.05)
     assert smc["tv_tau"] == pytest.approx(267.0, rel=0.10)
 
@@ -67,12 +80,12 @@ def test_true_states_diagnostic_runs(default_cfg) -> None:
     assert not m["diverged"] and m["rms_e1"] < 0.02
 
 
-def test_paper_run_diverges_and_is_reported(root) -> None:
-    cfg = load_config(root / "config" / "paper.yaml")
-    tr = simulate(cfg, "paper_cfb")
+def test_paper_run_diverges_and_is_reported(paper_runs) -> None:
+    traces, metrics = paper_runs
+    tr = traces["paper_cfb"]
     assert tr.diverged
     assert tr.diverged_at is not None and tr.diverged_at <= 0.005  # within a few samples
-    m = trace_metrics(tr, cfg.metrics.window)
+    m = metrics["paper_cfb"]
     assert m["diverged"] and m["rms_e1"] is None
 
 
