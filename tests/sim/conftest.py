@@ -1,4 +1,8 @@
-"""Simulations shared by the tests of this folder: each deterministic run is computed once per session."""
+"""Simulations shared by the tests of this folder: each deterministic run is computed once per session.
+
+The run definitions are the reference figures' own (``benchmarks/reference_figures.py``), so the pinned
+figures and the figures the docs quote come from the very same runs.
+"""
 
 from __future__ import annotations
 
@@ -6,26 +10,8 @@ from typing import Any
 
 import pytest
 
-from flexrt.config import RunConfig, from_mapping, load_config
-from flexrt.sim.closed_loop import Trace, simulate
-from flexrt.sim.metrics import trace_metrics
-
-
-def section5_config() -> RunConfig:
-    """control-design.md section 5: CFB-delta (wn 600) and SMC, ESO 1300 rad/s, ideal sensing, no delay."""
-    observer = {"delay_aware": True, "design": {"pattern": "coincident", "radius": 1300.0}}
-    return from_mapping({
-        "sensing": {"delay_periods": 0, "quantise_link": False, "quantise_torque": False},
-        "controllers": {
-            "cfb": {"kind": "cfb_delta", "filter": {"wn": 600.0}, "observer": observer},
-            "smc": {"kind": "smc_backstepping", "observer": observer},
-        },
-    })
-
-
-def _run_all(cfg: RunConfig) -> tuple[dict[str, Trace], dict[str, dict[str, Any]]]:
-    traces = {n: simulate(cfg, n) for n in cfg.controllers}
-    return traces, {n: trace_metrics(tr, cfg.metrics.window) for n, tr in traces.items()}
+from benchmarks.reference_figures import Runs, run_all, section5_config
+from flexrt.config import RunConfig, load_config
 
 
 @pytest.fixture(scope="session")
@@ -34,9 +20,9 @@ def default_cfg(root) -> RunConfig:
 
 
 @pytest.fixture(scope="session")
-def default_runs(default_cfg) -> tuple[dict[str, Trace], dict[str, dict[str, Any]]]:
-    """(traces, metrics) of every controller of config/default.yaml, what `flexrt sim` computes."""
-    return _run_all(default_cfg)
+def default_runs(default_cfg) -> Runs:
+    """(traces, metrics) of every controller of config/default.yaml: what `flexrt sim` computes."""
+    return run_all(default_cfg)
 
 
 @pytest.fixture(scope="session")
@@ -50,10 +36,11 @@ def paper_cfg(root) -> RunConfig:
 
 
 @pytest.fixture(scope="session")
-def paper_runs(paper_cfg) -> tuple[dict[str, Trace], dict[str, dict[str, Any]]]:
-    return _run_all(paper_cfg)
+def paper_runs(paper_cfg) -> Runs:
+    return run_all(paper_cfg)
 
 
 @pytest.fixture(scope="session")
 def section5_metrics() -> dict[str, dict[str, Any]]:
-    return _run_all(section5_config())[1]
+    """control-design.md section 5's case (ideal sensing, no delay, ESO 1300 rad/s)."""
+    return run_all(section5_config())[1]
