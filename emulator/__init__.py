@@ -1,11 +1,16 @@
 """Emulated CiA 402 servo drive (cyclic synchronous torque) with the flexible-joint plant behind it.
 
-Modules: ``od`` (EDS, object store, SDO server), ``statemachine`` (CiA 402 device control), ``nmt`` (NMT slave,
-heartbeats), ``pdo`` (mapping rules and layouts), ``axis`` (plant, brake, encoders, torque stage), ``record``
-(per-SYNC record), ``drive`` (the node), ``testing`` (lockstep helpers), ``__main__`` (the process).
+Modules: ``drive`` (the node: bus I/O, the SYNC sequence), ``od`` (EDS, object store, start-up values),
+``sdo_effects`` (SDO reads, write checks and side effects), ``nmt`` (NMT slave, heartbeat timers) and
+``nmt_effects`` (boot-up, NMT commands, resets on the bus), ``pdo`` (mapping rules and layouts) and
+``pdo_runtime`` (RPDO reception and watchdog, TPDO transmission), ``syncclock`` (plant step of a SYNC, SYNC
+watchdog) over ``syncgrid``, ``emcy`` (0x1001, 0x603F, EMCY frames), ``device`` (CiA 402 device control, torque
+gate) over ``statemachine``, ``axis`` (plant, brake, encoders, torque stage), ``counters``, ``record`` (per-SYNC
+record), ``__main__`` (the process).
 """
 
-from emulator.drive import DriveCounters, DriveNode
+from emulator.counters import DriveCounters
+from emulator.drive import DriveNode
 from emulator.od import EDS_PATH
 
 __all__ = ["EDS_PATH", "DriveCounters", "DriveNode"]

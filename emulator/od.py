@@ -1,24 +1,50 @@
 """The drive's object dictionary: the EDS, canopen's ``LocalNode`` as SDO server and store, start-up values.
 
-The EDS (``flexrt_drive.eds``) is the schema shared with the master (``canopen.RemoteNode``). Values that are
-drive parameters in the run configuration (rated torque, encoder resolutions, max torque, identity, heartbeat)
-are written into the store at start-up and restored on NMT reset, so an SDO read returns the configured drive.
+The EDS (``flexrt_drive.eds``) is the one description of the emulated drive's objects: their data types, access,
+PDO mappability and defaults. The master holds no copy of it (bring-up reads and writes raw values with its own
+struct layouts); tools and tests that want named access load this file into a ``canopen.RemoteNode``.
+
+Start-up values are written into the store at power-on and again on every NMT reset (of their area), so they
+win over the EDS defaults for the whole run: the drive parameters of the run configuration (rated torque,
+encoder resolutions, max torque, identity, heartbeat; :func:`startup_values`), then the node's ``overrides``.
 """
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 from canopen import LocalNode
 from canopen.objectdictionary import ODVariable
+from canopen.sdo import SdoAbortedError
 
 from flexrt.config import DriveConfig
+from flexrt.errors import ConfigError
 from flexrt.protocol import cia301, cia402
 
 EDS_PATH = Path(__file__).with_name("flexrt_drive.eds")
 
 Key = tuple[int, int]  # (index, subindex)
 
+# objects the drive acts on or computes (the process values of :class:`~emulator.drive.DriveNode`)
+K_ERROR_REGISTER: Key = (cia301.OD_ERROR_REGISTER, 0)
+K_ERROR_CODE: Key = (cia402.OD_ERROR_CODE, 0)
+K_CONTROLWORD: Key = (cia402.OD_CONTROLWORD, 0)
+K_STATUSWORD: Key = (cia402.OD_STATUSWORD, 0)
+K_MODES: Key = (cia402.OD_MODES, 0)
+K_MODES_DISPLAY: Key = (cia402.OD_MODES_DISPLAY, 0)
+K_POSITION: Key = (cia402.OD_POSITION_ACTUAL, 0)
+K_VELOCITY: Key = (cia402.OD_VELOCITY_ACTUAL, 0)
+K_TARGET_TORQUE: Key = (cia402.OD_TARGET_TORQUE, 0)
+K_MAX_TORQUE: Key = (cia402.OD_MAX_TORQUE, 0)
+K_TORQUE_ACTUAL: Key = (cia402.OD_TORQUE_ACTUAL, 0)
+K_LINK_POSITION: Key = (cia402.OD_ADDITIONAL_POSITION, 1)
+K_CONSUMER_HEARTBEAT: Key = (cia301.OD_CONSUMER_HEARTBEAT, 1)
+OD_DIAGNOSTICS = 0x2000  # manufacturer object: subs 1..5 = the first five DriveCounters, read-only
+
+# read from the drive's state, never from the store: a start-up value for one of these would never be seen
+COMPUTED: frozenset[Key] = frozenset({K_ERROR_REGISTER, K_ERROR_CODE, K_STATUSWORD, K_MODES_DISPLAY, K_POSITION,
+                                      K_VELOCITY, K_TARGET_TORQUE, K_TORQUE_ACTUAL, K_LINK_POSITION})
 
 
 def startup_values(drive: DriveConfig) -> dict[Key, int]:
@@ -49,7 +75,21 @@ class DriveObjects(LocalNode):
         super().__init__(node_id, str(EDS_PATH))
         self._write_callbacks.remove(self.nmt.on_write)  # no send_periodic heartbeat from canopen
         self._startup = dict(startup)
+        for (index, subindex), value in self._startup.items():
+            self._check_startup(index, subindex, value)
         self.restore(cia301.ALL_AREAS)
+
+    def _check_startup(self, index: int, subindex: int, value: int) -> None:
+        """Raise ``ConfigError`` for a start-up value the store cannot hold or the drive would never report."""
+        where = f"0x{index:04X}:{subindex:02X}"
+        if (index, subindex) in COMPUTED or index == OD_DIAGNOSTICS:
+            raise ConfigError(f"start-up value {where}: computed by the drive, cannot be preset")
+        try:
+            self._find_object(index, subindex).encode_raw(value)
+        except SdoAbortedError:
+            raise ConfigError(f"start-up value {where}: no such object in {EDS_PATH.name}") from None
+        except (struct.error, TypeError, ValueError) as e:
+            raise ConfigError(f"start-up value {where}: {value!r} does not fit its data type ({e})") from None
 
     def variable(self, index: int, subindex: int = 0) -> ODVariable:
         """The OD entry (raises ``SdoAbortedError`` if it does not exist)."""

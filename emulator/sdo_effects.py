@@ -1,0 +1,163 @@
+"""What SDO access to the drive's objects does: the checks and side effects of each write, and the values read.
+
+canopen's ``LocalNode`` runs the SDO protocol and keeps the store (:mod:`emulator.od`); the node hands it each
+request frame (:meth:`SdoEffects.on_request`, from the node's own receive loop) and it calls
+:meth:`SdoEffects.on_read` and :meth:`SdoEffects.on_write` for every access. A write handler checks the raw value
+(raising ``SdoAbortedError`` with the CiA 301 abort code refuses the download and nothing is stored), then makes
+the node act on it; the value is stored afterwards. Objects without a handler are plain stored parameters
+(0x1006, for one). Reads of process values (statusword, actual values, 0x1001, 0x603F, ...) return the node's
+state; 0x2000 subs 1..5 return its counters. No SDO is served in NMT Stopped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import can
+from canopen.objectdictionary import ODVariable
+from canopen.sdo import SdoAbortedError
+
+from emulator import pdo
+from emulator.device import SUPPORTED_MODES
+from emulator.nmt import NmtState
+from emulator.od import (
+    K_CONSUMER_HEARTBEAT,
+    K_CONTROLWORD,
+    K_MAX_TORQUE,
+    K_MODES,
+    K_TARGET_TORQUE,
+    OD_DIAGNOSTICS,
+    Key,
+)
+from flexrt.protocol import cia301, cia402, codec
+
+if TYPE_CHECKING:
+    from emulator.drive import DriveNode
+
+Handler = Callable[[int, int, int], None]  # (index, subindex, raw value); raises SdoAbortedError to refuse
+
+
+def check_range(value: int, lo: int, hi: int) -> None:
+    """Refuse ``value`` outside [lo, hi] with abort 0x06090030 (value range exceeded)."""
+    if not lo <= value <= hi:
+        raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
+
+
+class _SdoLink:
+    """What canopen's ``SdoServer`` needs of a network: ``send_message`` (routed through the node)."""
+
+    def __init__(self, send: Callable[[int, bytes], None]) -> None:
+        self._send = send
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        self._send(can_id, bytes(data))
+
+
+class SdoEffects:
+    """The SDO server side of ``node``: its responses go out through ``send(cob_id, payload)``; the write
+    handlers are keyed by object, (index, subindex) first, then index (every sub)."""
+
+    def __init__(self, node: DriveNode, send: Callable[[int, bytes], None]) -> None:
+        self._node = node
+        node.objs.sdo.network = _SdoLink(send)
+        node.objs.add_read_callback(self.on_read)
+        node.objs.add_write_callback(self.on_write)
+        self._by_key: dict[Key, Handler] = {
+            K_CONTROLWORD: self._controlword,
+            K_TARGET_TORQUE: self._target_torque,
+            K_MODES: self._modes,
+            K_MAX_TORQUE: self._max_torque,
+            K_CONSUMER_HEARTBEAT: self._consumer_heartbeat,
+        }
+        pdo_params = (*pdo.RPDO_COMM, *pdo.RPDO_MAP, *pdo.TPDO_COMM, *pdo.TPDO_MAP)
+        self._by_index: dict[int, Handler] = {
+            **dict.fromkeys(pdo_params, self._pdo_parameter),
+            cia402.OD_TORQUE_SLOPE: self._torque_slope,
+            cia402.OD_ABORT_CONNECTION: self._abort_connection,
+            cia402.OD_QUICK_STOP_OPTION: self._quick_stop_option,
+            cia301.OD_PRODUCER_HEARTBEAT: self._producer_heartbeat,
+        }
+
+    # ------------------------------------------------------------------ frames and LocalNode callbacks
+
+    def on_request(self, msg: can.Message, now: float) -> None:
+        """An SDO request frame (8 bytes; others are counted as ignored); PDO layouts re-read if remapped while
+        operational."""
+        node = self._node
+        if node.nmt.state is NmtState.STOPPED or len(msg.data) != 8:
+            node.counters.ignored_frames += 1
+            return
+        node.counters.sdo_requests += 1
+        node.objs.sdo.on_request(msg.arbitration_id, bytes(msg.data), msg.timestamp)
+        if node.pdos.dirty and node.nmt.operational:
+            node.pdos.load()
+            node.rebuild_dispatch()
+
+    def on_read(self, index: int, subindex: int, od: ODVariable) -> int | None:
+        """The value of a process value or diagnostics object, or None (then the store answers)."""
+        node = self._node
+        value = node.pv.get((index, subindex))
+        if value is not None:
+            return value
+        if index == OD_DIAGNOSTICS and subindex > 0:
+            c = node.counters
+            return (c.syncs, c.rpdos, c.malformed_rpdos, c.ignored_frames, c.emcys)[subindex - 1] & 0xFFFFFFFF
+        return None
+
+    def on_write(self, index: int, subindex: int, od: ODVariable, data: bytes) -> None:
+        """Check and act on an SDO download of ``data`` (raw bytes of ``od``'s type)."""
+        handler = self._by_key.get((index, subindex)) or self._by_index.get(index)
+        if handler is not None:
+            handler(index, subindex, od.decode_raw(data))
+
+    # ------------------------------------------------------------------ handlers
+
+    def _pdo_parameter(self, index: int, subindex: int, value: int) -> None:
+        """0x1400/0x1600/0x1800../0x1A00..: CiA 301 mapping rules; the layouts are re-read when operational."""
+        pdo.check_write(self._node.objs, index, subindex, value)
+        self._node.pdos.dirty = True
+
+    def _controlword(self, index: int, subindex: int, value: int) -> None:
+        """0x6040 acts at once (not at the next SYNC, as over RPDO)."""
+        self._node.pv[K_CONTROLWORD] = value
+        self._node.device.controlword(value)
+
+    def _target_torque(self, index: int, subindex: int, value: int) -> None:
+        """0x6071 [per-mille]: latched at the next SYNC, as over RPDO."""
+        self._node.pv[K_TARGET_TORQUE] = self._node.device.target_raw = value
+
+    def _modes(self, index: int, subindex: int, value: int) -> None:
+        """0x6060: only :data:`SUPPORTED_MODES`; 0x6061 follows at once."""
+        if value not in SUPPORTED_MODES:
+            raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
+        self._node.device.set_mode(value)
+
+    def _max_torque(self, index: int, subindex: int, value: int) -> None:
+        """0x6072 [per-mille], at most INT16_MAX (the target it clamps is an INTEGER16)."""
+        if value > codec.INT16_MAX:
+            raise SdoAbortedError(cia301.ABORT_VALUE_HIGH)
+        self._node.pv[K_MAX_TORQUE] = self._node.torque.max_permille = value
+
+    def _torque_slope(self, index: int, subindex: int, value: int) -> None:
+        """0x6087 [per-mille/s]: the quick-stop / fault-reaction ramp."""
+        self._node.torque.slope_permille_s = value
+
+    def _abort_connection(self, index: int, subindex: int, value: int) -> None:
+        """0x6007: the reaction to a communication loss, 0..3."""
+        check_range(value, 0, cia402.ABORT_OPTION_MAX)
+        self._node.device.abort_option = value
+
+    def _quick_stop_option(self, index: int, subindex: int, value: int) -> None:
+        """0x605A: 0..8."""
+        check_range(value, 0, cia402.QUICK_STOP_OPTION_MAX)
+        self._node.sm.quick_stop_option = value
+
+    def _consumer_heartbeat(self, index: int, subindex: int, value: int) -> None:
+        """0x1016:01: the watch on the master's heartbeat (node << 16 | ms); its COB-ID is received from now."""
+        self._node.consumer.configure(value)
+        self._node.rebuild_dispatch()
+
+    def _producer_heartbeat(self, index: int, subindex: int, value: int) -> None:
+        """0x1017 [ms]: the next heartbeat one new period from now."""
+        self._node.heartbeat.configure(value, self._node.now)

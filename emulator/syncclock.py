@@ -1,0 +1,119 @@
+"""When the drive's plant moves: the step of each SYNC, the catch-up between SYNCs, the SYNC watchdog, the latch.
+
+Two plant clocks (``emulator.clock``):
+
+``sync``
+    Each SYNC advances the plant by whole periods ``period`` [s]: one, or as many as the master's SYNC grid
+    passed since the previous SYNC (a master that overran skipped periods without SYNC, see
+    :class:`~emulator.syncgrid.SyncGrid`). Plant time stays ``k * period`` at control sample k, bit for bit as
+    the offline simulation indexes its samples.
+``wall``
+    Each SYNC advances the plant by the drive time elapsed: once the brake is released, up to the SYNC's time
+    measured from the releasing SYNC (absolute, so plant time never drifts from the controller's); before that,
+    the time since the last update, or the spacing of the frames' receive stamps when it agrees with it within
+    a quarter period. Between SYNCs the plant keeps moving (:meth:`SyncClock.catch_up`).
+
+Times are on the drive's clock [s] (the ``now`` the node is given); ``wall_period`` is the SYNC spacing on that
+clock (``period * hil.time_scale``). No single advance exceeds :data:`MAX_STEP`.
+"""
+
+from __future__ import annotations
+
+import time
+
+from emulator.axis import Axis
+from emulator.syncgrid import SyncGrid
+
+CATCH_UP_PERIODS = 3  # without SYNC for this long, the node keeps the torque ramp (and a wall-clock plant) going
+MAX_STEP = 1.0  # [s] longest single plant advance (a suspended process does not stall the node for minutes)
+MAX_STAMP_AGE = 0.5  # [s] a receive stamp older than this is not trusted for the latch time
+
+
+class SyncClock:
+    """The plant step of each SYNC and the SYNC watchdog of one node.
+
+    mode: ``"sync"`` or ``"wall"``; period: control period [s]; wall_period: SYNC spacing on the drive clock [s];
+    timeout_periods: SYNC watchdog (``emulator.sync_timeout_periods``); stamped: the node runs on the process's
+    real clock (``time.monotonic``), so frame receive stamps (``time.time()``) can be related to it.
+    """
+
+    def __init__(self, mode: str, period: float, wall_period: float, timeout_periods: int,
+                 stamped: bool = False) -> None:
+        self.mode = mode
+        self.period = period
+        self.wall_period = wall_period
+        self.timeout_periods = timeout_periods
+        self.stamped = stamped
+        self.last_update = 0.0  # drive time the plant / torque stage was last brought up to [s]
+        self.t0: float | None = None  # drive time of the SYNC that released the brake [s]
+        self._last_stamp: float | None = None
+        self._grid = SyncGrid(wall_period, timeout_periods)
+        self._seen_at = 0.0  # drive time of the last SYNC (or of start / enable) [s]
+        self._alarm = False
+
+    @property
+    def plant_runs_between_syncs(self) -> bool:
+        """The wall clock: :meth:`catch_up` time moves the plant too (the sync clock moves it only on SYNC)."""
+        return self.mode == "wall"
+
+    def start(self, now: float) -> None:
+        """Power-on at ``now``: the watchdog and the catch-up count from here."""
+        self.last_update = self._seen_at = now
+
+    def latched_at(self, stamp: float, now: float) -> float:
+        """When the SYNC reached the bus, on the drive clock: a drive latches its encoders on SYNC reception,
+        not when its firmware gets to the frame. ``stamp`` is the frame's receive stamp (socketcan: the kernel's;
+        loopback hub: the hub's; both on ``time.time()``), moved onto the drive clock by its age. Without
+        ``stamped`` (an injected clock, unrelated to the stamps) and for implausible ages: ``now``."""
+        if not self.stamped:
+            return now
+        age = time.time() - stamp
+        return now - age if 0.0 < age < MAX_STAMP_AGE else now
+
+    def on_sync(self, stamp: float, now: float, axis: Axis) -> float:
+        """A SYNC at drive time ``now`` (its receive stamp ``stamp``): the plant step it brings [s], in [0,
+        MAX_STEP]; the watchdog is re-armed and the catch-up counts from ``now``."""
+        dt = self._step(stamp, now, axis)
+        self.last_update = self._seen_at = now
+        self._alarm = False
+        return dt
+
+    def _step(self, stamp: float, now: float, axis: Axis) -> float:
+        if self.mode == "sync":
+            return self._grid.periods(now) * self.period
+        if axis.released and self.t0 is not None:
+            return min(max(now - self.t0 - axis.t, 0.0), MAX_STEP)
+        local = now - self.last_update
+        prev = self._last_stamp
+        self._last_stamp = stamp if stamp > 0.0 else None
+        dt = local
+        if prev is not None and stamp > prev and abs((stamp - prev) - local) < 0.25 * self.period:
+            dt = stamp - prev
+        return min(max(dt, 0.0), MAX_STEP)
+
+    def released(self, now: float) -> None:
+        """The brake opened at the SYNC of drive time ``now``: plant time 0 there (wall clock reference)."""
+        self.t0 = now
+
+    def catch_up(self, now: float) -> float | None:
+        """Between SYNCs: after :data:`CATCH_UP_PERIODS` periods without one, the time [s] (at most
+        :data:`MAX_STEP`) to move the torque ramp (and on the wall clock the plant) on by; else None."""
+        if now - self.last_update <= CATCH_UP_PERIODS * self.wall_period:
+            return None
+        dt = min(now - self.last_update, MAX_STEP)
+        self.last_update = now
+        self._last_stamp = None
+        return dt
+
+    def rearm(self, now: float) -> None:
+        """Operation enabled from ``now``: the SYNC watchdog counts from here."""
+        self._seen_at = now
+        self._alarm = False
+
+    def silent(self, now: float, enabled: bool) -> bool:
+        """True once when, ``enabled``, no SYNC came for more than ``timeout_periods`` SYNC periods (the
+        watchdog re-arms with the next SYNC or :meth:`rearm`)."""
+        if enabled and not self._alarm and now - self._seen_at > self.timeout_periods * self.wall_period:
+            self._alarm = True
+            return True
+        return False
