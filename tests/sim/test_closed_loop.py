@@ -119,6 +119,10 @@ def test_monte_carlo_small(default_cfg) -> None:
     assert a["fraction_stable"] == 1.0
     assert a["rms_e1"]["p5"] <= a["rms_e1"]["p50"] <= a["rms_e1"]["p95"] <= a["rms_e1"]["max"] < 0.01
     assert summary["controllers"]["smc"]["rms_e1"]["p50"] > a["rms_e1"]["p50"]
+    # deterministic (seeded draw, one process): the small stand-in for the docs' 200-plant figures, pinned
+    assert a["rms_e1"] == pytest.approx({"p5": 3.354210e-3, "p50": 3.520793e-3, "p95": 3.752037e-3,
+                                         "max": 3.758129e-3}, rel=PIN)
+    assert summary["controllers"]["smc"]["rms_e1"]["p50"] == pytest.approx(3.501079e-2, rel=PIN)
 
 
 def test_monte_carlo_flags_divergence(root) -> None:
