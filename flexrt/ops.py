@@ -1,9 +1,14 @@
 """Elementwise math backends.
 
 Every model, observer and control law in flexrt is written once, against an ``ops`` namespace.
-With :data:`SCALAR` the values are Python floats (the real-time loop, ~10 us a step); with :data:`ARRAY`
-they are numpy arrays holding one value per Monte Carlo sample (vectorised across plants). Only
-``+ - * /`` and the functions below are used, so the same source serves both.
+With :data:`SCALAR` the values are Python floats (the real-time loop); with :data:`ARRAY` they are numpy arrays
+holding one value per Monte Carlo sample (vectorised across plants). Only ``+ - * /`` and the functions below
+are used, so the same source serves both.
+
+Contract: every function is elementwise and the two backends compute the same IEEE operations, so a batch run
+reproduces the scalar run of the same plant (``tests/sim/test_closed_loop.py`` holds this to the bit). ``sign(0)``
+is 0; ``rint`` rounds half to even and returns a float; ``isfinite`` returns a bool (scalar) or a bool array,
+so callers combine it with ``|``/``~`` only on the array backend; ``absmax`` is the elementwise ``abs``.
 """
 
 from __future__ import annotations

@@ -42,7 +42,8 @@ def filter_system(k: tuple[float, ...], a23: float, wn: float, zeta: float) -> t
 
 
 class CommandFilters:
-    """Holds the 9 filter/xi states; :meth:`advance` steps them one period with the betas held."""
+    """Holds the 9 filter/xi states ``s`` (order above); :meth:`advance` steps them one period T [s] with the betas
+    held. ``reset`` zeroes them; callers may write ``s`` directly (the laws' initialisation)."""
 
     def __init__(self, k: tuple[float, ...], a23: float, wn: float, zeta: float, T: float):
         Ad, Bd = zoh(*filter_system(k, a23, wn, zeta), T)

@@ -7,6 +7,11 @@ Inputs of :meth:`Law.__call__`:
     x1     link angle used in e1 (the measurement, or the predicted angle) [rad]
     xh     state estimate (q1, dq1, q2, dq2)
     d1, d2 disturbance estimates of the observer [rad/s^2]
+
+Contract: a call returns the unshaped law output [N m] (the caller low-passes, clamps and quantises it) and
+advances the law's own state (command filters, compensating signals) by one sample period: call it exactly
+once per sample, in order. ``reset`` returns to the state before the first call; ``state_vector`` /
+``load_state_vector`` give and set that state as a flat list (for the linearised stability check).
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ class CommandFilteredBackstepping:
     """Eq. 20-29 (``delta=False``, coupling = a23: the paper) or CFB-delta (``delta=True``, coupling = kappa).
 
     CFB-delta runs steps 2-4 on the spring deflection delta = x3 - x1 and its rate, and replaces a23 by kappa
-    in eq. 26; see docs/design.md.
+    in eq. 26; see docs/design.md. ``T`` [s] is the sample period the filters are discretised for; with
+    ``initialise`` the first call sets each filter to its beta (b_i,1c = b_i, b_i,2c = 0) before using it.
     """
 
     def __init__(self, params: PlantParams, T: float, k: tuple[float, ...], wn: float, zeta: float,
@@ -93,7 +99,9 @@ class SlidingModeBackstepping:
     """Backstepping on the linearising chain z = (x1, x2, x2', x2'') with gains c, sliding variable s = e4.
 
     Equivalent control on the nominal model (friction included) plus -eta sgn(s) (or -eta sat(s/phi) with a
-    boundary layer phi); no disturbance estimate; states from the same observer.
+    boundary layer phi); no disturbance estimate (d1, d2 are ignored); states from the same observer. Stateless
+    between calls: after a call ``s`` holds that call's sliding variable. ``switching = False`` drops the
+    switching term (the stability check linearises without it).
     """
 
     def __init__(self, params: PlantParams, c: tuple[float, ...], eta: float, boundary_layer: float | None,

@@ -10,7 +10,10 @@ from scipy.linalg import expm
 
 
 def zoh(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Gam) with Phi = expm(A T), Gam = int_0^T expm(A s) ds B: exact for inputs held over T."""
+    """(Phi, Gam) with Phi = expm(A T), Gam = int_0^T expm(A s) ds B: exact for inputs held over T [s].
+
+    A is (n, n), B is (n, m); x_{k+1} = Phi x_k + Gam u_k for u held over [t_k, t_k + T).
+    """
     n, m = A.shape[0], B.shape[1]
     aug = np.zeros((n + m, n + m))
     aug[:n, :n] = A
@@ -22,8 +25,10 @@ def zoh(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]
 def compile_affine(M: np.ndarray, N: np.ndarray | None = None) -> Callable[..., tuple[Any, ...]]:
     """Compile ``(x..., u...) -> M x + N u`` into one unrolled Python function (exact zeros skipped).
 
-    The result works on floats (about 40 ns a term) and, unchanged, on numpy arrays (one entry per sample):
-    the control cycle does no matrix-library call, allocation or loop for these small fixed maps.
+    The result takes the entries of x then u as positional arguments and returns a tuple of ``n_out`` values. It
+    works on floats and, unchanged, on numpy arrays (one entry per sample): the control cycle does no
+    matrix-library call, allocation or loop for these small fixed maps. The coefficients are the matrices' exact
+    float values (``repr``), summed in column order, exact zeros skipped.
     """
     M = np.atleast_2d(np.asarray(M, dtype=float))
     n_out, n_x = M.shape

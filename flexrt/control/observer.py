@@ -112,7 +112,12 @@ def _polyval_matrix(coeffs: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 class Ilo:
-    """The observer's state and update, for floats or (with the array ops) one value per Monte Carlo sample."""
+    """The observer's state and update, for floats or (with the array ops) one value per Monte Carlo sample.
+
+    State: ``xh`` (q1, dq1, q2, dq2) [rad, rad/s], the estimate for the time of the next sample, and ``gamma``,
+    the learning state (its entries 2 and 4 are d1_hat, d2_hat [rad/s^2]). ``params`` is the nominal model the
+    observer knows; ``T`` [s] its sample period.
+    """
 
     def __init__(self, params: PlantParams, T: float, gains: IloGains, friction_in_model: bool, ops: Ops = SCALAR):
         self.params = params
@@ -132,7 +137,8 @@ class Ilo:
         self.gamma: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)
 
     def update(self, y: Any, u: Any) -> None:
-        """Take sample y [rad] and the torque u [N m] acting until the next sample; predicts xh for t + T."""
+        """Take sample y [rad] at t and the torque u [N m] acting over [t, t + T); ``xh`` becomes the prediction
+        for t + T and ``gamma`` the learning state of sample t. Call once per sample period, in order."""
         xh1, xh2, xh3, xh4 = self.xh
         e = y - xh1
         g = self._learn(*self.gamma, e)

@@ -4,6 +4,10 @@ Per sample k (taken at t_k = k T) the step receives the link angle y_k and retur
 one-period transport delay (a CANopen drive applies it at SYNC k+1) a delay-aware observer is fed the torque
 acting over [t_k, t_{k+1}), the command of the previous sample; the one-step predictor runs the law on the
 observer's prediction for t_{k+1}, when the new torque starts to act.
+
+Contract: the torque a step returns is the torque the drive applies (low-passed, clamped to 0x6072 and, with
+``quantise``, rounded to the drive's LSB), and the observer is fed exactly that torque over the period it acts
+in: never the unshaped law output. The step does no I/O and reads no clock; t_k = k T comes from the caller.
 """
 
 from __future__ import annotations
@@ -37,10 +41,14 @@ def smc_eta(cc: ControllerConfig, cfg: RunConfig) -> float:
 
 
 class ControlStep:
-    """Observer + law + torque shaping. Call ``step(k, y)`` once per sample; returns the torque [N m].
+    """Observer + law + torque shaping. Call ``step(k, y)`` once per sample k = 0, 1, ... (or ``coast(k)`` for a
+    period without SYNC); returns the torque [N m].
 
     The returned torque is clamped to the drive's max torque (0x6072) and, when ``quantise`` is set, rounded
     to the drive's LSB, so that the observer is fed exactly the torque the drive applies.
+    After a call: ``xhat`` is the estimate of x(t_k) from before this sample's update, ``u_law`` the unshaped
+    law output [N m], ``dhat`` the lumped disturbance estimate d2 + (I/J) d1 [rad/s^2]. ``params`` is the
+    nominal model (``nominal_params`` of the config unless given).
     """
 
     def __init__(self, cfg: RunConfig, name: str, quantise: bool, ops: Ops = SCALAR,

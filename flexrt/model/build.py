@@ -1,4 +1,8 @@
-"""Build model objects from a :class:`~flexrt.config.RunConfig` (shared by sim, check, design and emulator)."""
+"""Build model objects from a :class:`~flexrt.config.RunConfig` (shared by sim, check, design and emulator).
+
+Every builder depends on the (frozen, validated) config alone, so the offline simulation, the control step and
+the emulated drive, built from one config, see the same plant, reference, disturbance and drive units.
+"""
 
 from __future__ import annotations
 
@@ -17,19 +21,23 @@ from flexrt.model.signals import (
 from flexrt.ops import SCALAR, Ops
 
 Reference = Callable[[float], tuple[float, float, float, float, float]]
+"""t [s] -> (r, dr, d2r, d3r, d4r): the reference [rad] and its first four time derivatives."""
 
 
 def nominal_params(cfg: RunConfig) -> PlantParams:
+    """The model the observer and the laws know (``plant`` of the config, unperturbed)."""
     p = cfg.plant
     return PlantParams(I=p.I, J=p.J, K=p.K, M=p.M, L=p.L, g=p.g, a1=p.a1, a2=p.a2, c1=p.c1, c2=p.c2, c3=p.c3)
 
 
 def true_params(cfg: RunConfig) -> PlantParams:
+    """The simulated or emulated arm: the nominal model with ``plant.perturbation`` applied (friction unchanged)."""
     d = cfg.plant.perturbation
     return nominal_params(cfg).perturbed(d.get("I", 0.0), d.get("J", 0.0), d.get("K", 0.0), d.get("MgL", 0.0))
 
 
 def make_reference(cfg: RunConfig) -> Reference:
+    """The link-angle reference x1d(t) with its first four derivatives (the laws need up to the 4th)."""
     r = cfg.reference
     if r.kind == "sine":
         return SineReference(r.amplitude, r.omega, r.offset)
@@ -37,6 +45,7 @@ def make_reference(cfg: RunConfig) -> Reference:
 
 
 def make_disturbance(cfg: RunConfig) -> Callable[[float], float]:
+    """tau_d(t) [N m], the disturbance torque on the motor (unknown to the controllers)."""
     d = cfg.disturbance
     if d.kind == "zero":
         return ZeroDisturbance()
@@ -56,5 +65,6 @@ def make_plant(cfg: RunConfig, params: PlantParams | None = None, ops: Ops = SCA
 
 
 def drive_scaling(cfg: RunConfig) -> Scaling:
+    """The drive's encoder resolutions and torque units (``drive`` of the config)."""
     d = cfg.drive
     return Scaling(d.link_counts_per_rev, d.motor_counts_per_rev, d.rated_torque_mNm, d.max_torque_permille)

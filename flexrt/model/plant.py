@@ -7,7 +7,9 @@ State ``x = (q1, dq1, q2, dq2)``: link angle [rad], link rate [rad/s], motor ang
     f(v) = -a1 tanh(c1 v) - a2 [tanh(c2 v) - tanh(c3 v)]
 
 The torque is held constant over each :meth:`Plant.advance` call (zero-order hold, as a drive does between
-SYNCs); the disturbance is evaluated continuously at each RK4 stage.
+SYNCs); the disturbance is evaluated continuously at each RK4 stage. The functions here are pure: states are
+4-tuples returned anew, never mutated. Values are floats, or numpy arrays (one plant per entry) with the array
+backend of :mod:`flexrt.ops`.
 """
 
 from __future__ import annotations
@@ -52,7 +54,10 @@ class PlantParams:
 
 @dataclass(frozen=True)
 class Coefficients:
-    """State-space coefficients of eq. 3 (may hold numpy arrays, one entry per sample)."""
+    """State-space coefficients of eq. 3 (may hold numpy arrays, one entry per sample).
+
+    a21 = -K/I, a22 = -MgL/I, a23 = K/I, a41 = K/J, a42 = -K/J [1/s^2]; b41 = 1/J [1/(kg m^2)].
+    """
 
     a21: Any
     a22: Any
@@ -87,7 +92,9 @@ def energy(x: State, p: PlantParams) -> float:
 class Plant:
     """The true plant: RK4 with the torque held, ``substep`` the largest integration step [s].
 
-    ``I, J, K, mgl`` may be numpy arrays (one plant per Monte Carlo sample) when ``ops`` is the array backend.
+    ``I, J, K, mgl`` may be numpy arrays (one plant per Monte Carlo sample) when ``ops`` is the array backend;
+    they override ``params``, whose friction (a1, a2, c1..c3) every plant shares. ``disturbance(t)`` is the
+    torque tau_d [N m] on the motor (None: zero).
     """
 
     def __init__(
@@ -127,7 +134,11 @@ class Plant:
         )
 
     def advance(self, x: State, t: float, u: Any, duration: float) -> State:
-        """Integrate from t over ``duration`` seconds with torque u held; returns the new state."""
+        """Integrate from t [s] over ``duration`` [s] with torque u [N m] held; returns the state at t + duration.
+
+        Fixed-step RK4 in ceil(duration / substep) equal steps (at least one), so a step is never longer than
+        ``substep``; deterministic: the same arguments give the same bits.
+        """
         n = max(1, math.ceil(duration / self.substep - 1e-9))
         h = duration / n
         f = self.derivative
@@ -148,6 +159,6 @@ class Plant:
         return (q1, w1, q2, w2)
 
     def accelerations(self, x: State, t: float, u: Any) -> tuple[Any, Any]:
-        """(q1'', q2'') of the true plant, used to compute the true lumped disturbance for the trace."""
+        """(q1'', q2'') [rad/s^2] of the true plant at x, t, u, used for the true lumped disturbance of the trace."""
         d = self.derivative(x, t, u)
         return d[1], d[3]

@@ -40,8 +40,9 @@ class Scaling:
         """Largest torque the drive applies [N m]."""
         return self.max_torque_permille * self.rated_torque / 1000.0
 
-    # Encoders: floor quantisation, as an incremental count does.
+    # Encoders: floor quantisation, as an incremental count does; count 0 at angle 0, no wrap-around.
     def link_counts(self, q: Any, ops: Ops = SCALAR) -> Any:
+        """Link encoder count (0x60E4) at angle q [rad]: an int (scalar) or an integer-valued float array."""
         return ops.floor(q * (self.counts_per_rev_link / TWO_PI))
 
     def link_rad(self, counts: Any) -> Any:
@@ -59,6 +60,8 @@ class Scaling:
 
     # Torque: int16 per-mille of rated, clamped to 0x6072.
     def torque_raw(self, tau: Any, ops: Ops = SCALAR) -> Any:
+        """Target torque (0x6071) [per-mille of rated] for tau [N m]: rounded half to even and clamped to
+        +/-0x6072, as an integer-valued float."""
         lim = self.max_torque_permille
         return ops.clip(ops.rint(tau * (1000.0 / self.rated_torque)), -lim, lim)
 

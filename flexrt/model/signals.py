@@ -1,4 +1,8 @@
-"""Reference trajectories (with derivatives up to the 4th) and disturbance torques, all functions of t [s]."""
+"""Reference trajectories (with derivatives up to the 4th) and disturbance torques, all functions of t [s].
+
+Pure and immutable: a reference returns (r, dr, d2r, d3r, d4r) [rad, rad/s, ..., rad/s^4] at t, a disturbance
+a torque [N m]; both are defined for every float t (a step holds its initial value before it starts).
+"""
 
 from __future__ import annotations
 
@@ -56,6 +60,8 @@ class SmoothStepReference:
 
 @dataclass(frozen=True)
 class ZeroDisturbance:
+    """tau_d(t) = 0."""
+
     def __call__(self, t: float) -> float:
         return 0.0
 

@@ -3,7 +3,9 @@
 At t_k the link encoder is sampled (floor-quantised counts); the torque computed from it acts from t_{k+1}
 (``sensing.delay_periods = 1``) or at once (0), held over the period; the plant is integrated by RK4 substeps.
 The same loop runs one plant with floats or N plants with numpy arrays (Monte Carlo), with the very same
-:class:`~flexrt.control.runtime.ControlStep` and :class:`~flexrt.model.plant.Plant`.
+:class:`~flexrt.control.runtime.ControlStep` and :class:`~flexrt.model.plant.Plant`. Runs are deterministic:
+the same config gives the same bits, and a sync-clock bench run equals :func:`simulate` sample for sample
+(``tests/app/test_bench_equals_sim.py``).
 """
 
 from __future__ import annotations
@@ -27,7 +29,13 @@ TRACE_FIELDS = ("t", "r", "y", "q1", "dq1", "q2", "dq2", "xh1", "xh2", "xh3", "x
 
 @dataclass
 class Trace:
-    """Per-sample signals of one controller's run (SI units). Rows past ``n`` are unused (diverged early)."""
+    """Per-sample signals of one controller's run (SI units). Rows past ``n`` are unused (diverged early).
+
+    Row k is sample k: ``t`` = k T [s]; ``r`` reference [rad]; ``y`` the link angle the controller read [rad];
+    ``q1 .. dq2`` the true state at t_k; ``xh1 .. xh4`` the estimate of x(t_k) before the sample's update;
+    ``u`` the torque command computed at t_k (it acts from t_{k+delay}) and ``u_law`` the unshaped law output
+    [N m]; ``d_lumped`` / ``d_lumped_hat`` the true and estimated d2 + (I/J) d1 [rad/s^2].
+    """
 
     name: str
     kind: str
@@ -58,7 +66,11 @@ def _diverged(x: tuple[Any, ...], xh: tuple[Any, ...], u: Any, cfg: RunConfig, o
 
 
 def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
-    """One controller on the configured true plant; stops (diverged = True) when a state leaves sane bounds."""
+    """One controller on the configured true plant for ``duration`` [s] (default ``cfg.duration``).
+
+    Stops (diverged = True, diverged_at = t_k) at the first sample where the true state, the estimate or the law
+    output leaves the config's ``divergence`` bounds or is not finite; never raises for a diverging loop.
+    """
     cc = cfg.controllers[name]
     step = ControlStep(cfg, name, quantise=cfg.sensing.quantise_torque)
     plant = make_plant(cfg)
@@ -99,7 +111,11 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
 
 @dataclass
 class BatchResult:
-    """Vectorised runs of one controller on N plants: e1 and u per sample and plant, divergence per plant."""
+    """Vectorised runs of one controller on N plants: e1 and u per sample and plant, divergence per plant.
+
+    Plant i's columns are :func:`simulate`'s on that plant (to the bit for the configured true plant, which the
+    tests check) until it diverges; a diverged plant's e1 column is NaN throughout.
+    """
 
     name: str
     e1: np.ndarray  # (steps, N) [rad]

@@ -1,4 +1,9 @@
-"""Tracking, effort, chatter and estimation metrics over a time window (SI units)."""
+"""Tracking, effort, chatter and estimation metrics over a time window (SI units).
+
+metrics.json keys per controller: ``rms_e1``, ``max_e1`` [rad] (e1 = q1 - r), ``rms_tau`` [N m] and ``tv_tau``
+[N m/s] of the command, ``rms_err_x2`` [rad/s], ``rms_err_x3`` [rad], ``rms_err_x4`` [rad/s] (true minus
+estimate) and ``rms_err_lumped_d`` [rad/s^2], each over the samples with window[0] <= t <= window[1].
+"""
 
 from __future__ import annotations
 

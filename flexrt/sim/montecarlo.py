@@ -35,7 +35,11 @@ def _job(cfg: RunConfig, name: str, factors: np.ndarray, queue: Any) -> BatchRes
 
 def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progress: bool = True,
                     workers: int | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray]:
-    """Returns (summary per controller, RMS e1 per plant per controller, the drawn factors)."""
+    """Returns (summary, RMS e1 [rad] per plant per controller, the drawn factors).
+
+    ``summary["controllers"][name]`` holds ``fraction_stable``, ``diverged`` (count) and ``rms_e1`` percentiles
+    p5 / p50 / p95 and max [rad] over the stable plants. The same n, spread and seed draw the same plants.
+    """
     factors = draw_factors(n, spread, seed)
     names = list(cfg.controllers)
     steps = int(round(cfg.duration * cfg.rate_hz))
