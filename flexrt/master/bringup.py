@@ -1,11 +1,17 @@
 """Drive bring-up over SDO/NMT with the ``canopen`` package, on a Bus object of its own.
 
-Exactly the sequence of docs/can-protocol.md: NMT reset communication -> boot-up -> identity and parameter checks
--> PDO configuration and parameters in pre-operational -> mode CST confirmed -> NMT start. Every failing step raises
-:class:`~flexrt.errors.BringUpError` naming the step. The session also runs the master's heartbeat during bring-up
-(a small thread on the bring-up bus; never SYNC or torque); :meth:`DriveSession.hand_over` ends it and closes the
-bus once the control loop takes over (the loop sends the heartbeat from then on), :meth:`DriveSession.close`
-ends a session that never got that far.
+Exactly the sequence of the protocol page (../shared/docs/can-protocol.md, outside the repository): NMT reset
+communication -> boot-up -> identity and parameter checks -> PDO configuration and parameters in pre-operational ->
+mode CST confirmed -> NMT start. Every failing step raises :class:`~flexrt.errors.BringUpError` naming the step.
+
+The session also runs the master's heartbeat during bring-up (a small thread on the bring-up bus; never SYNC or
+torque); :meth:`DriveSession.hand_over` ends it and closes the bus once the control loop takes over (the loop sends
+the heartbeat from then on), :meth:`DriveSession.close` ends a session that never got that far.
+
+Every SDO access is a raw upload or download of one (index, subindex) with a precompiled ``struct`` layout of the
+object's data type, so the session holds no object dictionary of the drive (its ``canopen.RemoteNode`` has an
+empty one): what a drive has is its own description (its EDS), and the controller package never reads the
+emulator's.
 
 The CiA 402 enabling handshake (0x06, 0x07, 0x0F) happens in the cycle, see :mod:`flexrt.master.loop`.
 """
@@ -26,7 +32,6 @@ from flexrt.errors import BringUpError
 from flexrt.master import pdomap
 from flexrt.protocol import cia301
 from flexrt.protocol import cia402 as c
-from flexrt.protocol.objects import expected_od
 
 MASTER_NODE_ID = 0x7F  # the controller's own node id (its heartbeat is 0x700 + this)
 QUICK_STOP_OPTION = 2  # 0x605A: quick stop ramp (0x6087 in torque mode), then switch on disabled
@@ -89,7 +94,7 @@ class DriveSession:
         self.master_id = master_id if master_id != self.node_id else master_id - 1
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # [s] notifier poll; bounds the time close() takes
-        self.node = canopen.RemoteNode(self.node_id, expected_od())
+        self.node = canopen.RemoteNode(self.node_id, canopen.ObjectDictionary())  # raw SDO only: no OD needed
         self.node.sdo.RESPONSE_TIMEOUT = cfg.hil.sdo_timeout
         self.node.sdo.MAX_RETRIES = 1  # canopen counts attempts: one request, no retry
         self.network.add_node(self.node)

@@ -103,3 +103,21 @@ def test_stopped_node_ignores_sdo_and_sync_pdos_but_other_nodes_commands_are_ign
         b.master.send(cia301.NMT_ID, codec.NMT.pack(0x55, b.node_id))  # unknown command
         b.master.step()
         assert b.drive.nmt.state.value == cia301.HB_PRE_OPERATIONAL
+
+
+def test_drive_without_bootup_message_still_boots_and_beats() -> None:
+    """``bootup=False``: the boot-up frame is lost at power-on and after NMT resets; the node still boots to
+    Pre-operational and sends its heartbeat."""
+    cfg = make_config(drive={"heartbeat_ms": 10})
+    with Bench(cfg, canopen_master=False, bootup=False) as b:
+        hb = 0x700 + b.node_id
+        assert frames_on(b.start(), hb) == []
+        assert b.drive.nmt.state.value == cia301.HB_PRE_OPERATIONAL
+        for command in (cia301.NMT_RESET_COMM, cia301.NMT_RESET_NODE):
+            assert frames_on(b.master.nmt(command), hb) == []
+            assert b.drive.nmt.state.value == cia301.HB_PRE_OPERATIONAL
+        beats = []
+        for _ in range(25):
+            b.clock.advance(0.001)
+            beats += frames_on(b.master.step(), hb)
+        assert beats == [b"\x7f"] * 2

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import configparser
 
+import can
 import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 
 from emulator import EDS_PATH
+from emulator.drive import DriveNode
+from flexrt.errors import ConfigError
 from flexrt.protocol import cia402
 from tests.support.config import make_config
 from tests.support.drive import Bench
@@ -113,3 +116,51 @@ def test_sdo_request_with_short_frame_is_ignored() -> None:
         b.master.send(0x600 + b.node_id, b"\x40")
         assert b.master.step() == []
         assert b.drive.counters.ignored_frames == 1
+
+
+def test_overrides_are_served_and_survive_nmt_resets() -> None:
+    """``overrides`` play a drive that differs from the configuration: start-up values over the config's, restored
+    by reset communication (0x1000..0x1FFF) and reset node (all) like them."""
+    overrides = {(0x1000, 0): 0x00020191, (0x1018, 1): 0x1234, (0x6076, 0): 2000, (0x6502, 0): 0x7F,
+                 (0x6072, 0): 500}
+    with Bench(overrides=overrides) as b:
+        b.start()
+        with b.serving():
+            for command in (None, "RESET COMMUNICATION", "RESET"):
+                if command is not None:
+                    b.node.sdo[0x6072].raw = 100
+                    b.node.nmt.state = command
+                    b.node.nmt.wait_for_bootup(2.0)
+                assert b.node.sdo[0x1000].raw == 0x00020191
+                assert b.node.sdo[0x1018][1].raw == 0x1234 and b.node.sdo[0x1018][2].raw == b.cfg.drive.product_code
+                assert b.node.sdo[0x6076].raw == 2000 and b.node.sdo[0x6502].raw == 0x7F
+                assert b.node.sdo[0x6072].raw == (100 if command == "RESET COMMUNICATION" else 500)
+    assert b.drive.torque.max_permille == 500  # an object the drive acts on takes effect
+    assert b.drive.scaling.rated_torque == b.cfg.drive.rated_torque_mNm / 1000.0  # the torque scale stays the config's
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({(0x6041, 0): 0x27}, r"start-up value 0x6041:00: computed by the drive"),
+    ({(0x2000, 1): 5}, r"start-up value 0x2000:01: computed by the drive"),
+    ({(0x6099, 0): 1}, r"start-up value 0x6099:00: no such object in flexrt_drive.eds"),
+    ({(0x1018, 9): 1}, r"start-up value 0x1018:09: no such object"),
+    ({(0x6072, 0): 70000}, r"start-up value 0x6072:00: 70000 does not fit its data type"),
+])
+def test_overrides_that_cannot_be_preset_are_config_errors(overrides: dict, message: str) -> None:
+    bus = can.Bus(interface="virtual", channel="od-overrides")
+    try:
+        with pytest.raises(ConfigError, match=message):
+            DriveNode(make_config(), bus, overrides=overrides)
+    finally:
+        bus.shutdown()
+
+
+def test_drive_that_does_not_answer_sdo() -> None:
+    """``sdo=False``: requests are ignored and counted, NMT and PDOs work as ever."""
+    with Bench(canopen_master=False, sdo=False) as b:
+        b.start()
+        b.master.send(0x600 + b.node_id, bytes([0x40, 0x00, 0x10, 0, 0, 0, 0, 0]))
+        assert b.master.step() == []
+        assert b.drive.counters.ignored_frames == 1 and b.drive.counters.sdo_requests == 0
+        b.master.nmt(0x01)
+        assert [m.arbitration_id for m in b.master.cycle(0, 0)] == [0x181, 0x281, 0x381]

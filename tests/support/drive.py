@@ -3,7 +3,8 @@
 A lockstep test puts the drive and a master on ``virtual`` buses of one channel: the drive on its own bus, the
 canopen ``RemoteNode`` (SDO, NMT) on a second, the raw cycle (SYNC, RPDO1, TPDO capture) on a third. While the
 master's SDO client blocks, :class:`Serving` runs the drive's :meth:`~emulator.drive.DriveNode.poll` in a thread;
-outside it the test steps the drive by hand with :class:`CycleMaster`.
+outside it the test steps the drive by hand with :class:`CycleMaster`. :class:`Downloads` records what a master
+wrote to the drive over SDO.
 """
 
 from __future__ import annotations
@@ -11,9 +12,11 @@ from __future__ import annotations
 import threading
 import uuid
 from types import TracebackType
+from typing import Any
 
 import can
 import canopen
+from canopen.objectdictionary import ODVariable
 
 from emulator.drive import DriveNode
 from emulator.od import EDS_PATH
@@ -44,6 +47,23 @@ class Serving:
     def __exit__(self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None) -> None:
         self._stop.set()
         self._thread.join(5.0)
+
+
+class Downloads:
+    """The SDO downloads ``drive`` accepted (refused ones are not seen): (index, subindex) -> raw bytes, last one."""
+
+    def __init__(self, drive: DriveNode) -> None:
+        self.data: dict[tuple[int, int], bytes] = {}
+        drive.objs.add_write_callback(self._on_write)  # called after the drive's own checks and effects
+
+    def _on_write(self, index: int, subindex: int, od: ODVariable, data: bytes) -> None:
+        self.data[(index, subindex)] = bytes(data)
+
+    def u32(self, index: int, subindex: int) -> int:
+        """The last value written to (index, subindex), as an unsigned integer (asserts it was written)."""
+        data = self.data.get((index, subindex))
+        assert data is not None, f"0x{index:04X}:{subindex} not written"
+        return int.from_bytes(data, "little")
 
 
 class CycleMaster:
@@ -83,16 +103,20 @@ class CycleMaster:
 
 
 class Bench:
-    """Drive + canopen master (SDO/NMT) + raw cycle master on three virtual buses of a fresh channel."""
+    """Drive + canopen master (SDO/NMT) + raw cycle master on three virtual buses of a fresh channel.
+
+    ``drive_options`` go to :class:`~emulator.drive.DriveNode` (``overrides``, ``bootup``, ``sdo``, ...).
+    """
 
     def __init__(self, cfg: RunConfig | None = None, *, clock_mode: str | None = None, node_id: int | None = None,
-                 canopen_master: bool = True) -> None:
+                 canopen_master: bool = True, **drive_options: Any) -> None:
         self.cfg = cfg or make_config()
         self.channel = f"emu-{uuid.uuid4().hex[:10]}"
         self.clock = FakeClock()
         self.drive_bus = can.Bus(interface="virtual", channel=self.channel)
         self.cycle_bus = can.Bus(interface="virtual", channel=self.channel)
-        self.drive = DriveNode(self.cfg, self.drive_bus, clock=self.clock, clock_mode=clock_mode, node_id=node_id)
+        self.drive = DriveNode(self.cfg, self.drive_bus, clock=self.clock, clock_mode=clock_mode, node_id=node_id,
+                               **drive_options)
         self.node_id = self.drive.node_id
         self.master = CycleMaster(self.drive, self.cycle_bus, self.clock, self.node_id)
         self.network: canopen.Network | None = None

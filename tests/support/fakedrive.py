@@ -1,8 +1,10 @@
-"""A tiny in-test CiA 402 drive (stand-in until ``emulator/`` exists), plus checks of the stand-in itself.
+"""A tiny in-test CiA 402 drive from before the emulator existed; to be deleted once no test uses it.
 
-SDO and NMT come from a ``canopen.LocalNode`` on its own bus; the process data run in lockstep
-(:meth:`FakeDrive.process`) or in a thread / separate process (:meth:`FakeDrive.serve`). The plant is a damped
-inertia driven by the applied torque (enough to close a loop around). Knobs inject the failures the tests need.
+New tests use the emulated drive (:class:`emulator.drive.DriveNode`, see :mod:`tests.support.drive`).
+SDO and NMT come from a ``canopen.LocalNode`` on its own bus (the emulator's EDS as object dictionary); the
+process data run in lockstep (:meth:`FakeDrive.process`) or in a thread / separate process (:meth:`FakeDrive.serve`).
+The plant is a damped inertia driven by the applied torque (enough to close a loop around). Knobs inject the
+failures the tests need.
 Run as a script it serves on a python-can-remote URL: ``python -m tests.support.fakedrive ws://127.0.0.1:PORT/``.
 """
 
@@ -17,10 +19,10 @@ from dataclasses import dataclass, field
 import can
 import canopen
 
+from emulator.od import EDS_PATH
 from flexrt.config import RunConfig
 from flexrt.protocol import cia301, codec
 from flexrt.protocol import cia402 as c
-from flexrt.protocol.objects import expected_od
 from tests.support.config import make_config
 
 SW = {"SOD": 0x0250, "RTSO": 0x0231, "SO": 0x0233, "OE": 0x0237, "FAULT": 0x0208}
@@ -55,7 +57,12 @@ class FakeDrive:
             (c.OD_POSITION_ENCODER_RES, 2): 1, (c.OD_ADDITIONAL_ENCODER_INC, 0x01): d.link_counts_per_rev,
             (c.OD_MAX_TORQUE, 0): 1000, **self.k.extra,
         }
-        self.node = canopen.LocalNode(n, expected_od(values))
+        od = canopen.import_od(str(EDS_PATH), n)
+        for (index, sub), value in values.items():
+            obj = od[index]
+            var = obj if isinstance(obj, canopen.objectdictionary.ODVariable) else obj[sub]
+            var.default = value
+        self.node = canopen.LocalNode(n, od)
         self.node.add_read_callback(self._on_read)
         self.node._write_callbacks.remove(self.node.nmt.on_write)  # heartbeats come from on_sync only
         self.network = canopen.Network(can.Bus(interface=interface, channel=channel))
