@@ -5,10 +5,11 @@ With :data:`SCALAR` the values are Python floats (the real-time loop); with :dat
 holding one value per Monte Carlo sample (vectorised across plants). Only ``+ - * /`` and the functions below
 are used, so the same source serves both.
 
-Contract: every function is elementwise and the two backends compute the same IEEE operations, so a batch run
-reproduces the scalar run of the same plant (``tests/sim/test_closed_loop.py`` holds this to the bit). ``sign(0)``
-is 0; ``rint`` rounds half to even and returns a float; ``isfinite`` returns a bool (scalar) or a bool array,
-so callers combine it with ``|``/``~`` only on the array backend; ``absmax`` is the elementwise ``abs``.
+Contract: every function is elementwise and both backends evaluate the same formulas, so a batch run agrees
+with the scalar runs of its plants to rounding: numpy's vectorised ``tanh``/``sin`` may differ from ``math``'s
+in the last bit on long arrays (the tests hold a two-plant batch to the bit). ``sign(0)`` is 0; ``rint``
+rounds half to even and returns a float; ``isfinite`` returns a bool (scalar) or a bool array, so callers
+combine it with ``|``/``~`` only on the array backend; ``absmax`` is the elementwise ``abs``.
 """
 
 from __future__ import annotations

@@ -90,3 +90,31 @@ def test_smooth_step_limits() -> None:
     assert ref(0.0) == (0.2, 0.0, 0.0, 0.0, 0.0)
     assert ref(2.0) == (1.2, 0.0, 0.0, 0.0, 0.0)
     assert ref(0.9)[0] == pytest.approx(0.7)
+
+
+def test_friction_is_the_same_on_both_backends() -> None:
+    import numpy as np
+
+    from flexrt.ops import ARRAY
+
+    p = PlantParams()
+    v = np.linspace(-3.0, 3.0, 601)
+    # to rounding: numpy's vectorised tanh differs from math.tanh in the last bit for some arguments
+    np.testing.assert_allclose(friction(v, p, ARRAY), [friction(float(x), p) for x in v], rtol=1e-14, atol=1e-18)
+
+
+def test_friction_law_is_written_once() -> None:
+    """Plant, observer, laws and the true-disturbance trace all call plant.friction: no other tanh anywhere."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / "flexrt"
+    calls = []
+    for path in sorted([*root.glob("model/*.py"), *root.glob("control/*.py"), *root.glob("sim/*.py")]):
+        tree = ast.parse(path.read_text())
+        for fn in ast.walk(tree):
+            if isinstance(fn, ast.FunctionDef):
+                for node in ast.walk(fn):
+                    if isinstance(node, ast.Attribute) and node.attr == "tanh":
+                        calls.append(f"{path.parent.name}/{path.name}:{fn.name}")
+    assert sorted(set(calls)) == ["model/plant.py:friction"]
