@@ -3,16 +3,17 @@
 Two layouts (``drive.pdo_layout``):
 
 ``standard``
-    docs/can-protocol.md's table: TPDO1 statusword, torque actual, mode display (5 bytes); TPDO2 motor position and
-    velocity (8); TPDO3 link position (4). A sample is the three frames, in that order, after each SYNC.
+    TPDO1 statusword, torque actual, mode display (5 bytes); TPDO2 motor position and velocity (8); TPDO3 link
+    position (4), on the CiA 301 predefined COB-IDs. A sample is the three frames, in that order, after each SYNC.
 ``compact``
     One 8-byte TPDO1: statusword u16, link position i32, torque actual i16; TPDO2 and TPDO3 disabled. Everything the
-    control step needs in one frame: a cycle is SYNC + TPDO1 + RPDO1, about 237-285 us of bus time at 1 Mbit/s
-    instead of 403-485 us (24-29 % load at 1 kHz rather than 40-49 %), and two frames fewer through every hop of
-    a software bus. The motor-side encoder is not sampled (its record columns stay NaN).
+    control step needs in one frame: a cycle is SYNC + TPDO1 + RPDO1, two frames fewer on the bus and through every
+    hop of a software bus (bus time and load: docs/design.md, "PDO layout"). The motor-side encoder is not sampled
+    (its record columns stay NaN).
 
 RPDO1 (controlword, target torque) is the same in both. The mapping entries are CiA 301's
-``index << 16 | subindex << 8 | bits``; each TPDO's fields name slots of the loop's sample (:data:`SAMPLE_FIELDS`).
+``index << 16 | subindex << 8 | bits``; each TPDO's fields name slots of the sample (:data:`SAMPLE_FIELDS`,
+:mod:`flexrt.master.sample`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 from flexrt.protocol import cia301, codec
 from flexrt.protocol import cia402 as c
 
-# slots of one sample (raw integers), in the loop's preallocated list
+# slots of one sample (raw integers), in the sample assembler's preallocated list
 SW, TQ, MODE, Q1, DQ1, Q2 = range(6)
 SAMPLE_FIELDS = ("statusword", "torque_actual", "mode_display", "motor_position", "motor_velocity", "link_position")
 LAYOUTS = ("standard", "compact")

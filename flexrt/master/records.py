@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from flexrt.config import RunConfig
+
 FLAG_MISSED = 1  # the sample did not arrive complete by the deadline
 FLAG_OVERRUN = 2  # periods were skipped before this cycle
 FLAG_BAD_FRAME = 4  # a frame with a wrong DLC / unexpected content was seen (and not used)
@@ -48,6 +50,13 @@ FLAG_NAMES = {FLAG_MISSED: "missed", FLAG_OVERRUN: "overrun", FLAG_BAD_FRAME: "b
 
 _FLOAT_FIELDS = ("wake_lateness_us", "sample_to_command_us", "compute_us", "y", "u", "dhat", "q1", "dq1",
                  "tau_actual")
+
+
+def records_capacity(cfg: RunConfig, duration: float, enable_timeout: float) -> int:
+    """Rows for the enabling handshake, ``duration`` [s] of control and the stop sequence."""
+    per = cfg.period
+    enable = 4 * math.ceil(enable_timeout / per) + cfg.hil.max_missed
+    return math.ceil(duration / per) + enable + 64
 
 
 class CycleRecords:
@@ -74,6 +83,38 @@ class CycleRecords:
     @property
     def full(self) -> bool:
         return self.n >= self.capacity
+
+    def open_row(self, cycle: int, k: int | None = None, wake_lateness_us: float | None = None,
+                 skipped: int = 0) -> int:
+        """The next row, for cycle ``cycle`` (``k``: its control sample index, None outside control; the wake-up
+        lateness [us] if known; periods ``skipped`` before it); its index, or -1 when the records are full."""
+        i = self.n
+        if i >= self.capacity:
+            return -1
+        self.n = i + 1
+        self.cycle[i] = cycle
+        if k is not None:
+            self.k[i] = k
+        if wake_lateness_us is not None:
+            self.wake_lateness_us[i] = wake_lateness_us
+        if skipped:
+            self.skipped[i] = skipped
+        return i
+
+    def put_step(self, i: int, k: int, u: float, xhat: object, dhat: float) -> None:
+        """Row ``i``'s control step: sample index ``k``, command ``u`` [N m], the step's estimates after it."""
+        self.k[i] = k
+        self.u[i] = u
+        self.xhat[i] = xhat
+        self.dhat[i] = dhat
+
+    def finish_row(self, i: int, controlword: int, flags: int, held_u: float) -> None:
+        """Row ``i`` ends: the controlword sent, the cycle's flags, and ``u`` = ``held_u`` [N m] (the command the
+        drive holds) unless the cycle recorded a step output."""
+        self.controlword[i] = controlword
+        self.flags[i] = flags
+        if self.u[i] != self.u[i]:  # NaN: no step this cycle
+            self.u[i] = held_u
 
     def arrays(self) -> dict[str, np.ndarray]:
         names = ("cycle", "k", *_FLOAT_FIELDS, "xhat", "statusword", "controlword", "skipped", "flags")

@@ -1,0 +1,317 @@
+"""One control period on raw python-can frames: read -> update -> write, and its record row.
+
+:class:`ControlCycle` runs one cycle in phases, so that a lockstep test can interleave a drive emulator by hand:
+
+1. :meth:`~ControlCycle.begin_cycle` - account for the wake-up (lateness vs the absolute deadline, skipped
+   periods) and open the cycle's record row;
+2. :meth:`~ControlCycle.send_sync` - read the frames left from earlier cycles (never this cycle's sample), send SYNC;
+3. :meth:`~ControlCycle.collect` - read the sample's TPDOs until a deadline (``hil.deadline_fraction`` of the period);
+4. :meth:`~ControlCycle.command` - update (the enabling handshake, or ``u = step(k, y)``) and write (RPDO1), then
+   finish the record row, then raise a watchdog's stop.
+
+Reading is :class:`~flexrt.master.inbox.Inbox`'s, writing :class:`~flexrt.master.outbox.Outbox`'s; the handshake is
+:class:`~flexrt.master.enabler.Enabler`'s and every stop decision a :mod:`~flexrt.master.watchdogs` function's.
+Problems inside the cycle (bad or late frame, missed sample, overrun) are counted. A watchdog's
+:class:`~flexrt.master.watchdogs.Stop` stays pending while the rest of the cycle is skipped (no SYNC, no RPDO1 after
+it; only after K consecutive misses does the held command still go out), and :meth:`~ControlCycle.command` raises it
+once, after the row is finished. In :attr:`Phase.STOPPING` (the stop sequence) no watchdog stops anything any more.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from enum import Enum
+
+import can
+
+from flexrt.config import RunConfig
+from flexrt.master import pdomap, watchdogs
+from flexrt.master.enabler import Enabler
+from flexrt.master.inbox import Inbox
+from flexrt.master.outbox import Outbox
+from flexrt.master.records import (
+    FLAG_ENABLING,
+    FLAG_MISSED,
+    FLAG_OVERRUN,
+    FLAG_STOPPING,
+    CycleRecords,
+    records_capacity,
+)
+from flexrt.master.step import ControlStep
+from flexrt.master.watchdogs import Stop
+from flexrt.model.build import make_reference
+from flexrt.model.scaling import Scaling
+from flexrt.protocol import cia402 as c
+from flexrt.rt.timer import Clock
+
+
+class Phase(Enum):
+    ENABLING = "enabling"
+    CONTROL = "control"
+    STOPPING = "stopping"
+    DONE = "done"
+
+
+class ControlCycle:
+    """The cycle to drive ``cfg.drive`` on its own python-can Bus; see the module docstring for the phases.
+
+    ``clock`` [s, monotonic] is injectable (lockstep tests). ``duration`` [s] of control after the enabling
+    handshake; ``enable_timeout`` [s] per handshake step; ``heartbeat_timeout`` [s] without a drive heartbeat
+    (None: off; default max(3 heartbeat periods, 0x1016 timeout)); ``max_send_failures`` failed transmits in
+    consecutive cycles end the run; ``master_heartbeat`` (master node id, period [s]): the loop sends the master's
+    heartbeat after a cycle's RPDO1 whenever a period has passed.
+
+    Readable state: :attr:`phase`, :attr:`cycle` (index since the first SYNC), :attr:`k` (control sample index),
+    :attr:`u` [N m] and :attr:`torque_raw` [per-mille] last commanded, :attr:`controlword`, :attr:`records`, the
+    counters (:attr:`missed`, :attr:`bad_frames`, :attr:`late_frames`, ...), :attr:`diverged_at`.
+    """
+
+    def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlStep, scaling: Scaling, *,
+                 duration: float | None = None, clock: Clock = time.monotonic, records: CycleRecords | None = None,
+                 enable_timeout: float = 2.0, heartbeat_timeout: float | None = -1.0,
+                 max_send_failures: int = 3, master_heartbeat: tuple[int, float] | None = None) -> None:
+        d = cfg.drive
+        self.cfg, self.bus, self.step, self.scaling, self.clock = cfg, bus, step, scaling, clock
+        self.node_id = d.node_id
+        self.period = cfg.period  # control period [s] (t_k = k T)
+        self.wall_period = cfg.period * cfg.hil.time_scale  # cycle period on the wall clock [s]
+        self.window = cfg.hil.deadline_fraction * self.wall_period
+        self.duration = cfg.hil.duration if duration is None else duration
+        self.n_control = max(1, round(self.duration / self.period))
+        self.max_missed = cfg.hil.max_missed
+        self.max_following_error = cfg.hil.max_following_error
+        self._reference = make_reference(cfg)
+        self.enable_timeout = enable_timeout
+        self.enabler = Enabler(d.node_id, max(1, math.ceil(enable_timeout / self.wall_period)), enable_timeout)
+        if heartbeat_timeout is not None and heartbeat_timeout < 0:
+            heartbeat_timeout = max(3 * d.heartbeat_ms, d.heartbeat_timeout_ms) / 1000.0
+        self.heartbeat_timeout = heartbeat_timeout
+        self.max_send_failures = max_send_failures
+        self.records = records or CycleRecords(records_capacity(cfg, self.duration, enable_timeout), cfg.period)
+        self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock)
+        self.outbox = Outbox(bus, d.node_id, master_heartbeat)
+        self.phase = Phase.ENABLING
+        self.cycle = -1  # cycle index since the first SYNC
+        self.k = -1  # control sample index
+        self._k0_cycle = 0
+        self.controlword = c.CW_DISABLE_VOLTAGE
+        self.torque_raw = 0
+        self.u = 0.0
+        self._row = -1  # the open record row (-1: none, or the records are full)
+        self._flags = 0  # this cycle's FLAG_* of the cycle itself (the inbox and the outbox keep theirs)
+        self._pending: Stop | None = None  # a watchdog's stop, raised by command()
+        self.missed = self.consecutive_missed = self.overruns = self.skipped = 0
+        self.diverged_at: float | None = None  # [s] control time at which the step diverged (run stopped)
+        self.end_reason = ""
+
+    @property
+    def enable_cycles(self) -> int:
+        """Cycles each handshake step may wait for its confirmation."""
+        return self.enabler.timeout_cycles
+
+    @enable_cycles.setter
+    def enable_cycles(self, cycles: int) -> None:
+        self.enabler.timeout_cycles = cycles
+
+    bad_frames = property(lambda self: self.inbox.bad_frames, doc="Frames with a wrong DLC or unexpected kind.")
+    late_frames = property(lambda self: self.inbox.late_frames, doc="TPDOs of an earlier cycle (not used).")
+    send_failures = property(lambda self: self.outbox.send_failures, doc="Failed transmits (SYNC, RPDO1, NMT).")
+    heartbeat_failures = property(lambda self: self.outbox.heartbeat_failures, doc="Failed master heartbeats.")
+
+    # ------------------------------------------------------------------ phases
+
+    def begin_cycle(self, expirations: int = 1, wake: float | None = None, deadline: float | None = None) -> None:
+        """Start a cycle: ``expirations`` periods since the last one (> 1: overrun, skipped), wake vs deadline [s]."""
+        self.cycle += expirations
+        self.inbox.begin()
+        self.outbox.begin()
+        control = self.phase is Phase.CONTROL
+        self._row = self.records.open_row(
+            self.cycle, self.cycle - self._k0_cycle if control else None,  # missed samples keep their k too
+            (wake - deadline) * 1e6 if wake is not None and deadline is not None else None, expirations - 1)
+        flags = 0
+        if expirations > 1:
+            self.overruns += 1
+            self.skipped += expirations - 1
+            flags = FLAG_OVERRUN
+            if control:
+                # no SYNC went out for the skipped periods (no catch-up burst), but time passed under the held
+                # torque: the step coasts through them so that its observer stays on the plant's time
+                for cycle in range(self.cycle - expirations + 1, self.cycle):
+                    self.step.coast(cycle - self._k0_cycle)
+        if self.phase is Phase.ENABLING:
+            flags |= FLAG_ENABLING
+        elif self.phase is Phase.STOPPING:
+            flags |= FLAG_STOPPING
+        self._flags = flags
+
+    def send_sync(self) -> None:
+        """Read the frames left from earlier cycles (EMCY / heartbeat still count), then send SYNC (not after a
+        stop)."""
+        stop = self.inbox.drain(self.phase is Phase.STOPPING)
+        if stop is None:
+            error = self.outbox.sync()
+            if error is not None:
+                stop = self._transmit_failed(error)
+        if self._pending is None:
+            self._pending = stop
+
+    def collect(self, until: float) -> bool:
+        """Receive the sample's TPDOs until the absolute time ``until`` [s]; True if the sample is complete."""
+        if self._pending is None:
+            stop = self.inbox.collect(until, self.phase is Phase.STOPPING)
+            if self.phase is not Phase.STOPPING:
+                self._pending = stop
+        return self.inbox.sample.complete
+
+    def command(self) -> None:
+        """Update and write on this cycle's sample, finish the record row, then raise a watchdog's stop."""
+        try:
+            if self._pending is None:
+                self._pending = self._update_and_write()
+        finally:
+            self._close_row()
+        stop, self._pending = self._pending, None
+        if stop is not None:
+            raise stop.exception()
+
+    def send_heartbeat(self, now: float) -> None:
+        """The master heartbeat, if one is due at ``now`` [s, loop clock]; never raises (the drive watches it)."""
+        self.outbox.heartbeat(now)
+
+    # ------------------------------------------------------------------ update and write, per phase
+
+    def _update_and_write(self) -> Stop | None:
+        i = self._row
+        stop = watchdogs.heartbeat_lost(self.node_id, self.clock() - self.inbox.last_heartbeat,
+                                        self.heartbeat_timeout)
+        if stop is not None:
+            return stop
+        sample = self.inbox.sample
+        if not sample.complete:
+            return self._coast(i)
+        self.consecutive_missed = 0
+        values = sample.values
+        sw = values[pdomap.SW]
+        y = self.scaling.link_rad(values[pdomap.Q2])
+        if i >= 0:
+            rec = self.records
+            rec.statusword[i] = sw
+            rec.y[i] = y
+            if sample.has_motor:
+                rec.q1[i] = self.scaling.motor_rad(values[pdomap.Q1])
+                rec.dq1[i] = self.scaling.motor_rad(values[pdomap.DQ1])
+            rec.tau_actual[i] = self.scaling.torque_si(values[pdomap.TQ])
+        if self.phase is Phase.ENABLING:
+            stop = self._enable(sw)
+            if stop is not None or self.phase is not Phase.CONTROL:
+                return stop
+        elif self.phase is Phase.STOPPING:
+            return self._write()
+        return self._control(i, sw, y)
+
+    def _enable(self, statusword: int) -> Stop | None:
+        """Enabling handshake: the next controlword with torque 0, or control starts in this very cycle."""
+        enabler = self.enabler
+        stop = enabler.update(statusword, self.cycle)
+        self.controlword = enabler.controlword
+        if stop is not None:
+            return stop
+        if enabler.enabled:
+            self.phase = Phase.CONTROL
+            self._k0_cycle = self.cycle
+            self.records.control_start_cycle = self.cycle
+            self._flags &= ~FLAG_ENABLING
+            self.step.reset()
+            return None
+        self.torque_raw = 0
+        return self._write()
+
+    def _control(self, i: int, statusword: int, y: float) -> Stop | None:
+        """``u = step(k, y)`` and its RPDO1, behind the drive-status and following-error watchdogs."""
+        stop = watchdogs.drive_status(self.node_id, statusword)
+        if stop is not None:
+            return stop
+        k = self.k = self.cycle - self._k0_cycle
+        t = k * self.period
+        limit = self.max_following_error
+        if limit is not None:
+            stop = watchdogs.following_error(y - self._reference(t)[0], t, limit)
+            if stop is not None:
+                return stop
+        clock = self.clock
+        t0 = clock()
+        u = self.step(k, y)
+        t1 = clock()
+        if self.step.diverged():
+            return self._diverged(k)
+        self.u = u
+        self.torque_raw = int(self.scaling.torque_raw(u))
+        stop = self._write()
+        if stop is not None:
+            return stop
+        t2 = clock()
+        rec = self.records
+        if i >= 0:
+            rec.put_step(i, k, u, self.step.xhat, self.step.dhat)
+            rec.compute_us[i] = (t1 - t0) * 1e6
+            rec.sample_to_command_us[i] = (t2 - self.inbox.sample_time) * 1e6
+        if k + 1 >= self.n_control or (i >= 0 and rec.n >= rec.capacity - 8):
+            self._complete()
+        return None
+
+    def _coast(self, i: int) -> Stop | None:
+        """No complete sample by the deadline: in control the step coasts on its observer's prediction (no
+        measurement) and its command is sent; otherwise the last command is repeated (feeds the drive's RPDO
+        watchdog). K consecutive misses end the run, after the held command went out."""
+        self.missed += 1
+        self.consecutive_missed += 1
+        self._flags |= FLAG_MISSED
+        if self.phase is not Phase.STOPPING:
+            stop = watchdogs.consecutive_misses(self.node_id, self.consecutive_missed, self.max_missed)
+            if stop is not None:
+                failed = self._write()  # the held command still goes out
+                return stop if failed is None else failed
+        control = self.phase is Phase.CONTROL
+        if control:
+            k = self.k = self.cycle - self._k0_cycle
+            u = self.step(k, None)
+            if self.step.diverged():
+                return self._diverged(k)
+            self.u = u
+            self.torque_raw = int(self.scaling.torque_raw(u))
+            if i >= 0:
+                self.records.put_step(i, k, u, self.step.xhat, self.step.dhat)
+        stop = self._write()
+        if stop is None and control and self.k + 1 >= self.n_control:
+            self._complete()
+        return stop
+
+    def _diverged(self, k: int) -> Stop:
+        """The control step's output is unusable: no RPDO with it; the stop sequence sends torque 0."""
+        self.diverged_at = k * self.period
+        return watchdogs.diverged(k * self.period)
+
+    def _complete(self) -> None:
+        self.phase = Phase.STOPPING
+        self.end_reason = "completed"
+
+    def _write(self) -> Stop | None:
+        """RPDO1 with the current controlword and torque; the transmit watchdog's stop if it failed."""
+        error = self.outbox.rpdo(self.controlword, self.torque_raw)
+        return None if error is None else self._transmit_failed(error)
+
+    def _transmit_failed(self, error: can.CanError) -> Stop | None:
+        if self.phase is Phase.STOPPING:
+            return None
+        return watchdogs.transmit_failing(self.outbox.consecutive_failures, self.max_send_failures, error)
+
+    def _close_row(self) -> None:
+        """Finish the open record row - the one place that does, on every path (the cycle's end, a watchdog's stop,
+        an exception, the stop sequence): controlword sent, flags, and the held command as ``u`` if no step ran."""
+        i = self._row
+        if i >= 0:
+            self._row = -1
+            self.records.finish_row(i, self.controlword, self._flags | self.inbox.flags | self.outbox.flags,
+                                    self.scaling.torque_si(self.torque_raw))

@@ -1,0 +1,27 @@
+"""What the control loop needs of a control law: :class:`ControlStep`, one I/O-free object (the same offline and on
+the bus), and :data:`StepFactory`, how ``flexrt run`` builds one from the config."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+from flexrt.config import RunConfig
+
+
+class ControlStep(Protocol):
+    """The control law: ``u = step(k, y)`` [N m] from the link angle y [rad] at t_k = k T."""
+
+    xhat: Sequence[float]  # observer estimate after the last call: q1 [rad], dq1 [rad/s], q2 [rad], dq2 [rad/s]
+    dhat: float  # lumped disturbance estimate after the last call [N m]
+
+    def reset(self) -> None: ...  # back to the initial state (the loop calls it when control starts)
+
+    def __call__(self, k: int, y: float | None) -> float: ...  # y None: no sample this period (coast)
+
+    def coast(self, k: int) -> None: ...  # period k passed with no SYNC (skipped): nothing sent, the drive held
+
+    def diverged(self) -> bool: ...  # estimate or law output beyond sane bounds, or not finite
+
+
+StepFactory = Callable[[RunConfig, str], ControlStep]  # (config, controller name) -> a fresh step
