@@ -11,12 +11,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 import flexrt.app.hil as hil
+from emulator.__main__ import READY_LINE
 from flexrt.app.run import execute
 from flexrt.bus.loopback import LoopbackServer
 from flexrt.bus.resolve import open_bus, resolve_bus, vcan0_up
-from flexrt.config import BusConfig, load_config
+from flexrt.config import BusConfig, load_config, to_mapping
 from flexrt.errors import BusError
 from tests.support.config import make_config
 from tests.support.pd import PdStep
@@ -61,20 +63,27 @@ def test_auto_resolves_to_a_loopback_server_and_stops_it() -> None:
 
 
 def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
-    """The controller here, a drive process on the python-can-remote server: bring-up, enable, control, stop."""
+    """The controller here, the emulator process (`python -m emulator CONFIG --interface remote --channel URL`) on
+    the python-can-remote server: bring-up, enable, control, stop; the emulator writes its record on SIGTERM."""
     rate = 200.0
-    cfg = make_config(rate, drive={"pdo_layout": "standard"}, hil={"duration": 1.0})  # the fake drive: TPDO1-3
+    cfg = make_config(rate, hil={"duration": 1.0})
+    cfg_path = tmp_path / "config.yaml"
+    cfg_path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    plant = tmp_path / "plant.npz"
     with LoopbackServer() as srv:
-        drive = subprocess.Popen([sys.executable, "-m", "tests.support.fakedrive", srv.url, str(rate)],
+        drive = subprocess.Popen([sys.executable, "-m", "emulator", str(cfg_path), "--interface", "remote",
+                                  "--channel", srv.url, "--record", str(plant)],
                                  stdout=subprocess.PIPE, text=True, start_new_session=True,
                                  env=dict(os.environ, PYTHONPATH=str(ROOT)))
         try:
-            assert drive.stdout.readline().strip() == "fake-drive: ready"
+            assert drive.stdout is not None
+            assert drive.stdout.readline().strip() == READY_LINE
             outcome = execute(cfg, tmp_path, duration=1.0, bus_cfg=BusConfig("remote", srv.url),
                               step_factory=lambda c, n: PdStep(c))
         finally:
             drive.terminate()
-            drive.wait(5)
+            rc = drive.wait(20)
+    assert rc == 0  # SIGTERM: torque to zero, record written, exit 0
     assert outcome.error is None, outcome.error
     assert outcome.result.completed
     timing = json.loads((tmp_path / "timing.json").read_text())
@@ -88,6 +97,9 @@ def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
         assert ctl.sum() == 200
         assert list(r["controlword"][-3:][:2]) == [0x06, 0x00]
         assert abs(np.nanmean(r["y"][ctl][-20:]) - 0.5) < 0.15
+    with np.load(plant) as p:  # the drive process's side: it followed the loop through enable, control, stop
+        assert int(p["meta_syncs"]) >= 200 and int(p["meta_internal_errors"]) == 0
+        assert np.isfinite(p["t"]).sum() >= 150 and p["tau"][-1] == 0.0
 
 
 def test_hil_never_leaves_a_child_behind(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -113,7 +125,6 @@ def test_hil_never_leaves_a_child_behind(tmp_path: Path, monkeypatch: pytest.Mon
 def test_hil_real_time_run(tmp_path: Path) -> None:
     """3 s of `flexrt hil config/default.yaml` (1 kHz, wall clock) with the real emulator over the loopback bus;
     timing percentiles with generous margin (never the max) and tracking against the offline simulation."""
-    pytest.importorskip("emulator")
     cfg_path = ROOT / "config" / "default.yaml"
     base = load_config(cfg_path)
     # The drive's watchdogs have their own tests (lockstep, exact). Here a stall of this VM longer than the
