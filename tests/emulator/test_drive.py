@@ -49,6 +49,70 @@ def test_torque_applied_only_in_operation_enabled_and_nmt_operational() -> None:
         assert cia402.decode_state(sw) is S.SWITCHED_ON and tq == 0
 
 
+def test_torque_gate_is_the_state_machines_enable_not_the_target() -> None:
+    """Every RPDO1 carries a non-zero target torque. Outside Operation enabled the drive applies none: torque actual
+    0x6077, statusword bit 12 (target torque used) and the torque acting on the plant stay zero, and the brake
+    holds. After a quick stop or a fault the torque ramps down by 0x6087 to zero and stays there, target or not."""
+    x0 = (0.3, 0.0, 0.3, 0.0)
+    cfg = make_config(plant={"initial_state": list(x0)}, drive={"torque_slope_permille_s": 100000})  # 100 / period
+    target = 400
+
+    with Bench(cfg, canopen_master=False) as b:
+        drive = b.drive
+
+        def cycle(controlword: int) -> tuple[S, int, int]:
+            sw, tq, _ = tpdo1(b.master.cycle(controlword, target))
+            assert tq == drive.objs.value(cia402.OD_TORQUE_ACTUAL) == drive.torque.applied_raw
+            assert bool(sw & cia402.SW_CST_TARGET_USED) == drive.torque_enabled
+            return cia402.decode_state(sw), tq, sw
+
+        def held_off(controlword: int, state: S, n: int = 5) -> None:
+            for _ in range(n):
+                got, tq, sw = cycle(controlword)
+                assert got is state and tq == 0 and drive.applied_torque == 0.0
+                assert not drive.torque_enabled and not sw & cia402.SW_CST_TARGET_USED
+
+        def ramp(controlword: int) -> list[int]:
+            torques = []
+            for _ in range(20):
+                state, tq, _ = cycle(controlword)
+                torques.append(tq)
+                if state not in (S.QUICK_STOP_ACTIVE, S.FAULT_REACTION_ACTIVE):
+                    break
+            assert torques[:3] == [300, 200, 100] and torques[-1] == 0
+            assert all(a > c for a, c in zip(torques, torques[1:], strict=False) if a)  # down, never back up
+            return torques
+
+        b.start()
+        b.master.nmt(cia301.NMT_START)
+        held_off(0, S.SWITCH_ON_DISABLED)
+        held_off(cia402.CW_SHUTDOWN, S.READY_TO_SWITCH_ON)
+        held_off(cia402.CW_SWITCH_ON, S.SWITCHED_ON)
+        assert drive.axis.x == x0 and not drive.axis.released  # no torque reached the plant, the brake holds
+        state, tq, sw = cycle(OE)
+        assert state is S.OPERATION_ENABLED and tq == target and sw & cia402.SW_CST_TARGET_USED
+        held_off(cia402.CW_SWITCH_ON, S.SWITCHED_ON)  # disable operation: zero at once, target still sent
+        held_off(cia402.CW_SHUTDOWN, S.READY_TO_SWITCH_ON)
+        held_off(cia402.CW_SWITCH_ON, S.SWITCHED_ON)
+
+        assert cycle(OE)[1] == target
+        ramp(cia402.CW_QUICK_STOP)  # quick stop, 0x605A = 2: ramp, then Switch on disabled
+        held_off(cia402.CW_QUICK_STOP, S.SWITCH_ON_DISABLED)
+        held_off(cia402.CW_SHUTDOWN, S.READY_TO_SWITCH_ON)
+        held_off(cia402.CW_SWITCH_ON, S.SWITCHED_ON)
+
+        assert cycle(OE)[1] == target
+        drive.raise_fault(cia301.EMCY_OVERCURRENT)
+        ramp(OE)  # the master keeps commanding enable operation and the target
+        held_off(OE, S.FAULT, n=10)
+        # the plant saw torque only in Operation enabled and on the ramps to zero
+        rec = drive.recorder.arrays()
+        acting = {S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE, S.FAULT_REACTION_ACTIVE}
+        states = [cia402.decode_state(int(sw)) for sw in rec["statusword"]]
+        assert all(tau == 0.0 for tau, state in zip(rec["tau"], states, strict=True) if state not in acting)
+        assert {state for tau, state in zip(rec["tau"], states, strict=True) if tau != 0.0} == acting
+
+
 def test_target_torque_clamped_to_max_torque() -> None:
     with Bench() as b:
         b.start()
