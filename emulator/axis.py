@@ -1,7 +1,7 @@
 """The arm behind the drive: the true plant with a holding brake, the two encoders, and the torque stage.
 
 SI values inside (rad, rad/s, N m, s); counts and per-mille appear only in :meth:`Axis.encoders` and
-:class:`TorqueStage`'s raw fields, converted with :class:`flexrt.protocol.Scaling`.
+:class:`TorqueStage`'s raw fields, converted with :class:`flexrt.model.scaling.Scaling`.
 """
 
 from __future__ import annotations

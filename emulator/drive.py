@@ -74,6 +74,9 @@ class DriveNode:
         objects not in the EDS and values that do not fit the object's type.
     bootup: send the boot-up frame (0x700 + id, 0x00) at power-on and after NMT resets (False: it is lost).
     sdo: answer SDO requests (False: they are ignored and counted, as of a node whose SDO server is dead).
+
+    Its parts are attributes (``objs``, ``nmt``, ``device`` with ``sm`` and ``torque``, ``pdos``, ``sync``,
+    ``emcy``, ``axis``, ``recorder``); ``pv`` holds the process values (raw), ``counters`` the event counts.
     """
 
     def __init__(self, cfg: RunConfig, bus: can.BusABC, *, clock: Callable[[], float] = time.monotonic,

@@ -1,7 +1,7 @@
 """NMT slave (CiA 301): node state, heartbeat producer (0x1017) and heartbeat consumer (0x1016). Pure, time injected.
 
 Times are seconds on the drive's clock (whatever ``now`` the caller passes); heartbeat periods are in ms as in
-the object dictionary. The drive node turns the results into frames.
+the object dictionary. :mod:`emulator.nmt_effects` turns frames into these calls and the results into frames.
 """
 
 from __future__ import annotations

@@ -112,7 +112,7 @@ class PdoLayout:
     @property
     def synchronous(self) -> bool:
         """Transmission types 0..240 act on SYNC; 254/255 are event-driven."""
-        return self.transmission_type <= 240
+        return self.transmission_type <= cia301.TRANSMISSION_SYNC_MAX
 
 
 def read_layout(objs: DriveObjects, comm_index: int, map_index: int, number: int) -> PdoLayout:
