@@ -76,10 +76,14 @@ class StateMachine:
 
     ``quick_stop_option`` is 0x605A: 0 disable drive function, 1..4 stop then Switch on disabled,
     5..8 stop and stay in Quick stop active.
+    ``main_power``: the power stage's supply is there (DC link charged, STO not active). Without it the drive
+    refuses switch on - transition 3 (and 3 + 4) is not taken and it stays in Ready to switch on, as a real drive
+    with its mains off does. A failure injection for tests; the drive never changes it.
     """
 
-    def __init__(self, quick_stop_option: int = 2) -> None:
+    def __init__(self, quick_stop_option: int = 2, main_power: bool = True) -> None:
         self.quick_stop_option = quick_stop_option
+        self.main_power = main_power
         self.state = DriveState.NOT_READY
         self._last_controlword = 0
         self.power_on()
@@ -116,9 +120,9 @@ class StateMachine:
             if cmd is Command.SHUTDOWN:
                 self.state = DriveState.READY_TO_SWITCH_ON  # 2
         elif state is DriveState.READY_TO_SWITCH_ON:
-            if cmd is Command.SWITCH_ON:
+            if cmd is Command.SWITCH_ON and self.main_power:
                 self.state = DriveState.SWITCHED_ON  # 3
-            elif cmd is Command.ENABLE_OPERATION:
+            elif cmd is Command.ENABLE_OPERATION and self.main_power:
                 self.state = DriveState.OPERATION_ENABLED  # 3 + 4
             elif cmd in (Command.QUICK_STOP, Command.DISABLE_VOLTAGE):
                 self.state = DriveState.SWITCH_ON_DISABLED  # 7
