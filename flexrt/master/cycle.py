@@ -63,8 +63,8 @@ class ControlCycle:
     heartbeat after a cycle's RPDO1 whenever a period has passed.
 
     Readable state: :attr:`phase`, :attr:`cycle` (index since the first SYNC), :attr:`k` (control sample index),
-    :attr:`u` [N m] and :attr:`torque_raw` [per-mille] last commanded, :attr:`controlword`, :attr:`records`, the
-    counters (:attr:`missed`, :attr:`bad_frames`, :attr:`late_frames`, ...), :attr:`diverged_at`.
+    :attr:`u` [N m] and :attr:`torque_raw` [per-mille] last commanded, :attr:`controlword`, :attr:`records`,
+    :attr:`missed` and the other counters, :attr:`diverged_at`.
     """
 
     def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlStep, scaling: Scaling, *,
@@ -104,20 +104,6 @@ class ControlCycle:
         self.missed = self.consecutive_missed = self.overruns = self.skipped = 0
         self.diverged_at: float | None = None  # [s] control time at which the step diverged (run stopped)
         self.end_reason = ""
-
-    @property
-    def enable_cycles(self) -> int:
-        """Cycles each handshake step may wait for its confirmation."""
-        return self.enabler.timeout_cycles
-
-    @enable_cycles.setter
-    def enable_cycles(self, cycles: int) -> None:
-        self.enabler.timeout_cycles = cycles
-
-    bad_frames = property(lambda self: self.inbox.bad_frames, doc="Frames with a wrong DLC or unexpected kind.")
-    late_frames = property(lambda self: self.inbox.late_frames, doc="TPDOs of an earlier cycle (not used).")
-    send_failures = property(lambda self: self.outbox.send_failures, doc="Failed transmits (SYNC, RPDO1, NMT).")
-    heartbeat_failures = property(lambda self: self.outbox.heartbeat_failures, doc="Failed master heartbeats.")
 
     # ------------------------------------------------------------------ phases
 
@@ -176,10 +162,6 @@ class ControlCycle:
         if stop is not None:
             raise stop.exception()
 
-    def send_heartbeat(self, now: float) -> None:
-        """The master heartbeat, if one is due at ``now`` [s, loop clock]; never raises (the drive watches it)."""
-        self.outbox.heartbeat(now)
-
     # ------------------------------------------------------------------ update and write, per phase
 
     def _update_and_write(self) -> Stop | None:
@@ -196,13 +178,10 @@ class ControlCycle:
         sw = values[pdomap.SW]
         y = self.scaling.link_rad(values[pdomap.Q2])
         if i >= 0:
-            rec = self.records
-            rec.statusword[i] = sw
-            rec.y[i] = y
+            self.records.put_sample(i, sw, y, self.scaling.torque_si(values[pdomap.TQ]))
             if sample.has_motor:
-                rec.q1[i] = self.scaling.motor_rad(values[pdomap.Q1])
-                rec.dq1[i] = self.scaling.motor_rad(values[pdomap.DQ1])
-            rec.tau_actual[i] = self.scaling.torque_si(values[pdomap.TQ])
+                self.records.q1[i] = self.scaling.motor_rad(values[pdomap.Q1])
+                self.records.dq1[i] = self.scaling.motor_rad(values[pdomap.DQ1])
         if self.phase is Phase.ENABLING:
             stop = self._enable(sw)
             if stop is not None or self.phase is not Phase.CONTROL:

@@ -43,11 +43,29 @@ class LoopResult:
 
 
 class ControlLoop(ControlCycle):
-    """The control cycle (constructor and phases: :class:`~flexrt.master.cycle.ControlCycle`) with its run and
-    its stop sequence."""
+    """The control cycle (constructor and phases: :class:`~flexrt.master.cycle.ControlCycle`) with its run, its
+    stop sequence and its counters."""
 
     _stop_request: str | None = None
     _stop_signal: int | None = None
+
+    @property
+    def enable_cycles(self) -> int:
+        """Cycles each handshake step may wait for its confirmation."""
+        return self.enabler.timeout_cycles
+
+    @enable_cycles.setter
+    def enable_cycles(self, cycles: int) -> None:
+        self.enabler.timeout_cycles = cycles
+
+    bad_frames = property(lambda self: self.inbox.bad_frames, doc="Frames with a wrong DLC or unexpected kind.")
+    late_frames = property(lambda self: self.inbox.late_frames, doc="TPDOs of an earlier cycle (not used).")
+    send_failures = property(lambda self: self.outbox.send_failures, doc="Failed transmits (SYNC, RPDO1, NMT).")
+    heartbeat_failures = property(lambda self: self.outbox.heartbeat_failures, doc="Failed master heartbeats.")
+
+    def send_heartbeat(self, now: float) -> None:
+        """The master heartbeat, if one is due at ``now`` [s, loop clock]; never raises (the drive watches it)."""
+        self.outbox.heartbeat(now)
 
     def request_stop(self, reason: str, signum: int | None = None) -> None:
         """Ask the running loop to stop at the next cycle (safe from signal handlers)."""

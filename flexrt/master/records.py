@@ -101,6 +101,12 @@ class CycleRecords:
             self.skipped[i] = skipped
         return i
 
+    def put_sample(self, i: int, statusword: int, y: float, tau_actual: float) -> None:
+        """Row ``i``'s sample: statusword, link angle ``y`` [rad], torque actual [N m]."""
+        self.statusword[i] = statusword
+        self.y[i] = y
+        self.tau_actual[i] = tau_actual
+
     def put_step(self, i: int, k: int, u: float, xhat: object, dhat: float) -> None:
         """Row ``i``'s control step: sample index ``k``, command ``u`` [N m], the step's estimates after it."""
         self.k[i] = k
