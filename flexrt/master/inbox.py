@@ -73,7 +73,9 @@ class Inbox:
             stop = self._read(msg, stopping)
             if stop is not None and not stopping:
                 return stop
-        self._count(self.sample.start(self._wall()))  # anything gathered so far was an earlier cycle's
+        late = self.sample.start(self._wall())  # anything gathered so far was an earlier cycle's
+        if late:
+            self._count(late)
         return None
 
     def collect(self, until: float, stopping: bool) -> Stop | None:
@@ -103,7 +105,8 @@ class Inbox:
             return None
         flags = self.sample.offer(aid, data, msg.timestamp)
         if flags is not None:
-            self._count(flags)
+            if flags:
+                self._count(flags)
             if self.sample.complete:  # TPDOs flow only in NMT operational
                 self.operational_seen = True
             return None
@@ -127,13 +130,12 @@ class Inbox:
         return None
 
     def _count(self, flags: int) -> None:
-        """Count a bad or late frame (``flags`` 0: nothing to count)."""
-        if flags:
-            if flags & FLAG_BAD_FRAME:
-                self.bad_frames += 1
-            else:
-                self.late_frames += 1
-            self.flags |= flags
+        """Count a bad or a late frame."""
+        if flags & FLAG_BAD_FRAME:
+            self.bad_frames += 1
+        else:
+            self.late_frames += 1
+        self.flags |= flags
 
     def _received_at(self, msg: can.Message) -> float:
         """When ``msg`` reached the bus, on the loop clock: its bus timestamp (socketcan: the kernel's receive

@@ -13,7 +13,7 @@ earlier cycle is never used as this cycle's:
 Those frames are reported as ``FLAG_LATE_FRAME``; a TPDO whose length is not its layout's as ``FLAG_BAD_FRAME``
 (neither is used). The raw values are integers in :attr:`SampleAssembler.values`, one slot per
 :data:`~flexrt.master.pdomap.SAMPLE_FIELDS` (``pdomap.SW``, ``pdomap.Q2``, ...): preallocated and rewritten in place,
-valid while :attr:`SampleAssembler.complete`.
+valid while ``SampleAssembler.complete``.
 """
 
 from __future__ import annotations
@@ -42,21 +42,19 @@ class SampleAssembler:
         self.has_motor = any(pdomap.Q1 in p.fields for p in pdos)  # the layout samples the motor encoder
         self.values = [0] * len(pdomap.SAMPLE_FIELDS)  # raw values of this cycle's TPDOs (pdomap slots)
         self.sync_time = 0.0  # [s, host time.time()] this cycle's SYNC send time
-
-    @property
-    def complete(self) -> bool:
-        """Every TPDO of the sample is in (since :meth:`reset` / :meth:`start`): :attr:`values` is this sample."""
-        return self._got == self._all
+        self.complete = False  # every TPDO of the sample is in (since reset / start): values is this sample
 
     def reset(self) -> None:
         """A new cycle: nothing gathered."""
         self._got = 0
+        self.complete = False
 
     def start(self, sync_time: float) -> int:
         """This cycle's SYNC goes out at host time ``sync_time`` [s]: the sample starts empty. Returns
         ``FLAG_LATE_FRAME`` if anything had been gathered (frames of an earlier cycle), else 0."""
         late = FLAG_LATE_FRAME if self._got else 0
         self._got = 0
+        self.complete = False
         self.sync_time = sync_time
         return late
 
@@ -77,5 +75,6 @@ class SampleAssembler:
         values = self.values
         for slot, value in zip(fields, unpack(data), strict=True):
             values[slot] = value
-        self._got = before | bit
+        self._got = got = before | bit
+        self.complete = got == self._all
         return flags

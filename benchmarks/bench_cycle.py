@@ -1,0 +1,151 @@
+"""Master cycle figures: one control cycle (begin_cycle, send_sync, collect, command) on an in-memory bus.
+
+    python benchmarks/bench_cycle.py [--cycles 20000] [--layout compact standard]
+
+The bus answers every SYNC at once with the layout's TPDOs from prebuilt, reused frames, and keeps the drive's
+CiA 402 state with the emulator's pure state machine, so the figures are the loop's own work (plus the control
+step: the shipped ``design_a``, and a zero law for the loop alone). Also printed: the Python heap's growth over the
+measured cycles (tracemalloc), which must stay at zero for a hot path that allocates nothing lasting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import array
+import dataclasses
+import math
+import statistics
+import sys
+import time
+import tracemalloc
+from collections import deque
+from pathlib import Path
+
+import can
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from emulator.statemachine import StateMachine  # noqa: E402
+from flexrt.config import load_config  # noqa: E402
+from flexrt.control.runtime import build_control_step  # noqa: E402
+from flexrt.master import pdomap  # noqa: E402
+from flexrt.master.loop import ControlLoop, Phase  # noqa: E402
+from flexrt.model.build import drive_scaling  # noqa: E402
+from flexrt.protocol import cia301, codec  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class CannedDrive(can.BusABC):
+    """An in-memory bus with a drive behind it: on SYNC it queues the sample's TPDOs (prebuilt, reused)."""
+
+    def __init__(self, layout: str, node_id: int = 1, link_counts_per_rev: int = 2**17) -> None:
+        super().__init__(channel="canned")
+        self.sm = StateMachine()
+        self.cw = 0
+        self.rpdo_id = cia301.RPDO1_BASE + node_id
+        self.k = 0
+        self.scale = link_counts_per_rev / (2 * math.pi)
+        self.layout = layout
+        self.frames = [can.Message(arbitration_id=p.cob_id, data=bytearray(p.layout.size), is_extended_id=False)
+                       for p in pdomap.sample_pdos(node_id, layout)]
+        self.queue: deque[can.Message] = deque()
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        aid = msg.arbitration_id
+        if aid == self.rpdo_id:
+            self.cw = codec.RPDO1.unpack_from(msg.data)[0]
+        elif aid == cia301.SYNC_ID:
+            self.sm.controlword(self.cw)
+            sw = self.sm.statusword()
+            link = int(0.5 * math.sin(self.k * 1e-3) * self.scale)
+            self.k += 1
+            now = time.time()
+            if self.layout == "compact":
+                codec.TPDO_COMPACT.pack_into(self.frames[0].data, 0, sw, link, -12)
+            else:
+                codec.TPDO1.pack_into(self.frames[0].data, 0, sw, -12, 10)
+                codec.TPDO2.pack_into(self.frames[1].data, 0, link, 0)
+                codec.TPDO3.pack_into(self.frames[2].data, 0, link)
+            for m in self.frames:
+                m.timestamp = now
+                self.queue.append(m)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return (self.queue.popleft() if self.queue else None), True
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return self.queue.popleft() if self.queue else None
+
+
+class ZeroStep:
+    """The loop alone: a law that commands nothing."""
+
+    xhat = (0.0, 0.0, 0.0, 0.0)
+    dhat = 0.0
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, k: int, y: float | None) -> float:
+        return 0.0
+
+    def coast(self, k: int) -> None:
+        pass
+
+    def diverged(self) -> bool:
+        return False
+
+
+def bench(cfg, step, layout: str, cycles: int) -> tuple[list[float], int]:
+    """Per-cycle times [us] over ``cycles`` control cycles, then the heap growth [B] over as many more."""
+    cfg = dataclasses.replace(cfg, drive=dataclasses.replace(cfg.drive, pdo_layout=layout),
+                              hil=dataclasses.replace(cfg.hil, max_following_error=None))
+    bus = CannedDrive(layout)
+    loop = ControlLoop(cfg, bus, step, drive_scaling(cfg), duration=(2 * cycles + 2000) * cfg.period,
+                       heartbeat_timeout=None)
+    clock, monotonic, window = time.perf_counter_ns, time.monotonic, loop.window
+    times = array.array("d", bytes(8 * cycles))  # preallocated: the benchmark itself allocates nothing per cycle
+
+    def cycle() -> None:
+        now = monotonic()
+        loop.begin_cycle(1, now, now)
+        loop.send_sync()
+        loop.collect(now + window)
+        loop.command()
+
+    for _ in range(1000):  # enabling handshake and warm-up
+        cycle()
+    assert loop.phase is Phase.CONTROL
+    for n in range(cycles):
+        t0 = clock()
+        cycle()
+        times[n] = (clock() - t0) / 1e3
+    tracemalloc.start()
+    heap0 = tracemalloc.get_traced_memory()[0]
+    for _ in range(cycles):
+        cycle()
+    growth = tracemalloc.get_traced_memory()[0] - heap0
+    tracemalloc.stop()
+    bus.shutdown()
+    return sorted(times), growth
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--config", default=str(ROOT / "config" / "default.yaml"))
+    ap.add_argument("--cycles", type=int, default=20000)
+    ap.add_argument("--layout", nargs="+", default=["compact", "standard"])
+    args = ap.parse_args()
+    cfg = load_config(args.config)
+    print("== one control cycle (begin_cycle + send_sync + collect + command), in-memory bus, us")
+    for layout in args.layout:
+        for name, step in (("zero law", ZeroStep()), ("design_a", build_control_step(cfg, "design_a"))):
+            ts, growth = bench(cfg, step, layout, args.cycles)
+            print(f"  {layout:<8} {name:<9} median {statistics.median(ts):6.2f}  p99 {ts[int(0.99 * len(ts))]:6.2f}"
+                  f"  max {ts[-1]:7.2f}   heap growth over {len(ts)} more cycles: {growth} B")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
