@@ -419,7 +419,8 @@ def test_heartbeat_loss_stops(rig_factory) -> None:
     rig.before.append(at(30, lambda: setattr(rig, "silent", True)))
     with pytest.raises(SafetyStop, match=r"no heartbeat from drive node 1 for 0\.3 s"):
         rig.loop.run(rig.timer)
-    assert 250 < rig.loop.missed < 350
+    # the last heartbeat came within one heartbeat period (0.1 s) before the silence, the stop 0.3 s after it
+    assert 200 <= rig.loop.missed <= 301
     assert_row_finished(rig)  # the heartbeat watchdog comes before the sample's
     assert_safe_end(rig.frames())
 
