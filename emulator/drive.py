@@ -9,7 +9,7 @@ The node owns the bus I/O and composes its parts, each of one concept: object st
 SDO side (:mod:`emulator.sdo_effects`), NMT side (:mod:`emulator.nmt_effects` over :mod:`emulator.nmt`), process
 data (:mod:`emulator.pdo_runtime`), plant clock (:mod:`emulator.syncclock`), error reporting (:mod:`emulator.emcy`),
 CiA 402 device control and the torque gate (:mod:`emulator.device`), plant and torque stage (:mod:`emulator.axis`).
-On each SYNC k (the cycle of the protocol page, ../shared/docs/can-protocol.md):
+On each SYNC k (the drive's side of the cycle, docs/design.md "On the bus"):
 
     (a) advance the plant from SYNC k-1 to now under the torque held during that interval (:class:`SyncClock`),
     (b) sample the encoders,

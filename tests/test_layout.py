@@ -6,10 +6,8 @@ its top-level modules (``flexrt.config``, ...) and ``emulator``.
 
 from __future__ import annotations
 
-import ast
-from pathlib import Path
+from tests.support.imports import ROOT, imports_of, module_name
 
-ROOT = Path(__file__).resolve().parents[1]
 SIZE_LIMIT = 300  # lines; a longer module must be one concept that cannot be split (named in docs/design.md)
 LONG_MODULES: set[str] = set()  # none today
 
@@ -26,36 +24,13 @@ def _node(module: str) -> str | None:
     return f"flexrt.{parts[1]}" if sub.is_dir() or (ROOT / "flexrt" / f"{parts[1]}.py").exists() else None
 
 
-def _module_name(path: Path) -> str:
-    rel = path.relative_to(ROOT).with_suffix("")
-    parts = list(rel.parts)
-    if parts[-1] == "__init__":
-        parts = parts[:-1]
-    return ".".join(parts)
-
-
-def _imports(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(), str(path))
-    me = _module_name(path)
-    out: set[str] = set()
-    for n in ast.walk(tree):
-        if isinstance(n, ast.Import):
-            out.update(a.name for a in n.names)
-        elif isinstance(n, ast.ImportFrom):
-            assert n.level == 0, f"{me}: relative import (the project imports absolutely)"
-            mod = n.module or ""
-            out.add(mod)
-            out.update(f"{mod}.{a.name}" for a in n.names)  # `from flexrt import config`
-    return out
-
-
 def package_graph() -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {}
     for path in sorted([*(ROOT / "flexrt").rglob("*.py"), *(ROOT / "emulator").rglob("*.py")]):
-        src = _node(_module_name(path))
+        src = _node(module_name(path))
         assert src is not None
         deps = graph.setdefault(src, set())
-        for mod in _imports(path):
+        for mod in imports_of(module_name(path)):
             dst = _node(mod)
             if dst is not None and dst != src and dst != "flexrt":
                 deps.add(dst)

@@ -1,8 +1,8 @@
 """Drive bring-up over SDO/NMT with the ``canopen`` package, on a Bus object of its own.
 
-Exactly the sequence of the protocol page (../shared/docs/can-protocol.md, outside the repository): NMT reset
-communication -> boot-up -> identity and parameter checks -> PDO configuration and parameters in pre-operational ->
-mode CST confirmed -> NMT start. Every failing step raises :class:`~flexrt.errors.BringUpError` naming the step.
+The sequence: NMT reset communication -> boot-up -> identity and parameter checks -> PDO configuration and
+parameters in pre-operational -> mode CST confirmed -> NMT start (docs/design.md, "Bring-up"). Every failing step
+raises :class:`~flexrt.errors.BringUpError` naming the step.
 
 The session also runs the master's heartbeat during bring-up (a small thread on the bring-up bus; never SYNC or
 torque); :meth:`DriveSession.hand_over` ends it and closes the bus once the control loop takes over (the loop sends
@@ -13,7 +13,7 @@ object's data type, so the session holds no object dictionary of the drive (its 
 empty one): what a drive has is its own description (its EDS), and the controller package never reads the
 emulator's.
 
-The CiA 402 enabling handshake (0x06, 0x07, 0x0F) happens in the cycle, see :mod:`flexrt.master.loop`.
+The CiA 402 enabling handshake (0x06, 0x07, 0x0F) happens in the cycle, see :mod:`flexrt.master.enabler`.
 """
 
 from __future__ import annotations

@@ -4,12 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from emulator.statemachine import (
-    SW_VOLTAGE_ENABLED,
-    Command,
-    StateMachine,
-    decode_command,
-)
+from emulator.statemachine import Command, StateMachine, decode_command
 from flexrt.protocol.cia402 import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE_OPERATION,
@@ -18,6 +13,7 @@ from flexrt.protocol.cia402 import (
     CW_SHUTDOWN,
     CW_SWITCH_ON,
     SW_REMOTE,
+    SW_VOLTAGE_ENABLED,
     DriveState,
     decode_state,
 )
@@ -137,3 +133,19 @@ def test_statusword_bits() -> None:
     assert sm.statusword() == 0x0208 and not sm.statusword() & SW_VOLTAGE_ENABLED
     assert sm.statusword(warning=True) == 0x0208  # warning bit not used in Fault
     assert reach(S.SWITCHED_ON).statusword(warning=True) == 0x02B3
+
+
+def test_without_main_power_switch_on_is_refused_until_the_power_returns() -> None:
+    """No DC link (or STO active): transitions 3 and 3+4 are refused, the drive stays ready to switch on; the
+    power back, the same commands go through."""
+    sm = StateMachine(main_power=False)
+    sm.controlword(CW_SHUTDOWN)
+    assert sm.state is S.READY_TO_SWITCH_ON
+    for cw in (CW_SWITCH_ON, CW_ENABLE_OPERATION):
+        sm.controlword(cw)
+        assert sm.state is S.READY_TO_SWITCH_ON and not sm.enabled
+    sm.main_power = True
+    sm.controlword(CW_SWITCH_ON)
+    assert sm.state is S.SWITCHED_ON
+    sm.controlword(CW_ENABLE_OPERATION)
+    assert sm.state is S.OPERATION_ENABLED and sm.enabled

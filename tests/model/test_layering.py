@@ -7,52 +7,16 @@ Every module of the three packages is read with ``ast`` (imports anywhere, also 
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.support import imports
+from tests.support.imports import imports_of, module_name
+
+ROOT = imports.ROOT
 CORE = ("flexrt.model", "flexrt.control", "flexrt.sim")
 FORBIDDEN = ("can", "flexrt.master", "flexrt.bus", "flexrt.app", "flexrt.protocol", "flexrt.rt", "emulator")
-
-
-def _module_path(name: str) -> Path | None:
-    base = ROOT.joinpath(*name.split("."))
-    for p in (base.with_suffix(".py"), base / "__init__.py"):
-        if p.is_file():
-            return p
-    return None
-
-
-def _package_of(name: str, path: Path) -> str:
-    return name if path.name == "__init__.py" else name.rpartition(".")[0]
-
-
-def imports_of(name: str) -> set[str]:
-    """Absolute names of every module that module ``name`` imports, wherever in its source."""
-    path = _module_path(name)
-    assert path is not None, name
-    package = _package_of(name, path)
-    found: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                parts = package.split(".")
-                base = ".".join(parts[: len(parts) - node.level + 1])
-                mod = f"{base}.{node.module}" if node.module else base
-            else:
-                mod = node.module or ""
-            found.add(mod)
-            # `from flexrt.control import laws` imports the submodule flexrt.control.laws
-            found.update(f"{mod}.{a.name}" for a in node.names if _module_path(f"{mod}.{a.name}"))
-        elif (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
-              and isinstance(node.args[0].value, str)
-              and getattr(node.func, "attr", getattr(node.func, "id", None)) in ("import_module", "__import__")):
-            found.add(node.args[0].value)
-    return found
 
 
 def _parents(name: str) -> list[str]:
@@ -63,10 +27,7 @@ def _parents(name: str) -> list[str]:
 def core_modules() -> list[str]:
     out = []
     for pkg in CORE:
-        for p in sorted(ROOT.joinpath(*pkg.split(".")).rglob("*.py")):
-            rel = p.relative_to(ROOT).with_suffix("")
-            parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
-            out.append(".".join(parts))
+        out.extend(module_name(p) for p in sorted(ROOT.joinpath(*pkg.split(".")).rglob("*.py")))
     return out
 
 
@@ -82,7 +43,7 @@ def forbidden_reach(start: str) -> list[str]:
                 chains.append(" -> ".join([*chain, imp]))
                 continue
             for mod in [*_parents(imp), imp]:
-                if mod.split(".")[0] == "flexrt" and mod not in seen and _module_path(mod):
+                if mod.split(".")[0] == "flexrt" and mod not in seen and imports.module_path(mod):
                     seen.add(mod)
                     todo.append((mod, [*chain, mod]))
     return chains
@@ -99,7 +60,7 @@ def test_the_walk_would_catch_a_bus_import(tmp_path: Path, monkeypatch: pytest.M
     src = "def late():\n    import can\n    from flexrt.master import loop\n"
     mod = tmp_path / "probe.py"
     mod.write_text(src)
-    monkeypatch.setattr(f"{__name__}._module_path", lambda name: mod if name == "probe" else None)
+    monkeypatch.setattr(imports, "module_path", lambda name: mod if name == "probe" else None)
     assert {"can", "flexrt.master"} <= imports_of("probe")
     assert forbidden_reach("probe") == ["probe -> can", "probe -> flexrt.master"]
 
