@@ -166,6 +166,8 @@ FIGURES: tuple[Figure, ...] = (
     Figure("readme-smc", RM, rf"\| sliding-mode baseline \| {ROW}", lambda s: s.row("default_runs", "smc")),
     Figure("readme-paper", RM, rf"\| paper as printed \| diverges at {N} s \|",
            lambda s: s.row("paper_runs", "paper_cfb", ("diverged_at",))),
+    Figure("readme-check-paper", f"{RM}:all", rf"# \.\.\. and why: observer radius {N}, loop {N}",
+           lambda s: s.radii("check_paper", "paper_cfb")[:2]),
     Figure("readme-monte-carlo", RM, rf"\| design A, 200 plants \+/-15 % \| {N} % stable, p50 {N}, max {N} mrad \|",
            Sources.mc_row, slow=True),
     # docs/design.md, "Two configurations"
@@ -212,8 +214,11 @@ FIGURES: tuple[Figure, ...] = (
 
 
 def doc_text(root: Path, doc: str) -> str:
+    """The text a figure is looked for in: ``README.md`` means its "Reference results" section, ``README.md:all``
+    the whole file; other documents whole."""
+    doc, _, part = doc.partition(":")
     text = (root / doc).read_text()
-    if doc == RM:  # only the "Reference results" section
+    if doc == RM and part != "all":  # only the "Reference results" section
         start = text.index("## Reference results")
         end = text.find("\n## ", start + 1)
         text = text[start:] if end < 0 else text[start:end]
