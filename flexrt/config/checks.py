@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from flexrt.config.sections import ControllerConfig, RunConfig
 from flexrt.errors import ConfigError
 
@@ -37,6 +39,18 @@ def validate(cfg: RunConfig) -> RunConfig:
         _check(getattr(d, name) > 0, f"drive.{name}", f"must be positive, got {getattr(d, name)}")
     _check(0 < d.max_torque_permille <= 32767, "drive.max_torque_permille", "must be in [1, 32767]")
     _check(d.heartbeat_ms <= 65535 and d.heartbeat_timeout_ms <= 65535, "drive.heartbeat_ms", "must fit in u16")
+    if d.eds is not None:
+        _check(Path(d.eds).is_file(), "drive.eds", f"no such file: {d.eds}")
+    if d.torque_scale == "rated_current":
+        _check(d.torque_constant is not None and 0 < d.torque_constant < 1e3, "drive.torque_constant",
+               "torque_scale: rated_current needs the motor's torque constant [N m/A], in (0, 1000)")
+    _check(-32768 <= d.quick_stop_option <= 32767, "drive.quick_stop_option", "must fit in i16 (0x605A)")
+    _check(-32768 <= d.abort_connection_option <= 32767, "drive.abort_connection_option", "must fit in i16 (0x6007)")
+    for i, w in enumerate(d.sdo):
+        _check(w.size in (None, 1, 2, 4), f"drive.sdo[{i}].size", f"must be 1, 2 or 4 bytes, got {w.size}")
+        bits = 8 * (w.size or 4)
+        lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if w.signed else (0, (1 << bits) - 1)
+        _check(lo <= w.value <= hi, f"drive.sdo[{i}].value", f"{w.value} does not fit in {bits} bits")
     _check(cfg.emulator.sync_timeout_periods > 0, "emulator.sync_timeout_periods",
            f"must be positive, got {cfg.emulator.sync_timeout_periods}")
     _check(cfg.sensing.delay_periods in (0, 1), "sensing.delay_periods", "must be 0 or 1")

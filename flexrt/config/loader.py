@@ -17,7 +17,7 @@ from typing import Any, Literal
 import yaml
 
 from flexrt.config.checks import validate
-from flexrt.config.sections import RunConfig
+from flexrt.config.sections import ObjectRef, RunConfig
 from flexrt.errors import ConfigError
 
 
@@ -47,6 +47,8 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
         if value not in args:
             raise ConfigError(f"{path}: must be one of {', '.join(map(repr, args))}, got {value!r}")
         return value
+    if tp is ObjectRef:
+        return _object_ref(value, path)
     if dataclasses.is_dataclass(tp):
         return _build(tp, value, path)
     if origin is dict:
@@ -96,6 +98,25 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
     raise ConfigError(f"{path}: unsupported type {tp}")  # pragma: no cover - schema bug
 
 
+def _object_ref(value: Any, path: str) -> ObjectRef:
+    """``"0x60E4:1"``, ``"0x6064"``, ``0x6064`` or ``[0x60E4, 1]`` -> ObjectRef (index 0x1000..0xFFFF, sub 0..255)."""
+    try:
+        if isinstance(value, str):
+            index_text, _, sub_text = value.strip().partition(":")
+            index, sub = int(index_text, 0), int(sub_text, 0) if sub_text else 0
+        elif isinstance(value, int) and not isinstance(value, bool):
+            index, sub = value, 0
+        elif isinstance(value, list | tuple) and len(value) == 2 and all(type(v) is int for v in value):
+            index, sub = value
+        else:
+            raise ValueError
+    except ValueError:
+        raise ConfigError(f"{path}: expected an object like '0x60E4:1', got {value!r}") from None
+    if not (0x1000 <= index <= 0xFFFF and 0 <= sub <= 0xFF):
+        raise ConfigError(f"{path}: object index must be in 0x1000..0xFFFF and sub-index in 0..255, got {value!r}")
+    return ObjectRef(index, sub)
+
+
 def _build(cls: Any, data: Any, path: str) -> Any:
     if data is None:
         data = {}
@@ -136,8 +157,38 @@ def _similar(a: str, b: str) -> bool:
     return prev[-1] <= 2
 
 
-def from_mapping(data: Any, source: str = "config") -> RunConfig:
+def from_mapping(data: Any, source: str = "config", base: Path | None = None) -> RunConfig:
+    """Build and validate; ``base``: the folder relative paths (``drive.profile``, ``drive.eds``) are relative to
+    (default: the current folder). The profile's keys become the drive section's defaults; both paths come out
+    absolute, so that the resolved config written to a run folder loads the same from anywhere."""
+    base = Path.cwd() if base is None else base
+    if isinstance(data, dict) and isinstance(data.get("drive"), dict):
+        data = {**data, "drive": _with_profile(data["drive"], base)}
     return validate(_build(RunConfig, data, ""))
+
+
+def _with_profile(drive: dict[str, Any], base: Path) -> dict[str, Any]:
+    drive = dict(drive)
+    if isinstance(drive.get("eds"), str):
+        drive["eds"] = str((base / drive["eds"]).resolve())
+    profile = drive.get("profile")
+    if not isinstance(profile, str):
+        return drive
+    path = (base / profile).resolve()
+    drive["profile"] = str(path)
+    try:
+        values = yaml.safe_load(path.read_text())
+    except OSError as e:
+        raise ConfigError(f"drive.profile: cannot read {profile} ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"drive.profile: {profile} is not valid YAML ({getattr(e, 'problem', e)})") from None
+    if not isinstance(values, dict):
+        raise ConfigError(f"drive.profile: {profile} must be a mapping of drive keys")
+    if "profile" in values:
+        raise ConfigError(f"drive.profile: {profile} names another profile (profiles do not nest)")
+    if isinstance(values.get("eds"), str):
+        values["eds"] = str((path.parent / values["eds"]).resolve())
+    return {**values, **drive}
 
 
 def load_config(path: str | Path) -> RunConfig:
@@ -153,11 +204,13 @@ def load_config(path: str | Path) -> RunConfig:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{path}:{where} invalid YAML ({getattr(e, 'problem', e)})") from None
-    return from_mapping(data, str(path))
+    return from_mapping(data, str(path), p.resolve().parent)
 
 
 def to_mapping(cfg: Any) -> Any:
     """Plain-data form (for the resolved config written to a run folder)."""
+    if isinstance(cfg, ObjectRef):
+        return str(cfg)
     if dataclasses.is_dataclass(cfg):
         return {f.name: to_mapping(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
     if isinstance(cfg, dict):

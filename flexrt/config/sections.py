@@ -53,6 +53,29 @@ class DisturbanceConfig:
 
 
 @dataclass(frozen=True)
+class ObjectRef:
+    """An object of the drive's dictionary: ``index`` and ``sub``; YAML ``"0x60E4:1"``, ``"0x6064"`` (sub 0) or
+    ``[0x60E4, 1]``."""
+
+    index: int
+    sub: int = 0
+
+    def __str__(self) -> str:
+        return f"0x{self.index:04X}:{self.sub}"
+
+
+@dataclass(frozen=True)
+class SdoWrite:
+    """One extra SDO download at bring-up (ros2_canopen's ``sdo:``): ``value`` (raw integer) into ``object``, typed
+    as the drive's EDS says (without an EDS: ``size`` bytes, ``signed`` or not)."""
+
+    object: ObjectRef
+    value: int
+    size: int | None = None  # [bytes] 1, 2 or 4; None: from the EDS
+    signed: bool = False
+
+
+@dataclass(frozen=True)
 class DriveConfig:
     """What the master expects of the servo drive and writes to it at bring-up (a real drive or the emulator)."""
 
@@ -64,9 +87,24 @@ class DriveConfig:
     heartbeat_ms: int = 100  # 0x1017 of the drive; the master's own heartbeat period too
     heartbeat_timeout_ms: int = 300  # 0x1016: the drive's watch on the master's heartbeat
     torque_slope_permille_s: int = 10000  # 0x6087: quick-stop ramp to zero [per-mille/s]
-    vendor_id: int = 0x00000F1E
-    product_code: int = 0x00402001
+    vendor_id: int = 0x00000F1E  # 0x1018:01, checked at bring-up (a drive's EDS: [DeviceInfo] VendorNumber)
+    product_code: int = 0x00402001  # 0x1018:02 (EDS: ProductNumber)
     pdo_layout: Literal["standard", "compact"] = "compact"  # cyclic TPDOs the master maps (flexrt.master.pdomap)
+    # What differs between drives (a profile in config/drives/ sets these; docs/design.md, "Drive profiles"):
+    profile: str | None = None  # a drive profile (YAML mapping of these keys): its values are this section's defaults
+    eds: str | None = None  # the drive's EDS/DCF; None: the emulated drive's own (emulator/flexrt_drive.eds)
+    link_position: ObjectRef = ObjectRef(0x60E4, 1)  # the object carrying the link encoder [counts], INTEGER32
+    link_resolution: ObjectRef | None = ObjectRef(0x60E6, 1)  # its counts per revolution; None: not readable
+    motor_resolution: ObjectRef | None = ObjectRef(0x608F, 1)  # motor counts (sub 1) per revolutions (sub 2)
+    # torque scale: 0x6071/0x6077 are per-mille of the rated torque 0x6076 ("rated_torque"), or of a rated current
+    # ("rated_current": the object `rated_current` [mA] times `torque_constant` [N m/A] must be rated_torque_mNm)
+    torque_scale: Literal["rated_torque", "rated_current"] = "rated_torque"
+    rated_current: ObjectRef = ObjectRef(0x6075, 0)  # [mA] (0x6075 motor rated current; Nanotec: 0x203B:1)
+    torque_constant: float | None = None  # [N m/A], with torque_scale: rated_current
+    quick_stop_option: int = 2  # 0x605A: 2 = quick stop ramp (0x6087 in torque mode), then switch on disabled
+    abort_connection_option: int = 3  # 0x6007: 3 = quick stop on a communication loss
+    fault_reset: bool = False  # bring-up resets a drive found in Fault (0x603F / 0x1003 reported either way)
+    sdo: tuple[SdoWrite, ...] = ()  # extra writes in pre-operational, after the PDOs, in this order
 
 
 @dataclass(frozen=True)
