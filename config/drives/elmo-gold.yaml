@@ -1,0 +1,13 @@
+# Elmo Gold (CiA 402, cyclic synchronous torque): a profile for the `drive:` section (drive.profile names it; the
+# keys you give in drive: win). What you must still supply for your arm: node_id, the encoder resolutions,
+# rated_torque_mNm (your motor's; see below), and eds if yours is another revision.
+eds: ../../../shared/drives/elmo-gold.dcf     # Elmo's DCF (the published file the tests use)
+vendor_id: 0x0000009A
+product_code: 0x00030923
+link_position: 0x20A0:0                       # auxiliary position: the Gold's 0x60E4 is not PDO-mappable
+link_resolution: null                         # no 0x60E6: link_counts_per_rev is taken as configured
+motor_resolution: 0x608F:1                    # position encoder resolution (increments / motor revolutions)
+torque_scale: rated_torque                    # per-mille of 0x6076, which ships as 0: set your motor's rated
+                                              # torque in Elmo's tool, or sdo: [{object: 0x6076, value: <mN m>}]
+quick_stop_option: 2
+abort_connection_option: 3

@@ -1,0 +1,14 @@
+# Nanotec C5-E (CiA 402, cyclic synchronous torque): a profile for the `drive:` section (drive.profile names it;
+# the keys you give in drive: win). What you must still supply for your arm: node_id, the encoder resolutions,
+# rated_torque_mNm and torque_constant (your motor's; see below), and eds if yours is another revision.
+eds: ../../../shared/drives/nanotec-c5e.eds   # Nanotec's EDS (the published file the tests use)
+vendor_id: 0x0000026C
+product_code: 0x00000011
+link_position: 0x60E4:1                       # additional position actual value, feedback #1
+link_resolution: 0x60E6:1
+motor_resolution: 0x608F:1
+torque_scale: rated_current                   # no 0x6076: 0x6071/0x6077 are per-mille of the rated current
+rated_current: 0x203B:1                       # motor rated current [mA] (I2t parameters)
+# torque_constant: <N m/A>                    # your motor's kt; rated current [mA] x kt must be rated_torque_mNm
+quick_stop_option: 2
+abort_connection_option: 3
