@@ -59,7 +59,8 @@ class Axis:
             self.t += dt
 
     def encoders(self) -> tuple[int, int, int]:
-        """(link counts 0x60E4:01, motor counts 0x6064, motor velocity 0x606C [counts/s]) of the state now.
+        """(link counts for ``drive.link_position`` (e.g. 0x60E4:01), motor counts 0x6064, motor velocity 0x606C
+        [counts/s]) of the state now.
 
         Link and motor positions are floor-quantised (``Scaling.link_counts`` / ``motor_counts``), the velocity
         rounded. A state that is not finite or does not fit in 32 bits marks the axis unhealthy (an encoder

@@ -19,8 +19,6 @@ from emulator.nmt import NmtSlave
 from emulator.statemachine import StateMachine
 from flexrt.protocol import cia402, codec
 
-SUPPORTED_MODES = (0, cia402.MODE_CST)  # 0x6060 values the drive accepts: no mode, cyclic synchronous torque
-
 
 class DeviceControl:
     """Device control of one axis, writing its results into the process values ``pv``.
@@ -41,6 +39,7 @@ class DeviceControl:
         self._on_enabled = on_enabled
         self.abort_option = cia402.ABORT_QUICK_STOP  # 0x6007
         self.mode = cia402.MODE_CST  # 0x6060
+        self.supported_modes: frozenset[int] = frozenset({cia402.MODE_NONE, cia402.MODE_CST})  # accepted 0x6060
         self.target_raw = 0  # 0x6071 [per-mille], latched by the torque stage at SYNC
 
     @property
@@ -48,20 +47,27 @@ class DeviceControl:
         """The target torque is followed: Operation enabled, NMT operational, CST mode, encoders healthy."""
         return self.sm.enabled and self._nmt.operational and self.mode == cia402.MODE_CST and self._axis.healthy
 
-    def load(self, stored: Callable[[int], int]) -> None:
-        """Parameters from the object store (``stored(index)``: raw sub-0 value): power-on and NMT resets."""
-        self.torque.max_permille = stored(cia402.OD_MAX_TORQUE)
-        self.torque.slope_permille_s = stored(cia402.OD_TORQUE_SLOPE)
-        self.abort_option = stored(cia402.OD_ABORT_CONNECTION)
-        self.sm.quick_stop_option = stored(cia402.OD_QUICK_STOP_OPTION)
+    def load(self, stored: Callable[[int], int | None], supported_modes: frozenset[int]) -> None:
+        """Parameters from the object store (``stored(index)``: raw sub-0 value, None if the file has no such
+        object: then the value the drive has so far stays, the configuration's at power-on) and the 0x6060 values
+        the drive accepts: power-on and NMT resets."""
+        def keep(index: int, value: int) -> int:
+            got = stored(index)
+            return value if got is None else got
+
+        self.supported_modes = supported_modes
+        self.torque.max_permille = keep(cia402.OD_MAX_TORQUE, self.torque.max_permille)
+        self.torque.slope_permille_s = keep(cia402.OD_TORQUE_SLOPE, self.torque.slope_permille_s)
+        self.abort_option = keep(cia402.OD_ABORT_CONNECTION, self.abort_option)
+        self.sm.quick_stop_option = keep(cia402.OD_QUICK_STOP_OPTION, self.sm.quick_stop_option)
         self._pv.update({
-            od.K_CONTROLWORD: stored(cia402.OD_CONTROLWORD),
+            od.K_CONTROLWORD: keep(cia402.OD_CONTROLWORD, 0),
             od.K_TARGET_TORQUE: self.target_raw,
             od.K_MAX_TORQUE: self.torque.max_permille,
             od.K_TORQUE_ACTUAL: self.torque.applied_raw,
         })
         self._pv.setdefault(od.K_STATUSWORD, self.sm.statusword())
-        self.set_mode(stored(cia402.OD_MODES))
+        self.set_mode(keep(cia402.OD_MODES, cia402.MODE_NONE))
 
     def power_on(self) -> None:
         """NMT reset node: Switch on disabled, target torque 0."""
@@ -69,7 +75,8 @@ class DeviceControl:
         self.target_raw = 0
 
     def set_mode(self, mode: int) -> None:
-        """0x6060 (its display 0x6061 follows at once); callers pass only :data:`SUPPORTED_MODES`."""
+        """0x6060 (its display 0x6061 follows at once): over SDO and RPDO only :attr:`supported_modes`; at start-up
+        the file's default (whatever it is: a drive may power on in a mode it then runs without torque here)."""
         self.mode = mode
         self._pv[od.K_MODES] = self._pv[od.K_MODES_DISPLAY] = mode
 
@@ -92,7 +99,7 @@ class DeviceControl:
             elif key == od.K_TARGET_TORQUE:
                 self.target_raw = value
             elif key == od.K_MODES:
-                if value in SUPPORTED_MODES:
+                if value in self.supported_modes:
                     self.set_mode(value)
                 continue
             elif key == od.K_MAX_TORQUE:

@@ -5,10 +5,11 @@
 timers (heartbeat, watchdogs); :meth:`DriveNode.poll` does both from the node's bus. SDO requests are served by
 canopen's ``LocalNode`` called from here, so no thread of canopen's runs either.
 
-The node owns the bus I/O and composes its parts, each of one concept: object store and EDS (:mod:`emulator.od`),
-SDO side (:mod:`emulator.sdo_effects`), NMT side (:mod:`emulator.nmt_effects` over :mod:`emulator.nmt`), process
-data (:mod:`emulator.pdo_runtime`), plant clock (:mod:`emulator.syncclock`), error reporting (:mod:`emulator.emcy`),
-CiA 402 device control and the torque gate (:mod:`emulator.device`), plant and torque stage (:mod:`emulator.axis`).
+The node owns the bus I/O and composes its parts, each of one concept: object store and EDS/DCF (:mod:`emulator.od`;
+the configuration's values in it, :mod:`emulator.startup`), SDO side (:mod:`emulator.sdo_effects`), NMT side
+(:mod:`emulator.nmt_effects` over :mod:`emulator.nmt`), process data (:mod:`emulator.pdo_runtime`), plant clock
+(:mod:`emulator.syncclock`), error reporting (:mod:`emulator.emcy`), CiA 402 device control and the torque gate
+(:mod:`emulator.device`), plant and torque stage (:mod:`emulator.axis`).
 On each SYNC k (the drive's side of the cycle, docs/design.md "On the bus"):
 
     (a) advance the plant from SYNC k-1 to now under the torque held during that interval (:class:`SyncClock`),
@@ -35,7 +36,7 @@ from typing import Any
 
 import can
 
-from emulator import od, pdo
+from emulator import od, pdo, startup
 from emulator.axis import Axis, TorqueStage
 from emulator.counters import DriveCounters
 from emulator.device import DeviceControl
@@ -62,7 +63,8 @@ class DriveNode:
     cfg: run configuration (``drive``, ``emulator``, ``plant``, ``disturbance``, ``rate_hz``, ``hil.time_scale``).
     clock: the time source [s] of :meth:`poll` (``time.monotonic`` in the process, a fake clock in tests).
     clock_mode: ``"sync"`` or ``"wall"`` (default ``cfg.emulator.clock``); node_id: default ``cfg.drive.node_id``.
-    record: keep the per-SYNC record (:mod:`emulator.record`).
+    eds: the EDS or DCF it plays (default ``cfg.drive.eds``, else the emulator's own): its objects, PDOs and
+    defaults (:mod:`emulator.od`, :mod:`emulator.startup`). record: keep the per-SYNC record (:mod:`emulator.record`).
 
     Options that make it another drive (bring-up against a drive that differs from the configuration):
 
@@ -70,8 +72,8 @@ class DriveNode:
         on every NMT reset like them (e.g. ``{(0x1000, 0): 0x00020191}``, a CiA 401 device). The drive reports
         them over SDO; those it acts on (0x6072, 0x6087, 0x6007, 0x605A, 0x6060, 0x1016, 0x1017, PDO parameters)
         take effect, while the torque scale and encoder counts stay those of ``cfg.drive``. Objects the drive
-        computes (statusword, actual values, 0x1001, 0x603F, 0x6061, 0x2000) raise ``ConfigError``, as do
-        objects not in the EDS and values that do not fit the object's type.
+        computes (statusword, actual values, the link object, 0x1001, 0x603F, 0x6061, 0x2000) raise
+        ``ConfigError``, as do objects not in the file and values outside the object's type or limits.
     bootup: send the boot-up frame (0x700 + id, 0x00) at power-on and after NMT resets (False: it is lost).
     sdo: answer SDO requests (False: they are ignored and counted, as of a node whose SDO server is dead).
 
@@ -80,8 +82,9 @@ class DriveNode:
     """
 
     def __init__(self, cfg: RunConfig, bus: can.BusABC, *, clock: Callable[[], float] = time.monotonic,
-                 clock_mode: str | None = None, node_id: int | None = None, record: bool = True,
-                 overrides: Mapping[od.Key, int] | None = None, bootup: bool = True, sdo: bool = True) -> None:
+                 clock_mode: str | None = None, node_id: int | None = None, eds: str | Path | None = None,
+                 record: bool = True, overrides: Mapping[od.Key, int] | None = None, bootup: bool = True,
+                 sdo: bool = True) -> None:
         self.clock_mode = clock_mode or cfg.emulator.clock
         if self.clock_mode not in ("wall", "sync"):
             raise ConfigError(f"emulator.clock: must be 'wall' or 'sync', got {self.clock_mode!r}")
@@ -96,7 +99,7 @@ class DriveNode:
         self.wall_period = cfg.period * cfg.hil.time_scale  # SYNC spacing on the wall clock [s]
         self.scaling = drive_scaling(cfg)
         self.counters = DriveCounters()
-        self.objs = od.DriveObjects(self.node_id, {**od.startup_values(cfg.drive), **(overrides or {})})
+        self.objs, self.link_key = startup.dictionary(cfg.drive, self.node_id, eds, overrides)  # link: its object
         self.sdo_effects = SdoEffects(self, self._send)
         self.pv: dict[od.Key, int] = {}  # process values: the drive's state as SDO reads and TPDOs send it (raw)
         self.nmt = NmtSlave(self.node_id)
@@ -237,9 +240,9 @@ class DriveNode:
 
     def load_parameters(self) -> None:
         """Drive parameters from the object store; the process values seeded (power-on, NMT resets)."""
-        self.device.load(self.objs.stored)
+        self.device.load(self.objs.param, startup.supported_modes(self.objs))
         link, motor, vel = self.axis.encoders()
-        self.pv.update({od.K_POSITION: motor, od.K_VELOCITY: vel, od.K_LINK_POSITION: link})
+        self.pv.update({od.K_POSITION: motor, od.K_VELOCITY: vel, self.link_key: link})
 
     # ------------------------------------------------------------------------------------------ frames
 
@@ -275,7 +278,7 @@ class DriveNode:
             self.sync.released(now)
         self.device.settle(dt, follow=True)
         pv = self.pv
-        pv[od.K_LINK_POSITION], pv[od.K_POSITION], pv[od.K_VELOCITY] = counts
+        pv[self.link_key], pv[od.K_POSITION], pv[od.K_VELOCITY] = counts
         # (d) transmit
         if operational:
             self.pdos.transmit()

@@ -4,7 +4,8 @@ The NMT state machine and the heartbeat timers are pure (:mod:`emulator.nmt`); t
 their calls and their results into the node's reactions (CiA 301):
 
 - boot-up: the boot-up frame (0x700 + id, 0x00; unless the node is built with ``bootup=False``), Pre-operational,
-  heartbeat producer 0x1017 and consumer 0x1016:01 from the store, PDO layouts read;
+  heartbeat producer 0x1017 and consumer 0x1016:01 from the store (0: off, also where the file has no such
+  object), PDO layouts read;
 - start: PDO layouts re-read, the RPDO watchdog counts afresh; leaving Operational: torque off at once, a held
   RPDO dropped (the CiA 402 state is kept);
 - reset communication: objects 0x1000..0x1FFF back to their start-up values, errors cleared, boot-up;
@@ -40,8 +41,8 @@ class NmtEffects:
         if self.bootup:
             self._send(self.heartbeat_id, codec.HEARTBEAT.pack(cia301.HB_BOOTUP))
         node.nmt.boot()
-        node.heartbeat.configure(node.objs.stored(cia301.OD_PRODUCER_HEARTBEAT), now)
-        node.consumer.configure(node.objs.stored(cia301.OD_CONSUMER_HEARTBEAT, 1))
+        node.heartbeat.configure(node.objs.param(cia301.OD_PRODUCER_HEARTBEAT) or 0, now)
+        node.consumer.configure(node.objs.param(cia301.OD_CONSUMER_HEARTBEAT, 1) or 0)
         node.pdos.load()
         node.rebuild_dispatch()
 

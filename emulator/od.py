@@ -1,24 +1,33 @@
-"""The drive's object dictionary: the EDS, canopen's ``LocalNode`` as SDO server and store, start-up values.
+"""The drive's object dictionary: an EDS/DCF as canopen imports it, canopen's ``LocalNode`` as SDO server and store.
 
-The EDS (``flexrt_drive.eds``) is the one description of the emulated drive's objects: their data types, access,
-PDO mappability and defaults. The master holds no copy of it (bring-up reads and writes raw values with its own
-struct layouts); tools and tests that want named access load this file into a ``canopen.RemoteNode``.
+The file (``drive.eds``; default the emulator's own ``flexrt_drive.eds``) is the one description of the drive's
+objects: their data types, access, PDO mappability, value limits and defaults, its PDOs and their default COB-IDs,
+transmission types and mappings. It is read with canopen's ``import_od`` for the node id, so ``$NODEID+0x180``
+defaults are 0x180 + node id and a DCF's ``ParameterValue`` wins over its ``DefaultValue``, as canopen's
+``LocalNode`` reads them. Where the file gives no value at all, the drive still holds one
+(:func:`_complete_defaults`): 0 for a number, except the device type 0x1000 (a CiA 402 servo drive,
+0x00020192) and the supported drive modes 0x6502 (CST, bit 9: the emulated drive plays cyclic synchronous
+torque).
 
-Start-up values are written into the store at power-on and again on every NMT reset (of their area), so they
-win over the EDS defaults for the whole run: the drive parameters of the run configuration (rated torque,
-encoder resolutions, max torque, identity, heartbeat; :func:`startup_values`), then the node's ``overrides``.
+Start-up values (:meth:`DriveObjects.set_startup`: the run configuration's, then the node's ``overrides``) are
+written into the store at power-on and again on every NMT reset of their area, so they win over the file for the
+whole run.
+
+Stricter than canopen's ``LocalNode``: a non-zero sub-index of a VAR does not exist (abort 0x06090011), as on a
+real drive. The other refusals of an access (0x06020000, 0x06090011, 0x06010001/2) are ``LocalNode``'s.
 """
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Collection, Mapping
 from pathlib import Path
 
 from canopen import LocalNode
+from canopen import objectdictionary as odt
 from canopen.objectdictionary import ODVariable
 from canopen.sdo import SdoAbortedError
 
-from flexrt.config import DriveConfig
 from flexrt.errors import ConfigError
 from flexrt.protocol import cia301, cia402
 
@@ -26,7 +35,8 @@ EDS_PATH = Path(__file__).with_name("flexrt_drive.eds")
 
 Key = tuple[int, int]  # (index, subindex)
 
-# objects the drive acts on or computes (the process values of :class:`~emulator.drive.DriveNode`)
+# objects the drive acts on or computes (the process values of :class:`~emulator.drive.DriveNode`); the link
+# encoder's object is the configuration's (``drive.link_position``), see :mod:`emulator.startup`
 K_ERROR_REGISTER: Key = (cia301.OD_ERROR_REGISTER, 0)
 K_ERROR_CODE: Key = (cia402.OD_ERROR_CODE, 0)
 K_CONTROLWORD: Key = (cia402.OD_CONTROLWORD, 0)
@@ -38,62 +48,104 @@ K_VELOCITY: Key = (cia402.OD_VELOCITY_ACTUAL, 0)
 K_TARGET_TORQUE: Key = (cia402.OD_TARGET_TORQUE, 0)
 K_MAX_TORQUE: Key = (cia402.OD_MAX_TORQUE, 0)
 K_TORQUE_ACTUAL: Key = (cia402.OD_TORQUE_ACTUAL, 0)
-K_LINK_POSITION: Key = (cia402.OD_ADDITIONAL_POSITION, 1)
 K_CONSUMER_HEARTBEAT: Key = (cia301.OD_CONSUMER_HEARTBEAT, 1)
-OD_DIAGNOSTICS = 0x2000  # manufacturer object: subs 1..5 = the first five DriveCounters, read-only
+OD_DIAGNOSTICS = 0x2000  # manufacturer object of flexrt_drive.eds only: subs 1..5 = the first five DriveCounters
 
 # read from the drive's state, never from the store: a start-up value for one of these would never be seen
 COMPUTED: frozenset[Key] = frozenset({K_ERROR_REGISTER, K_ERROR_CODE, K_STATUSWORD, K_MODES_DISPLAY, K_POSITION,
-                                      K_VELOCITY, K_TARGET_TORQUE, K_TORQUE_ACTUAL, K_LINK_POSITION})
+                                      K_VELOCITY, K_TARGET_TORQUE, K_TORQUE_ACTUAL})
+
+# what the drive reports where its file gives no value (numbers without one read 0)
+_DRIVE_FACTS: dict[Key, int] = {(cia301.OD_DEVICE_TYPE, 0): cia402.DEVICE_TYPE_402,
+                                (cia402.OD_SUPPORTED_MODES, 0): cia402.SUPPORTED_MODES_CST_BIT}
 
 
-def startup_values(drive: DriveConfig) -> dict[Key, int]:
-    """Object values taken from the ``drive`` section of the run configuration (raw integers)."""
-    return {
-        (cia301.OD_PRODUCER_HEARTBEAT, 0): drive.heartbeat_ms,
-        (cia301.OD_IDENTITY, 1): drive.vendor_id,
-        (cia301.OD_IDENTITY, 2): drive.product_code,
-        (cia402.OD_MAX_TORQUE, 0): drive.max_torque_permille,
-        (cia402.OD_RATED_TORQUE, 0): drive.rated_torque_mNm,
-        (cia402.OD_TORQUE_SLOPE, 0): drive.torque_slope_permille_s,
-        (cia402.OD_POSITION_ENCODER_RES, 1): drive.motor_counts_per_rev,
-        (cia402.OD_POSITION_ENCODER_RES, 2): 1,
-        (cia402.OD_ADDITIONAL_ENCODER_INC, 1): drive.link_counts_per_rev,
-        (cia402.OD_ADDITIONAL_ENCODER_REV, 1): 1,
-    }
+def _variables(od: odt.ObjectDictionary) -> list[ODVariable]:
+    out: list[ODVariable] = []
+    for index in od.indices:
+        obj = od[index]
+        out.extend([obj] if isinstance(obj, ODVariable) else obj.subindices.values())
+    return out
+
+
+def _complete_defaults(od: odt.ObjectDictionary) -> None:
+    """Give every number the file leaves without ``DefaultValue`` / ``ParameterValue`` its power-on value."""
+    for var in _variables(od):
+        if var.data_type in odt.NUMBER_TYPES and var.value is None and var.default is None:
+            var.default = _DRIVE_FACTS.get((var.index, var.subindex), 0)
 
 
 class DriveObjects(LocalNode):
-    """canopen ``LocalNode`` used only as object store and SDO server.
+    """canopen ``LocalNode`` used only as object store and SDO server, on the dictionary of ``eds`` (EDS or DCF).
 
     canopen's NMT slave is not used: it would start its heartbeat with ``send_periodic`` when 0x1017 is written.
     The drive node implements NMT, heartbeat, SYNC and PDOs itself and feeds SDO requests to :attr:`sdo` from
-    its own receive loop, so no canopen thread runs in the drive.
+    its own receive loop, so no canopen thread runs in the drive. Raises ``ConfigError`` (naming ``drive.eds``)
+    for a file canopen cannot read.
     """
 
-    def __init__(self, node_id: int, startup: dict[Key, int]) -> None:
-        super().__init__(node_id, str(EDS_PATH))
+    def __init__(self, node_id: int, eds: str | Path = EDS_PATH) -> None:
+        self.eds_path = Path(eds)
+        if not self.eds_path.is_file():
+            raise ConfigError(f"drive.eds: no such file: {self.eds_path}")
+        try:
+            od = odt.import_od(str(self.eds_path), node_id)
+        except Exception as e:  # configparser and canopen raise many kinds for a malformed file
+            raise ConfigError(f"drive.eds: cannot read {self.eds_path}: {e}") from None
+        _complete_defaults(od)
+        super().__init__(node_id, od)
         self._write_callbacks.remove(self.nmt.on_write)  # no send_periodic heartbeat from canopen
-        self._startup = dict(startup)
-        for (index, subindex), value in self._startup.items():
-            self._check_startup(index, subindex, value)
+        self.own = self.eds_path.resolve() == EDS_PATH.resolve()  # flexrt_drive.eds (with its 0x2000)
+        self._startup: dict[Key, int] = {}
+
+    def set_startup(self, values: Mapping[Key, int], computed: Collection[Key] = COMPUTED) -> None:
+        """Check ``values`` (``ConfigError`` for one the store cannot hold or the drive would never report: an
+        object in ``computed``, one the file lacks, a value outside its type or the file's limits), then apply
+        them everywhere (:meth:`restore`)."""
+        for (index, subindex), value in values.items():
+            self._check_startup(index, subindex, value, computed)
+        self._startup = dict(values)
         self.restore(cia301.ALL_AREAS)
 
-    def _check_startup(self, index: int, subindex: int, value: int) -> None:
-        """Raise ``ConfigError`` for a start-up value the store cannot hold or the drive would never report."""
+    def _check_startup(self, index: int, subindex: int, value: int, computed: Collection[Key]) -> None:
         where = f"0x{index:04X}:{subindex:02X}"
-        if (index, subindex) in COMPUTED or index == OD_DIAGNOSTICS:
+        if (index, subindex) in computed or (self.own and index == OD_DIAGNOSTICS):
             raise ConfigError(f"start-up value {where}: computed by the drive, cannot be preset")
         try:
-            self._find_object(index, subindex).encode_raw(value)
+            var = self._find_object(index, subindex)
+            var.encode_raw(value)
         except SdoAbortedError:
-            raise ConfigError(f"start-up value {where}: no such object in {EDS_PATH.name}") from None
+            raise ConfigError(f"start-up value {where}: no such object in {self.eds_path.name}") from None
         except (struct.error, TypeError, ValueError) as e:
             raise ConfigError(f"start-up value {where}: {value!r} does not fit its data type ({e})") from None
+        if (var.min is not None and value < var.min) or (var.max is not None and value > var.max):
+            raise ConfigError(f"start-up value {where}: {value} outside [{var.min}, {var.max}] of "
+                              f"{self.eds_path.name}")
+
+    def _find_object(self, index: int, subindex: int) -> ODVariable:
+        """The OD entry; ``SdoAbortedError`` 0x06020000 (no object) or 0x06090011 (no such sub-index: also any
+        sub-index but 0 of a VAR)."""
+        obj = self.object_dictionary.get(index)
+        if isinstance(obj, ODVariable) and subindex != 0:
+            raise SdoAbortedError(cia301.ABORT_NO_SUBINDEX)
+        return super()._find_object(index, subindex)
+
+    def has(self, index: int, subindex: int = 0) -> bool:
+        """The file has this object (and sub-index)."""
+        try:
+            self._find_object(index, subindex)
+        except SdoAbortedError:
+            return False
+        return True
 
     def variable(self, index: int, subindex: int = 0) -> ODVariable:
         """The OD entry (raises ``SdoAbortedError`` if it does not exist)."""
         return self._find_object(index, subindex)
+
+    def file_value(self, index: int, subindex: int = 0) -> int:
+        """The value the file gives the object (ParameterValue, else DefaultValue, else the power-on value)."""
+        var = self._find_object(index, subindex)
+        return var.value if var.value is not None else var.default
 
     def value(self, index: int, subindex: int = 0) -> int:
         """Current raw value of an object as the master would read it (read callbacks included)."""
@@ -106,8 +158,12 @@ class DriveObjects(LocalNode):
         try:
             data = self.data_store[index][subindex]
         except KeyError:
-            return var.value if var.value is not None else var.default
+            return self.file_value(index, subindex)
         return var.decode_raw(data)
+
+    def param(self, index: int, subindex: int = 0) -> int | None:
+        """:meth:`stored`, or None if the file has no such object."""
+        return self.stored(index, subindex) if self.has(index, subindex) else None
 
     def store(self, index: int, subindex: int, value: int) -> None:
         """Write a raw value without SDO checks or write callbacks (start-up, internal state)."""

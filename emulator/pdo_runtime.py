@@ -1,8 +1,9 @@
 """Process data at run time: RPDO reception (pending until SYNC), the RPDO watchdog, TPDO transmission on SYNC.
 
-The layouts come from the object dictionary (:mod:`emulator.pdo`) and are re-read when the node enters NMT
-Operational, at boot-up and after an SDO write to a PDO parameter while Operational (:attr:`PdoRuntime.dirty`).
-Values are raw integers keyed by (index, subindex), in the node's process values ``pv``.
+The layouts come from the object dictionary (:mod:`emulator.pdo`: the file's PDOs, as configured) and are re-read
+at boot-up and when the node enters NMT Operational (PDO parameters can be written only in Pre-operational).
+Values are raw integers keyed by (index, subindex), in the node's process values ``pv``; a TPDO that maps an
+object the drive does not compute sends its stored value, an RPDO's values for such objects go into ``pv``.
 
 Transmission types (CiA 301): an RPDO of type 0..240 is held and applied at the next SYNC (only the newest one
 received since the previous SYNC counts), 254/255 at once. A TPDO of type 1..240 goes out at every n-th SYNC;
@@ -23,7 +24,7 @@ Received = tuple[tuple[Key, ...], tuple[int, ...]]  # mapped objects and their r
 
 
 class PdoRuntime:
-    """RPDO1 and TPDO1-3 of one node. ``timeout_periods``: SYNCs without a valid RPDO before the watchdog fires.
+    """The RPDOs and TPDOs of one node. ``timeout_periods``: SYNCs without a valid RPDO before the watchdog fires.
 
     ``send(cob_id, payload)`` puts a frame on the bus; ``emcy`` reports a wrong RPDO length (EMCY 0x8210, once
     per episode of bad frames); ``counters`` counts valid and malformed RPDOs.
@@ -39,7 +40,6 @@ class PdoRuntime:
         self.timeout_periods = timeout_periods
         self.rpdos: list[pdo.PdoLayout] = []
         self.tpdos: list[pdo.PdoLayout] = []
-        self.dirty = False  # a PDO parameter was written since the layouts were read
         self._tpdo_count: list[int] = []
         self._tpdo_last: list[bytes | None] = []
         self._pending: Received | None = None
@@ -50,11 +50,10 @@ class PdoRuntime:
 
     def load(self) -> None:
         """Read the RPDO/TPDO communication and mapping parameters from the OD (EDS defaults until remapped)."""
-        self.rpdos = pdo.read_rpdos(self._objs)
-        self.tpdos = pdo.read_tpdos(self._objs)
+        self.rpdos = pdo.read_pdos(self._objs, receive=True)
+        self.tpdos = pdo.read_pdos(self._objs, receive=False)
         self._tpdo_count = [0] * len(self.tpdos)
         self._tpdo_last = [None] * len(self.tpdos)
-        self.dirty = False
 
     def enter_operational(self) -> None:
         """NMT Operational: layouts re-read, nothing pending, the watchdog counts from the next SYNC."""
@@ -111,13 +110,13 @@ class PdoRuntime:
         self._syncs_without = 0
 
     def transmit(self) -> None:
-        """At SYNC: the enabled TPDOs, in order, packed from ``pv`` as mapped."""
-        pv = self._pv
+        """At SYNC: the enabled TPDOs, in order, packed from ``pv`` (else the store) as mapped."""
+        pv, stored = self._pv, self._objs.stored
         for i, layout in enumerate(self.tpdos):
             if not layout.enabled:
                 continue
             t = layout.transmission_type
-            payload = layout.codec.pack(*[pv[k] for k in layout.keys])
+            payload = layout.codec.pack(*[pv[k] if k in pv else stored(*k) for k in layout.keys])
             if 1 <= t <= cia301.TRANSMISSION_SYNC_MAX:
                 self._tpdo_count[i] += 1
                 if self._tpdo_count[i] < t:

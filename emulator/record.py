@@ -9,7 +9,7 @@ Fields (one row per SYNC received, in order):
     tau         float64  motor torque applied from this SYNC on [N m]
     statusword  uint16   0x6041 as sent in TPDO1
     nmt         uint8    NMT state (heartbeat code: 0x7F pre-operational, 0x05 operational, 0x04 stopped)
-    link_counts, motor_counts, motor_velocity  int32  0x60E4:01, 0x6064 [counts], 0x606C [counts/s] sampled
+    link_counts, motor_counts, motor_velocity  int32  drive.link_position, 0x6064 [counts], 0x606C [counts/s] sampled
 
 Scalars saved alongside (``meta``): period [s], clock mode, node id and the drive's counters.
 """

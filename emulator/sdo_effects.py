@@ -2,11 +2,15 @@
 
 canopen's ``LocalNode`` runs the SDO protocol and keeps the store (:mod:`emulator.od`); the node hands it each
 request frame (:meth:`SdoEffects.on_request`, from the node's own receive loop) and it calls
-:meth:`SdoEffects.on_read` and :meth:`SdoEffects.on_write` for every access. A write handler checks the raw value
-(raising ``SdoAbortedError`` with the CiA 301 abort code refuses the download and nothing is stored), then makes
-the node act on it; the value is stored afterwards. Objects without a handler are plain stored parameters
-(0x1006, for one). Reads of process values (statusword, actual values, 0x1001, 0x603F, ...) return the node's
-state; 0x2000 subs 1..5 return its counters. No SDO is served in NMT Stopped.
+:meth:`SdoEffects.on_read` and :meth:`SdoEffects.on_write` for every access. Before a write reaches here the
+object, its sub-index, its access and the data length are checked (aborts 0x06020000, 0x06090011, 0x06010002,
+0x06070010; reads of a write-only object 0x06010001). A write is then checked against the file's LowLimit /
+HighLimit (0x06090032 below, 0x06090031 above), then by its handler (raising ``SdoAbortedError`` with the CiA 301
+abort code refuses the download and nothing is stored: PDO parameters by :mod:`emulator.pdo_rules`), which
+makes the node act on it; the value is stored afterwards. Objects without a handler are plain stored parameters
+(0x1006, for one). Reads of process values (statusword, actual values, 0x1001, 0x603F, the link encoder, ...)
+return the node's state; 0x2000 subs 1..5 of the emulator's own EDS return its counters. No SDO is served in
+NMT Stopped.
 """
 
 from __future__ import annotations
@@ -18,8 +22,7 @@ import can
 from canopen.objectdictionary import ODVariable
 from canopen.sdo import SdoAbortedError
 
-from emulator import pdo
-from emulator.device import SUPPORTED_MODES
+from emulator import pdo_rules
 from emulator.nmt import NmtState
 from emulator.od import (
     K_CONSUMER_HEARTBEAT,
@@ -70,9 +73,7 @@ class SdoEffects:
             K_MAX_TORQUE: self._max_torque,
             K_CONSUMER_HEARTBEAT: self._consumer_heartbeat,
         }
-        pdo_params = (*pdo.RPDO_COMM, *pdo.RPDO_MAP, *pdo.TPDO_COMM, *pdo.TPDO_MAP)
         self._by_index: dict[int, Handler] = {
-            **dict.fromkeys(pdo_params, self._pdo_parameter),
             cia402.OD_TORQUE_SLOPE: self._torque_slope,
             cia402.OD_ABORT_CONNECTION: self._abort_connection,
             cia402.OD_QUICK_STOP_OPTION: self._quick_stop_option,
@@ -82,17 +83,13 @@ class SdoEffects:
     # ------------------------------------------------------------------ frames and LocalNode callbacks
 
     def on_request(self, msg: can.Message, now: float) -> None:
-        """An SDO request frame (8 bytes; others are counted as ignored); PDO layouts re-read if remapped while
-        operational."""
+        """An SDO request frame (8 bytes; others are counted as ignored)."""
         node = self._node
         if node.nmt.state is NmtState.STOPPED or len(msg.data) != 8:
             node.counters.ignored_frames += 1
             return
         node.counters.sdo_requests += 1
         node.objs.sdo.on_request(msg.arbitration_id, bytes(msg.data), msg.timestamp)
-        if node.pdos.dirty and node.nmt.operational:
-            node.pdos.load()
-            node.rebuild_dispatch()
 
     def on_read(self, index: int, subindex: int, od: ODVariable) -> int | None:
         """The value of a process value or diagnostics object, or None (then the store answers)."""
@@ -100,23 +97,32 @@ class SdoEffects:
         value = node.pv.get((index, subindex))
         if value is not None:
             return value
-        if index == OD_DIAGNOSTICS and subindex > 0:
+        if index == OD_DIAGNOSTICS and subindex > 0 and node.objs.own:
             c = node.counters
             return (c.syncs, c.rpdos, c.malformed_rpdos, c.ignored_frames, c.emcys)[subindex - 1] & 0xFFFFFFFF
         return None
 
     def on_write(self, index: int, subindex: int, od: ODVariable, data: bytes) -> None:
         """Check and act on an SDO download of ``data`` (raw bytes of ``od``'s type)."""
-        handler = self._by_key.get((index, subindex)) or self._by_index.get(index)
+        value = od.decode_raw(data)
+        if od.min is not None and value < od.min:
+            raise SdoAbortedError(cia301.ABORT_VALUE_LOW)
+        if od.max is not None and value > od.max:
+            raise SdoAbortedError(cia301.ABORT_VALUE_HIGH)
+        if cia301.is_pdo_parameter(index):
+            handler: Handler | None = self._pdo_parameter
+        else:
+            handler = self._by_key.get((index, subindex)) or self._by_index.get(index)
         if handler is not None:
-            handler(index, subindex, od.decode_raw(data))
+            handler(index, subindex, value)
 
     # ------------------------------------------------------------------ handlers
 
     def _pdo_parameter(self, index: int, subindex: int, value: int) -> None:
-        """0x1400/0x1600/0x1800../0x1A00..: CiA 301 mapping rules; the layouts are re-read when operational."""
-        pdo.check_write(self._node.objs, index, subindex, value)
-        self._node.pdos.dirty = True
+        """0x1400../0x1600../0x1800../0x1A00..: :mod:`emulator.pdo_rules`, only in NMT Pre-operational (the
+        layouts are read when the node enters Operational)."""
+        node = self._node
+        pdo_rules.check_write(node.objs, index, subindex, value, node.nmt.state is NmtState.PRE_OPERATIONAL)
 
     def _controlword(self, index: int, subindex: int, value: int) -> None:
         """0x6040 acts at once (not at the next SYNC, as over RPDO)."""
@@ -128,8 +134,9 @@ class SdoEffects:
         self._node.pv[K_TARGET_TORQUE] = self._node.device.target_raw = value
 
     def _modes(self, index: int, subindex: int, value: int) -> None:
-        """0x6060: only :data:`SUPPORTED_MODES`; 0x6061 follows at once."""
-        if value not in SUPPORTED_MODES:
+        """0x6060: only the drive's supported modes (:func:`emulator.startup.supported_modes`: CST only if the
+        file's 0x6502 says so); 0x6061 follows at once."""
+        if value not in self._node.device.supported_modes:
             raise SdoAbortedError(cia301.ABORT_VALUE_RANGE)
         self._node.device.set_mode(value)
 

@@ -58,6 +58,12 @@ COB_INVALID = 1 << 31  # COB-ID bit 31: PDO not valid (disabled)
 COB_NO_RTR = 1 << 30  # COB-ID bit 30: no RTR allowed on this PDO
 COB_EXTENDED = 1 << 29  # COB-ID bit 29: 29-bit identifier
 COB_ID_MASK = 0x7FF
+COB_ID_RESERVED = 0x1FFFF800  # COB-ID bits 11..28: zero with an 11-bit identifier
+PDO_COB_ID_SUB = 1  # communication parameter sub-indices
+PDO_TRANSMISSION_SUB = 2
+PDO_INHIBIT_SUB = 3  # inhibit time [100 us], changed only while the PDO is not valid
+PDO_SYNC_START_SUB = 6  # SYNC start value, changed only while the PDO is not valid
+MAX_PDOS = 0x200  # per direction: communication parameters 0x1400..0x15FF / 0x1800..0x19FF
 MAX_MAP_ENTRIES = 8
 MAX_PDO_BITS = 64
 TRANSMISSION_SYNC = 1  # synchronous, every SYNC (1..240: every n-th SYNC)
@@ -91,12 +97,15 @@ def valid_transmission_type(t: int) -> bool:
 
 # --- SDO abort codes ----------------------------------------------------------------------------
 ABORT_UNSUPPORTED = 0x06010000  # unsupported access to an object
+ABORT_WRITE_ONLY = 0x06010001  # attempt to read a write only object
+ABORT_READ_ONLY = 0x06010002  # attempt to write a read only object
 ABORT_NO_OBJECT = 0x06020000  # object does not exist in the object dictionary
 ABORT_CANNOT_MAP = 0x06040041  # object cannot be mapped to the PDO
 ABORT_PDO_LENGTH = 0x06040042  # number and length of the objects exceed the PDO length
 ABORT_NO_SUBINDEX = 0x06090011  # sub-index does not exist
 ABORT_VALUE_RANGE = 0x06090030  # value range of parameter exceeded (write)
 ABORT_VALUE_HIGH = 0x06090031  # value of parameter written too high
+ABORT_VALUE_LOW = 0x06090032  # value of parameter written too low
 ABORT_DEVICE_STATE = 0x08000022  # data cannot be transferred because of the present device state
 
 # --- emergency error codes (CiA 301 communication, CiA 402 drive) ---------------------------------

@@ -13,7 +13,10 @@ CW_ENABLE_OPERATION = 0x000F
 CW_FAULT_RESET = 0x0080
 
 # Modes of operation (0x6060 / 0x6061)
+MODE_NONE = 0  # no mode assigned
 MODE_CST = 10
+# 0x6502 supported drive modes: the bit of each mode (pp, vl, pv, tq, hm, ip, csp, csv, cst; bit 4 is reserved)
+MODE_SUPPORT_BITS = {mode: 1 << (mode - 1) for mode in (1, 2, 3, 4, 6, 7, 8, 9, MODE_CST)}
 
 CW_FAULT_RESET_BIT = 1 << 7  # fault reset acts on the rising edge of this bit
 
@@ -40,7 +43,7 @@ OD_ADDITIONAL_ENCODER_REV = 0x60EB  # :01 per this many revolutions
 OD_SUPPORTED_MODES = 0x6502
 
 DEVICE_TYPE_402 = 0x00020192  # profile 402 (low 16 bits = 0x0192), servo drive type bits
-SUPPORTED_MODES_CST_BIT = 1 << 9
+SUPPORTED_MODES_CST_BIT = MODE_SUPPORT_BITS[MODE_CST]  # bit 9
 
 # 0x6007 abort connection option codes (reaction to a communication loss)
 ABORT_NO_ACTION = 0

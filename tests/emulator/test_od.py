@@ -102,7 +102,7 @@ def test_sdo_writes_and_aborts() -> None:
             assert e.value.code == 0x06010002
             with pytest.raises(SdoAbortedError) as e:
                 node.sdo[0x6007].raw = 7
-            assert e.value.code == 0x06090030
+            assert e.value.code == 0x06090031  # above the EDS HighLimit 3
             with pytest.raises(SdoAbortedError):
                 node.sdo.upload(0x6099, 0)  # no such object
             node.sdo[0x6040].raw = cia402.CW_SHUTDOWN  # controlword over SDO acts at once

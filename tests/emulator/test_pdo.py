@@ -99,11 +99,11 @@ def test_mapping_rules_are_enforced() -> None:
         with b.serving():
             with pytest.raises(SdoAbortedError) as e:
                 sdo[0x1A00][1].raw = 0x60640020  # PDO still valid
-            assert e.value.code == 0x08000022
+            assert e.value.code == 0x06010000
             sdo[0x1800][1].raw = 0x80000181
             with pytest.raises(SdoAbortedError) as e:
                 sdo[0x1A00][1].raw = 0x60640020  # sub 0 not 0
-            assert e.value.code == 0x08000022
+            assert e.value.code == 0x06010000
             sdo[0x1A00][0].raw = 0
             with pytest.raises(SdoAbortedError) as e:
                 sdo[0x1A00][1].raw = 0x60760020  # rated torque is not mappable
@@ -134,12 +134,22 @@ def test_mapping_rules_are_enforced() -> None:
         assert len(frames[0].data) == 8
 
 
-def test_remap_while_operational_takes_effect_at_once() -> None:
+def test_pdo_parameters_are_refused_while_operational_and_layouts_stay() -> None:
     with Bench() as b:
         b.start()
         b.master.nmt(cia301.NMT_START)
         assert [m.arbitration_id for m in b.master.cycle(0, 0)] == [0x181, 0x281, 0x381]
         with b.serving():
-            b.node.sdo[0x1802][1].raw = 0x80000381
+            for index, sub, value in ((0x1802, 1, 0x80000381), (0x1800, 2, 2), (0x1A02, 0, 0), (0x1600, 1, 0)):
+                with pytest.raises(SdoAbortedError) as e:
+                    b.node.sdo[index][sub].raw = value
+                assert e.value.code == 0x08000022, hex(index)
+            assert b.node.sdo[0x1802][1].raw == 0x381
         b.master.step()
+        assert [m.arbitration_id for m in b.master.cycle(0, 0)] == [0x181, 0x281, 0x381]
+        b.master.nmt(cia301.NMT_PRE_OPERATIONAL)
+        with b.serving():
+            b.node.sdo[0x1802][1].raw = 0x80000381  # accepted in pre-operational
+        b.master.step()
+        b.master.nmt(cia301.NMT_START)
         assert [m.arbitration_id for m in b.master.cycle(0, 0)] == [0x181, 0x281]

@@ -19,7 +19,6 @@ import canopen
 from canopen.objectdictionary import ODVariable
 
 from emulator.drive import DriveNode
-from emulator.od import EDS_PATH
 from flexrt.config import RunConfig
 from flexrt.protocol import cia301, cia402, codec
 from tests.support.clock import FakeClock
@@ -105,7 +104,8 @@ class CycleMaster:
 class Bench:
     """Drive + canopen master (SDO/NMT) + raw cycle master on three virtual buses of a fresh channel.
 
-    ``drive_options`` go to :class:`~emulator.drive.DriveNode` (``overrides``, ``bootup``, ``sdo``, ...).
+    ``drive_options`` go to :class:`~emulator.drive.DriveNode` (``eds``, ``overrides``, ``bootup``, ``sdo``, ...).
+    The canopen master's ``RemoteNode`` holds the dictionary of the file the drive plays.
     """
 
     def __init__(self, cfg: RunConfig | None = None, *, clock_mode: str | None = None, node_id: int | None = None,
@@ -125,7 +125,7 @@ class Bench:
             self.network = canopen.Network(can.Bus(interface="virtual", channel=self.channel))
             self.network.NOTIFIER_CYCLE = 0.02  # quick shutdown of its receive thread
             self.network.connect()
-            self.node = self.network.add_node(self.node_id, str(EDS_PATH))
+            self.node = self.network.add_node(self.node_id, str(self.drive.objs.eds_path))
 
     def start(self) -> list[can.Message]:
         """Power the drive on; returns its frames (the boot-up)."""
