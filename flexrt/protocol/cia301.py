@@ -39,10 +39,17 @@ HB_STATE_NAMES = {HB_BOOTUP: "boot-up", HB_STOPPED: "stopped", HB_OPERATIONAL: "
 # --- communication profile objects ----------------------------------------------------------------
 OD_DEVICE_TYPE = 0x1000
 OD_ERROR_REGISTER = 0x1001
+OD_ERROR_HISTORY = 0x1003  # :0 number of errors, :n error n (newest first): code u16 | manufacturer info << 16
 OD_SYNC_PERIOD = 0x1006  # communication cycle period [us]
 OD_CONSUMER_HEARTBEAT = 0x1016  # :n node id << 16 | time [ms]
 OD_PRODUCER_HEARTBEAT = 0x1017  # [ms]
 OD_IDENTITY = 0x1018  # :1 vendor id, :2 product code, :3 revision, :4 serial
+
+
+def consumer_heartbeat(node_id: int, time_ms: int) -> int:
+    """A 0x1016 entry: watch producer ``node_id`` with ``time_ms`` (0 in either field: entry not used)."""
+    return (node_id << 16) | time_ms
+
 
 COMMUNICATION_AREA = (0x1000, 0x1FFF)  # object indices reset by NMT reset communication
 ALL_AREAS = (0x0000, 0xFFFF)  # ... and by NMT reset node
@@ -107,6 +114,55 @@ ABORT_VALUE_RANGE = 0x06090030  # value range of parameter exceeded (write)
 ABORT_VALUE_HIGH = 0x06090031  # value of parameter written too high
 ABORT_VALUE_LOW = 0x06090032  # value of parameter written too low
 ABORT_DEVICE_STATE = 0x08000022  # data cannot be transferred because of the present device state
+ABSENT_ABORTS = (ABORT_NO_OBJECT, ABORT_NO_SUBINDEX)  # an upload aborted so: the object is not there
+
+# --- data types (CiA 301 table 44: the object dictionary's DataType codes) -----------------------
+DT_INTEGER8 = 0x0002
+DT_INTEGER16 = 0x0003
+DT_INTEGER32 = 0x0004
+DT_UNSIGNED8 = 0x0005
+DT_UNSIGNED16 = 0x0006
+DT_UNSIGNED32 = 0x0007
+DT_FORMATS = {DT_INTEGER8: "b", DT_UNSIGNED8: "B", DT_INTEGER16: "h", DT_UNSIGNED16: "H", DT_INTEGER32: "i",
+              DT_UNSIGNED32: "I"}  # struct format of each integer type
+_INTEGER_TYPES = {(1, True): DT_INTEGER8, (1, False): DT_UNSIGNED8, (2, True): DT_INTEGER16,
+                  (2, False): DT_UNSIGNED16, (4, True): DT_INTEGER32, (4, False): DT_UNSIGNED32}
+
+
+def integer_type(size: int, signed: bool) -> int:
+    """The integer data type of ``size`` bytes (1, 2 or 4), signed or not; ValueError for other sizes."""
+    try:
+        return _INTEGER_TYPES[(size, signed)]
+    except KeyError:
+        raise ValueError(f"no integer type of {size} bytes (1, 2 or 4)") from None
+
+
+# Data types of the communication objects flexrt touches: VARs (sub 0 only), and ARRAYs / RECORDs whose sub 0
+# (highest sub-index, UNSIGNED8) is followed by subs of one type
+_VAR_TYPES = {OD_DEVICE_TYPE: DT_UNSIGNED32, OD_ERROR_REGISTER: DT_UNSIGNED8, OD_SYNC_PERIOD: DT_UNSIGNED32,
+              OD_PRODUCER_HEARTBEAT: DT_UNSIGNED16}
+_ARRAY_TYPES = {OD_ERROR_HISTORY: DT_UNSIGNED32, OD_CONSUMER_HEARTBEAT: DT_UNSIGNED32, OD_IDENTITY: DT_UNSIGNED32}
+_PDO_COMM_TYPES = {0: DT_UNSIGNED8, 1: DT_UNSIGNED32, 2: DT_UNSIGNED8, 3: DT_UNSIGNED16, 5: DT_UNSIGNED16,
+                   6: DT_UNSIGNED8}
+
+
+def object_type(index: int, sub: int) -> int | None:
+    """CiA 301 data type of a communication object flexrt touches (PDO parameters included), None if not one."""
+    if is_pdo_parameter(index):
+        if (index - RPDO_COMM) % 0x400 < 0x200:  # communication parameter
+            return _PDO_COMM_TYPES.get(sub)
+        return DT_UNSIGNED8 if sub == 0 else (DT_UNSIGNED32 if sub <= MAX_MAP_ENTRIES else None)
+    if index in _VAR_TYPES:
+        return _VAR_TYPES[index] if sub == 0 else None
+    if index in _ARRAY_TYPES:
+        return DT_UNSIGNED8 if sub == 0 else _ARRAY_TYPES[index]
+    return None
+
+
+def is_structured(index: int) -> bool:
+    """The object has sub-indices (ARRAY / RECORD) rather than being one VAR; False for unknown objects."""
+    return is_pdo_parameter(index) or index in _ARRAY_TYPES
+
 
 # --- emergency error codes (CiA 301 communication, CiA 402 drive) ---------------------------------
 EMCY_NO_ERROR = 0x0000  # error reset / no error
@@ -118,12 +174,26 @@ EMCY_BUS_OFF_RECOVERED = 0x8140
 EMCY_PDO_LENGTH = 0x8210
 EMCY_RPDO_TIMEOUT = 0x8250
 EMCY_CONTROL = 0x8A00
+EMCY_CLASSES = {  # CiA 301 table 21: error code classes (the code's top byte, or its top nibble)
+    0x00: "error reset", 0x10: "generic", 0x20: "current", 0x30: "voltage", 0x40: "temperature",
+    0x50: "device hardware", 0x60: "device software", 0x70: "additional modules", 0x80: "monitoring",
+    0x90: "external error", 0xF0: "additional functions", 0xFF: "device specific",
+}
 EMCY_NAMES = {
     EMCY_CAN_OVERRUN: "CAN overrun", EMCY_HEARTBEAT_LOSS: "heartbeat loss",
     EMCY_BUS_OFF_RECOVERED: "recovered from bus-off", EMCY_PDO_LENGTH: "PDO length error",
     EMCY_RPDO_TIMEOUT: "RPDO timeout", EMCY_ENCODER: "encoder fault", EMCY_OVERCURRENT: "over-current",
     EMCY_CONTROL: "control",
 }
+
+
+def emcy_name(code: int) -> str:
+    """What an emergency error code means, as far as flexrt knows: its name, else its class."""
+    if code in EMCY_NAMES:
+        return EMCY_NAMES[code]
+    top = code >> 8
+    return EMCY_CLASSES.get(top) or EMCY_CLASSES.get(top & 0xF0) or "unknown"
+
 
 # error register 0x1001 bits
 ERR_GENERIC = 0x01

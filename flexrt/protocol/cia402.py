@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from enum import Enum
 
+from flexrt.protocol import cia301
+
 # Controlword commands (0x6040)
 CW_DISABLE_VOLTAGE = 0x0000
 CW_QUICK_STOP = 0x0002
@@ -112,3 +114,53 @@ def decode_state(statusword: int) -> DriveState | None:
 def operation_enabled(statusword: int) -> bool:
     """The statusword reports Operation enabled (the one state in which the drive follows the target)."""
     return statusword & _MASK_LONG == STATUS_BITS[DriveState.OPERATION_ENABLED]
+
+
+# --- objects bring-up reads or writes where the drive has them, and the data types of all it touches ---------
+OD_MOTOR_RATED_CURRENT = 0x6075  # [mA]
+OD_INTERPOLATION_PERIOD = 0x60C2  # :01 value (u8), :02 index (i8): period = value x 10^index s
+INTERPOLATION_VALUE_SUB = 1
+INTERPOLATION_INDEX_SUB = 2
+ENCODER_INCREMENTS_SUB = 1  # 0x608F:01 encoder increments ...
+ENCODER_REVOLUTIONS_SUB = 2  # ... per 0x608F:02 motor revolutions
+
+_VAR_TYPES = {
+    OD_ABORT_CONNECTION: cia301.DT_INTEGER16, OD_ERROR_CODE: cia301.DT_UNSIGNED16,
+    OD_CONTROLWORD: cia301.DT_UNSIGNED16, OD_STATUSWORD: cia301.DT_UNSIGNED16,
+    OD_QUICK_STOP_OPTION: cia301.DT_INTEGER16, OD_MODES: cia301.DT_INTEGER8, OD_MODES_DISPLAY: cia301.DT_INTEGER8,
+    OD_POSITION_ACTUAL: cia301.DT_INTEGER32, OD_VELOCITY_ACTUAL: cia301.DT_INTEGER32,
+    OD_TARGET_TORQUE: cia301.DT_INTEGER16, OD_MAX_TORQUE: cia301.DT_UNSIGNED16,
+    OD_MOTOR_RATED_CURRENT: cia301.DT_UNSIGNED32, OD_RATED_TORQUE: cia301.DT_UNSIGNED32,
+    OD_TORQUE_ACTUAL: cia301.DT_INTEGER16, OD_TORQUE_SLOPE: cia301.DT_UNSIGNED32,
+    OD_SUPPORTED_MODES: cia301.DT_UNSIGNED32,
+}
+_ARRAY_TYPES = {  # sub 0 (highest sub-index) UNSIGNED8, then subs of one type
+    OD_POSITION_ENCODER_RES: cia301.DT_UNSIGNED32, OD_ADDITIONAL_POSITION: cia301.DT_INTEGER32,
+    OD_ADDITIONAL_ENCODER_INC: cia301.DT_UNSIGNED32, OD_ADDITIONAL_ENCODER_REV: cia301.DT_UNSIGNED32,
+}
+_RECORD_TYPES = {OD_INTERPOLATION_PERIOD: {0: cia301.DT_UNSIGNED8, INTERPOLATION_VALUE_SUB: cia301.DT_UNSIGNED8,
+                                           INTERPOLATION_INDEX_SUB: cia301.DT_INTEGER8}}
+
+
+def object_type(index: int, sub: int) -> int | None:
+    """CiA 402 data type of a drive object flexrt touches, None if not one."""
+    if index in _VAR_TYPES:
+        return _VAR_TYPES[index] if sub == 0 else None
+    if index in _ARRAY_TYPES:
+        return cia301.DT_UNSIGNED8 if sub == 0 else _ARRAY_TYPES[index]
+    return _RECORD_TYPES.get(index, {}).get(sub)
+
+
+def is_structured(index: int) -> bool:
+    """The object has sub-indices (ARRAY / RECORD); False for a VAR or an object flexrt does not know."""
+    return index in _ARRAY_TYPES or index in _RECORD_TYPES
+
+
+def interpolation_period(period: float, index: int | None = None) -> tuple[int, int] | None:
+    """0x60C2 (value, index) with value x 10^index = ``period`` [s] exactly, value in 1..255; with ``index``
+    given (a drive whose index is fixed) only that index; the coarsest index that fits otherwise; None: none fits."""
+    for i in (index,) if index is not None else range(0, -10, -1):
+        value = round(period / 10.0**i)
+        if 1 <= value <= 255 and abs(value * 10.0**i - period) <= 1e-9 * period:
+            return value, i
+    return None
