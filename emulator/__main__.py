@@ -1,4 +1,5 @@
-"""Process entry: ``python -m emulator CONFIG [--interface I] [--channel C] [--record PATH] [--clock M] [--node-id N]``.
+"""Process entry: ``python -m emulator CONFIG [--interface I] [--channel C] [--record PATH] [--clock M] [--node-id N]
+[--eds FILE]`` (``flexrt-emulator``). ``--eds`` plays that EDS/DCF instead of ``drive.eds`` of the config.
 
 Prints ``flexrt-emulator: ready`` (one line, flushed) once it listens on the bus. SIGINT/SIGTERM: torque to zero,
 record written, exit 0. Exit codes: 2 configuration error, 5 bus error.
@@ -13,6 +14,7 @@ import logging
 import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from types import FrameType
 
 import can
@@ -34,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--record", metavar="PATH", help="write the per-SYNC record (.npz) here on exit")
     p.add_argument("--clock", choices=("wall", "sync"), help="plant clock (default: emulator.clock of the config)")
     p.add_argument("--node-id", type=int, help="CANopen node id (default: drive.node_id of the config)")
+    p.add_argument("--eds", metavar="FILE", help="the drive's EDS or DCF to play (default: drive.eds of the config, "
+                   "else the emulator's own)")
     return p
 
 
@@ -62,6 +66,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     _setup_logging()
     try:
         cfg = load_config(args.config)
+        eds = Path(args.eds).resolve() if args.eds else None
+        if eds is not None and not eds.is_file():
+            raise ConfigError(f"--eds: no such file: {args.eds}")
         interface = args.interface or cfg.bus.interface
         channel = args.channel if args.channel is not None else cfg.bus.channel
         if interface == "auto":
@@ -81,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rc = 0
     drive: DriveNode | None = None
     try:
-        drive = DriveNode(cfg, bus, clock_mode=args.clock, node_id=args.node_id)
+        drive = DriveNode(cfg, bus, clock_mode=args.clock, node_id=args.node_id, eds=eds)
         drive.start()
         gc.collect()
         gc.freeze()  # start-up objects never scanned again: no multi-ms full collections in the loop

@@ -20,6 +20,7 @@ import pytest
 from emulator import EDS_PATH
 from emulator.__main__ import READY_LINE
 from flexrt.protocol import cia301
+from tests.support.config import real_drive
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = """\
@@ -129,6 +130,54 @@ def test_process_config_error_exits_2(tmp_path: Path) -> None:
                           capture_output=True, text=True, env=_env(), timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "drive.nodeid" in proc.stderr
+    assert proc.stdout == ""
+
+
+def test_process_plays_the_eds_option(tmp_path: Path, remote_server: str) -> None:
+    """``--eds FILE`` wins over ``drive.eds``: the drive is the file's (maxon EPOS4: TPDO1 COB-ID $NODEID+0x40000180,
+    no 0x6072), with the configuration's identity in it."""
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(CONFIG.replace("  node_id: 3\n", "  node_id: 3\n  vendor_id: 0xFB\n"))
+    eds = real_drive("maxon-epos4.eds")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emulator", str(cfg), "--interface", "remote", "--channel", remote_server,
+         "--eds", str(eds)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path)
+    try:
+        assert _read_line(proc, 20.0) == READY_LINE
+        network = canopen.Network(can.Bus(interface="remote", channel=remote_server))
+        network.NOTIFIER_CYCLE = 0.05
+        network.connect()
+        try:
+            node = network.add_node(3, str(eds))
+            node.sdo.RESPONSE_TIMEOUT = 2.0
+            assert node.sdo[0x1018][1].raw == 0xFB
+            assert node.sdo[0x1800][1].raw == 0x40000183
+            with pytest.raises(canopen.SdoAbortedError) as e:
+                node.sdo.upload(0x6072, 0)
+            assert e.value.code == cia301.ABORT_NO_OBJECT
+        finally:
+            network.disconnect()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+
+
+@pytest.mark.parametrize(("eds", "message"), [
+    ("nowhere.eds", "--eds: no such file: nowhere.eds"),
+    (str(real_drive("technosoft-ipos.eds")), "drive.link_position: 0x60E4:1 is not an object of technosoft-ipos.eds"),
+])
+def test_process_eds_errors_exit_2(tmp_path: Path, eds: str, message: str) -> None:
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(CONFIG)
+    proc = subprocess.run([sys.executable, "-m", "emulator", str(cfg), "--interface", "virtual", "--eds", eds],
+                          capture_output=True, text=True, env=_env(), timeout=60, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and message in proc.stderr
     assert proc.stdout == ""
 
 
