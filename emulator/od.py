@@ -5,7 +5,7 @@ objects: their data types, access, PDO mappability, value limits and defaults, i
 transmission types and mappings. It is read with canopen's ``import_od`` for the node id, so ``$NODEID+0x180``
 defaults are 0x180 + node id and a DCF's ``ParameterValue`` wins over its ``DefaultValue``, as canopen's
 ``LocalNode`` reads them. Where the file gives no value at all, the drive still holds one
-(:func:`_complete_defaults`): 0 for a number, except the device type 0x1000 (a CiA 402 servo drive,
+(:func:`_complete_defaults`): 0 for a number or BOOLEAN, except the device type 0x1000 (a CiA 402 servo drive,
 0x00020192) and the supported drive modes 0x6502 (CST, bit 9: the emulated drive plays cyclic synchronous
 torque).
 
@@ -71,7 +71,8 @@ def _variables(od: odt.ObjectDictionary) -> list[ODVariable]:
 def _complete_defaults(od: odt.ObjectDictionary) -> None:
     """Give every number the file leaves without ``DefaultValue`` / ``ParameterValue`` its power-on value."""
     for var in _variables(od):
-        if var.data_type in odt.NUMBER_TYPES and var.value is None and var.default is None:
+        if (var.data_type in odt.NUMBER_TYPES or var.data_type == odt.BOOLEAN) and var.value is None \
+                and var.default is None:
             var.default = _DRIVE_FACTS.get((var.index, var.subindex), 0)
 
 

@@ -247,3 +247,25 @@ def test_eds_option_overrides_the_config() -> None:
     cfg = make_config(drive={"link_position": "0x60E4:1", "vendor_id": 0xFB, "product_code": 0x61500000})
     with Bench(cfg, eds=real_drive("maxon-epos4.eds")) as b:
         assert b.drive.objs.eds_path == real_drive("maxon-epos4.eds") and not b.drive.objs.has(0x6072)
+
+
+def test_objects_the_file_leaves_without_a_value_read_0() -> None:
+    """Nanotec's ``DefaultValue=`` (empty: canopen keeps no default) and EPOS4's missing defaults read 0."""
+    with Bench(config("nanotec-c5e.eds")) as b:
+        b.start()
+        with b.serving():
+            assert read(b.node, 0x1018, 4) == 0 and read(b.node, 0x203B, 5) == 0
+    with Bench(config("maxon-epos4.eds")) as b:
+        b.start()
+        with b.serving():
+            assert read(b.node, 0x1018, 4) == 0 and read(b.node, 0x1001) == 0
+
+
+def test_cst_support_follows_0x6502_as_preset() -> None:
+    """An override of 0x6502 without bit 9 makes the emulator's own drive one without CST: it refuses mode 10."""
+    with Bench(config(OWN), overrides={(0x6502, 0): 0x7F}) as b:
+        b.start()
+        with b.serving():
+            with pytest.raises(SdoAbortedError) as e:
+                write(b.node, cia402.OD_MODES, 0, cia402.MODE_CST)
+            assert e.value.code == 0x06090030
