@@ -14,12 +14,17 @@ Two layouts (``drive.pdo_layout``):
 RPDO1 (controlword, target torque) is the same in both. The mapping entries are CiA 301's
 ``index << 16 | subindex << 8 | bits``; each TPDO's fields name slots of the sample (:data:`SAMPLE_FIELDS`,
 :mod:`flexrt.master.sample`).
+
+The link encoder is the object ``drive.link_position`` names (``link``: 0x60E4:1 by default, Elmo's 0x20A0:0, ...),
+INTEGER32 by contract in both layouts, so the payload layouts (:mod:`flexrt.protocol.codec`) do not depend on it:
+only the mapping entries bring-up writes do. The cycle uses a layout's COB-IDs, payload layouts and fields.
 """
 
 from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from typing import Protocol
 
 from flexrt.protocol import cia301, codec
 from flexrt.protocol import cia402 as c
@@ -50,12 +55,20 @@ class Pdo:
         return self.entries is not None
 
 
+class ObjectLike(Protocol):
+    """An object of the drive's dictionary (:class:`flexrt.config.ObjectRef`)."""
+
+    index: int
+    sub: int
+
+
 STATUSWORD = cia301.mapping(c.OD_STATUSWORD, 0, 16)
 TORQUE_ACTUAL = cia301.mapping(c.OD_TORQUE_ACTUAL, 0, 16)
 MODES_DISPLAY = cia301.mapping(c.OD_MODES_DISPLAY, 0, 8)
 POSITION = cia301.mapping(c.OD_POSITION_ACTUAL, 0, 32)
 VELOCITY = cia301.mapping(c.OD_VELOCITY_ACTUAL, 0, 32)
-LINK_POSITION = cia301.mapping(c.OD_ADDITIONAL_POSITION, 1, 32)
+LINK_BITS = 32  # the link encoder's object is an INTEGER32, whatever object carries it
+LINK_POSITION = cia301.mapping(c.OD_ADDITIONAL_POSITION, 1, LINK_BITS)  # the default link object, 0x60E4:1
 CONTROLWORD = cia301.mapping(c.OD_CONTROLWORD, 0, 16)
 TARGET_TORQUE = cia301.mapping(c.OD_TARGET_TORQUE, 0, 16)
 
@@ -65,8 +78,15 @@ def rpdo(node_id: int) -> Pdo:
     return Pdo("RPDO1", cia301.RPDO_COMM, cia301.RPDO_MAP, cia301.RPDO1_BASE + node_id, (CONTROLWORD, TARGET_TORQUE))
 
 
-def tpdos(node_id: int, layout: str = "standard") -> tuple[Pdo, ...]:
-    """TPDO1-3 of ``layout``, in the order the drive sends them; disabled ones have ``entries`` None."""
+def link_entry(link: ObjectLike | None) -> int:
+    """The mapping entry of the link encoder ``link`` (None: 0x60E4:1)."""
+    return LINK_POSITION if link is None else cia301.mapping(link.index, link.sub, LINK_BITS)
+
+
+def tpdos(node_id: int, layout: str = "standard", link: ObjectLike | None = None) -> tuple[Pdo, ...]:
+    """TPDO1-3 of ``layout``, in the order the drive sends them; disabled ones have ``entries`` None. ``link``:
+    the object carrying the link encoder (``drive.link_position``; None: 0x60E4:1)."""
+    link_position = link_entry(link)
     ids = tuple(base + node_id for base in cia301.TPDO_BASES)
     comm = tuple(cia301.TPDO_COMM + n for n in range(3))
     maps = tuple(cia301.TPDO_MAP + n for n in range(3))
@@ -75,11 +95,11 @@ def tpdos(node_id: int, layout: str = "standard") -> tuple[Pdo, ...]:
             Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, TORQUE_ACTUAL, MODES_DISPLAY), codec.TPDO1,
                 (SW, TQ, MODE)),
             Pdo("TPDO2", comm[1], maps[1], ids[1], (POSITION, VELOCITY), codec.TPDO2, (Q1, DQ1)),
-            Pdo("TPDO3", comm[2], maps[2], ids[2], (LINK_POSITION,), codec.TPDO3, (Q2,)),
+            Pdo("TPDO3", comm[2], maps[2], ids[2], (link_position,), codec.TPDO3, (Q2,)),
         )
     if layout == "compact":
         return (
-            Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, LINK_POSITION, TORQUE_ACTUAL), codec.TPDO_COMPACT,
+            Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, link_position, TORQUE_ACTUAL), codec.TPDO_COMPACT,
                 (SW, Q2, TQ)),
             Pdo("TPDO2", comm[1], maps[1], ids[1], None),
             Pdo("TPDO3", comm[2], maps[2], ids[2], None),
@@ -87,6 +107,6 @@ def tpdos(node_id: int, layout: str = "standard") -> tuple[Pdo, ...]:
     raise ValueError(f"unknown PDO layout {layout!r} (one of {', '.join(LAYOUTS)})")
 
 
-def sample_pdos(node_id: int, layout: str = "standard") -> tuple[Pdo, ...]:
+def sample_pdos(node_id: int, layout: str = "standard", link: ObjectLike | None = None) -> tuple[Pdo, ...]:
     """The TPDOs that make up one sample, in order."""
-    return tuple(p for p in tpdos(node_id, layout) if p.enabled)
+    return tuple(p for p in tpdos(node_id, layout, link) if p.enabled)
