@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import contextlib
 import json
+import signal
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,7 @@ from flexrt.config import RunConfig
 from flexrt.master.bringup import DriveSession, bringup_filters
 from flexrt.master.loop import ControlLoop, ControlStep, LoopResult, StepFactory, loop_filters, stop_on_signals
 from flexrt.master.records import timing_summary
+from flexrt.master.release import release_drive
 from flexrt.model.build import drive_scaling
 from flexrt.rt.process import RealtimeReport, cpu_latency, enter_realtime, frozen_gc, leave_realtime
 from flexrt.rt.timer import make_timer
@@ -26,6 +29,7 @@ SPIN = 150e-6  # [s] busy wait before each deadline (absorbs the VM's ~50 us tim
 SPIN_MAX_FRACTION = 0.2  # of the period
 RECORDS_FILE = "records.npz"
 TIMING_FILE = "timing.json"
+RELEASE_SDO_TIMEOUTS = 4  # the exit path's disarm gives up after this many SDO timeouts (plus a second)
 
 
 @dataclass
@@ -63,8 +67,10 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
     resolved: ResolvedBus | None = None
     timer_kind = ""
     info: Any = None
+    notes: list[str] = []
     with contextlib.ExitStack() as stack:
         try:
+            stack.enter_context(_terminate_interrupts())
             resolved = stack.enter_context(resolve_bus(bus_cfg or cfg.bus))
             say(f"flexrt run: bus {resolved.description}")
             name = cfg.hil_controller()
@@ -77,6 +83,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             session = DriveSession(cfg, open_bus(resolved.config, bringup_filters(node)))
             stack.callback(session.close)
             info = session.bring_up()
+            notes += [f"drive: {n}" for n in info.notes]
             say(f"flexrt run: drive node {node} up (vendor 0x{info.vendor_id:08X}, product 0x{info.product_code:08X},"
                 f" CST), controller {name!r}, {cfg.rate_hz:g} Hz for {duration:g} s")
             loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), duration=duration,
@@ -87,6 +94,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             timer_kind = timer.kind
             # the loop's bus alone from here: heartbeat and the stop's NMT are the loop's raw frames
             session.hand_over()
+            stack.callback(_release, cfg, resolved, session, notes, say)
             rt = enter_realtime(cfg.hil.realtime, cfg.hil.cpu)
             stack.callback(leave_realtime)
             if cfg.hil.realtime:
@@ -97,10 +105,48 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             error = e
         finally:
             leave_realtime()
+    rt.notes[:0] = notes
     timing = write_outputs(cfg, out_dir, loop, result, error, rt, resolved, timer_kind, info)
     if isinstance(error, KeyboardInterrupt):
         raise error
     return RunOutcome(result, timing, out_dir, error, rt.notes)
+
+
+def _release(cfg: RunConfig, resolved: ResolvedBus, session: DriveSession, notes: list[str], say: Any) -> None:
+    """Exit path after the hand-over: the drive's heartbeat consumer disarmed, NMT pre-operational (a note if not)."""
+    node = cfg.drive.node_id
+    try:
+        problem = release_drive(lambda: open_bus(resolved.config, bringup_filters(node)), node, session.master_id,
+                                session.consumer_sub, cfg.hil.sdo_timeout,
+                                RELEASE_SDO_TIMEOUTS * cfg.hil.sdo_timeout + 1.0)
+    except BaseException as e:  # noqa: BLE001 - a second Ctrl-C, ...: the run's own outcome stays
+        problem = type(e).__name__
+    if problem is not None:
+        sub = session.consumer_sub
+        what = f"0x1016:{sub} (heartbeat consumer) not disarmed" if sub is not None else "NMT pre-operational not sent"
+        notes.append(f"drive: {what} at exit ({problem}): the drive may fault on heartbeat loss")
+        say(f"flexrt run: {notes[-1]}")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside the control loop (bring-up, exit path): handled as an interruption."""
+
+
+@contextlib.contextmanager
+def _terminate_interrupts() -> Iterator[None]:
+    """While inside (main thread only), SIGTERM raises :class:`Terminated`; the loop's own handlers nest inside."""
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated(signal.Signals(signum).name)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def write_outputs(cfg: RunConfig, out_dir: Path, loop: ControlLoop | None, result: LoopResult | None,
