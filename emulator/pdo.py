@@ -8,7 +8,9 @@ number of entries, subs 1.. ``index << 16 | subindex << 8 | bits``. The rules of
 
 An entry can be mapped when its object exists, is PDO-mappable, has the direction (a TPDO maps what the drive
 sends: access ro, const, rw or rwr; an RPDO what it receives: wo, rw or rww; CiA 306's access types), is a
-whole number of bytes of a numeric type, and the entry's length is the object's.
+whole number of bytes of a numeric type, and the entry's length is the object's. An RPDO may also map a dummy
+(data type entry 0x0002..0x0007, sub 0, of its length) where the file's ``[DummyUsage]`` enables it: those
+bytes are skipped.
 """
 
 from __future__ import annotations
@@ -51,13 +53,18 @@ def entry_subs(objs: DriveObjects, map_index: int) -> int:
     return 0 if isinstance(obj, odt.ODVariable) else max(obj.subindices)
 
 
-def entry(objs: DriveObjects, value: int, receive: bool) -> tuple[Key, str, int]:
-    """(key, struct format char, bits) of a mapping entry; ``SdoAbortedError`` 0x06040041 if it cannot be mapped."""
+def entry(objs: DriveObjects, value: int, receive: bool) -> tuple[Key | None, str, int]:
+    """(key, struct format, bits) of a mapping entry (key None and a pad format for a dummy); ``SdoAbortedError``
+    0x06040041 if it cannot be mapped."""
     index, subindex, bits = cia301.unmapping(value)
     try:
         var = objs.variable(index, subindex)
     except SdoAbortedError:
         raise SdoAbortedError(cia301.ABORT_CANNOT_MAP) from None
+    if index in cia301.DUMMY_INDICES:  # canopen's import has it only where [DummyUsage] enables it
+        if not receive or subindex != 0 or bits != len(var) or bits % 8:
+            raise SdoAbortedError(cia301.ABORT_CANNOT_MAP)
+        return None, f"{bits // 8}x", bits
     fmt = _FORMATS.get(var.data_type)
     allowed = var.access_type in (_RECEIVES if receive else _SENDS)
     if not var.pdo_mappable or fmt is None or not allowed or bits != len(var):
@@ -99,7 +106,8 @@ def read_layout(objs: DriveObjects, comm_index: int, map_index: int, number: int
     try:
         for sub in range(1, min(objs.stored(map_index, 0), entry_subs(objs, map_index)) + 1):
             key, char, _ = entry(objs, objs.stored(map_index, sub), receive)
-            keys.append(key)
+            if key is not None:
+                keys.append(key)
             fmt += char
     except SdoAbortedError:
         keys, fmt = [], "<"

@@ -72,6 +72,7 @@ PDO_INHIBIT_SUB = 3  # inhibit time [100 us], changed only while the PDO is not 
 PDO_SYNC_START_SUB = 6  # SYNC start value, changed only while the PDO is not valid
 MAX_PDOS = 0x200  # per direction: communication parameters 0x1400..0x15FF / 0x1800..0x19FF
 MAX_MAP_ENTRIES = 8
+DUMMY_INDICES = range(0x0001, 0x0008)  # data type entries a drive may take as dummy RPDO entries (EDS DummyUsage)
 MAX_PDO_BITS = 64
 TRANSMISSION_SYNC = 1  # synchronous, every SYNC (1..240: every n-th SYNC)
 TRANSMISSION_SYNC_MAX = 240

@@ -269,3 +269,39 @@ def test_cst_support_follows_0x6502_as_preset() -> None:
             with pytest.raises(SdoAbortedError) as e:
                 write(b.node, cia402.OD_MODES, 0, cia402.MODE_CST)
             assert e.value.code == 0x06090030
+
+
+@pytest.mark.parametrize(("name", "dummy"), [("nanotec-c5e.eds", 0x0006), ("elmo-gold.dcf", 0x0005)])
+def test_dummy_entries_where_the_file_allows_them(name: str, dummy: int) -> None:
+    """[DummyUsage]: an RPDO may skip bytes with a data type entry (Nanotec: UNSIGNED16, Elmo: UNSIGNED8 only);
+    a TPDO may not, nor may a file without it (the emulator's own)."""
+    bits = 16 if dummy == 0x0006 else 8
+    with Bench(config(name)) as b:
+        b.start()
+        link = b.drive.link_key
+        with b.serving():
+            compact_layout(b.node, link)
+            remap(b.node, cia301.RPDO_COMM, (mapping(cia402.OD_CONTROLWORD, 0, 16), mapping(dummy, 0, bits),
+                                             mapping(cia402.OD_TARGET_TORQUE, 0, 16)))
+            write(b.node, cia402.OD_MODES, 0, cia402.MODE_CST)
+            write(b.node, cia301.TPDO_COMM, 1, read(b.node, cia301.TPDO_COMM, 1) | cia301.COB_INVALID)
+            write(b.node, cia301.TPDO_MAP, 0, 0)
+            with pytest.raises(SdoAbortedError) as e:
+                write(b.node, cia301.TPDO_MAP, 1, mapping(dummy, 0, bits))
+            assert e.value.code == 0x06040041
+        b.master.step()
+        b.master.nmt(cia301.NMT_START)
+        for cw in (cia402.CW_SHUTDOWN, cia402.CW_SWITCH_ON, cia402.CW_ENABLE_OPERATION):
+            b.clock.advance(b.drive.period)
+            b.master.send(0x200 + NODE, cw.to_bytes(2, "little") + bytes(bits // 8) + (120).to_bytes(2, "little"))
+            b.master.send(cia301.SYNC_ID)
+            b.master.step()
+        assert b.drive.state is S.OPERATION_ENABLED and b.drive.torque.applied_raw == 120
+    with Bench(config(OWN)) as b:
+        b.start()
+        with b.serving():
+            write(b.node, cia301.RPDO_COMM, 1, read(b.node, cia301.RPDO_COMM, 1) | cia301.COB_INVALID)
+            write(b.node, cia301.RPDO_MAP, 0, 0)
+            with pytest.raises(SdoAbortedError) as e:
+                write(b.node, cia301.RPDO_MAP, 1, mapping(dummy, 0, bits))
+            assert e.value.code == 0x06040041
