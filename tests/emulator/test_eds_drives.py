@@ -305,3 +305,18 @@ def test_dummy_entries_where_the_file_allows_them(name: str, dummy: int) -> None
             with pytest.raises(SdoAbortedError) as e:
                 write(b.node, cia301.RPDO_MAP, 1, mapping(dummy, 0, bits))
             assert e.value.code == 0x06040041
+
+
+def test_a_file_whose_0x6060_cannot_hold_10_has_no_cst(tmp_path) -> None:
+    """0x6502 bit 9 set but 0x6060 limited to 0..9: the drive does not support CST (refuses 10, accepts 0)."""
+    eds = tmp_path / "no-cst.eds"
+    eds.write_text(EDS_PATH.read_text().replace("AccessType=rww\nDefaultValue=10\n",
+                                                "AccessType=rww\nDefaultValue=0\nLowLimit=0\nHighLimit=9\n", 1))
+    with Bench(config(OWN), eds=eds) as b:
+        b.start()
+        assert cia402.MODE_CST not in b.drive.device.supported_modes
+        with b.serving():
+            assert read(b.node, 0x6502) & cia402.SUPPORTED_MODES_CST_BIT
+            with pytest.raises(SdoAbortedError):
+                write(b.node, cia402.OD_MODES, 0, cia402.MODE_CST)
+            write(b.node, cia402.OD_MODES, 0, 0)
