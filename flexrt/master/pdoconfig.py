@@ -10,8 +10,9 @@ its COB-ID bit 31 set, if it is not disabled already.
 COB-ID bits (CiA 301): bit 31 disables/enables, bit 30 (no RTR) is kept as the drive reports it (several drives set
 it by default: EPOS4's TPDO1 is 0x40000180 + N), bit 29 (29-bit identifier) is never set for the 11-bit ids the
 layouts use. Of canopen's ``PdoMap.read`` only the COB-ID part is done (:func:`learn_cob_id`): the full read uploads
-every mapping entry of every PDO, which bring-up then discards (an 8 + 8 PDO Nanotec file: about 100 uploads more),
-and logs a warning for each default entry a dictionary learnt over SDO does not hold.
+every mapping entry of every PDO, which bring-up then rewrites or leaves disabled (Nanotec's 8 + 8 PDOs, emulated:
+83 uploads against 16, ``tests/master/test_bringup_pdos.py``), and logs a warning for each default entry that a
+dictionary learnt over SDO does not hold.
 
 Before any write the objects are checked against the dictionary: present, of the layout's size (the link encoder
 INTEGER32), writable for an RPDO and readable for a TPDO, and PDO-mappable as the EDS says; each refusal is one

@@ -63,9 +63,8 @@ class Parts:
         self.sniffer.shutdown()
 
 
-@pytest.fixture
-def make() -> Iterator[Callable[..., Parts]]:
-    """``make(cfg=None, drive_cfg=None, **drive_options)``: :class:`Parts`, closed after the test."""
+def parts_factory() -> Iterator[Callable[..., Parts]]:
+    """``factory(cfg=None, drive_cfg=None, **drive_options)``: :class:`Parts`, all closed when this ends."""
     made: list[Parts] = []
 
     def factory(cfg: RunConfig | None = None, drive_cfg: RunConfig | None = None, **drive_options: Any) -> Parts:
@@ -76,6 +75,12 @@ def make() -> Iterator[Callable[..., Parts]]:
     yield factory
     for parts in made:
         parts.close()
+
+
+@pytest.fixture
+def make() -> Iterator[Callable[..., Parts]]:
+    """``make(cfg=None, drive_cfg=None, **drive_options)``: :class:`Parts`, closed after the test."""
+    yield from parts_factory()
 
 
 def test_bringup_writes_the_protocol_and_starts_the_node(make) -> None:
