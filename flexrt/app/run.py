@@ -67,6 +67,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
     resolved: ResolvedBus | None = None
     timer_kind = ""
     info: Any = None
+    session: DriveSession | None = None
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
         try:
@@ -105,6 +106,8 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             error = e
         finally:
             leave_realtime()
+    if info is None and session is not None:  # bring-up failed: what it had skipped so far
+        notes += [f"drive: {n}" for n in session.sdo.notes]
     rt.notes[:0] = notes
     timing = write_outputs(cfg, out_dir, loop, result, error, rt, resolved, timer_kind, info)
     if isinstance(error, KeyboardInterrupt):

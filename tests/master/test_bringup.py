@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import can
@@ -343,3 +344,45 @@ def test_an_unreadable_file_fails_before_any_frame(tmp_path) -> None:
             DriveSession(cfg, open_bus(BusConfig("virtual", "bringup-bad-eds"), bringup_filters(1)))
     finally:
         bus.shutdown()
+
+
+def eds_without(tmp_path: Path, *indices: int) -> Path:
+    """The emulator's EDS without the objects ``indices`` (their sections and sub-sections)."""
+    keep, skip = [], False
+    for line in EDS_PATH.read_text().splitlines():
+        if line.startswith("["):
+            skip = any(line.upper().startswith(f"[{i:04X}]") or line.upper().startswith(f"[{i:04X}SUB")
+                       for i in indices)
+        if not skip:
+            keep.append(line)
+    path = tmp_path / "reduced.eds"
+    path.write_text("\n".join(keep) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("index, message", [
+    (0x6502, r"^bring-up step 'read 0x6502 supported modes': 0x6502:0 supported drive modes is not in the drive's "
+             r"dictionary \(none over SDO\): the drive does not say which modes it supports, so cyclic synchronous "
+             r"torque cannot be confirmed$"),
+    (0x6077, r"^bring-up step 'check 0x6077 torque actual value': 0x6077:0 torque actual value is not in the drive's "
+             r"dictionary \(none over SDO\): a CiA 402 drive in cyclic synchronous torque needs it$"),
+    (0x1017, r"^bring-up step 'write 0x1017 producer heartbeat': 0x1017:0 producer heartbeat time is not in the "
+             r"drive's dictionary \(none over SDO\): the control loop watches the drive's heartbeat$"),
+])
+def test_a_required_object_the_drive_lacks_fails_in_one_line(make, tmp_path: Path, index: int, message: str) -> None:
+    """The drive plays a file without the object; the master, without a file, learns it is absent."""
+    p = make(make_config(), eds=eds_without(tmp_path, index))
+    with pytest.raises(BringUpError, match=message):
+        p.session.bring_up()
+
+
+def test_optional_objects_the_drive_lacks_are_noted_and_skipped(make, tmp_path: Path) -> None:
+    p = make(make_config(), eds=eds_without(tmp_path, 0x1006, 0x1016, 0x6007, 0x605A, 0x6087, 0x6072))
+    info = p.session.bring_up()
+    assert info.consumer_sub is None
+    assert [n.split(" not ")[0] for n in info.notes] == [
+        "0x1006:0 communication cycle period", "0x60C2:1 interpolation time period", "0x1016:1 consumer heartbeat time",
+        "0x6007:0 abort connection option code", "0x605A:0 quick stop option code", "0x6087:0 torque slope",
+        "0x6072:0 max torque"]
+    written = {index for index, _ in p.downloads.data}
+    assert not written & {0x1006, 0x1016, 0x6007, 0x605A, 0x6087, 0x6072}
