@@ -68,7 +68,7 @@ class DriveInfo:
     rated_current_mA: int | None = None
     rpdos: int = 0  # the drive's PDO counts (all but the layout's disabled)
     tpdos: int = 0
-    consumer_sub: int | None = None  # 0x1016 sub watching the master (None: the drive has no 0x1016)
+    consumer_sub: int | None = None  # 0x1016 sub watching the master (None: not armed, see the notes)
     eds: str | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
 

@@ -104,7 +104,7 @@ class DriveDictionary:
 
     def subs(self, index: int) -> list[int]:
         """The sub-indices 1.. of a structured object the file lists (empty without a file or for a VAR)."""
-        obj = self.od.get(index)
+        obj = self.od.get(index) if self.from_file else None
         return [s for s in sorted(obj.subindices) if s] if isinstance(obj, odt.ODRecord | odt.ODArray) else []
 
     def pdo_numbers(self, receive: bool) -> list[int]:

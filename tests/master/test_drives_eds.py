@@ -217,3 +217,15 @@ def test_real_drive_bench_equals_the_offline_simulation(tmp_path: Path, name: st
     sim = simulate(cfg, "design_a", duration=n * cfg.period)
     np.testing.assert_array_equal(rec["y"][ctl][:n], sim["y"])
     np.testing.assert_array_equal(rec["u"][ctl][:n], sim["u"])
+
+
+def test_the_consumer_entry_goes_where_it_does_not_displace_another(make) -> None:
+    """EPOS4 has two 0x1016 entries; with the first watching node 5 the master's goes into the second, and a disarm
+    at close clears only that one."""
+    other = cia301.consumer_heartbeat(5, 500)
+    p = make(drive_config("maxon-epos4.eds"), overrides={(0x1016, 1): other})
+    info = p.session.bring_up()
+    assert info.consumer_sub == 2 and (0x1016, 1) not in p.downloads.data
+    assert p.downloads.u32(0x1016, 2) == cia301.consumer_heartbeat(0x7F, p.cfg.drive.heartbeat_timeout_ms)
+    p.session.close()
+    assert p.downloads.u32(0x1016, 2) == 0 and p.drive.objs.stored(0x1016, 1) == other
