@@ -60,6 +60,13 @@ def _wait_port(port: int, timeout: float) -> None:
     raise TimeoutError(f"no server on port {port}")
 
 
+def _emulator(cfg: Path, server: str, *args: str) -> subprocess.Popen[str]:
+    """``python -m emulator CFG`` on the remote bus ``server`` (run in the config's folder), output piped."""
+    return subprocess.Popen([sys.executable, "-m", "emulator", str(cfg), "--interface", "remote", "--channel", server,
+                             *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+                            cwd=cfg.parent)
+
+
 def _read_line(proc: subprocess.Popen[str], timeout: float) -> str:
     sel = selectors.DefaultSelector()
     assert proc.stdout is not None
@@ -88,10 +95,7 @@ def test_process_serves_sdo_and_writes_record_on_signal(tmp_path: Path, remote_s
     cfg = tmp_path / "run.yaml"
     cfg.write_text(CONFIG)
     record = tmp_path / "emu.npz"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "emulator", str(cfg), "--interface", "remote", "--channel", remote_server,
-         "--record", str(record)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path)
+    proc = _emulator(cfg, remote_server, "--record", str(record))
     try:
         assert _read_line(proc, 20.0) == READY_LINE
         bus = can.Bus(interface="remote", channel=remote_server)
@@ -139,10 +143,7 @@ def test_process_plays_the_eds_option(tmp_path: Path, remote_server: str) -> Non
     cfg = tmp_path / "run.yaml"
     cfg.write_text(CONFIG.replace("  node_id: 3\n", "  node_id: 3\n  vendor_id: 0xFB\n"))
     eds = real_drive("maxon-epos4.eds")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "emulator", str(cfg), "--interface", "remote", "--channel", remote_server,
-         "--eds", str(eds)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path)
+    proc = _emulator(cfg, remote_server, "--eds", str(eds))
     try:
         assert _read_line(proc, 20.0) == READY_LINE
         network = canopen.Network(can.Bus(interface="remote", channel=remote_server))
