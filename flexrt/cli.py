@@ -9,7 +9,7 @@ import sys
 from flexrt.errors import FlexrtError
 
 # Subcommand modules under flexrt.commands, each with register(subparsers)
-COMMANDS = ("sim", "check", "run", "hil", "vcan")
+COMMANDS = ("sim", "check", "run", "hil", "vcan", "probe")
 
 
 def build_parser() -> argparse.ArgumentParser:
