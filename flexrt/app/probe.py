@@ -151,7 +151,7 @@ def _counts(sdo: DriveSdo, ref: ObjectRef | None) -> float | None:
     """Counts per revolution the drive reports at ``ref`` (with its revolutions object where CiA 402 pairs one)."""
     if ref is None or (increments := _value(sdo, ref.index, ref.sub)) is None:
         return None
-    rev_ref = drivechecks._revolutions_of(ref)  # noqa: SLF001 - the bring-up's pairing, not a second copy
+    rev_ref = drivechecks.revolutions_of(ref)
     revolutions = _value(sdo, rev_ref.index, rev_ref.sub) if rev_ref else None
     revolutions = revolutions or 1
     return increments // revolutions if increments % revolutions == 0 else increments / revolutions

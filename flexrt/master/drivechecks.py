@@ -96,7 +96,7 @@ def check_resolution(sdo: DriveSdo, ref: ObjectRef | None, counts: int, which: s
         return None
     increments = sdo.read_var(name, var)
     revolutions = 1
-    rev_ref = _revolutions_of(ref)
+    rev_ref = revolutions_of(ref)
     if rev_ref is not None:
         rev_var = sdo.optional(name, rev_ref.index, rev_ref.sub, f"{which} encoder revolutions",
                                f"{ref} taken as counts per revolution")
@@ -109,7 +109,7 @@ def check_resolution(sdo: DriveSdo, ref: ObjectRef | None, counts: int, which: s
     return counts
 
 
-def _revolutions_of(ref: ObjectRef) -> ObjectRef | None:
+def revolutions_of(ref: ObjectRef) -> ObjectRef | None:
     """The revolutions object paired with an increments object by CiA 402 (0x608F:1 -> :2, 0x60E6:n -> 0x60EB:n)."""
     if ref.index == c.OD_POSITION_ENCODER_RES and ref.sub == c.ENCODER_INCREMENTS_SUB:
         return ObjectRef(ref.index, c.ENCODER_REVOLUTIONS_SUB)
