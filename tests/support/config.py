@@ -55,7 +55,11 @@ def make_config(rate_hz: float = 1000.0, *, drive: dict[str, Any] | None = None,
 
 def real_drive(name: str) -> Path:
     """The published EDS/DCF file ``name`` of ``../shared/drives/`` (never copied into the repo)."""
-    return DRIVES_DIR / name
+    path = DRIVES_DIR / name
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: the real drives' files are test data in shared/drives/, which must lie "
+                                f"beside the checkout (as CI has it)")
+    return path
 
 
 def drive_config(name: str, *, drive: dict[str, Any] | None = None, **options: Any) -> RunConfig:
