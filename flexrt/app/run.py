@@ -93,14 +93,16 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             timer = make_timer(wall, min(SPIN, SPIN_MAX_FRACTION * wall) if cfg.hil.realtime else 0.0)
             stack.callback(timer.close)
             timer_kind = timer.kind
-            # the loop's bus alone from here: heartbeat and the stop's NMT are the loop's raw frames
-            session.hand_over()
-            stack.callback(_release, cfg, resolved, session, notes, say)
             rt = enter_realtime(cfg.hil.realtime, cfg.hil.cpu)
             stack.callback(leave_realtime)
             if cfg.hil.realtime:
                 stack.enter_context(cpu_latency(cfg.hil.cpu_latency_us, rt))
             with stop_on_signals(loop), frozen_gc():
+                # the loop's bus alone from here: heartbeat and the stop's NMT are the loop's raw frames. Handed
+                # over only now, so that the bring-up's heartbeat thread covers the set-up above (a collection of
+                # the whole heap among it), and the loop sends its first heartbeat at once
+                session.hand_over()
+                stack.callback(_release, cfg, resolved, session, notes, say)
                 result = loop.run(timer, time.monotonic() + 0.05)
         except BaseException as e:  # noqa: BLE001 - reported after the records are written
             error = e

@@ -77,7 +77,8 @@ class ControlLoop(ControlCycle):
 
         Watchdog stops re-raise their SafetyStop / BringUpError after the stop sequence.
         """
-        self.inbox.last_heartbeat = self.clock()
+        now = self.inbox.last_heartbeat = self.clock()
+        self.outbox.heartbeat(now)  # at once: the bring-up's heartbeat thread has just stopped
         timer.start(first_deadline)
         window = self.window
         try:
