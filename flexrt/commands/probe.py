@@ -13,7 +13,7 @@ import sys
 from typing import Any
 
 from flexrt.app.probe import DEFAULT_BITRATE, probe_bus
-from flexrt.bus.resolve import with_override
+from flexrt.commands.busargs import add_bus_options, bus_of
 from flexrt.config import load_config
 
 EXIT_WOULD_NOT_COME_UP = 2
@@ -25,14 +25,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("config", help="run configuration (YAML)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--bitrate", type=float, default=DEFAULT_BITRATE, help="CAN bitrate for the bus load [bit/s]")
-    p.add_argument("--interface", default=None, help="python-can interface (overrides bus.interface)")
-    p.add_argument("--channel", default=None, help="python-can channel (overrides bus.channel)")
+    add_bus_options(p)
     p.set_defaults(func=handler)
 
 
 def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
-    report = probe_bus(cfg, with_override(cfg.bus, args.interface, args.channel), args.bitrate)
+    report = probe_bus(cfg, bus_of(cfg.bus, args), args.bitrate)
     if args.json:
         print(json.dumps(report, indent=2))
     else:

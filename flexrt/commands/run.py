@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from flexrt.app.run import execute, print_summary
-from flexrt.bus.resolve import with_override
+from flexrt.commands.busargs import add_bus_options, bus_of
 from flexrt.config import load_config
 
 
@@ -22,15 +22,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("config", help="run configuration (YAML)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-run)")
     p.add_argument("--duration", type=float, default=None, help="seconds of control (default hil.duration)")
-    p.add_argument("--interface", default=None, help="python-can interface (overrides bus.interface)")
-    p.add_argument("--channel", default=None, help="python-can channel (overrides bus.channel)")
+    add_bus_options(p)
     p.set_defaults(func=handler)
 
 
 def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     out = args.out or Path("runs") / f"{cfg.name}-run"
-    bus_cfg = with_override(cfg.bus, args.interface, args.channel)
+    bus_cfg = bus_of(cfg.bus, args)
     outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print)
     print_summary(outcome)
     if outcome.error is not None:
