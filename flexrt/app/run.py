@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import contextlib
 import json
-import signal
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from flexrt.app.interrupts import terminate_interrupts
 from flexrt.bus.resolve import ResolvedBus, open_bus, resolve_bus
 from flexrt.config import RunConfig
 from flexrt.master.bringup import DriveSession, bringup_filters
@@ -71,7 +70,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
     notes: list[str] = []
     with contextlib.ExitStack() as stack:
         try:
-            stack.enter_context(_terminate_interrupts())
+            stack.enter_context(terminate_interrupts())
             resolved = stack.enter_context(resolve_bus(bus_cfg or cfg.bus))
             say(f"flexrt run: bus {resolved.description}")
             name = cfg.hil_controller()
@@ -131,27 +130,6 @@ def _release(cfg: RunConfig, resolved: ResolvedBus, session: DriveSession, notes
         what = f"0x1016:{sub} (heartbeat consumer) not disarmed" if sub is not None else "NMT pre-operational not sent"
         notes.append(f"drive: {what} at exit ({problem}): the drive may fault on heartbeat loss")
         say(f"flexrt run: {notes[-1]}")
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM outside the control loop (bring-up, exit path): handled as an interruption."""
-
-
-@contextlib.contextmanager
-def _terminate_interrupts() -> Iterator[None]:
-    """While inside (main thread only), SIGTERM raises :class:`Terminated`; the loop's own handlers nest inside."""
-    def handler(signum: int, frame: object) -> None:
-        raise Terminated(signal.Signals(signum).name)
-
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def write_outputs(cfg: RunConfig, out_dir: Path, loop: ControlLoop | None, result: LoopResult | None,

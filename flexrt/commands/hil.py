@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from flexrt.app.hil import HilError, run_hil
+from flexrt.app.interrupts import terminate_interrupts
 from flexrt.app.report import describe
 from flexrt.app.run import fmt_percentiles
 from flexrt.config import load_config
@@ -33,7 +34,9 @@ def register(subparsers: Any) -> None:
 def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     out = args.out or Path("runs") / f"{cfg.name}-hil"
-    res = run_hil(cfg, Path(args.config), out, duration=args.duration, clock=args.clock, time_scale=args.time_scale)
+    with terminate_interrupts():  # SIGTERM stops the bench as Ctrl-C does: no child left, the run folder written
+        res = run_hil(cfg, Path(args.config), out, duration=args.duration, clock=args.clock,
+                      time_scale=args.time_scale)
     t = res.timing or {}
     if t:
         frac = t.get("missed_fraction")

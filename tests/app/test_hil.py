@@ -156,8 +156,10 @@ def test_hil_real_time_run(tmp_path: Path) -> None:
 
 
 @pytest.mark.realtime
-def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Path) -> None:
-    """SIGINT to `flexrt hil` mid-run (what Ctrl-C in a terminal sends): exit 130 with one line, no traceback,
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Path, signame: str) -> None:
+    """SIGINT to `flexrt hil` mid-run (what Ctrl-C in a terminal sends), or SIGTERM (`kill`): exit 130 with one
+    line, no traceback,
     no process left; the controller's stop sequence ran (torque 0, then 0x06 and 0x00) and the run folder holds
     the records and the comparison with the offline simulation of what was run."""
     import re
@@ -176,7 +178,7 @@ def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Pa
         if "controller started" in line:
             break
     time.sleep(2.5)  # bring-up (~0.5 s), then control
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(getattr(signal, signame))
     rest, err = proc.communicate(timeout=60)
     text = "".join(lines) + rest
     assert proc.returncode == 130, (text, err)
