@@ -6,8 +6,9 @@ it is stopped with everything it started) on a free port; every client opens
 
 The process is ``python -m flexrt.bus.loopback --channel NAME --port P [--log bus.log] [--stock]``: the
 single-threaded hub of :mod:`flexrt.bus.wshub` by default, or python-can-remote's own threaded server
-(:mod:`flexrt.bus.stock_server`). With ``--log`` it writes every frame it forwards (candump -L format).
-SIGTERM/SIGINT: the log is flushed and closed, exit 0.
+(:mod:`flexrt.bus.stock_server`). With ``--log`` it writes every frame it forwards (candump -L format for
+``.log``); the hub's log is a flight recorder (:mod:`flexrt.bus.framelog`: on disk within 50 ms, readable after
+a SIGKILL). SIGTERM/SIGINT: the log is flushed and closed, exit 0.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import time
 from pathlib import Path
 
 from flexrt.errors import BusError
+from flexrt.rt.lifeline import parent_death_preexec
 
 HOST = "127.0.0.1"
 
@@ -78,15 +80,17 @@ class LoopbackServer:
 
     ``url`` is the channel for ``can.Bus(interface="remote", channel=url)``. ``log`` receives the server's output
     (default: discarded); ``bus_log`` (a ``.log`` path): the server process writes every frame there (candump -L).
+    ``stock``: python-can-remote's own threaded server instead of the hub.
     """
 
     def __init__(self, name: str | None = None, port: int | None = None, log: Path | None = None,
-                 start_timeout: float = 10.0, bus_log: Path | None = None) -> None:
+                 start_timeout: float = 10.0, bus_log: Path | None = None, stock: bool = False) -> None:
         self.name = name or f"flexrt-{os.getpid()}"
         self.port = port or free_port()
         self.log = log
         self.bus_log = bus_log
         self.start_timeout = start_timeout
+        self.stock = stock
         self.proc: subprocess.Popen | None = None
 
     @property
@@ -101,13 +105,16 @@ class LoopbackServer:
         cmd = [sys.executable, "-m", "flexrt.bus.loopback", "--channel", self.name, "--port", str(self.port)]
         if self.bus_log is not None:
             cmd += ["--log", str(self.bus_log)]
+        if self.stock:
+            cmd.append("--stock")
         root = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ)
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         out = open(self.log, "ab") if self.log is not None else subprocess.DEVNULL  # noqa: SIM115
         try:
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                         start_new_session=True, env=env)
+                                         start_new_session=True, env=env,
+                                         preexec_fn=parent_death_preexec())  # dies with its parent
         except OSError as e:
             raise BusError(f"cannot start the loopback CAN server: {e}") from None
         finally:
@@ -148,11 +155,13 @@ def serve(channel: str, port: int, log: Path | None = None, host: str = HOST, st
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGHUP, on_signal)
     if not stock:
-        from flexrt.bus.wshub import WebsocketHub, frame_logger
+        from flexrt.bus.framelog import FrameLog
+        from flexrt.bus.wshub import WebsocketHub
 
-        on_frame, close_log = frame_logger(str(log)) if log is not None else (None, None)
-        hub = WebsocketHub(host, port, f"flexrt loopback hub on ws://{host}:{port}/", on_frame)
+        frame_log = FrameLog(log) if log is not None else None
+        hub = WebsocketHub(host, port, f"flexrt loopback hub on ws://{host}:{port}/", frame_log)
         print(f"flexrt loopback: hub on ws://{host}:{port}/" + (f", bus log {log}" if log is not None else ""),
               flush=True)
         try:
@@ -163,8 +172,8 @@ def serve(channel: str, port: int, log: Path | None = None, host: str = HOST, st
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             hub.close()
-            if close_log is not None:
-                close_log()
+            if frame_log is not None:
+                frame_log.close()
         return 0
     from flexrt.bus.stock_server import serve_stock
 

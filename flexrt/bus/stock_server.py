@@ -1,9 +1,14 @@
 """python-can-remote's own server as the loopback bus (``python -m flexrt.bus.loopback --stock``).
 
-``can_remote.server.RemoteServer`` on a ``virtual`` backend, run in-process, with two changes that leave the
-protocol untouched: its websocket reads are buffered (:func:`buffered_websocket_reads`) and, with a log, every
+``can_remote.server.RemoteServer`` on a ``virtual`` backend, run in-process, with three changes that leave the
+protocol untouched: its websocket reads are buffered (:func:`buffered_websocket_reads`), the virtual bus's sends
+are serialised so that every client sees one bus order (:func:`serialised_virtual_sends`), and, with a log, every
 frame goes to a ``can.Logger`` fed from a ``virtual`` Bus on the same channel inside the process
-(:class:`_BatchLogger`, drained every :data:`LOG_BATCH` s rather than woken per frame). The default loopback bus
+(:class:`_BatchLogger`, drained every :data:`LOG_BATCH` s rather than woken per frame). A client's
+``receive_own_messages`` reaches its virtual bus unchanged (the server passes the bus request's config on), so
+it gets its own frames back at their place in that order. Periodic tasks are python-can's threaded ones on the
+virtual bus (the stock server's); unlike the hub, a ``periodic_stop`` for an id it is not running drops the
+connection, and the log is the stock ``can.Logger``'s buffered file (not a flight recorder). The default loopback bus
 is the single-threaded hub (:mod:`flexrt.bus.wshub`); docs/design.md ("On the bus") says why.
 """
 
@@ -88,12 +93,38 @@ def buffered_websocket_reads() -> None:
     ws.WebSocket._flexrt_buffered = True
 
 
+def serialised_virtual_sends() -> None:
+    """One bus order for all clients of the stock server: ``VirtualBus.send`` under one process-wide lock.
+
+    ``VirtualBus.send`` stamps a frame, then puts a copy into each receiver's queue in turn, with no lock. Two
+    server threads sending at once (two clients, or a client and a periodic task) therefore reach two receivers
+    in opposite orders, and the stamps need not follow the order either (seen in ``tests/bus/test_hub_echo.py``).
+    Under the lock a send's stamp and its puts are one step. The queues are unbounded, so it never waits inside.
+    """
+    import threading
+
+    from can.interfaces import virtual
+
+    if getattr(virtual.VirtualBus, "_flexrt_serialised", False):
+        return
+    plain_send = virtual.VirtualBus.send
+    lock = threading.Lock()
+
+    def send(self: Any, msg: Any, timeout: float | None = None) -> None:
+        with lock:
+            plain_send(self, msg, timeout)
+
+    virtual.VirtualBus.send = send  # type: ignore[method-assign]
+    virtual.VirtualBus._flexrt_serialised = True  # type: ignore[attr-defined]
+
+
 def serve_stock(channel: str, port: int, log: Path | None, host: str) -> int:
     """Serve until SIGTERM / SIGINT (the caller installed handlers raising SystemExit); returns 0."""
     from can_remote.server import RemoteServer
 
     sys.setswitchinterval(SWITCH_INTERVAL)
     buffered_websocket_reads()
+    serialised_virtual_sends()
     logger = _BatchLogger(channel, log) if log is not None else None
     server = None
     try:

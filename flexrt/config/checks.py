@@ -31,6 +31,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     r = cfg.reference
     _check(r.omega >= 0, "reference.omega", f"must be non-negative, got {r.omega}")
     _check(r.rise_time > 0, "reference.rise_time", f"must be positive, got {r.rise_time}")
+    _check(r.ramp_in is None or 0 < r.ramp_in <= 3600, "reference.ramp_in",
+           f"must be null or in (0, 3600] s, got {r.ramp_in}")
     _check(cfg.disturbance.omega >= 0, "disturbance.omega", f"must be non-negative, got {cfg.disturbance.omega}")
     d = cfg.drive
     _check(1 <= d.node_id <= 127, "drive.node_id", f"must be in [1, 127], got {d.node_id}")
@@ -44,6 +46,7 @@ def validate(cfg: RunConfig) -> RunConfig:
     if d.torque_scale == "rated_current":
         _check(d.torque_constant is not None and 0 < d.torque_constant < 1e3, "drive.torque_constant",
                "torque_scale: rated_current needs the motor's torque constant [N m/A], in (0, 1000)")
+    _check(0 <= d.torque_ramp <= 60, "drive.torque_ramp", f"must be in [0, 60] s (0: off), got {d.torque_ramp}")
     _check(-32768 <= d.quick_stop_option <= 32767, "drive.quick_stop_option", "must fit in i16 (0x605A)")
     _check(-32768 <= d.abort_connection_option <= 32767, "drive.abort_connection_option", "must fit in i16 (0x6007)")
     for i, w in enumerate(d.sdo):
@@ -65,6 +68,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(h.max_missed >= 1, "hil.max_missed", f"must be at least 1, got {h.max_missed}")
     _check(h.max_following_error is None or h.max_following_error > 0, "hil.max_following_error",
            f"must be null or positive [rad], got {h.max_following_error}")
+    _check(h.position_limits is None or h.position_limits[0] < h.position_limits[1], "hil.position_limits",
+           f"needs low < high [rad], got {list(h.position_limits or ())}")
     _check(1.0 <= h.time_scale <= 1000.0, "hil.time_scale", f"must be in [1, 1000], got {h.time_scale}")
     _check(h.time_scale == 1.0 or cfg.emulator.clock == "sync", "hil.time_scale",
            "slowing the bench down needs emulator.clock: sync (the plant advances by whole SYNC periods)")

@@ -42,6 +42,9 @@ class ReferenceConfig:
     end: float = 1.0  # smooth_step [rad]
     t0: float = 0.5  # smooth_step start time [s]
     rise_time: float = 1.0  # smooth_step duration [s]
+    # [s] control starts from the measured link angle y0: x1d(t) + (y0 - x1d(0)) (1 - b(t / ramp_in)), b a C4 smooth
+    # step (no-op when y0 = x1d(0)); null: the reference as given (a jump to x1d(0) if the arm is elsewhere)
+    ramp_in: float | None = 2.0
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,9 @@ class DriveConfig:
     quick_stop_option: int = 2  # 0x605A: 2 = quick stop ramp (0x6087 in torque mode), then switch on disabled
     abort_connection_option: int = 3  # 0x6007: 3 = quick stop on a communication loss
     fault_reset: bool = False  # bring-up resets a drive found in Fault (0x603F / 0x1003 reported either way)
+    # [s] after enable the command is scaled from 0 to 1 over this time (the observer fed the scaled torque); 0: off
+    # (the simulation configs: the reference figures are without it; the drive profiles turn it on)
+    torque_ramp: float = 0.0
     sdo: tuple[SdoWrite, ...] = ()  # extra writes in pre-operational, after the PDOs, in this order
 
 
@@ -195,6 +201,7 @@ class HilConfig:
     deadline_fraction: float = 0.75  # TPDOs awaited until this fraction of the period (RPDO1 then has the rest)
     max_missed: int = 20  # consecutive missed samples before a safe stop
     max_following_error: float | None = 0.5  # [rad] |y - x1d| beyond this: safe stop (None: off)
+    position_limits: tuple[float, float] | None = None  # [rad] soft limits (low, high) on the link angle: safe stop
     realtime: bool = True  # SCHED_FIFO when permitted
     time_scale: float = 1.0  # wall period = time_scale * period (sync clock only: a slow-motion bench)
     cpu: int | None = None  # pin the control loop to this CPU

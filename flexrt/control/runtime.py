@@ -5,9 +5,15 @@ one-period transport delay (a CANopen drive applies it at SYNC k+1) a delay-awar
 acting over [t_k, t_{k+1}), the command of the previous sample; the one-step predictor runs the law on the
 observer's prediction for t_{k+1}, when the new torque starts to act.
 
-Contract: the torque a step returns is the torque the drive applies (low-passed, clamped to 0x6072 and, with
-``quantise``, rounded to the drive's LSB), and the observer is fed exactly that torque over the period it acts
-in: never the unshaped law output. The step does no I/O and reads no clock; t_k = k T comes from the caller.
+Contract: the torque a step returns is the torque the drive applies (low-passed, clamped to 0x6072, scaled by the
+enable ramp ``drive.torque_ramp`` and, with ``quantise``, rounded to the drive's LSB), and the observer is fed
+exactly that torque over the period it acts in: never the unshaped law output. The step does no I/O and reads no
+clock; t_k = k T comes from the caller.
+
+First enable (``reset(y0)``, docs/design.md "First enable"): control starts where the arm is. The observer starts
+from rest at the measured link angle y0 (:func:`rest_state`) and the law tracks the reference shifted to start at
+y0 (:func:`~flexrt.model.build.make_reference`), the same offline (:func:`flexrt.sim.closed_loop.simulate`) and on
+the bus (:class:`flexrt.master.cycle.ControlCycle`), so that the two stay equal bit for bit.
 """
 
 from __future__ import annotations
@@ -36,6 +42,12 @@ def observer_gains(cc: ControllerConfig, params: PlantParams, T: float) -> IloGa
     return design_ilo(params.coefficients(), T, design_poles(d.pattern, d.radius, d.poles), d.channel)
 
 
+def rest_state(params: PlantParams, y0: float) -> tuple[float, float, float, float]:
+    """The arm at rest with its link at ``y0`` [rad]: rates zero, the spring holding the link against gravity
+    (I q1'' = 0: K (q2 - q1) = M g L sin q1), so q2 = y0 + M g L sin(y0) / K [rad]."""
+    return (y0, 0.0, y0 + params.mgl * math.sin(y0) / params.K, 0.0)
+
+
 def smc_eta(cc: ControllerConfig, cfg: RunConfig) -> float:
     return cc.eta if cc.eta is not None else 1.2 * max_disturbance(cfg) + 0.05
 
@@ -44,8 +56,9 @@ class ControlStep:
     """Observer + law + torque shaping. Call ``step(k, y)`` once per sample k = 0, 1, ... (or ``coast(k)`` for a
     period without SYNC); returns the torque [N m].
 
-    The returned torque is clamped to the drive's max torque (0x6072) and, when ``quantise`` is set, rounded
-    to the drive's LSB, so that the observer is fed exactly the torque the drive applies.
+    The returned torque is clamped to the drive's max torque (0x6072), scaled by min(1, t_k / drive.torque_ramp)
+    (when the ramp is on) and, when ``quantise`` is set, rounded to the drive's LSB, so that the observer is fed
+    exactly the torque the drive applies.
     After a call: ``xhat`` is the estimate of x(t_k) from before this sample's update, ``u_law`` the unshaped
     law output [N m], ``dhat`` the lumped disturbance estimate d2 + (I/J) d1 [rad/s^2]. ``params`` is the
     nominal model (``nominal_params`` of the config unless given).
@@ -56,6 +69,7 @@ class ControlStep:
         cc = cfg.controllers[name]
         self.name = name
         self.cfg = cc
+        self.run_cfg = cfg
         self.ops = ops
         self.T = T = cfg.period
         self.params = params or nominal_params(cfg)
@@ -77,12 +91,17 @@ class ControlStep:
                                                    coupling, cc.filter.initialise, ops)
         self.lowpass_a = math.exp(-cc.torque_lowpass * T) if cc.torque_lowpass else 0.0
         self.u_max = self.scaling.max_torque
+        self.ramp_rate = T / cfg.drive.torque_ramp if cfg.drive.torque_ramp > 0 else 0.0  # scale per sample
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
         self.reset()
 
-    def reset(self) -> None:
-        self.observer.reset(self.x0)
+    def reset(self, y0: float | None = None) -> None:
+        """Back to the initial state, for a control start at sample k = 0 with the link measured at ``y0`` [rad]:
+        the observer from :func:`rest_state` there and the reference shifted to start there (``reference.ramp_in``).
+        None: the observer from ``plant.initial_state``, the reference as configured."""
+        self.reference = make_reference(self.run_cfg, y0)
+        self.observer.reset(self.x0 if y0 is None else rest_state(self.params, y0))
         self.law.reset()
         self.u_prev: Any = 0.0  # the command of the previous sample (acting now when delay = 1)
         self.u_acting: Any = 0.0  # the torque the observer was last fed (what a skipped period keeps acting)
@@ -137,6 +156,8 @@ class ControlStep:
             u = self.u_f = self.lowpass_a * self.u_f + (1.0 - self.lowpass_a) * u
         ops = self.ops
         u = ops.clip(u, -self.u_max, self.u_max)
+        if self.ramp_rate and k * self.ramp_rate < 1.0:  # the enable ramp: 0 at k = 0, 1 from torque_ramp on
+            u = u * (k * self.ramp_rate)
         if self.quantise:
             u = self.scaling.quantise_torque(u, ops)
         if not updated:

@@ -26,7 +26,7 @@ from enum import Enum
 import can
 
 from flexrt.config import RunConfig
-from flexrt.master import pdomap, watchdogs
+from flexrt.master import limits, pdomap, watchdogs
 from flexrt.master.enabler import Enabler
 from flexrt.master.inbox import Inbox
 from flexrt.master.outbox import Outbox
@@ -183,15 +183,15 @@ class ControlCycle:
                 self.records.q1[i] = self.scaling.motor_rad(values[pdomap.Q1])
                 self.records.dq1[i] = self.scaling.motor_rad(values[pdomap.DQ1])
         if self.phase is Phase.ENABLING:
-            stop = self._enable(sw)
+            stop = self._enable(sw, y)
             if stop is not None or self.phase is not Phase.CONTROL:
                 return stop
         elif self.phase is Phase.STOPPING:
             return self._write()
         return self._control(i, sw, y)
 
-    def _enable(self, statusword: int) -> Stop | None:
-        """Enabling handshake: the next controlword with torque 0, or control starts in this very cycle."""
+    def _enable(self, statusword: int, y: float) -> Stop | None:
+        """Enabling handshake: the next controlword with torque 0, or control starts in this cycle from ``y`` [rad]."""
         enabler = self.enabler
         stop = enabler.update(statusword, self.cycle)
         self.controlword = enabler.controlword
@@ -202,7 +202,8 @@ class ControlCycle:
             self._k0_cycle = self.cycle
             self.records.control_start_cycle = self.cycle
             self._flags &= ~FLAG_ENABLING
-            self.step.reset()
+            self.step.reset(y)
+            self._reference = make_reference(self.cfg, y)
             return None
         self.torque_raw = 0
         return self._write()
@@ -214,6 +215,9 @@ class ControlCycle:
             return stop
         k = self.k = self.cycle - self._k0_cycle
         t = k * self.period
+        stop = limits.position_limit(y, t, self.cfg.hil.position_limits)
+        if stop is not None:
+            return stop
         limit = self.max_following_error
         if limit is not None:
             stop = watchdogs.following_error(y - self._reference(t)[0], t, limit)

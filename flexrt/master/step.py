@@ -15,7 +15,9 @@ class ControlStep(Protocol):
     xhat: Sequence[float]  # observer estimate after the last call: q1 [rad], dq1 [rad/s], q2 [rad], dq2 [rad/s]
     dhat: float  # lumped disturbance estimate after the last call [N m]
 
-    def reset(self) -> None: ...  # back to the initial state (the loop calls it when control starts)
+    # back to the initial state; the loop calls it when control starts, with the first sample's link angle y0 [rad]
+    # (the step starts there: its observer at rest at y0, its reference shifted to y0, as make_reference(cfg, y0))
+    def reset(self, y0: float | None = None) -> None: ...
 
     def __call__(self, k: int, y: float | None) -> float: ...  # y None: no sample this period (coast)
 

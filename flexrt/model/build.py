@@ -12,6 +12,7 @@ from flexrt.config import RunConfig
 from flexrt.model.plant import Plant, PlantParams
 from flexrt.model.scaling import Scaling
 from flexrt.model.signals import (
+    RampedReference,
     SineDisturbance,
     SineReference,
     SmoothStepReference,
@@ -36,12 +37,21 @@ def true_params(cfg: RunConfig) -> PlantParams:
     return nominal_params(cfg).perturbed(d.get("I", 0.0), d.get("J", 0.0), d.get("K", 0.0), d.get("MgL", 0.0))
 
 
-def make_reference(cfg: RunConfig) -> Reference:
-    """The link-angle reference x1d(t) with its first four derivatives (the laws need up to the 4th)."""
+def make_reference(cfg: RunConfig, y0: float | None = None) -> Reference:
+    """The link-angle reference x1d(t) with its first four derivatives (the laws need up to the 4th).
+
+    ``y0`` [rad]: the link angle measured when control starts (sample k = 0). The reference then starts there:
+    x1d(t) + (y0 - x1d(0)) (1 - b(t / T_r)), the shift ramped out over T_r = ``reference.ramp_in`` [s] by a C4-smooth
+    step (:class:`~flexrt.model.signals.RampedReference`). The very x1d object when y0 is None, when y0 = x1d(0) (a
+    no-op, bit for bit) or with ``ramp_in`` null (the reference as configured, a jump if the arm is elsewhere).
+    """
     r = cfg.reference
-    if r.kind == "sine":
-        return SineReference(r.amplitude, r.omega, r.offset)
-    return SmoothStepReference(r.start, r.end, r.t0, r.rise_time)
+    base: Reference = (SineReference(r.amplitude, r.omega, r.offset) if r.kind == "sine"
+                       else SmoothStepReference(r.start, r.end, r.t0, r.rise_time))
+    if y0 is None or r.ramp_in is None:
+        return base
+    offset = y0 - base(0.0)[0]
+    return base if offset == 0.0 else RampedReference(base, offset, r.ramp_in)
 
 
 def make_disturbance(cfg: RunConfig) -> Callable[[float], float]:

@@ -7,7 +7,8 @@ a torque [N m]; both are defined for every float t (a step holds its initial val
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,50 @@ class SmoothStepReference:
                 acc += coeff * u ** (n - order)
             out[order] = acc * h / self.duration**order
         out[0] += self.start
+        return (out[0], out[1], out[2], out[3], out[4])
+
+
+def _step_tables() -> tuple[tuple[tuple[float, int], ...], ...]:
+    """Per derivative order 0..4: the (coefficient, power) terms of d^n/du^n of SmoothStepReference's s(u)."""
+    out = []
+    for order in range(5):
+        out.append(tuple((c * math.perm(5 + i, order), 5 + i - order)
+                         for i, c in enumerate(SmoothStepReference._C)))
+    return tuple(out)
+
+
+_STEP_TABLES = _step_tables()
+
+
+@dataclass(frozen=True)
+class RampedReference:
+    """``base`` shifted to start at the measured link angle: x1d(t) + offset (1 - b(t / duration)) [rad].
+
+    ``offset`` = y0 - x1d(0) [rad]; b is the C4-smooth step of :class:`SmoothStepReference` (b(0) = 0, b(1) = 1,
+    its 1st..4th derivatives zero at both ends), so the shift and its first four derivatives (the laws use them)
+    are continuous and vanish at t = ``duration`` [s]; from then on the reference is ``base`` itself (its value,
+    bit for bit). Before t = 0 the shift is the whole ``offset``.
+    """
+
+    base: Callable[[float], tuple[float, float, float, float, float]]
+    offset: float
+    duration: float
+    _scale: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # d^n/dt^n of -offset b(t/T) = -offset/T^n b^(n)(u)
+        object.__setattr__(self, "_scale", tuple(-self.offset / self.duration**n for n in range(5)))
+
+    def __call__(self, t: float) -> tuple[float, float, float, float, float]:
+        u = t / self.duration
+        if u >= 1.0:
+            return self.base(t)
+        r = self.base(t)
+        if u <= 0.0:
+            return (r[0] + self.offset, r[1], r[2], r[3], r[4])
+        scale = self._scale
+        out = [r[n] + scale[n] * sum(c * u**p for c, p in _STEP_TABLES[n]) for n in range(5)]
+        out[0] += self.offset
         return (out[0], out[1], out[2], out[3], out[4])
 
 

@@ -84,6 +84,7 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
     quantise_link = cfg.sensing.quantise_link
     delay = cfg.sensing.delay_periods
     u_prev = 0.0
+    step.reset(scaling.quantise_link(x[0]) if quantise_link else x[0])  # control starts where the arm is, as on the bus
     ref = step.reference
     diag = cc.true_states
     ratio = nominal.I / nominal.J
@@ -147,7 +148,9 @@ def _simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: fl
     plant = Plant(base, cfg.period / cfg.plant.substeps, make_plant(cfg).disturbance, ARRAY, I=I, J=J, K=K, mgl=mgl)
     step = ControlStep(cfg, name, quantise=cfg.sensing.quantise_torque, ops=ARRAY)
     zeros = np.zeros(N)
-    step.observer.reset(tuple(zeros + v for v in cfg.plant.initial_state))
+    q0 = float(cfg.plant.initial_state[0])  # every plant starts there: one y0, one shifted reference for all
+    step.reset(step.scaling.quantise_link(q0) if cfg.sensing.quantise_link else q0)
+    step.observer.reset(tuple(zeros + v for v in step.observer.xh))
     step.u_prev = zeros.copy()
     step.u_f = zeros.copy()
     scaling = step.scaling

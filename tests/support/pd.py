@@ -17,7 +17,7 @@ class PdStep:
         self.target = target
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, y0: float | None = None) -> None:
         self.y_prev: float | None = None
         self.xhat = (0.0, 0.0, 0.0, 0.0)
         self.dhat = 0.0
