@@ -2,7 +2,8 @@
 [--eds FILE]`` (``flexrt-emulator``). ``--eds`` plays that EDS/DCF instead of ``drive.eds`` of the config.
 
 Prints ``flexrt-emulator: ready`` (one line, flushed) once it listens on the bus. SIGINT/SIGTERM: torque to zero,
-record written, exit 0. Exit codes: 2 configuration error, 5 bus error.
+record written, exit 0. With ``--record``, the record is also streamed to disk as the run goes (``.stream`` beside
+it, :mod:`emulator.record`), readable after a SIGKILL. Exit codes: 2 configuration error, 5 bus error.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from types import FrameType
 import can
 
 from emulator.drive import DriveNode
+from emulator.record import stream_path
 from flexrt.config import load_config
 from flexrt.errors import BusError, ConfigError
 
@@ -33,7 +35,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("config", help="run configuration (YAML)")
     p.add_argument("--interface", help="python-can interface (default: bus.interface of the config)")
     p.add_argument("--channel", help="python-can channel (default: bus.channel of the config)")
-    p.add_argument("--record", metavar="PATH", help="write the per-SYNC record (.npz) here on exit")
+    p.add_argument("--record", metavar="PATH", help="write the record (.npz) here on exit; it is streamed as the run "
+                   "goes to PATH with suffix .stream")
     p.add_argument("--clock", choices=("wall", "sync"), help="plant clock (default: emulator.clock of the config)")
     p.add_argument("--node-id", type=int, help="CANopen node id (default: drive.node_id of the config)")
     p.add_argument("--eds", metavar="FILE", help="the drive's EDS or DCF to play (default: drive.eds of the config, "
@@ -59,6 +62,17 @@ def _open_bus(interface: str, channel: str | None, options: dict) -> can.BusABC:
         return can.Bus(interface=interface, channel=channel, **options)
     except Exception as e:  # python-can raises many kinds here (CanError, OSError, ValueError, ImportError...)
         raise BusError(f"cannot open bus {interface}:{channel}: {e}") from e
+
+
+def _stream(drive: DriveNode, record: str) -> None:
+    """The flight recorder: the record streamed beside ``record`` as the run goes (plant.npz -> plant.stream)."""
+    path = stream_path(record)
+    if drive.recorder is None:
+        return
+    try:
+        drive.recorder.stream_to(path, {"period": drive.period, "clock": drive.clock_mode, "node_id": drive.node_id})
+    except OSError as e:
+        print(f"flexrt-emulator: cannot stream the record to {path}: {e.strerror or e}", file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -89,6 +103,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     drive: DriveNode | None = None
     try:
         drive = DriveNode(cfg, bus, clock_mode=args.clock, node_id=args.node_id, eds=eds)
+        if args.record:
+            _stream(drive, args.record)
         drive.start()
         gc.collect()
         gc.freeze()  # start-up objects never scanned again: no multi-ms full collections in the loop
@@ -104,6 +120,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if drive is not None:
             drive.shutdown()
+            if drive.recorder is not None:
+                drive.recorder.on_tick(drive, drive.clock())  # the torque off at exit, in the record too
             if args.record:
                 try:
                     drive.save_record(args.record)

@@ -26,7 +26,6 @@ SYNC is plant time 0.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict
@@ -196,6 +195,8 @@ class DriveNode:
             if self.sync.plant_runs_between_syncs:
                 self.axis.advance(dt, self.torque.applied)
             self.device.settle(dt)
+        if self.recorder is not None:  # the drive's own reactions between SYNCs (watchdog ramp, faults)
+            self.recorder.on_tick(self, now)
 
     def raise_fault(self, code: int = cia301.EMCY_CONTROL) -> None:
         """Internal fault: EMCY ``code``, Fault reaction active (torque ramp), then Fault."""
@@ -283,8 +284,7 @@ class DriveNode:
         if operational:
             self.pdos.transmit()
         if self.recorder is not None:
-            self.recorder.append(c.syncs, now, self.axis.t if self.axis.released else math.nan, self.axis.x,
-                                 self.torque.applied, pv[od.K_STATUSWORD], self.nmt.state.value, counts)
+            self.recorder.on_sync(self, now, counts)
 
     # ------------------------------------------------------------------------------------------ drive
 

@@ -92,9 +92,11 @@ def test_the_data_path_layers() -> None:
         "flexrt.control": {"flexrt.model", "flexrt.ops", "flexrt.config", "flexrt.errors"},
         "flexrt.sim": {"flexrt.control", "flexrt.model", "flexrt.ops", "flexrt.config", "flexrt.errors"},
         "flexrt.bus": {"flexrt.config", "flexrt.errors"},
+        "flexrt.recording": {"flexrt.protocol", "flexrt.errors"},
         "flexrt.master": {"flexrt.protocol", "flexrt.model", "flexrt.rt", "flexrt.bus", "flexrt.config",
-                          "flexrt.errors", "flexrt.ops", "flexrt.control"},
-        "emulator": {"flexrt.protocol", "flexrt.model", "flexrt.config", "flexrt.errors", "flexrt.ops"},
+                          "flexrt.errors", "flexrt.ops", "flexrt.control", "flexrt.recording"},
+        "emulator": {"flexrt.protocol", "flexrt.model", "flexrt.config", "flexrt.errors", "flexrt.ops",
+                     "flexrt.recording"},
     }
     graph = package_graph()
     wrong = {n: sorted(graph[n] - ok) for n, ok in allowed.items() if graph.get(n, set()) - ok}

@@ -27,6 +27,7 @@ from flexrt.rt.timer import make_timer
 SPIN = 150e-6  # [s] busy wait before each deadline (absorbs the VM's ~50 us timer wake-up latency)
 SPIN_MAX_FRACTION = 0.2  # of the period
 RECORDS_FILE = "records.npz"
+RECORDS_STREAM = "records.stream"  # the same rows, streamed as the run goes (flexrt.master.records)
 TIMING_FILE = "timing.json"
 RELEASE_SDO_TIMEOUTS = 4  # the exit path's disarm gives up after this many SDO timeouts (plus a second)
 
@@ -88,6 +89,10 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
                 f" CST), controller {name!r}, {cfg.rate_hz:g} Hz for {duration:g} s")
             loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), duration=duration,
                                master_heartbeat=(session.master_id, cfg.drive.heartbeat_ms / 1000.0))
+            try:  # the flight recorder: the records on disk as the run goes (records.stream), readable after SIGKILL
+                loop.records.stream_to(out_dir / RECORDS_STREAM, {"rate_hz": cfg.rate_hz, "node_id": node})
+            except OSError as e:
+                notes.append(f"records not streamed to {RECORDS_STREAM}: {e.strerror or e}")
             wall = cfg.period * cfg.hil.time_scale
             timer = make_timer(wall, min(SPIN, SPIN_MAX_FRACTION * wall) if cfg.hil.realtime else 0.0)
             stack.callback(timer.close)
@@ -107,6 +112,8 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             error = e
         finally:
             leave_realtime()
+    if loop is not None and loop.records.stream_error:
+        notes.append(f"flight recorder stopped: {loop.records.stream_error}")
     if info is None and session is not None:  # bring-up failed: what it had skipped so far
         notes += [f"drive: {n}" for n in session.sdo.notes]
     rt.notes[:0] = notes

@@ -93,6 +93,7 @@ class ControlLoop(ControlCycle):
                 self.collect(deadline + window)
                 self.command()
                 self.outbox.heartbeat(self.clock())
+                self.records.stream(self.clock())  # flight recorder: finished rows to disk every ~50 ms, after RPDO1
         except BaseException as e:
             self.end_reason = str(e) or type(e).__name__
             raise

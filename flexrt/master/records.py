@@ -23,18 +23,26 @@ controlword          -        0x6040 sent in this cycle's RPDO1
 skipped              -        whole periods skipped (overrun) before this cycle
 flags                -        bit set of FLAG_* below
 ==================== ======== ======================================================================
+
+The rows live in one preallocated structured array (:data:`ROW`; every field above an attribute viewing it), so
+that the flight recorder (:meth:`CycleRecords.stream_to`, :meth:`CycleRecords.stream`) appends the rows finished
+since its last flush to ``records.stream`` (:mod:`flexrt.recording.stream`) with one ``os.write`` of a slice:
+no copy, no allocation that lasts, at most every :data:`FLUSH_INTERVAL`. ``records.npz`` (:meth:`CycleRecords.save`)
+stays the finished form, with the same arrays as before; :func:`records_from_stream` rebuilds it after a SIGKILL.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from flexrt.config import RunConfig
+from flexrt.recording.stream import StreamWriter
 
 FLAG_MISSED = 1  # the sample did not arrive complete by the deadline
 FLAG_OVERRUN = 2  # periods were skipped before this cycle
@@ -50,6 +58,11 @@ FLAG_NAMES = {FLAG_MISSED: "missed", FLAG_OVERRUN: "overrun", FLAG_BAD_FRAME: "b
 
 _FLOAT_FIELDS = ("wake_lateness_us", "sample_to_command_us", "compute_us", "y", "u", "dhat", "q1", "dq1",
                  "tau_actual")
+_NAMES = ("cycle", "k", *_FLOAT_FIELDS, "xhat", "statusword", "controlword", "skipped", "flags")
+ROW = np.dtype([("cycle", "<i8"), ("k", "<i8"), *((f, "<f8") for f in _FLOAT_FIELDS), ("xhat", "<f8", (4,)),
+                ("statusword", "<u2"), ("controlword", "<u2"), ("skipped", "<u4"), ("flags", "u1")])
+STREAM_KIND = "records"
+FLUSH_INTERVAL = 0.05  # [s] between two flushes of the stream (the issue allows 100 ms of loss)
 
 
 def records_capacity(cfg: RunConfig, duration: float, enable_timeout: float) -> int:
@@ -66,19 +79,17 @@ class CycleRecords:
         self.capacity = int(capacity)
         self.period = float(period)
         self.n = 0
-        self.cycle = np.zeros(capacity, np.int64)
-        self.k = np.full(capacity, -1, np.int64)
-        for name in _FLOAT_FIELDS:
-            setattr(self, name, np.full(capacity, np.nan))
-        self.xhat = np.full((capacity, 4), np.nan)
-        self.statusword = np.zeros(capacity, np.uint16)
-        self.controlword = np.zeros(capacity, np.uint16)
-        self.skipped = np.zeros(capacity, np.uint32)
-        self.flags = np.zeros(capacity, np.uint8)
+        self.rows = np.zeros(capacity, ROW)  # every page touched below: the cycle never page-faults on first write
+        for name in _NAMES:
+            setattr(self, name, self.rows[name])
+        self.k[:] = -1
+        for name in (*_FLOAT_FIELDS, "xhat"):
+            getattr(self, name)[...] = np.nan
         self.control_start_cycle: int | None = None
-        # touch every page now so that the cycle never page-faults on first write
-        for arr in self.arrays().values():
-            arr[...] = arr
+        self.stream_writer: StreamWriter | None = None
+        self.stream_error: str | None = None  # why streaming stopped (it never stops the loop)
+        self._flushed = 0  # rows already in the stream
+        self._next_flush = math.inf  # [s, loop clock] when the next flush is due (inf: not streaming)
 
     @property
     def full(self) -> bool:
@@ -123,8 +134,48 @@ class CycleRecords:
             self.u[i] = held_u
 
     def arrays(self) -> dict[str, np.ndarray]:
-        names = ("cycle", "k", *_FLOAT_FIELDS, "xhat", "statusword", "controlword", "skipped", "flags")
-        return {name: getattr(self, name) for name in names}
+        return {name: getattr(self, name) for name in _NAMES}
+
+    # ------------------------------------------------------------------ the flight recorder
+
+    def stream_to(self, path: Path, meta: dict[str, Any]) -> None:
+        """Stream the rows to ``path`` from now on (``meta`` in its header); ``OSError`` if it cannot be opened."""
+        head = {"period": self.period, "flush_interval": FLUSH_INTERVAL, "opened_monotonic": time.monotonic(),
+                "opened_unix": time.time(), **meta}
+        self.stream_writer = StreamWriter(path, ROW, STREAM_KIND, head)
+        self._flushed = 0
+        self._next_flush = -math.inf
+
+    def stream(self, now: float) -> None:
+        """Once per cycle, after its RPDO1 went out (all rows so far finished): flush if one is due at ``now`` [s].
+        Costs a comparison when none is (and when not streaming)."""
+        if now >= self._next_flush:
+            self.flush(now)
+
+    def flush(self, now: float | None = None) -> None:
+        """Append the rows finished since the last flush (rows ``< n``) to the stream; next one due
+        :data:`FLUSH_INTERVAL` after ``now`` [s]. A failing write ends the streaming (``stream_error``)."""
+        writer = self.stream_writer
+        if writer is None:
+            return
+        self._next_flush = math.inf if now is None else now + FLUSH_INTERVAL
+        n, done = self.n, self._flushed
+        if n > done:
+            try:
+                writer.write(self.rows[done:n])
+            except OSError as e:
+                self.stream_error = f"{writer.path}: {e.strerror or e}"
+                self.close_stream()
+                return
+            self._flushed = n
+
+    def close_stream(self) -> None:
+        """Last flush and close (the stream file stays beside the .npz)."""
+        self.flush()
+        writer, self.stream_writer = self.stream_writer, None
+        self._next_flush = math.inf
+        if writer is not None:
+            writer.close()
 
     def nominal_time(self) -> np.ndarray:
         """t [s] relative to control start (relative to the first cycle if control never started)."""
@@ -133,11 +184,25 @@ class CycleRecords:
         return (c - ref) * self.period
 
     def save(self, path: Path, meta: dict[str, Any]) -> None:
-        """Write the filled rows (and ``meta`` as a JSON string under ``meta``) into an .npz file."""
+        """Close the stream, then write the filled rows (and ``meta`` as a JSON string under ``meta``) into an .npz
+        file."""
+        self.close_stream()
         data = {name: arr[: self.n] for name, arr in self.arrays().items()}
         data["t"] = self.nominal_time()
         data["meta"] = np.array(json.dumps(meta, default=str))
         np.savez(path, **data)
+
+
+def records_from_stream(rows: np.ndarray, period: float) -> CycleRecords:
+    """The records of ``rows`` read back from a stream (:data:`ROW`), with the control start found in them."""
+    rec = CycleRecords(len(rows), period)
+    rec.rows[:] = rows
+    rec.n = len(rows)
+    control = np.flatnonzero(rec.k >= 0)
+    if control.size:
+        j = int(control[0])
+        rec.control_start_cycle = int(rec.cycle[j] - rec.k[j])
+    return rec
 
 
 def percentiles(values: np.ndarray) -> dict[str, float | None]:
