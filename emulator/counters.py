@@ -18,3 +18,4 @@ class DriveCounters:
     watchdog_events: int = 0  # SYNC, RPDO or heartbeat watchdogs fired
     send_errors: int = 0  # frames the bus refused
     internal_errors: int = 0  # exceptions while handling a frame (the frame is dropped, the node goes on)
+    unanswered_syncs: int = 0  # SYNCs got to too late to answer (emulator.reply_deadline_fraction): no TPDOs

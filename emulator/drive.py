@@ -16,7 +16,7 @@ On each SYNC k (the drive's side of the cycle, docs/design.md "On the bus"):
     (b) sample the encoders,
     (c) apply the newest synchronous RPDO received since SYNC k-1 (controlword, then the target torque is
         latched: clamped to +-0x6072, quantised) - the torque acting from now on,
-    (d) send the enabled TPDOs (as mapped) in order TPDO1, TPDO2, TPDO3, and record the row.
+    (d) send the enabled TPDOs in order TPDO1, TPDO2, TPDO3 (not for a SYNC got to too late), record the row.
 
 The target torque acts only while :attr:`DriveNode.torque_enabled` (see :mod:`emulator.device`). Brake: the
 plant stays at ``cfg.plant.initial_state`` until the first SYNC in Operation enabled while NMT operational; that
@@ -109,7 +109,7 @@ class DriveNode:
         self.pdos = PdoRuntime(self.objs, self.pv, self._send, self.emcy, self.counters,
                                cfg.emulator.sync_timeout_periods)
         self.sync = SyncClock(self.clock_mode, self.period, self.wall_period, cfg.emulator.sync_timeout_periods,
-                              stamped=clock is time.monotonic)
+                              stamped=clock is time.monotonic, reply_deadline=cfg.emulator.reply_deadline_fraction)
         self.axis = Axis(make_plant(cfg), self.scaling, cfg.plant.initial_state,
                          self.period if self.clock_mode == "sync" else None)
         self.torque = TorqueStage(self.scaling, cfg.drive.max_torque_permille, cfg.drive.torque_slope_permille_s)
@@ -256,7 +256,7 @@ class DriveNode:
         if len(msg.data) > 1:
             self.counters.ignored_frames += 1
             return
-        now = self.sync.latched_at(msg.timestamp, now)
+        handled, now = now, self.sync.latched_at(msg.timestamp, now)
         c = self.counters
         c.syncs += 1
         dt = self.sync.on_sync(msg.timestamp, now, self.axis)
@@ -280,8 +280,8 @@ class DriveNode:
         self.device.settle(dt, follow=True)
         pv = self.pv
         pv[self.link_key], pv[od.K_POSITION], pv[od.K_VELOCITY] = counts
-        # (d) transmit
-        if operational:
+        # (d) transmit: a real drive samples at SYNC in hard real time and never answers old SYNCs in a burst
+        if operational and not self.sync.too_late(handled - now, c):
             self.pdos.transmit()
         if self.recorder is not None:
             self.recorder.on_sync(self, now, counts)

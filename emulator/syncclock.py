@@ -22,6 +22,7 @@ from __future__ import annotations
 import time
 
 from emulator.axis import Axis
+from emulator.counters import DriveCounters
 from emulator.syncgrid import SyncGrid
 
 CATCH_UP_PERIODS = 3  # without SYNC for this long, the node keeps the torque ramp (and a wall-clock plant) going
@@ -34,12 +35,14 @@ class SyncClock:
 
     mode: ``"sync"`` or ``"wall"``; period: control period [s]; wall_period: SYNC spacing on the drive clock [s];
     timeout_periods: SYNC watchdog (``emulator.sync_timeout_periods``); stamped: the node runs on the process's
-    real clock (``time.monotonic``), so frame receive stamps (``time.time()``) can be related to it.
+    real clock (``time.monotonic``), so frame receive stamps (``time.time()``) can be related to it;
+    reply_deadline: a SYNC got to later than this fraction of ``wall_period`` after it arrived is not answered.
     """
 
     def __init__(self, mode: str, period: float, wall_period: float, timeout_periods: int,
-                 stamped: bool = False) -> None:
+                 stamped: bool = False, reply_deadline: float = 0.5) -> None:
         self.mode = mode
+        self.reply_deadline = reply_deadline * wall_period  # [s]
         self.period = period
         self.wall_period = wall_period
         self.timeout_periods = timeout_periods
@@ -69,6 +72,17 @@ class SyncClock:
             return now
         age = time.time() - stamp
         return now - age if 0.0 < age < MAX_STAMP_AGE else now
+
+    def too_late(self, age: float, counters: DriveCounters) -> bool:
+        """A SYNC handled ``age`` [s] after it reached the bus (:meth:`latched_at`): True (counted in
+        ``unanswered_syncs``) if beyond the reply deadline. Its answer would reach the master after the master's
+        deadline, or after the next SYNC, where it would pass for that SYNC's: a real drive, which samples in hard
+        real time, never answers a backlog of SYNCs after a stall; it drops them. The plant and the torque still
+        step on it (physical time passed)."""
+        if age <= self.reply_deadline:
+            return False
+        counters.unanswered_syncs += 1
+        return True
 
     def on_sync(self, stamp: float, now: float, axis: Axis) -> float:
         """A SYNC at drive time ``now`` (its receive stamp ``stamp``): the plant step it brings [s], in [0,

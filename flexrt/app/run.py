@@ -79,7 +79,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             step(0, 0.0)  # warm-up (first-call costs), then back to the initial state
             step.reset()
             node = cfg.drive.node_id
-            loop_bus = open_bus(resolved.config, loop_filters(node, cfg.drive.pdo_layout))
+            loop_bus = open_bus(resolved.config, loop_filters(node, cfg.drive.pdo_layout), receive_own_messages=True)
             stack.callback(loop_bus.shutdown)
             session = DriveSession(cfg, open_bus(resolved.config, bringup_filters(node)))
             stack.callback(session.close)

@@ -78,11 +78,15 @@ class FrameLog:
             self._sink = getattr(self._writer, "file", None)
 
     def __call__(self, ts: float, arb_id: int, dlc: int, flags: int, body: bytes) -> None:
-        self._writer.on_message_received(self._can.Message(
+        self.message(self._can.Message(
             timestamp=ts, arbitration_id=arb_id, dlc=dlc, data=body, is_extended_id=bool(flags & IS_EXTENDED_ID),
             is_remote_frame=bool(flags & IS_REMOTE_FRAME), is_error_frame=bool(flags & IS_ERROR_FRAME),
             is_fd=bool(flags & IS_FD), bitrate_switch=bool(flags & IS_BRS),
             error_state_indicator=bool(flags & IS_ESI), check=False))
+
+    def message(self, msg: Any) -> None:
+        """Log a ``can.Message`` (stamped already)."""
+        self._writer.on_message_received(msg)
         if self._due is None:
             self._due = self._clock() + FLUSH_INTERVAL
 

@@ -93,8 +93,12 @@ def with_override(bus_cfg: BusConfig, interface: str | None, channel: str | None
     return dataclasses.replace(bus_cfg, channel=channel if channel is not None else bus_cfg.channel)
 
 
-def open_bus(bus_cfg: BusConfig, can_filters: list[dict[str, Any]] | None = None) -> can.BusABC:
+def open_bus(bus_cfg: BusConfig, can_filters: list[dict[str, Any]] | None = None,
+             receive_own_messages: bool = False) -> can.BusABC:
     """A python-can Bus with interface, channel and options passed as-is; BusError (one line) if it fails.
+
+    ``receive_own_messages``: the Bus gets back every frame it sends, in bus order (the control loop's evidence of
+    where its SYNC sat among the drive's frames: :mod:`flexrt.master.ownframes`).
 
     ``auto`` is accepted only when vcan0 is up; otherwise resolve it first with :func:`resolve_bus` so that every
     Bus of a run shares the same loopback server.
@@ -106,6 +110,8 @@ def open_bus(bus_cfg: BusConfig, can_filters: list[dict[str, Any]] | None = None
     kwargs: dict[str, Any] = dict(bus_cfg.options)
     if can_filters is not None:
         kwargs["can_filters"] = can_filters
+    if receive_own_messages:
+        kwargs["receive_own_messages"] = True
     try:
         return can.Bus(interface=bus_cfg.interface, channel=bus_cfg.channel, **kwargs)
     except Exception as e:  # python-can raises many types here (CanError, OSError, ValueError, ImportError)

@@ -3,12 +3,13 @@
 ``can_remote.server.RemoteServer`` on a ``virtual`` backend, run in-process, with three changes that leave the
 protocol untouched: its websocket reads are buffered (:func:`buffered_websocket_reads`), the virtual bus's sends
 are serialised so that every client sees one bus order (:func:`serialised_virtual_sends`), and, with a log, every
-frame goes to a ``can.Logger`` fed from a ``virtual`` Bus on the same channel inside the process
-(:class:`_BatchLogger`, drained every :data:`LOG_BATCH` s rather than woken per frame). A client's
+frame goes to the hub's flight-recorder log (:class:`flexrt.bus.framelog.FrameLog`) fed from a ``virtual`` Bus on
+the same channel inside the process (:class:`_BatchLogger`, drained and flushed every :data:`LOG_BATCH` s rather
+than woken per frame). A client's
 ``receive_own_messages`` reaches its virtual bus unchanged (the server passes the bus request's config on), so
 it gets its own frames back at their place in that order. Periodic tasks are python-can's threaded ones on the
-virtual bus (the stock server's); unlike the hub, a ``periodic_stop`` for an id it is not running drops the
-connection, and the log is the stock ``can.Logger``'s buffered file (not a flight recorder). The default loopback bus
+virtual bus (the stock server's); unlike the hub's, they catch up in a burst after a stall, and a ``periodic_stop``
+for an id the server is not running drops the connection. The default loopback bus
 is the single-threaded hub (:mod:`flexrt.bus.wshub`); docs/design.md ("On the bus") says why.
 """
 
@@ -25,23 +26,27 @@ SWITCH_INTERVAL = 0.0002  # [s] GIL switch interval of the server process (defau
 
 
 class _BatchLogger:
-    """Every frame on the in-process virtual channel into a ``can.Logger``, drained every ``LOG_BATCH`` s."""
+    """Every frame on the in-process virtual channel into a :class:`~flexrt.bus.framelog.FrameLog`, drained and
+    flushed every ``LOG_BATCH`` s (so this log too is on disk within ~``LOG_BATCH`` s and survives a SIGKILL)."""
 
     def __init__(self, channel: str, path: Path) -> None:
         import threading
 
         import can
 
+        from flexrt.bus.framelog import FrameLog
+
         self._bus = can.Bus(interface="virtual", channel=channel)
-        self._writer = can.Logger(str(path))
+        self._writer = FrameLog(path)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="flexrt-bus-log", daemon=True)
         self._thread.start()
 
     def _drain(self) -> None:
-        recv, write = self._bus.recv, self._writer
+        recv, write = self._bus.recv, self._writer.message
         while (msg := recv(0.0)) is not None:
             write(msg)
+        self._writer.flush()
 
     def _run(self) -> None:
         while not self._stop.wait(LOG_BATCH):
@@ -53,7 +58,7 @@ class _BatchLogger:
         with contextlib.suppress(Exception):
             self._drain()
         with contextlib.suppress(Exception):
-            self._writer.stop()  # flushes and closes the file
+            self._writer.close()  # flushes and closes the file
         with contextlib.suppress(Exception):
             self._bus.shutdown()
 

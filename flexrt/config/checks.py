@@ -65,6 +65,10 @@ def validate(cfg: RunConfig) -> RunConfig:
     h = cfg.hil
     _check(h.duration > 0, "hil.duration", f"must be positive, got {h.duration}")
     _check(0.05 <= h.deadline_fraction <= 0.95, "hil.deadline_fraction", "must be in [0.05, 0.95]")
+    _check(0.0 < h.torque_actual_band <= 100.0, "hil.torque_actual_band", "must be in (0, 100] N m")
+    _check(1 <= h.torque_actual_cycles <= 1000, "hil.torque_actual_cycles", "must be in [1, 1000]")
+    _check(0.05 <= cfg.emulator.reply_deadline_fraction <= 0.95, "emulator.reply_deadline_fraction",
+           "must be in [0.05, 0.95]")
     _check(h.max_missed >= 1, "hil.max_missed", f"must be at least 1, got {h.max_missed}")
     _check(h.max_following_error is None or h.max_following_error > 0, "hil.max_following_error",
            f"must be null or positive [rad], got {h.max_following_error}")

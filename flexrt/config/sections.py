@@ -119,6 +119,9 @@ class EmulatorConfig:
 
     clock: Literal["wall", "sync"] = "wall"  # wall: the plant follows time; sync: whole periods of the SYNC grid
     sync_timeout_periods: int = 20  # no SYNC / no RPDO for this many periods while enabled: EMCY 0x8250
+    # a SYNC the drive gets to later than this fraction of a period after it arrived is not answered (counted):
+    # a real drive samples at SYNC in hard real time and never answers old SYNCs in a burst
+    reply_deadline_fraction: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -201,6 +204,9 @@ class HilConfig:
     deadline_fraction: float = 0.75  # TPDOs awaited until this fraction of the period (RPDO1 then has the rest)
     max_missed: int = 20  # consecutive missed samples before a safe stop
     max_following_error: float | None = 0.5  # [rad] |y - x1d| beyond this: safe stop (None: off)
+    # the drive's torque actual (0x6077) off the command it follows by more than this [N m] ...
+    torque_actual_band: float = 0.1
+    torque_actual_cycles: int = 3  # ... in this many control cycles in a row: safe stop (another node commanding)
     position_limits: tuple[float, float] | None = None  # [rad] soft limits (low, high) on the link angle: safe stop
     realtime: bool = True  # SCHED_FIFO when permitted
     time_scale: float = 1.0  # wall period = time_scale * period (sync clock only: a slow-motion bench)

@@ -30,6 +30,7 @@ from flexrt.master import limits, pdomap, watchdogs
 from flexrt.master.enabler import Enabler
 from flexrt.master.inbox import Inbox
 from flexrt.master.outbox import Outbox
+from flexrt.master.ownframes import OwnFrames
 from flexrt.master.records import (
     FLAG_ENABLING,
     FLAG_MISSED,
@@ -70,7 +71,8 @@ class ControlCycle:
     def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlStep, scaling: Scaling, *,
                  duration: float | None = None, clock: Clock = time.monotonic, records: CycleRecords | None = None,
                  enable_timeout: float = 2.0, heartbeat_timeout: float | None = -1.0,
-                 max_send_failures: int = 3, master_heartbeat: tuple[int, float] | None = None) -> None:
+                 max_send_failures: int = 3, master_heartbeat: tuple[int, float] | None = None,
+                 echo: bool = True) -> None:
         d = cfg.drive
         self.cfg, self.bus, self.step, self.scaling, self.clock = cfg, bus, step, scaling, clock
         self.node_id = d.node_id
@@ -89,8 +91,15 @@ class ControlCycle:
         self.heartbeat_timeout = heartbeat_timeout
         self.max_send_failures = max_send_failures
         self.records = records or CycleRecords(records_capacity(cfg, self.duration, enable_timeout), cfg.period)
-        self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock)
-        self.outbox = Outbox(bus, d.node_id, master_heartbeat)
+        own = OwnFrames(d.node_id)
+        self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock, own=own, echo=echo)
+        self.outbox = Outbox(bus, d.node_id, master_heartbeat, own)
+        self.torque_band = cfg.hil.torque_actual_band
+        self.torque_cycles = cfg.hil.torque_actual_cycles
+        self.torque_mismatches = 0  # control cycles in a row with the torque actual off the command
+        self._followed_raw = 0  # the torque [per-mille] of the last RPDO1 before this cycle's SYNC
+        self._max_raw = abs(d.max_torque_permille)  # the drive clamps its target torque to +-0x6072
+        self.intruded = False  # the stop was for another node on the loop's COB-IDs
         self.phase = Phase.ENABLING
         self.cycle = -1  # cycle index since the first SYNC
         self.k = -1  # control sample index
@@ -108,7 +117,10 @@ class ControlCycle:
     # ------------------------------------------------------------------ phases
 
     def begin_cycle(self, expirations: int = 1, wake: float | None = None, deadline: float | None = None) -> None:
-        """Start a cycle: ``expirations`` periods since the last one (> 1: overrun, skipped), wake vs deadline [s]."""
+        """Start a cycle: ``expirations`` periods since the last one (> 1: overrun, skipped), wake vs deadline [s].
+        The first cycle drops what was queued before it (the bring-up's traffic is not the loop's)."""
+        if self.cycle < 0:
+            self.inbox.discard_queued()
         self.cycle += expirations
         self.inbox.begin()
         self.outbox.begin()
@@ -136,6 +148,7 @@ class ControlCycle:
         """Read the frames left from earlier cycles (EMCY / heartbeat still count), then send SYNC (not after a
         stop)."""
         stop = self.inbox.drain(self.phase is Phase.STOPPING)
+        self._followed_raw = self.torque_raw  # what the drive takes on at this SYNC (it applies RPDO1 at SYNC)
         if stop is None:
             error = self.outbox.sync()
             if error is not None:
@@ -149,6 +162,8 @@ class ControlCycle:
             stop = self.inbox.collect(until, self.phase is Phase.STOPPING)
             if self.phase is not Phase.STOPPING:
                 self._pending = stop
+            if self.phase is Phase.ENABLING:
+                self.inbox.no_echo()  # a bus that echoes nothing: receive stamps only (noted)
         return self.inbox.sample.complete
 
     def command(self) -> None:
@@ -160,7 +175,18 @@ class ControlCycle:
             self._close_row()
         stop, self._pending = self._pending, None
         if stop is not None:
+            self.intruded = stop.intruder
             raise stop.exception()
+
+    def stop_steps(self) -> tuple[int | None, ...]:
+        """The stop sequence after torque 0, one SYNC period each: controlwords, None for NMT pre-operational.
+
+        Normally shutdown (0x06), disable voltage (0x00), then NMT. Against an intruder on the loop's COB-IDs the
+        sequence must win at once: quick stop (0x02), then NMT pre-operational, after which the drive takes no
+        RPDO from anyone (its 0x6007 reaction to leaving operational follows)."""
+        if self.intruded:
+            return (c.CW_QUICK_STOP, None)
+        return (c.CW_SHUTDOWN, c.CW_DISABLE_VOLTAGE, None)
 
     # ------------------------------------------------------------------ update and write, per phase
 
@@ -223,6 +249,9 @@ class ControlCycle:
             stop = watchdogs.following_error(y - self._reference(t)[0], t, limit)
             if stop is not None:
                 return stop
+        stop = self._torque_followed(self.inbox.sample.values[pdomap.TQ])
+        if stop is not None:
+            return stop
         clock = self.clock
         t0 = clock()
         u = self.step(k, y)
@@ -243,6 +272,18 @@ class ControlCycle:
         if k + 1 >= self.n_control or (i >= 0 and rec.n >= rec.capacity - 8):
             self._complete()
         return None
+
+    def _torque_followed(self, actual_raw: int) -> Stop | None:
+        """The torque-actual plausibility watchdog: the drive reports the torque it took on at this SYNC."""
+        expected = min(max(self._followed_raw, -self._max_raw), self._max_raw)
+        scaling = self.scaling
+        actual, target = scaling.torque_si(actual_raw), scaling.torque_si(expected)
+        if abs(actual - target) <= self.torque_band:
+            self.torque_mismatches = 0
+            return None
+        self.torque_mismatches += 1
+        return watchdogs.torque_mismatch(self.torque_mismatches, self.torque_cycles, actual, target,
+                                         self.torque_band)
 
     def _coast(self, i: int) -> Stop | None:
         """No complete sample by the deadline: in control the step coasts on its observer's prediction (no

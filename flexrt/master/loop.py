@@ -26,7 +26,6 @@ from flexrt.master.cycle import ControlCycle, Phase
 from flexrt.master.inbox import loop_filters
 from flexrt.master.records import records_capacity
 from flexrt.master.step import ControlStep, StepFactory
-from flexrt.protocol import cia402 as c
 from flexrt.rt.timer import PeriodicTimer
 
 __all__ = ["ControlLoop", "ControlStep", "LoopResult", "Phase", "StepFactory", "loop_filters", "records_capacity",
@@ -103,6 +102,7 @@ class ControlLoop(ControlCycle):
 
     def stop_sequence(self, timer: PeriodicTimer | None = None) -> None:
         """Torque 0 now; then, one SYNC period each, controlword 0x06, 0x00, NMT pre-operational; SYNC ends.
+        Against an intruder (:meth:`ControlCycle.stop_steps`): torque 0 with quick stop now, then NMT at once.
 
         Never raises (a dead bus only makes the sends fail); the cycles are recorded with FLAG_STOPPING. Each
         command is followed by a SYNC, since the drive applies RPDO1 values at SYNC.
@@ -112,10 +112,13 @@ class ControlLoop(ControlCycle):
         self.phase = Phase.STOPPING
         self.torque_raw = 0
         self.u = 0.0
+        steps = self.stop_steps()
+        if self.intruded:
+            self.controlword, steps = steps[0] or self.controlword, steps[1:]
         with contextlib.suppress(Exception):
             self._write()
         sample = self.inbox.sample
-        for cw in (c.CW_SHUTDOWN, c.CW_DISABLE_VOLTAGE, None):
+        for cw in steps:
             self._pace(timer)
             with contextlib.suppress(Exception):
                 self.begin_cycle(1, None, None)

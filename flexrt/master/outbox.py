@@ -11,6 +11,7 @@ import math
 
 import can
 
+from flexrt.master.ownframes import OwnFrames
 from flexrt.master.records import FLAG_OVERRUN, FLAG_SEND_FAILED
 from flexrt.protocol import cia301, codec
 
@@ -19,12 +20,15 @@ class Outbox:
     """The frames of the cycle to drive ``node_id`` on ``bus``.
 
     ``master_heartbeat`` (master node id, period [s]) makes :meth:`heartbeat` send the master's heartbeat.
+    ``own``: the echo accounting told of every SYNC, RPDO1 and NMT frame that went out.
     Per cycle :attr:`flags` collects ``FLAG_SEND_FAILED | FLAG_OVERRUN`` of a failed transmit;
     :attr:`consecutive_failures` counts the failed transmits since the last cycle without one (:meth:`begin`).
     """
 
-    def __init__(self, bus: can.BusABC, node_id: int, master_heartbeat: tuple[int, float] | None = None) -> None:
+    def __init__(self, bus: can.BusABC, node_id: int, master_heartbeat: tuple[int, float] | None = None,
+                 own: OwnFrames | None = None) -> None:
         self.bus = bus
+        self.own = own or OwnFrames(node_id)
         self._sync = can.Message(arbitration_id=cia301.SYNC_ID, dlc=0, data=b"", is_extended_id=False)
         self._rpdo = can.Message(arbitration_id=cia301.RPDO1_BASE + node_id, data=bytearray(codec.RPDO1.size),
                                  is_extended_id=False)
@@ -82,4 +86,5 @@ class Outbox:
             self.consecutive_failures += 1
             self.flags |= FLAG_SEND_FAILED | FLAG_OVERRUN
             return e
+        self.own.sent(msg.arbitration_id)
         return None

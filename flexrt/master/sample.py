@@ -4,11 +4,13 @@ A sample is the TPDOs of ``drive.pdo_layout`` (:func:`flexrt.master.pdomap.sampl
 one SYNC, in the order it sends them: TPDO1, TPDO2, TPDO3 (``standard``) or TPDO1 alone (``compact``). A TPDO of an
 earlier cycle is never used as this cycle's:
 
+* **before the SYNC** - offered before :meth:`SampleAssembler.start`: the inbox starts the sample at the echo of
+  this cycle's SYNC, so everything the bus carried before that SYNC is refused whatever its timestamp
+  (:mod:`flexrt.master.ownframes`);
 * **stale** - its bus timestamp is older than this cycle's SYNC (and less than 1 s old: only stamps on the host's
   ``time.time()`` clock are compared, as socketcan, virtual and python-can-remote give them);
 * **late** - a later TPDO without all its predecessors (the tail of an earlier cycle), or a TPDO1 while one is
   already in (the sample restarts from it: what came before was an earlier cycle's);
-* **gathered before SYNC** - whatever :meth:`SampleAssembler.start` finds already gathered.
 
 Those frames are reported as ``FLAG_LATE_FRAME``; a TPDO whose length is not its layout's as ``FLAG_BAD_FRAME``
 (neither is used). The raw values are integers in :attr:`SampleAssembler.values`, one slot per
@@ -27,8 +29,9 @@ STALE_WINDOW = 1.0  # [s] a bus timestamp older than the SYNC by less than this 
 class SampleAssembler:
     """Assembles the TPDOs of ``layout`` from drive ``node_id`` into one sample per cycle.
 
-    Per cycle the caller calls :meth:`reset` (cycle start), offers the frames queued before its SYNC, calls
-    :meth:`start` with the SYNC's send time, then offers the frames received after it until :attr:`complete`.
+    Per cycle the caller calls :meth:`reset` (cycle start), offers the frames received before its SYNC (refused),
+    calls :meth:`start` with the SYNC's time (its echo's bus stamp, or its send time), then offers the frames
+    received after it until :attr:`complete`.
     """
 
     def __init__(self, node_id: int, layout: str = "standard") -> None:
@@ -43,20 +46,21 @@ class SampleAssembler:
         self.values = [0] * len(pdomap.SAMPLE_FIELDS)  # raw values of this cycle's TPDOs (pdomap slots)
         self.sync_time = 0.0  # [s, host time.time()] this cycle's SYNC send time
         self.complete = False  # every TPDO of the sample is in (since reset / start): values is this sample
+        self.started = False  # start() was called this cycle: TPDOs are taken
 
     def reset(self) -> None:
-        """A new cycle: nothing gathered."""
+        """A new cycle: nothing gathered, nothing taken before :meth:`start`."""
         self._got = 0
         self.complete = False
+        self.started = False
 
-    def start(self, sync_time: float) -> int:
-        """This cycle's SYNC goes out at host time ``sync_time`` [s]: the sample starts empty. Returns
-        ``FLAG_LATE_FRAME`` if anything had been gathered (frames of an earlier cycle), else 0."""
-        late = FLAG_LATE_FRAME if self._got else 0
+    def start(self, sync_time: float) -> None:
+        """This cycle's SYNC is on the bus at host time ``sync_time`` [s]: the sample starts empty, and TPDOs are
+        taken from now on."""
         self._got = 0
         self.complete = False
+        self.started = True
         self.sync_time = sync_time
-        return late
 
     def offer(self, cob_id: int, data: bytes | bytearray, timestamp: float) -> int | None:
         """One received data frame: None if ``cob_id`` is not a TPDO of the sample; otherwise the record flags it
@@ -69,8 +73,8 @@ class SampleAssembler:
         if len(data) != size:
             return FLAG_BAD_FRAME
         sent = self.sync_time
-        if sent - STALE_WINDOW < timestamp < sent or (before and self._got != before):
-            return FLAG_LATE_FRAME  # stale, or a later TPDO without its predecessors (an earlier cycle's tail)
+        if not self.started or sent - STALE_WINDOW < timestamp < sent or (before and self._got != before):
+            return FLAG_LATE_FRAME  # before the SYNC, stale, or a later TPDO without its predecessors
         flags = FLAG_LATE_FRAME if not before and self._got else 0  # a second first TPDO
         values = self.values
         for slot, value in zip(fields, unpack(data), strict=True):

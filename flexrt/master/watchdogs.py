@@ -18,10 +18,15 @@ from flexrt.protocol import cia402 as c
 
 @dataclass(frozen=True)
 class Stop:
-    """Why a run ends: the one-line ``message`` and the :class:`~flexrt.errors.FlexrtError` it is reported as."""
+    """Why a run ends: the one-line ``message`` and the :class:`~flexrt.errors.FlexrtError` it is reported as.
+
+    ``intruder``: another node is on the loop's own COB-IDs, so the stop sequence must win against it: quick stop
+    and torque 0, then NMT pre-operational at once (the drive then takes no RPDO from anyone).
+    """
 
     message: str
     error: type[FlexrtError] = SafetyStop
+    intruder: bool = False
 
     def exception(self) -> FlexrtError:
         return self.error(self.message)
@@ -81,6 +86,23 @@ def following_error(error: float, t: float, limit: float | None) -> Stop | None:
     if limit is None or -limit <= error <= limit:
         return None
     return Stop(f"following error {error:+.3f} rad at t = {t:.3f} s, beyond hil.max_following_error {limit:g} rad")
+
+
+def foreign_frame(what: str) -> Stop:
+    """A frame on one of the loop's own COB-IDs that the loop did not send (:mod:`flexrt.master.ownframes`)."""
+    return Stop(f"foreign traffic: {what}", intruder=True)
+
+
+def torque_mismatch(count: int, limit: int, actual: float, expected: float, band: float) -> Stop | None:
+    """The drive's torque actual (0x6077) ``actual`` [N m] off the command it should be following ``expected``
+    [N m] by more than ``band`` [N m] (``hil.torque_actual_band``) in ``count`` control cycles in a row: a stop
+    from ``limit`` (``hil.torque_actual_cycles``) on. Another node commanding the drive, or a drive limiting or
+    failing to follow, both look like this."""
+    if count < limit:
+        return None
+    return Stop(f"torque actual {actual:+.3f} N m disagrees with the command {expected:+.3f} N m by more than "
+                f"hil.torque_actual_band {band:g} N m for {count} cycles: another node commanding the drive, or the "
+                f"drive not following", intruder=True)
 
 
 def diverged(t: float) -> Stop:

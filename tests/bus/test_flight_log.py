@@ -1,4 +1,4 @@
-"""The hub's bus log survives a SIGKILL of the hub: everything older than ~100 ms is on disk, readable."""
+"""The bus log survives a SIGKILL of the bus server: everything older than ~100 ms is on disk, readable."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import can
+import pytest
 
 from flexrt.bus.loopback import LoopbackServer
 from tests.bus.clients import remote
@@ -21,10 +22,12 @@ def _read(path: Path) -> list[can.Message]:
         return list(reader)
 
 
-def _send_then_kill(tmp_path: Path, seconds: float, idle: float) -> tuple[list[float], list[can.Message]]:
-    """Send a counted frame every 1/RATE s for ``seconds``, wait ``idle``, SIGKILL the hub; (send times, log)."""
+def _send_then_kill(tmp_path: Path, seconds: float, idle: float, stock: bool = False
+                    ) -> tuple[list[float], list[can.Message]]:
+    """Send a counted frame every 1/RATE s for ``seconds``, wait ``idle``, SIGKILL the server; (ages at the kill
+    [s], the log as python-can reads it)."""
     log = tmp_path / "bus.log"
-    srv = LoopbackServer(bus_log=log).start()
+    srv = LoopbackServer(bus_log=log, stock=stock).start()
     sent: list[float] = []
     tx = None
     try:
@@ -50,8 +53,9 @@ def _send_then_kill(tmp_path: Path, seconds: float, idle: float) -> tuple[list[f
     return [killed - t for t in sent], _read(log)
 
 
-def test_frames_flowing_up_to_the_kill_are_on_disk(tmp_path: Path) -> None:
-    ages, frames = _send_then_kill(tmp_path, 1.5, 0.0)
+@pytest.mark.parametrize("stock", [False, True], ids=["hub", "stock"])
+def test_frames_flowing_up_to_the_kill_are_on_disk(tmp_path: Path, stock: bool) -> None:
+    ages, frames = _send_then_kill(tmp_path, 1.5, 0.0, stock)
     logged = {int.from_bytes(m.data, "big") for m in frames if m.arbitration_id == 0x181}
     must = {i for i, age in enumerate(ages) if age > LOST_AT_MOST}
     assert len(must) > 200 and must <= logged, sorted(must - logged)[:10]

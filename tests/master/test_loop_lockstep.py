@@ -25,6 +25,7 @@ from flexrt.control.runtime import build_control_step
 from flexrt.errors import BringUpError, SafetyStop
 from flexrt.master.bringup import DriveSession, bringup_filters
 from flexrt.master.loop import ControlLoop, ControlStep, Phase, loop_filters
+from flexrt.master.ownframes import OwnFrames
 from flexrt.master.records import (
     FLAG_BAD_FRAME,
     FLAG_LATE_FRAME,
@@ -64,7 +65,7 @@ class Rig:
     """
 
     def __init__(self, cfg: RunConfig | None = None, *, duration: float = 0.1, step: ControlStep | None = None,
-                 can_filters: list[dict] | None = None, **loop_kw: object) -> None:
+                 can_filters: list[dict] | None = None, marks_own: bool = True, **loop_kw: object) -> None:
         self.cfg = cfg = cfg or make_config()
         channel = f"lockstep-{uuid.uuid4().hex[:8]}"
         self.clock = FakeClock()
@@ -73,7 +74,9 @@ class Rig:
         self.sniffer = can.Bus(interface="virtual", channel=channel)
         self.node = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
         filters = loop_filters(cfg.drive.node_id, cfg.drive.pdo_layout) if can_filters is None else can_filters
-        self.loop_bus = LockstepBus(channel, self.clock, self._on_sync, filters)
+        self.pre: list[Hook] = []  # run just before a SYNC goes on the bus (with the number it will have)
+        self.loop_bus = LockstepBus(channel, self.clock, self._on_sync, filters, marks_own=marks_own,
+                                    pre_sync=lambda: [hook(self.syncs + 1) for hook in self.pre])
         self.session = DriveSession(cfg, open_bus(BusConfig("virtual", channel), bringup_filters(1)))
         self.drive.start()
         with Serving(self.drive):
@@ -120,9 +123,11 @@ class Rig:
         return np.flatnonzero(rec.k[: rec.n] >= 0)
 
     def stopped_row(self) -> int:
-        """The row of the cycle in which the run stopped: the last one before the stop sequence's three."""
+        """The row of the cycle in which the run stopped: the last one before the stop sequence's rows (three, or
+        one after an intruder's stop)."""
         rec = self.loop.records
-        i = rec.n - 4
+        steps = len(self.loop.stop_steps()) - self.loop.intruded  # the first step went with torque 0
+        i = rec.n - steps - 1
         assert not rec.flags[i] & FLAG_STOPPING and (rec.flags[i + 1: rec.n] & FLAG_STOPPING).all()
         return i
 
@@ -131,20 +136,6 @@ class Rig:
         self.loop_bus.shutdown()
         for bus in (self.drive_bus, self.sniffer, self.node):
             bus.shutdown()
-
-
-@pytest.fixture
-def rig_factory():
-    rigs: list[Rig] = []
-
-    def make(*args: object, **kw: object) -> Rig:
-        r = Rig(*args, **kw)  # type: ignore[arg-type]
-        rigs.append(r)
-        return r
-
-    yield make
-    for r in rigs:
-        r.close()
 
 
 def assert_row_finished(rig: Rig, controlword: int = cia402.CW_ENABLE_OPERATION, flags: int = 0) -> int:
@@ -389,7 +380,8 @@ def test_a_drive_in_fault_ends_the_handshake(rig_factory) -> None:
     rig.before.append(at(2, lambda: rig.drive.raise_fault(cia301.EMCY_OVERCURRENT)))
     with pytest.raises(SafetyStop, match=r"EMCY from drive node 1: code 0x2220"):  # the EMCY comes first
         rig.loop.run(rig.timer)
-    rig2 = rig_factory(can_filters=exact_filters([TPDO1, cia301.HEARTBEAT_BASE + 1]))  # ... unless it is lost
+    rig2 = rig_factory(can_filters=exact_filters([TPDO1, cia301.HEARTBEAT_BASE + 1,  # ... unless it is lost
+                                                  *OwnFrames(1).watched]))
     rig2.before.append(at(2, lambda: rig2.drive.raise_fault(cia301.EMCY_OVERCURRENT)))
     with pytest.raises(BringUpError, match=r"enabling: drive node 1 is in 'fault' \(statusword 0x0208\)"):
         rig2.loop.run(rig2.timer)
@@ -426,9 +418,12 @@ def test_heartbeat_loss_stops(rig_factory) -> None:
 
 
 def test_drive_leaving_nmt_operational_stops(rig_factory) -> None:
-    """Another master on the bus sends the drive NMT pre-operational: its PDOs end and its heartbeat says so."""
+    """The drive goes to NMT pre-operational by itself (as its 0x1029 error behaviour would): its PDOs end and its
+    heartbeat says so."""
     rig = rig_factory(make_config(hil={"max_missed": 10_000, "max_following_error": None}), duration=1.0)
-    rig.before.append(at(40, lambda: rig.send(cia301.NMT_ID, codec.NMT.pack(cia301.NMT_PRE_OPERATIONAL, 1))))
+    preop = can.Message(arbitration_id=cia301.NMT_ID, data=codec.NMT.pack(cia301.NMT_PRE_OPERATIONAL, 1),
+                        is_extended_id=False)
+    rig.before.append(at(40, lambda: rig.drive.nmt_effects.on_command(preop, rig.clock())))
     with pytest.raises(SafetyStop, match=r"drive node 1 left NMT operational \(heartbeat: pre-operational\)"):
         rig.loop.run(rig.timer)
     assert_row_finished(rig)  # the heartbeat is read before SYNC: no SYNC, no sample in that cycle

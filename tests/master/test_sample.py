@@ -15,7 +15,7 @@ TP1, TP2, TP3 = 0x181, 0x281, 0x381
 def started(layout: str) -> SampleAssembler:
     s = SampleAssembler(1, layout)
     s.reset()
-    assert s.start(SYNC_AT) == 0
+    s.start(SYNC_AT)
     return s
 
 
@@ -93,14 +93,16 @@ def test_wrong_dlc_is_bad_and_not_used() -> None:
     assert std.offer(TP1, codec.TPDO_COMPACT.pack(0x1237, 5, -3), AFTER) == FLAG_BAD_FRAME  # 8 bytes: not TPDO1's 5
 
 
-def test_frames_gathered_before_the_sync_are_an_earlier_cycles() -> None:
+def test_frames_before_the_sync_are_an_earlier_cycles_whatever_their_stamp() -> None:
     s = SampleAssembler(1, "standard")
     s.reset()
-    s.offer(TP1, codec.TPDO1.pack(0x1237, 0, 10), 0.0)  # drained before SYNC
-    assert s.start(SYNC_AT) == FLAG_LATE_FRAME and not s.complete
+    # before start (the SYNC's echo): refused even with a stamp after the SYNC (bus order beats timestamps)
+    assert s.offer(TP1, codec.TPDO1.pack(0x1237, 0, 10), AFTER) == FLAG_LATE_FRAME
+    s.start(SYNC_AT)
+    assert not s.complete
     assert s.offer(TP2, codec.TPDO2.pack(0, 0), AFTER) == FLAG_LATE_FRAME  # its TPDO1 went with the old cycle
     s.reset()
-    assert s.start(SYNC_AT) == 0
+    assert s.offer(TP1, codec.TPDO1.pack(0x1237, 0, 10), AFTER) == FLAG_LATE_FRAME  # reset: not started again
 
 
 def test_foreign_ids_are_not_the_assemblers() -> None:

@@ -20,13 +20,19 @@ class LockstepBus(can.BusABC):
     """A virtual-bus node on ``channel`` whose time is ``clock``; ``on_sync()`` runs after each SYNC sent.
 
     ``fail_sends`` RPDO1 transmits (of node ``node_id``) fail with ENOBUFS, as a full SocketCAN queue does.
+    The bus echoes the loop's own frames in bus order, marked (``is_rx`` False) as socketcan marks them, or, with
+    ``marks_own=False``, unmarked as the embedded hub gives them. ``pre_sync()`` runs just before a SYNC goes on
+    the bus (what another node sends then is ahead of the SYNC in bus order).
     """
 
     def __init__(self, channel: str, clock: FakeClock, on_sync: Callable[[], Any],
-                 can_filters: list[dict[str, Any]] | None = None, node_id: int = 1) -> None:
-        self._bus = can.Bus(interface="virtual", channel=channel)
+                 can_filters: list[dict[str, Any]] | None = None, node_id: int = 1, marks_own: bool = True,
+                 pre_sync: Callable[[], Any] | None = None) -> None:
+        self._bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=True)  # bus order
         self.clock = clock
         self.on_sync = on_sync
+        self.pre_sync = pre_sync
+        self.marks_own = marks_own
         self.rpdo_id = cia301.RPDO1_BASE + node_id
         self.fail_sends = 0
         super().__init__(channel=channel, can_filters=can_filters)
@@ -36,12 +42,18 @@ class LockstepBus(can.BusABC):
         if self.fail_sends and msg.arbitration_id == self.rpdo_id:
             self.fail_sends -= 1
             raise can.CanOperationError("Failed to transmit: No buffer space available [Error Code 105]")
+        sync = msg.arbitration_id == cia301.SYNC_ID
+        if sync and self.pre_sync is not None:
+            self.pre_sync()
         self._bus.send(msg)
-        if msg.arbitration_id == cia301.SYNC_ID:
+        if sync:
             self.on_sync()
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self._bus.recv(0.0), False
+        msg = self._bus.recv(0.0)
+        if msg is not None and not self.marks_own:
+            msg.is_rx = True
+        return msg, False
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next frame that passes the filters; none queued: the fake clock moves on by ``timeout``.
