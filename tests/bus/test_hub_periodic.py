@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import signal
 import statistics
+import threading
+import time
 from collections.abc import Iterator
 
 import can
@@ -12,6 +14,7 @@ import pytest
 from can_remote.protocol import RemoteError
 
 from flexrt.bus.loopback import LoopbackServer
+from flexrt.bus.wshub import WebsocketHub
 from tests.bus.clients import client_process, collect, drain, remote
 
 PERIOD = 0.01  # [s]
@@ -94,6 +97,33 @@ def test_the_tasks_of_a_client_end_when_it_disconnects(hub: LoopbackServer) -> N
         proc.kill()
         proc.wait(5)
         rx.shutdown()
+
+
+def test_a_killed_client_leaves_no_task_behind() -> None:
+    """The same, seen from inside the hub (run in a thread here): the task is gone, not merely unforwarded."""
+    hub = WebsocketHub("127.0.0.1", 0, "test hub")
+    url = f"ws://127.0.0.1:{hub.listener.getsockname()[1]}/"
+    loop = threading.Thread(target=hub.serve, kwargs={"poll": 0.05}, daemon=True)
+    loop.start()
+    proc = client_process(_KILLED_CLIENT, url)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        end = time.monotonic() + 2.0
+        while len(hub.periodic) == 0 and time.monotonic() < end:
+            time.sleep(0.01)
+        assert len(hub.periodic) == 1
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(5)
+        end = time.monotonic() + 2.0
+        while len(hub.periodic) and time.monotonic() < end:
+            time.sleep(0.01)
+        assert len(hub.periodic) == 0 and hub.clients == {}
+    finally:
+        proc.kill()
+        proc.wait(5)
+        hub.stop()
+        loop.join(2.0)
+        hub.close()
 
 
 def test_canopen_sync_producer_on_the_default_bus(hub: LoopbackServer) -> None:
