@@ -253,5 +253,11 @@ class RunConfig:
     def period(self) -> float:
         return 1.0 / self.rate_hz
 
+    def wall_ms(self, ms: int) -> int:
+        """A heartbeat time [ms] (``drive.heartbeat_ms``, ``heartbeat_timeout_ms``) as written to the drive and
+        watched on the wall clock: scaled by ``hil.time_scale``, so that a slow-motion bench keeps the same
+        heartbeats per period (at most 65535, the objects' u16)."""
+        return min(65535, round(ms * self.hil.time_scale))
+
     def hil_controller(self) -> str:
         return self.hil.controller or next(iter(self.controllers))

@@ -87,7 +87,7 @@ class ControlCycle:
         self.enable_timeout = enable_timeout
         self.enabler = Enabler(d.node_id, max(1, math.ceil(enable_timeout / self.wall_period)), enable_timeout)
         if heartbeat_timeout is not None and heartbeat_timeout < 0:
-            heartbeat_timeout = max(3 * d.heartbeat_ms, d.heartbeat_timeout_ms) / 1000.0
+            heartbeat_timeout = max(3 * cfg.wall_ms(d.heartbeat_ms), cfg.wall_ms(d.heartbeat_timeout_ms)) / 1000.0
         self.heartbeat_timeout = heartbeat_timeout
         self.max_send_failures = max_send_failures
         self.records = records or CycleRecords(records_capacity(cfg, self.duration, enable_timeout), cfg.period)

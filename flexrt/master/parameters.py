@@ -76,7 +76,7 @@ def write_timing(sdo: DriveSdo, cfg: RunConfig) -> None:
 def write_heartbeats(sdo: DriveSdo, cfg: RunConfig, master_id: int) -> int | None:
     """0x1017 = ``drive.heartbeat_ms``; a 0x1016 entry watching the master; returns its sub (None: no 0x1016)."""
     d = cfg.drive
-    sdo.write("write 0x1017 producer heartbeat", cia301.OD_PRODUCER_HEARTBEAT, 0, d.heartbeat_ms,
+    sdo.write("write 0x1017 producer heartbeat", cia301.OD_PRODUCER_HEARTBEAT, 0, cfg.wall_ms(d.heartbeat_ms),
               "producer heartbeat time", "the control loop watches the drive's heartbeat")
     name = "write 0x1016 consumer heartbeat"
     if sdo.optional(name, cia301.OD_CONSUMER_HEARTBEAT, 1, "consumer heartbeat time",
@@ -84,7 +84,7 @@ def write_heartbeats(sdo: DriveSdo, cfg: RunConfig, master_id: int) -> int | Non
                     "watch on the master)") is None:
         return None
     sub = consumer_sub(sdo, master_id)
-    entry = cia301.consumer_heartbeat(master_id, d.heartbeat_timeout_ms)
+    entry = cia301.consumer_heartbeat(master_id, cfg.wall_ms(d.heartbeat_timeout_ms))
     var = sdo.require(name, cia301.OD_CONSUMER_HEARTBEAT, sub)
     refused = None if fits(var, entry) else f"its EDS allows 0x1016:{sub} at most {var.max}"
     if refused is None:

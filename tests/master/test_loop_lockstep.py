@@ -91,7 +91,7 @@ class Rig:
         self.step = step or PdStep(cfg)
         self.loop = ControlLoop(cfg, self.loop_bus, self.step, drive_scaling(cfg), duration=duration,
                                 clock=self.clock, **loop_kw,  # type: ignore[arg-type]
-                                master_heartbeat=(self.session.master_id, cfg.drive.heartbeat_ms / 1000.0))
+                                master_heartbeat=(self.session.master_id, cfg.wall_ms(cfg.drive.heartbeat_ms) / 1000.0))
         self.timer = FakeTimer(cfg.period, self.clock)
 
     def _on_sync(self) -> None:
