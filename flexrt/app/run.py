@@ -17,6 +17,7 @@ from flexrt.app.interrupts import terminate_interrupts
 from flexrt.bus.resolve import ResolvedBus, open_bus, resolve_bus
 from flexrt.config import RunConfig
 from flexrt.master.bringup import DriveSession, bringup_filters
+from flexrt.master.dryrun import DryRunReport, rehearse
 from flexrt.master.loop import ControlLoop, ControlStep, LoopResult, StepFactory, loop_filters, stop_on_signals
 from flexrt.master.records import timing_summary
 from flexrt.master.release import release_drive
@@ -47,6 +48,13 @@ def default_step_factory(cfg: RunConfig, name: str) -> ControlStep:
     from flexrt.control.runtime import build_control_step  # the lead's control law
 
     return build_control_step(cfg, name)
+
+
+def dry_run(cfg: RunConfig, bus_cfg: Any = None) -> DryRunReport:
+    """``flexrt run --dry-run``: bring-up to NMT start, then the drive left as found (:mod:`flexrt.master.dryrun`)."""
+    with terminate_interrupts(), resolve_bus(bus_cfg or cfg.bus) as resolved, \
+            DriveSession(cfg, open_bus(resolved.config, bringup_filters(cfg.drive.node_id))) as session:
+        return rehearse(session)
 
 
 def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus_cfg: Any = None,
@@ -206,4 +214,3 @@ def print_summary(outcome: RunOutcome) -> None:
     for note in outcome.notes:
         print(f"  note: {note}")
     print(f"  -> {outcome.out_dir / RECORDS_FILE}, {outcome.out_dir / TIMING_FILE}")
-

@@ -22,6 +22,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("config", help="run configuration (YAML)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-run)")
     p.add_argument("--duration", type=float, default=None, help="seconds of control (default hil.duration)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="the whole bring-up but the NMT start, then the drive left as found (what it would write)")
     add_bus_options(p)
     p.set_defaults(func=handler)
 
@@ -30,6 +32,15 @@ def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     out = args.out or Path("runs") / f"{cfg.name}-run"
     bus_cfg = bus_of(cfg.bus, args)
+    if args.dry_run:  # no run folder: nothing runs
+        from flexrt.app.run import dry_run
+
+        report = dry_run(cfg, bus_cfg)
+        print("\n".join(report.lines()))
+        failure = report.failure()
+        if failure is not None:
+            raise failure
+        return 0
     outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print)
     print_summary(outcome)
     if outcome.error is not None:

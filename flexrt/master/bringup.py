@@ -115,17 +115,30 @@ class DriveSession:
 
     def bring_up(self) -> DriveInfo:
         """Run the bring-up sequence (module docstring); the drive ends NMT operational in CST mode."""
-        cfg, d, sdo = self.cfg, self.cfg.drive, self.sdo
+        self.reset_communication()
+        info = self.configure()
+        self.start()
+        return info
+
+    def reset_communication(self) -> None:
+        """Step 1: NMT reset communication, then the boot-up awaited (``hil.bootup_timeout``)."""
+        cfg, sdo = self.cfg, self.sdo
         self._bootup.clear()
         with sdo.step("NMT reset communication"):
             self.node.nmt.send_command(cia301.NMT_RESET_COMM)
         if not self._bootup.wait(cfg.hil.bootup_timeout):
             raise sdo.fail("wait for boot-up", f"no boot-up from node {self.node_id} within "
                            f"{cfg.hil.bootup_timeout:g} s")
+
+    def configure(self, dry: bool = False) -> DriveInfo:
+        """Steps 2-8 but the NMT start, on a drive in pre-operational: checks, PDOs, parameters, CST confirmed.
+
+        ``dry`` (:mod:`flexrt.master.dryrun`): a drive in Fault is not reset (a reset cannot be undone), only noted."""
+        cfg, d, sdo = self.cfg, self.cfg.drive, self.sdo
         sdo.notes.clear()
         device_type, vendor, product = drivechecks.check_identity(sdo, d)
         modes = drivechecks.check_modes(sdo)
-        fault_note = faults.clear_fault(sdo, d.fault_reset, settle_timeout(cfg))
+        fault_note = faults.clear_fault(sdo, d.fault_reset, settle_timeout(cfg), dry)
         if fault_note:
             sdo.note(fault_note)
 
@@ -142,12 +155,14 @@ class DriveSession:
         motor = drivechecks.check_resolution(sdo, d.motor_resolution, d.motor_counts_per_rev, "motor")
         link = drivechecks.check_resolution(sdo, d.link_resolution, d.link_counts_per_rev, "link")
         parameters.set_mode_cst(sdo, settle_timeout(cfg))
-
-        with sdo.step("NMT start"):
-            self.node.nmt.send_command(cia301.NMT_START)
-        self.started = True
         return DriveInfo(device_type, vendor, product, modes, d.rated_torque_mNm, motor, link, str(d.link_position),
                          rated_current, rpdos, tpdos, self.consumer_sub, d.eds, tuple(sdo.notes))
+
+    def start(self) -> None:
+        """The last step: NMT start (the drive's PDOs run from here)."""
+        with self.sdo.step("NMT start"):
+            self.node.nmt.send_command(cia301.NMT_START)
+        self.started = True
 
     # ------------------------------------------------------------------ end
 

@@ -14,9 +14,18 @@ Each function reads its objects in a named step and fails in one line naming the
 from __future__ import annotations
 
 from flexrt.config import DriveConfig, ObjectRef
+from flexrt.errors import BringUpError
 from flexrt.master.sdoaccess import DriveSdo
 from flexrt.protocol import cia301
 from flexrt.protocol import cia402 as c
+
+
+class UnsupportedDriveError(BringUpError):
+    """The drive cannot run flexrt at all (it has no cyclic synchronous torque): no setting helps, the choice of drive
+    is wrong, so it is reported as bad input is (exit 2), as ``flexrt probe`` does."""
+
+    exit_code = 2
+
 
 NEEDED_402 = "a CiA 402 drive in cyclic synchronous torque needs it"
 EVERY_DEVICE = "every CANopen device has it (is drive.eds this drive's file?)"
@@ -44,7 +53,8 @@ def check_modes(sdo: DriveSdo) -> int:
     modes = sdo.read(name, c.OD_SUPPORTED_MODES, 0, "supported drive modes",
                      "the drive does not say which modes it supports, so cyclic synchronous torque cannot be confirmed")
     if not modes & c.SUPPORTED_MODES_CST_BIT:
-        raise sdo.fail(name, f"cyclic synchronous torque not supported (0x6502 = 0x{modes:08X}, bit 9 clear)")
+        raise UnsupportedDriveError(str(sdo.fail(name, f"cyclic synchronous torque not supported (0x6502 = "
+                                                 f"0x{modes:08X}, bit 9 clear)")))
     for index, what in ((c.OD_CONTROLWORD, "controlword"), (c.OD_STATUSWORD, "statusword"),
                         (c.OD_MODES, "modes of operation"), (c.OD_MODES_DISPLAY, "modes of operation display"),
                         (c.OD_TARGET_TORQUE, "target torque"), (c.OD_TORQUE_ACTUAL, "torque actual value")):

@@ -72,10 +72,11 @@ def wait_state(sdo: DriveSdo, done: Callable[[c.DriveState | None], bool], timeo
         time.sleep(POLL)
 
 
-def clear_fault(sdo: DriveSdo, reset: bool, timeout: float) -> str | None:
+def clear_fault(sdo: DriveSdo, reset: bool, timeout: float, dry: bool = False) -> str | None:
     """Nothing if the drive is not in Fault; else a fault reset (``reset``) or a one-line BringUpError.
 
     Returns a note on a fault that was reset. ``timeout`` [s] bounds each wait (reaction to Fault, Fault left).
+    ``dry`` (``flexrt run --dry-run``): a reset is not undone, so it is not made, only noted.
     """
     sw, now = state(sdo)
     if now not in FAULT_STATES:
@@ -86,6 +87,8 @@ def clear_fault(sdo: DriveSdo, reset: bool, timeout: float) -> str | None:
     if not reset:
         raise sdo.fail("drive state", f"the drive is in Fault (statusword 0x{sw:04X}; {why}): remove the cause, "
                        "then set drive.fault_reset: true (or reset the fault with the drive's tool)")
+    if dry:
+        return f"the drive is in Fault ({why}): a run resets it (drive.fault_reset), the dry run did not"
     name = "fault reset 0x6040"
     for cw in (c.CW_DISABLE_VOLTAGE, c.CW_FAULT_RESET):  # a rising edge of bit 7
         sdo.write(name, c.OD_CONTROLWORD, 0, cw, "controlword")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import struct
 import time
 
-from canopen.sdo import SdoAbortedError, SdoVariable
+from canopen.sdo import SdoAbortedError
 
 from flexrt.config import RunConfig
 from flexrt.master.drivechecks import NEEDED_402
@@ -86,19 +86,28 @@ def write_heartbeats(sdo: DriveSdo, cfg: RunConfig, master_id: int) -> int | Non
     sub = consumer_sub(sdo, master_id)
     entry = cia301.consumer_heartbeat(master_id, cfg.wall_ms(d.heartbeat_timeout_ms))
     var = sdo.require(name, cia301.OD_CONSUMER_HEARTBEAT, sub)
-    refused = None if fits(var, entry) else f"its EDS allows 0x1016:{sub} at most {var.max}"
-    if refused is None:
+    # CiA 301: an UNSIGNED32, node id in bits 16-23. A file limit below 0x10000 (Elmo Gold's DCF: 65535) forbids
+    # every entry that names a node, so it is taken for the vendor tool's artefact: written anyway, the drive decides
+    # (docs/design.md, "The consumer heartbeat against a file's limit")
+    beyond = "" if fits(var, entry) else f"its EDS allows 0x1016:{sub} at most {var.max}, "
+    refused = None
+    if var.data_type != cia301.DT_UNSIGNED32:
+        refused = f"0x1016:{sub} is not an UNSIGNED32 in its EDS (data type 0x{var.data_type:04X})"
+    else:
         with sdo.step(name):
             try:
-                SdoVariable(sdo.node.sdo, var).raw = entry
+                sdo.node.sdo.download(cia301.OD_CONSUMER_HEARTBEAT, sub, entry.to_bytes(4, "little"))
             except SdoAbortedError as e:
                 if e.code not in VALUE_ABORTS:
                     raise
-                refused = f"it refuses 0x1016:{sub} = 0x{entry:08X} (SDO abort {abort_text(e.code)})"
+                refused = f"{beyond}it refuses 0x1016:{sub} = 0x{entry:08X} (SDO abort {abort_text(e.code)})"
     if refused is not None:
         sdo.note(f"0x1016 consumer heartbeat not armed: {refused}, so the drive cannot watch the master's "
                  f"heartbeat (node {master_id}); its own SYNC / RPDO timeouts are its only watch on the master")
         return None
+    if beyond:
+        sdo.note(f"0x1016 consumer heartbeat: {beyond}below any entry naming a node (CiA 301: node id in bits 16-23): "
+                 f"written anyway, and the drive took 0x{entry:08X}")
     return sub
 
 

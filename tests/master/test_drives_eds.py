@@ -1,10 +1,10 @@
 """Bring-up of the real drives' published EDS/DCF files (``../shared/drives/``), each played by the emulated drive.
 
 maxon EPOS4 (no 0x608F, 0x60E6, 0x1006, 0x6087, 0x6072; 0x6076 ships 0), Elmo Gold (link encoder 0x20A0:0, its
-0x60E4 not mappable; 0x1016 limited to 65535 by its file), Nanotec C5-E (torque per-mille of the rated current
-0x203B:1; 8 + 8 PDOs, TPDO4 event-driven): each comes up in both layouts with the config of
-:data:`tests.support.config.REAL_DRIVES`, maps what the layout needs and disables every other PDO, and then runs the
-control loop sample for sample as the offline simulation. Technosoft iPOS (no CST) is refused in one line. The
+0x60E4 not mappable; 0x1016 limited to 65535 by its file: written anyway, the drive decides), Nanotec C5-E (torque
+per-mille of the rated current 0x203B:1; 8 + 8 PDOs, TPDO4 event-driven): each comes up in both layouts with the
+config of :data:`tests.support.config.REAL_DRIVES`, maps what the layout needs and disables every other PDO, and then
+runs the control loop sample for sample as the offline simulation. Technosoft iPOS (no CST) is refused in one line. The
 files are used where they are, never copied.
 """
 
@@ -43,8 +43,9 @@ NOTES = {
         "link encoder resolution not read (drive.link_resolution: null): drive.link_counts_per_rev = 131072 "
         "taken as configured"),
     "elmo-gold.dcf": (
-        "0x1016 consumer heartbeat not armed: its EDS allows 0x1016:1 at most 65535, so the drive cannot watch the "
-        "master's heartbeat (node 127); its own SYNC / RPDO timeouts are its only watch on the master",
+        "0x1016 consumer heartbeat not armed: its EDS allows 0x1016:1 at most 65535, it refuses 0x1016:1 = 0x007F012C "
+        "(SDO abort 0x06090031 (value too high)), so the drive cannot watch the master's heartbeat (node 127); its "
+        "own SYNC / RPDO timeouts are its only watch on the master",
         "link encoder resolution not read (drive.link_resolution: null): drive.link_counts_per_rev = 131072 "
         "taken as configured"),
     "nanotec-c5e.eds": (),
@@ -229,3 +230,33 @@ def test_the_consumer_entry_goes_where_it_does_not_displace_another(make) -> Non
     assert p.downloads.u32(0x1016, 2) == cia301.consumer_heartbeat(0x7F, p.cfg.drive.heartbeat_timeout_ms)
     p.session.close()
     assert p.downloads.u32(0x1016, 2) == 0 and p.drive.objs.stored(0x1016, 1) == other
+
+
+def _elmo_with_consumer_limit(tmp_path: Path, high: str) -> Path:
+    """Elmo Gold's DCF with [1016sub1] HighLimit replaced (what a drive whose firmware takes any UNSIGNED32 plays)."""
+    text = real_drive("elmo-gold.dcf").read_text(errors="replace")
+    start = text.index("[1016sub1]")
+    end = text.index("HighLimit=65535", start)
+    path = tmp_path / "elmo-gold-1016.dcf"
+    path.write_text(text[:end] + f"HighLimit={high}" + text[end + len("HighLimit=65535"):])
+    return path
+
+
+def test_elmo_consumer_entry_is_written_despite_its_files_limit(make, tmp_path: Path) -> None:
+    """Elmo's DCF limits the UNSIGNED32 0x1016:1 to 65535, which no entry naming a node (bits 16-23) fits: taken for
+    the vendor tool's artefact, the entry is written anyway. A drive that takes it is armed (and the file's limit
+    noted); one that enforces the limit (the emulator playing the file as is) refuses with 0x06090031: noted, not
+    armed, as before."""
+    cfg = drive_config("elmo-gold.dcf")
+    p = make(cfg, eds=str(_elmo_with_consumer_limit(tmp_path, "0xFFFFFFFF")))
+    info = p.session.bring_up()
+    entry = cia301.consumer_heartbeat(0x7F, cfg.drive.heartbeat_timeout_ms)
+    assert info.consumer_sub == 1 and p.downloads.u32(0x1016, 1) == entry
+    assert "0x1016 consumer heartbeat: its EDS allows 0x1016:1 at most 65535, below any entry naming a node " \
+           "(CiA 301: node id in bits 16-23): written anyway, and the drive took 0x007F012C" in info.notes
+    p.session.close()
+    assert p.downloads.u32(0x1016, 1) == 0  # and disarmed at the end
+    q = make(cfg)
+    info = q.session.bring_up()
+    assert info.consumer_sub is None and (0x1016, 1) not in q.downloads.data
+    assert info.notes[0] == NOTES["elmo-gold.dcf"][0]
