@@ -1,9 +1,14 @@
 """Process entry: ``python -m emulator CONFIG [--interface I] [--channel C] [--record PATH] [--clock M] [--node-id N]
 [--eds FILE]`` (``flexrt-emulator``). ``--eds`` plays that EDS/DCF instead of ``drive.eds`` of the config.
 
-Prints ``flexrt-emulator: ready`` (one line, flushed) once it listens on the bus. SIGINT/SIGTERM: torque to zero,
-record written, exit 0. With ``--record``, the record is also streamed to disk as the run goes (``.stream`` beside
-it, :mod:`emulator.record`), readable after a SIGKILL. Exit codes: 2 configuration error, 5 bus error.
+Prints ``flexrt-emulator: ready`` (one line, flushed) once it listens on the bus. SIGINT/SIGTERM/SIGHUP: torque to
+zero, record written, exit 0. With ``--record``, the record is also streamed to disk as the run goes (``.stream``
+beside it, :mod:`emulator.record`), readable after a SIGKILL. Exit codes: 2 configuration error, 5 bus error.
+
+Host stalls: a gap in the process's own scheduling (wall time between two turns of the receive loop beyond the
+longest wait, less the CPU time the turn used) of :data:`GAP_NOTE` or more is said in one line,
+``flexrt-emulator: loop gap of 48.1 ms ending at 1234.567890 s (monotonic)``. CLOCK_MONOTONIC is the machine's,
+so the supervisor can tell whether the controller was frozen over the same interval.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import gc
 import logging
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
@@ -27,6 +33,8 @@ from flexrt.errors import BusError, ConfigError
 
 READY_LINE = "flexrt-emulator: ready"
 POLL_TIMEOUT = 0.005  # [s] longest wait in the receive loop (timers and the stop flag are checked this often)
+GAP_NOTE = 0.010  # [s] a scheduling gap of the receive loop this long or longer is said (a host stall)
+GAP_LINE = "flexrt-emulator: loop gap of {ms:.1f} ms ending at {end:.6f} s (monotonic)"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -97,8 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         nonlocal stop
         stop = True
 
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, on_signal)
     rc = 0
     drive: DriveNode | None = None
     try:
@@ -109,8 +117,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         gc.collect()
         gc.freeze()  # start-up objects never scanned again: no multi-ms full collections in the loop
         print(READY_LINE, flush=True)
+        wall, cpu = time.monotonic(), time.thread_time()
         while not stop:
             drive.poll(POLL_TIMEOUT)
+            now, used = time.monotonic(), time.thread_time()
+            gap = (now - wall) - (used - cpu) - POLL_TIMEOUT  # neither waiting nor running: not scheduled
+            if gap >= GAP_NOTE:
+                print(GAP_LINE.format(ms=gap * 1e3, end=now), flush=True)
+            wall, cpu = now, used
     except ConfigError as e:
         print(f"flexrt-emulator: {e}", file=sys.stderr)
         rc = e.exit_code

@@ -35,7 +35,9 @@ from typing import Any
 
 import yaml
 
+from flexrt.app.drivealone import let_the_drive_react
 from flexrt.app.processes import Child, child_env, place_process
+from flexrt.app.recover import recover_run_folder
 from flexrt.app.report import plot_timing
 from flexrt.bus.resolve import open_bus, resolve_bus
 from flexrt.config import RunConfig, to_mapping, validate
@@ -154,9 +156,12 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
             log("flexrt hil: interrupted; stopping the controller first (its stop sequence zeroes the torque)")
         finally:
             # controller first (its stop sequence zeroes the torque), then the drive, then logger and server
+            let_the_drive_react(next((c for c in children if c.name == "controller"), None), cfg, log)
             for child in reversed(children):
                 codes[child.name] = child.stop(signal.SIGINT)
     log("flexrt hil: exit codes " + ", ".join(f"{k} {v}" for k, v in codes.items()))
+    for line in recover_run_folder(out_dir):  # a process killed before its .npz: the finished form from its stream
+        log(f"flexrt hil: {line}")
     timing_path = out_dir / "timing.json"
     timing = json.loads(timing_path.read_text()) if timing_path.exists() else None
     records, plant = out_dir / "records.npz", out_dir / "plant.npz"

@@ -1,33 +1,71 @@
-"""SIGTERM handled as an interruption, the way Ctrl-C (SIGINT) is: every exit path then runs its clean-up.
+"""SIGTERM and SIGHUP handled as an interruption, the way Ctrl-C (SIGINT) is: every exit path then runs its clean-up.
 
-``kill PID`` (SIGTERM) would otherwise end a process at once, skipping the stop sequences, the release of the
-drive and the stopping of child processes that a :class:`KeyboardInterrupt` runs.
+``kill PID`` (SIGTERM), or a closed terminal or ssh session (SIGHUP), would otherwise end a process at once,
+skipping the stop sequences, the release of the drive and the stopping of child processes that a
+:class:`KeyboardInterrupt` runs.
+
+:func:`forwarding_interrupts` is the supervisor's form (``flexrt hil``): the handler itself passes the interruption
+on to the children at once (the controller must not wait for the parent's main thread to get round to it: Ctrl-C
+to torque 0 within a few milliseconds), then raises once; later signals are passed on but do not interrupt the
+clean-up the first one started.
 """
 
 from __future__ import annotations
 
 import contextlib
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+
+TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # handled as SIGINT is
+INTERRUPTING = (signal.SIGINT, *TERMINATING)
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised as an interruption (a :class:`KeyboardInterrupt`)."""
+    """SIGTERM or SIGHUP, raised as an interruption (a :class:`KeyboardInterrupt`)."""
+
+
+def _raise(signum: int) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise Terminated(signal.Signals(signum).name)
+
+
+@contextlib.contextmanager
+def _handlers(handler: Callable[[int, object], None], signals: tuple[int, ...]) -> Iterator[None]:
+    previous: dict[int, object] = {}
+    try:
+        for s in signals:
+            previous[s] = signal.signal(s, handler)
+    except ValueError:  # not the main thread: leave the defaults
+        pass
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)  # type: ignore[arg-type]
 
 
 @contextlib.contextmanager
 def terminate_interrupts() -> Iterator[None]:
-    """While inside (main thread only), SIGTERM raises :class:`Terminated`; handlers installed inside (the control
-    loop's) take precedence while they are."""
-    def handler(signum: int, frame: object) -> None:
-        raise Terminated(signal.Signals(signum).name)
+    """While inside (main thread only), SIGTERM and SIGHUP raise :class:`Terminated`; handlers installed inside
+    (the control loop's) take precedence while they are."""
+    with _handlers(lambda signum, frame: _raise(signum), TERMINATING):
+        yield
 
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
+
+@contextlib.contextmanager
+def forwarding_interrupts(forward: Callable[[int], None]) -> Iterator[None]:
+    """While inside (main thread only), SIGINT, SIGTERM and SIGHUP first call ``forward(signum)`` (from the
+    handler: at once, wherever the main thread is), then the first of them raises (:class:`KeyboardInterrupt` or
+    :class:`Terminated`); the later ones are only forwarded. ``forward`` must not raise or block."""
+    raised = False
+
+    def handler(signum: int, frame: object) -> None:
+        nonlocal raised
+        forward(signum)
+        if not raised:
+            raised = True
+            _raise(signum)
+
+    with _handlers(handler, INTERRUPTING):
         yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)

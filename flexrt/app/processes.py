@@ -3,6 +3,9 @@
 A :class:`Child` is started with ``start_new_session`` so that stopping it (SIGINT, then SIGTERM, then SIGKILL to
 the whole group, each after :data:`STOP_TIMEOUT`) also ends anything it started; its output lines are kept, copied
 to ``log_path`` and optionally echoed, and :meth:`Child.wait_ready` waits for its ready line.
+
+Every child dies with its parent: it gets SIGTERM (its own clean exit path) when the process that started it dies,
+SIGKILL included (:mod:`flexrt.rt.lifeline`, ``PR_SET_PDEATHSIG``). Start children from the main thread.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from flexrt.errors import HilError
+from flexrt.rt.lifeline import parent_death_preexec
 
 STOP_TIMEOUT = 5.0  # [s] per signal when stopping a child
 
@@ -34,12 +38,13 @@ class Child:
     lines: list[str] = field(default_factory=list)
     ready: threading.Event = field(default_factory=threading.Event)
     ready_line: str | None = None
+    signalled: set[int] = field(default_factory=set)  # signals already sent to the group (:meth:`send_signal`)
     _thread: threading.Thread | None = None
 
     def start(self, env: dict[str, str] | None = None) -> Child:
         self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, start_new_session=True, env=env, text=True,
-                                     bufsize=1)
+                                     bufsize=1, preexec_fn=parent_death_preexec())
         self._thread = threading.Thread(target=self._pump, name=f"hil-{self.name}-output", daemon=True)
         self._thread.start()
         return self
@@ -76,15 +81,24 @@ class Child:
         except subprocess.TimeoutExpired:
             return None
 
+    def send_signal(self, sig: int) -> None:
+        """Send ``sig`` to the process group now, if the child runs and has not had it yet (safe in a signal
+        handler: one system call, no lock)."""
+        if self.proc is None or sig in self.signalled or self.proc.returncode is not None:
+            return
+        self.signalled.add(sig)
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, sig)
+
     def stop(self, first: int = signal.SIGINT, timeout: float = STOP_TIMEOUT) -> int | None:
-        """Signal the process group (``first``, then SIGTERM, then SIGKILL); reap; returns the exit code."""
+        """Signal the process group (``first``, then SIGTERM, then SIGKILL; a signal already sent with
+        :meth:`send_signal` is not sent again, only waited for); reap; returns the exit code."""
         if self.proc is None:
             return None
         for sig in (first, signal.SIGTERM, signal.SIGKILL):
             if self.proc.poll() is not None:
                 break
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(self.proc.pid, sig)
+            self.send_signal(sig)
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.proc.wait(timeout)
         with contextlib.suppress(ProcessLookupError, PermissionError):

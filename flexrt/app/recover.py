@@ -70,4 +70,5 @@ def _plant(stream: Stream, out_dir: Path) -> str:
         data[f"meta_{k}"] = np.asarray(v)
     with open(out_dir / f"{PLANT}.npz", "wb") as f:
         np.savez(f, **data)
-    return f" to drive time {rows['wall'][-1] - rows['wall'][0]:.3f} s after its first row" if len(rows) else ""
+    t = rows["t"][np.isfinite(rows["t"])]
+    return f" to t = {t.max():.3f} s" if t.size else " (the brake never released)"

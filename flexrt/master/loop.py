@@ -156,8 +156,10 @@ class ControlLoop(ControlCycle):
 
 
 @contextlib.contextmanager
-def stop_on_signals(loop: ControlLoop, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
-    """While inside, SIGINT/SIGTERM ask ``loop`` to stop (then the stop sequence runs); handlers restored after."""
+def stop_on_signals(loop: ControlLoop, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+                    ) -> Iterator[None]:
+    """While inside, SIGINT/SIGTERM/SIGHUP ask ``loop`` to stop (then the stop sequence runs, at the next turn of
+    the loop: within a period); handlers restored after."""
     previous: dict[int, object] = {}
 
     def handler(signum: int, frame: object) -> None:

@@ -14,3 +14,11 @@ def _libc() -> ctypes.CDLL | None:
 
 
 LIBC = _libc()
+
+PR_SET_PDEATHSIG = 1  # prctl(2): the signal this process gets when the thread that forked it exits
+PR_SET_TIMERSLACK = 29  # prctl(2): the calling thread's timer slack [ns]
+
+
+def prctl(option: int, arg: int) -> bool:
+    """prctl(option, arg, 0, 0, 0) for the calling process/thread; False if refused or there is no libc."""
+    return LIBC is not None and LIBC.prctl(option, ctypes.c_ulong(arg), 0, 0, 0) == 0

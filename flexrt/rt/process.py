@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import gc
 import os
+import subprocess
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
-from flexrt.rt.libc import LIBC as _LIBC
+from flexrt.rt.libc import PR_SET_TIMERSLACK, prctl
 
-PR_SET_TIMERSLACK = 29
 RT_PRIORITY = 80  # SCHED_FIFO priority of the control loop
+
 
 @dataclass
 class RealtimeReport:
@@ -28,7 +30,7 @@ class RealtimeReport:
 
 def set_timer_slack(ns: int = 1) -> bool:
     """prctl(PR_SET_TIMERSLACK, ns) for the calling thread; False if refused."""
-    return _LIBC is not None and _LIBC.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+    return prctl(PR_SET_TIMERSLACK, ns)
 
 
 def enter_realtime(realtime: bool = True, cpu: int | None = None, priority: int = RT_PRIORITY) -> RealtimeReport:
@@ -87,37 +89,55 @@ def cpu_latency(max_us: int | None, report: RealtimeReport | None = None,
 
 
 CPU_RESUME_LATENCY = "/sys/devices/system/cpu/cpu{}/power/pm_qos_resume_latency_us"
-NO_IDLE = "n/a"  # this file's word for "no resume latency tolerated": the CPU idles by polling
+GUARD_TIMEOUT = 10.0  # [s] for the guard process to report, and to restore at the end
 
 
 @contextlib.contextmanager
 def polling_idle(cpus: Sequence[int], say: Callable[[str], None] = print,
                  path: str = CPU_RESUME_LATENCY) -> Iterator[list[int]]:
     """While the block runs, ``cpus`` idle by polling instead of halting (their PM QoS resume latency set to
-    "n/a"); each CPU's previous setting is restored on the way out, whatever the exit path. Yields the CPUs
-    actually set; a refusal (not root, no such CPU) is said and skipped.
+    "n/a"); each CPU's value found at start is put back on the way out, on every exit path, including the
+    caller's death by SIGKILL. Yields the CPUs actually set; a refusal (not root, no such CPU) is said and skipped.
 
-    The per-CPU form of :func:`cpu_latency`, for the CPUs that carry the frame hops only (docs/design.md,
-    "On the bus", says why not all of them).
+    The setting is owned by a guard process (:mod:`flexrt.rt.pollguard`) that sets it and restores it when the
+    pipe from this process closes, at the end of the block or when this process dies. The per-CPU form of
+    :func:`cpu_latency`, for the CPUs that carry the frame hops only (docs/design.md, "On the bus", says why
+    not all of them).
     """
-    done: list[tuple[int, str]] = []
+    if not cpus:
+        yield []
+        return
+    root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONPATH=root + (os.pathsep + os.environ["PYTHONPATH"]
+                                              if os.environ.get("PYTHONPATH") else ""))
     try:
-        for cpu in cpus:
-            f = path.format(cpu)
-            try:
-                with open(f) as fh:
-                    before = fh.read().strip()
-                with open(f, "w") as fh:
-                    fh.write(NO_IDLE)
-            except OSError as e:
-                say(f"note: CPU {cpu} keeps its idle states ({f}: {e.strerror or e})")
-                continue
-            done.append((cpu, before))
-        yield [cpu for cpu, _ in done]
+        guard = subprocess.Popen([sys.executable, "-m", "flexrt.rt.pollguard", path, *map(str, cpus)],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
+                                 start_new_session=True)
+    except OSError as e:
+        say(f"note: CPUs {list(cpus)} keep their idle states (guard process: {e.strerror or e})")
+        yield []
+        return
+    assert guard.stdin is not None and guard.stdout is not None
+    try:
+        done = []
+        for line in guard.stdout:
+            word, _, rest = line.strip().partition(" ")
+            if word == "set":
+                done.append(int(rest))
+            elif word == "refused":
+                cpu, _, why = rest.partition(" ")
+                say(f"note: CPU {cpu} keeps its idle states ({why})")
+            elif word == "ready":
+                break
+        yield done
     finally:
-        for cpu, before in reversed(done):
-            with contextlib.suppress(OSError), open(path.format(cpu), "w") as fh:
-                fh.write(before)
+        guard.stdin.close()
+        try:
+            guard.wait(GUARD_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            say("note: the PM QoS guard did not confirm the restore")
+        guard.stdout.close()
 
 
 def leave_realtime() -> None:

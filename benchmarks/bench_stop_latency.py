@@ -1,0 +1,79 @@
+"""Interruption to torque 0 on the bus: ``flexrt hil`` gets SIGINT (Ctrl-C) or SIGTERM mid-run, and the bus log says
+when the first RPDO1 with torque 0 went out.
+
+    PYTHONPATH=. python benchmarks/bench_stop_latency.py [--runs 6] [--signals INT TERM] [--after 2.0]
+        [--config config/default.yaml] [--out runs/bench-stop]
+
+Per run: the delay [ms] from the signal (``time.time()`` just before ``kill``) to the first torque-0 RPDO1 in
+``bus.log`` (the hub's receive stamp, same clock), whether torque stayed 0 after it, and the torque the emulated
+drive applied last (plant.npz). Then the median and p90 per signal and over all runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from flexrt.app.stoplatency import torque_zero_after  # noqa: E402
+from flexrt.config import load_config  # noqa: E402
+
+
+def one_run(config: Path, out: Path, sig: signal.Signals, after: float) -> tuple[float | None, bool, float | None]:
+    """(delay [s] or None, torque held at 0, last applied torque [N m] or None) of one interrupted bench."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(config), "--duration", "20", "--out",
+                             str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if "controller started" in line:
+            break
+    time.sleep(after)  # bring-up, then control
+    t_signal = time.time()
+    proc.send_signal(sig)
+    proc.communicate(timeout=120)
+    node = load_config(config).drive.node_id
+    zero = torque_zero_after(out / "bus.log", node, t_signal) if (out / "bus.log").exists() else None
+    last = None
+    if (out / "plant.npz").exists():
+        with np.load(out / "plant.npz") as p:
+            last = float(p["tau"][-1])
+    return (zero.delay if zero else None), bool(zero and zero.held), last
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", type=Path, default=ROOT / "config" / "default.yaml")
+    ap.add_argument("--runs", type=int, default=6)
+    ap.add_argument("--signals", nargs="+", default=["INT", "TERM"], choices=["INT", "TERM", "HUP"])
+    ap.add_argument("--after", type=float, default=2.0, help="seconds after 'controller started' [s]")
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "bench-stop")
+    args = ap.parse_args()
+    delays: dict[str, list[float]] = {s: [] for s in args.signals}
+    print(f"{'run':>4} {'signal':>7} {'to torque 0 [ms]':>17} {'held at 0':>10} {'last applied [N m]':>19}")
+    for i in range(args.runs):
+        name = args.signals[i % len(args.signals)]
+        d, held, last = one_run(args.config, args.out / f"run{i}", getattr(signal, f"SIG{name}"), args.after)
+        if d is not None:
+            delays[name].append(d)
+        print(f"{i:>4} {'SIG' + name:>7} {'-' if d is None else f'{d * 1e3:.2f}':>17} {str(held):>10} "
+              f"{'-' if last is None else f'{last:+.4f}':>19}", flush=True)
+    every = [d for v in delays.values() for d in v]
+    for name, v in [*delays.items(), ("all", every)]:
+        if v:
+            print(f"SIG{name if name != 'all' else '*'}: {len(v)} runs, median {np.median(v) * 1e3:.2f} ms, "
+                  f"p90 {np.percentile(v, 90) * 1e3:.2f} ms, max {max(v) * 1e3:.2f} ms")
+
+
+if __name__ == "__main__":
+    main()

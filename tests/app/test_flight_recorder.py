@@ -1,0 +1,205 @@
+"""The flight recorder on the real bench: `flexrt hil` with the controller, or the emulator, SIGKILLed mid-run.
+
+Each test runs ``flexrt hil config/default.yaml --duration 2`` as a user would, waits until the victim's stream
+on disk shows 0.5 s (emulator) or 1 s (controller) of control, SIGKILLs the victim at a random moment of the next
+50 ms and notes the time (CLOCK_MONOTONIC, the machine's, the clock the emulator's ``wall`` column is on). Then: the
+dead process's ``.npz`` was rebuilt from its stream (said in one line), the records reach to within :data:`LOSS` of
+the kill, the run folder was finished, and after the controller's death the drive's own record shows its watchdog:
+EMCY 0x8250, quick stop, the 0x6087 ramp to zero. A bench that a watchdog stopped before the kill (a stall of a
+busy host) is run again, :data:`ATTEMPTS` times at most.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from flexrt.config import load_config
+from flexrt.master.records import FLAG_MISSED
+from flexrt.protocol import cia301, cia402
+from flexrt.recording import plant
+from flexrt.recording.stream import StreamError, read_stream
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "default.yaml"
+LOSS = 0.2  # [s] the issue allows ~100 ms lost; flushes are every 50 ms, the rest is margin for a busy host
+KILL_AFTER = 0.5  # [s] of control on disk before the kill
+KILL_CONTROLLER_AFTER = 1.0  # [s]: there design A holds ~0.1 N m (offline: 0.09-0.12 N m over 0.75-1.25 s)
+
+
+ATTEMPTS = 3  # benches, when one is stopped by a watchdog (a host stall) before the kill
+BUSY = "another bench is running"
+BUSY_WAIT = 180.0  # [s] a bench of someone else's on this machine: wait for it (one real-time bench at a time)
+
+
+def killed_mid_run(out: Path, victim: str, stream: str, done: Callable[[np.ndarray], bool]) -> tuple[Bench, float]:
+    """A bench whose ``victim`` was SIGKILLed once ``stream`` was ``done``, and the kill time [s, monotonic]. A bench
+    that a watchdog stopped before (a stall of this busy host) is not what is tested here: it is run again."""
+    for _ in range(ATTEMPTS):
+        bench = start_bench(out)
+        if bench.wait_for(stream, done):
+            return bench, bench.kill(victim)
+        bench.finish()
+        shutil.rmtree(out, ignore_errors=True)
+    raise AssertionError(f"{ATTEMPTS} benches stopped by themselves before the kill:\n{bench.text}")
+
+
+def start_bench(out: Path) -> Bench:
+    """A bench that got the machine's bench claim (retried while another bench runs)."""
+    end = time.monotonic() + BUSY_WAIT
+    while True:
+        bench = Bench(out)
+        while bench.proc.poll() is None and "flexrt hil: bus" not in bench.text:  # the claim comes before the bus
+            time.sleep(0.05)
+        if bench.proc.poll() is None or BUSY not in bench.text or time.monotonic() > end:
+            return bench
+        bench.finish()
+        time.sleep(2.0)
+
+
+class Bench:
+    """``flexrt hil`` in a subprocess; its output lines collected by a thread, the processes' pids from them."""
+
+    def __init__(self, out: Path) -> None:
+        env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+        self.out = out
+        self.proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration", "2",
+                                      "--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    @property
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def pid(self, who: str) -> int | None:
+        m = re.search(rf"{who} (?:ready|started) \(pid (\d+)\)", self.text)
+        return int(m.group(1)) if m else None
+
+    def wait_for(self, stream: str, done: Callable[[np.ndarray], bool], timeout: float = 90.0) -> bool:
+        """Until the rows of ``stream`` on disk are ``done``: True; False if the bench ended by itself before."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                return False
+            try:
+                s = read_stream(self.out / stream)
+                if len(s.rows) and done(s.rows):
+                    return True
+            except (StreamError, FileNotFoundError):
+                pass
+            time.sleep(0.01)
+        raise AssertionError(f"{stream} never showed the control wanted:\n{self.text}")
+
+    def kill(self, who: str) -> float:
+        """SIGKILL ``who`` at a random moment of the next flush interval (the wait saw a flush just now)."""
+        pid = self.pid(who)
+        assert pid is not None, self.text
+        time.sleep(random.uniform(0.0, 0.06))
+        os.kill(pid, signal.SIGKILL)
+        return time.monotonic()
+
+    def finish(self) -> int:
+        try:
+            code = self.proc.wait(120)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+        self._reader.join(5)
+        return code
+
+
+def npz(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+@pytest.mark.realtime
+def test_sigkill_of_the_controller_leaves_its_records_and_the_drives_watchdog_ramp(tmp_path: Path) -> None:
+    cfg = load_config(CONFIG)
+    out = tmp_path / "run"
+    bench, killed = killed_mid_run(out, "controller", "records.stream",
+                                   lambda r: r["k"].max() * cfg.period >= KILL_CONTROLLER_AFTER)
+    code = bench.finish()
+    text = bench.text
+    assert code != 0 and "Traceback" not in text, text
+    assert re.search(r"records\.npz missing .*: recovered from records\.stream, \d+ rows to t = ", text), text
+    assert "controller was killed (SIGKILL)" in text
+    for name in ("records.npz", "timing.json", "plant.npz", "metrics.json", "timing.png"):
+        assert (out / name).exists(), name
+    rec, p = npz(out / "records.npz"), npz(out / "plant.npz")
+    assert str(rec["meta"]).find('"recovered": "records.stream"') >= 0
+    # the last recorded cycle: its SYNC as the drive received it (same k as the released plant row's t)
+    k_last = int(rec["k"].max())
+    j = int(np.nanargmin(np.abs(p["t"] - k_last * cfg.period)))  # wall clock: plant time within a period of k T
+    assert abs(p["t"][j] - k_last * cfg.period) < 0.5 * cfg.period
+    sync_wall = p["wall"][j]
+    assert 0.0 <= killed - sync_wall <= LOSS, (killed - sync_wall, text)
+    # the drive went on alone: its SYNC watchdog, then the quick stop ramp to zero, all of it in plant.npz
+    last_sync = p["wall"][-1]
+    assert 0.0 <= killed - last_sync <= 0.05 + 0.05  # the controller's last SYNC: just before the kill
+    after = p["drive_wall"] > last_sync
+    wall, tau = p["drive_wall"][after], p["drive_tau"][after]
+    emcy = np.flatnonzero(np.diff(p["drive_emcys"]) > 0) + 1
+    emcy = emcy[p["drive_wall"][emcy] > last_sync]
+    assert len(emcy) >= 1 and p["drive_error_code"][emcy[0]] == cia301.EMCY_RPDO_TIMEOUT, text
+    fired = p["drive_wall"][emcy[0]] - last_sync
+    watchdog = cfg.emulator.sync_timeout_periods * cfg.period
+    assert watchdog <= fired <= watchdog + 0.1
+    slope = cfg.drive.torque_slope_permille_s / 1000.0 * cfg.drive.rated_torque_mNm / 1000.0  # [N m/s]
+    tau0 = abs(p["tau"][-1])  # the torque the drive held at the last SYNC
+    assert tau0 >= 0.06, tau0  # more than one catch-up step of the ramp (5 ms poll + 1 ms at 10 N m/s)
+    states = plant.state_names(p["drive_state"][after])
+    assert cia402.DriveState.QUICK_STOP_ACTIVE.value in states
+    assert states[-1] == cia402.DriveState.SWITCH_ON_DISABLED.value  # 0x605A = 2: quick stop, then disabled
+    assert tau[-1] == 0.0 and (np.diff(np.abs(tau)) <= 0.0).all()
+    ramp = wall[np.flatnonzero(tau == 0.0)[0]] - p["drive_wall"][emcy[0]]
+    assert ramp >= tau0 / slope - 0.012  # a ramp, not a cut (minus the catch-up steps of its timers)
+    assert (-np.diff(np.abs(tau)) <= slope * (np.diff(wall) + 0.012) + 1e-9).all()
+
+
+@pytest.mark.realtime
+def test_sigkill_of_the_emulator_leaves_its_plant_rows(tmp_path: Path) -> None:
+    cfg = load_config(CONFIG)
+    out = tmp_path / "run"
+    def half_a_second(rows: np.ndarray) -> bool:
+        return np.nanmax(rows["t"][rows["kind"] == plant.KIND_SYNC], initial=-1.0) >= KILL_AFTER
+
+    bench, killed = killed_mid_run(out, "emulator", "plant.stream", half_a_second)
+    code = bench.finish()
+    text = bench.text
+    assert code != 0 and "Traceback" not in text, text
+    assert re.search(r"plant\.npz missing .*: recovered from plant\.stream, \d+ rows to t = ", text), text
+    for name in ("records.npz", "timing.json", "plant.npz", "metrics.json"):
+        assert (out / name).exists(), name
+    p = npz(out / "plant.npz")
+    assert str(p["meta_recovered"]) == "plant.stream"
+    assert 0.0 <= killed - p["drive_wall"][-1] <= LOSS, (killed - p["drive_wall"][-1], text)
+    assert np.nanmax(p["t"]) >= KILL_AFTER
+    # the controller saw the drive go silent (max_missed samples in a row) and stopped by itself, at zero torque
+    rec = npz(out / "records.npz")
+    control = np.flatnonzero(rec["k"] >= 0)
+    tail = rec["flags"][control[-cfg.hil.max_missed:]]
+    assert ((tail & FLAG_MISSED) != 0).all()
+    assert list(rec["u"][-3:]) == [0.0, 0.0, 0.0]
+    assert yaml.safe_load((out / "config.yaml").read_text())["hil"]["duration"] == 2.0

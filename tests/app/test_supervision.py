@@ -1,0 +1,204 @@
+"""Supervision of the bench, with real processes on the embedded bus (issue 9, item 4): an interruption reaches
+torque 0 at once; SIGKILL of `flexrt hil` leaves no process and no PM QoS setting behind; a second bench refuses
+while the first runs on; the hub's death ends the controller with the bus error's code, its records written; a
+stop after a host stall names the stall."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexrt.app.stoplatency import torque_zero_after
+from flexrt.errors import BusError
+from flexrt.rt.process import CPU_RESUME_LATENCY
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "default.yaml"
+ENV = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+NODE = 1  # drive.node_id of config/default.yaml
+BUSY_WAIT = 300.0  # [s] a bench of someone else's on this machine is waited for this long
+
+pytestmark = pytest.mark.realtime
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (ProcessLookupError, OSError):
+        return False
+    return state != "Z"  # a zombie has ended; its new parent reaps it
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (from /proc: children of children too)."""
+    parent: dict[int, int] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            with contextlib.suppress(OSError, IndexError, ValueError):
+                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+    out: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier} - out
+        out |= frontier
+    return out
+
+
+def _nothing_in(folder: Path) -> bool:
+    """No such folder, or an empty one (the command may create its output folder before the bench refuses)."""
+    return not folder.exists() or not any(folder.iterdir())
+
+
+class Bench:
+    """`flexrt hil config/default.yaml` as a user starts it; its output lines, read up to the controller's start."""
+
+    def __init__(self, out: Path, duration: float = 20.0, *extra: str) -> None:
+        end = time.monotonic() + BUSY_WAIT
+        while True:
+            self.proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration",
+                                          repr(duration), "--out", str(out), *extra], cwd=ROOT, env=ENV,
+                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            self.lines: list[str] = []
+            assert self.proc.stdout is not None and self.proc.stderr is not None
+            for line in self.proc.stdout:
+                self.lines.append(line)
+                if "controller started" in line:
+                    break
+            text = "".join(self.lines)
+            if "controller started" in text:
+                break
+            err = self.proc.stderr.read()
+            self.proc.wait(10)
+            # another bench on this machine (someone else's test): the lock says so; wait for it, as a user would
+            assert "another bench is running" in err and time.monotonic() < end, (text, err)
+            time.sleep(1.0)
+        patterns = {"hub": r"pid (\d+)\)\n", "emulator": r"ready \(pid (\d+)",
+                    "controller": r"controller started \(pid (\d+)"}
+        self.pid = {name: int(m.group(1)) for name, pat in patterns.items() if (m := re.search(pat, text))}
+
+    def finish(self, timeout: float = 90.0) -> tuple[int, str, str]:
+        rest, err = self.proc.communicate(timeout=timeout)
+        return self.proc.returncode, "".join(self.lines) + rest, err
+
+
+def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
+    """SIGINT (Ctrl-C), SIGTERM and SIGHUP to `flexrt hil` mid-run: the controller gets it from the signal handler,
+    and the first RPDO1 with torque 0 follows within milliseconds (bound on the median: 100 ms; the benchmark
+    measures ~1-2 ms). Torque stays 0 after it, the drive's applied torque ends at 0, and the bench ends as an
+    interruption: exit 130, one line, no traceback."""
+    delays = []
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        out = tmp_path / sig.name
+        bench = Bench(out)
+        time.sleep(2.0)  # bring-up (~0.5 s), then control
+        t_signal = time.time()
+        bench.proc.send_signal(sig)
+        code, text, err = bench.finish()
+        assert code == 130, (sig.name, text, err)
+        assert "Traceback" not in text + err and err.strip().splitlines()[-1].startswith("flexrt hil: interrupted")
+        zero = torque_zero_after(out / "bus.log", NODE, t_signal)
+        assert zero is not None and zero.held and zero.rpdos_after >= 3, (sig.name, zero)
+        delays.append(zero.delay)
+        with np.load(out / "plant.npz") as p:
+            assert p["tau"][-1] == 0.0
+        with np.load(out / "records.npz") as r:
+            assert list(r["controlword"][-3:]) == [0x06, 0x00, 0x00]
+    assert float(np.median(delays)) <= 0.100, delays
+
+
+def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: Path) -> None:
+    """SIGKILL of `flexrt hil` runs none of its exit paths: every child (hub, emulator, controller and the PM QoS
+    guard) goes within a few seconds by PR_SET_PDEATHSIG (each through its own clean exit: the controller still
+    writes its records), and CPU 0's resume latency is back to the value found."""
+    qos = Path(CPU_RESUME_LATENCY.format(0))
+    before = qos.read_text() if qos.exists() else None
+    out = tmp_path / "run"
+    bench = Bench(out)
+    time.sleep(1.5)
+    children = _descendants(bench.proc.pid)
+    assert set(bench.pid.values()) <= children and len(children) >= 3, (bench.pid, children)
+    bench.proc.kill()
+    bench.proc.wait(10)
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end and any(_alive(p) for p in children):
+        time.sleep(0.05)
+    assert not [p for p in children if _alive(p)]
+    if before is not None:
+        assert qos.read_text() == before
+    with np.load(out / "records.npz") as r:  # the controller's own exit path ran: torque 0, records written
+        assert (r["k"] >= 0).sum() > 300 and r["u"][-1] == 0.0
+
+
+def test_a_second_bench_refuses_and_the_first_runs_on(tmp_path: Path) -> None:
+    """While a bench runs, a second `flexrt hil` and a `flexrt run` on the first one's bus refuse in one line
+    naming the first's pid, exit 2, and write nothing; the first completes undisturbed."""
+    first = Bench(tmp_path / "first", 4.0)
+    second = subprocess.run([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration", "1", "--out",
+                             str(tmp_path / "second")], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
+    assert second.returncode == 2, (second.stdout, second.stderr)
+    assert second.stderr.count("\n") == 1 and f"pid {first.proc.pid}" in second.stderr, second.stderr
+    assert _nothing_in(tmp_path / "second")
+    url = re.search(r"bus (remote:)?(ws://[0-9.:]+/)", "".join(first.lines))
+    assert url is not None
+    master = subprocess.run([sys.executable, "-m", "flexrt", "run", str(CONFIG), "--interface", "remote",
+                             "--channel", url.group(2), "--duration", "1", "--out", str(tmp_path / "master")],
+                            cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
+    assert master.returncode == 2, (master.stdout, master.stderr)
+    assert master.stderr.count("\n") == 1 and f"pid {first.proc.pid}" in master.stderr, master.stderr
+    assert _nothing_in(tmp_path / "master")
+    code, text, err = first.finish()
+    assert code == 0, (text, err)
+    timing = json.loads((tmp_path / "first" / "timing.json").read_text())
+    assert timing["completed"] and timing["cycles"] + timing["skipped_periods"] == 4000
+
+
+def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(tmp_path: Path) -> None:
+    """The embedded hub killed under a running controller: the controller exits with BusError's code in one line
+    (no traceback anywhere in the bench's output), after writing records.npz and timing.json."""
+    out = tmp_path / "run"
+    bench = Bench(out)
+    time.sleep(2.0)
+    os.kill(bench.pid["hub"], signal.SIGKILL)
+    code, text, err = bench.finish()
+    assert "Traceback" not in text + err + (out / "controller.log").read_text()
+    assert f"controller {BusError.exit_code}" in text, text
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "CAN bus lost during the run" in lines[0], err
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["error"].startswith("CAN bus lost during the run")
+    with np.load(out / "records.npz") as r:
+        assert (r["k"] >= 0).sum() > 200
+
+
+def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
+    """The whole bench frozen for 60 ms (SIGSTOP of hub, emulator and controller; as a VM stall does, they come
+    back a few milliseconds apart, the drive first): the emulated drive's RPDO watchdog stops the run as a real
+    drive's would, and the one-line message says it was a host stall, how long, and that both processes were
+    frozen."""
+    out = tmp_path / "run"
+    bench = Bench(out)
+    time.sleep(2.0)
+    for p in bench.pid.values():
+        os.kill(p, signal.SIGSTOP)
+    time.sleep(0.060)
+    for name in ("hub", "emulator"):
+        os.kill(bench.pid[name], signal.SIGCONT)
+    time.sleep(0.005)
+    os.kill(bench.pid["controller"], signal.SIGCONT)
+    code, text, err = bench.finish()
+    m = re.search(r"host stall of (\d+) ms at t=([0-9.]+) s: both processes were frozen; see README 'Real-time' "
+                  r"\(EMCY from drive node 1: code 0x8250", err)
+    assert m is not None, (text, err)
+    assert 40 <= int(m.group(1)) <= 500 and 1.0 <= float(m.group(2)) <= 2.5, m.group(0)
+    assert len(err.strip().splitlines()) == 1
