@@ -13,7 +13,14 @@ Flow of :func:`run_hil`:
    logger; the server), on every path including Ctrl-C: no orphan processes;
 6. ``timing.png`` from the records, and :func:`finish_run_folder` (the offline simulation beside the bench run).
 
-Every child runs in its own process group (``start_new_session``) with its output in ``DIR/<name>.log``.
+Every child runs in its own process group (``start_new_session``) with its output in ``DIR/<name>.log``, and dies
+with this process (``PR_SET_PDEATHSIG``: :mod:`flexrt.app.processes`), SIGKILL of ``flexrt hil`` included.
+
+Supervision: SIGINT, SIGTERM and SIGHUP reach the controller at once, from the signal handler, as SIGINT (its stop
+sequence puts torque 0 on the bus within a period or two), then everything is stopped as above. A real-time bench
+(``hil.realtime``) holds the machine's bench claim, and every bench its bus's claim (:mod:`flexrt.app.claims`):
+a second one refuses in one line (exit 2) before it writes anything. A stop on the drive's communication
+watchdogs right after a host stall is reported as that stall (:mod:`flexrt.app.stalls`).
 
 Placement (only with ``hil.realtime``): the embedded bus server is pinned to ``hil.bus_cpu`` under SCHED_FIFO
 ``hil.bus_priority`` before any client connects (its per-client threads inherit both), the emulator to
@@ -35,10 +42,13 @@ from typing import Any
 
 import yaml
 
+from flexrt.app.claims import bench_claim, bus_claim
 from flexrt.app.drivealone import let_the_drive_react
+from flexrt.app.interrupts import forwarding_interrupts
 from flexrt.app.processes import Child, child_env, place_process
 from flexrt.app.recover import recover_run_folder
 from flexrt.app.report import plot_timing
+from flexrt.app.stalls import explain_stop
 from flexrt.bus.resolve import open_bus, resolve_bus
 from flexrt.config import RunConfig, to_mapping, validate
 from flexrt.errors import HilError
@@ -88,16 +98,22 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     interface/channel are appended as ``--interface I --channel C``. ``report``: the sim-style run folder with
     the offline comparison. Returns exit codes and the run's timing; never leaves a child running.
     """
-    import can
-
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     duration = cfg.hil.duration if duration is None else duration
     cfg = dataclasses.replace(
         cfg, emulator=dataclasses.replace(cfg.emulator, clock=clock or cfg.emulator.clock),
         hil=dataclasses.replace(cfg.hil, duration=duration,
                                 time_scale=cfg.hil.time_scale if time_scale is None else time_scale))
     cfg = validate(cfg)
+    with bench_claim() if cfg.hil.realtime else contextlib.nullcontext():  # BenchBusy: nothing written
+        return _run_bench(cfg, out_dir, duration, clock, emulator_cmd, log, echo_children, report)
+
+
+def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None, emulator_cmd: list[str] | None,
+               log: Callable[[str], None], echo_children: bool, report: bool) -> HilResult:
+    import can
+
+    out_dir.mkdir(parents=True, exist_ok=True)
     config_path = out_dir / "config.yaml"
     config_path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     config_path = config_path.resolve()
@@ -111,6 +127,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
         resolved = stack.enter_context(resolve_bus(cfg.bus, server_log=out_dir / "bus-server.log",
                                                    bus_log=out_dir / "bus.log"))
         bus_text = resolved.description
+        stack.enter_context(bus_claim(resolved.config))  # the controller, our child, runs under it
         log(f"flexrt hil: bus {bus_text}")
         h = cfg.hil
         if h.realtime and h.poll_cpus and h.time_scale == 1.0:  # slow motion has no microseconds to win
@@ -129,7 +146,13 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
             notifier = can.Notifier(log_bus, [writer], timeout=0.1)
             stack.callback(_quiet(writer.stop))
             stack.callback(_quiet(notifier.stop))
+        def forward(signum: int) -> None:  # from the signal handler: the controller stops now, not after us
+            for child in children:
+                if child.name == "controller":
+                    child.send_signal(signal.SIGINT)
+
         try:
+            stack.enter_context(forwarding_interrupts(forward))
             emu_cmd = (list(emulator_cmd) + ["--interface", bc.interface] + (["--channel", bc.channel]
                                                                               if bc.channel is not None else [])
                        if emulator_cmd is not None else
@@ -171,6 +194,8 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     summary = (finish_run_folder(cfg, out_dir, records, plant) if report and records.exists() and plant.exists()
                else None)
     ctrl_error = timing.get("error") if timing else None
+    if timing is not None and ctrl_error is not None:
+        ctrl_error = explain_stop(timing, children[0].lines if children else [], ctrl_error)
     return HilResult(bus_text, codes, out_dir, timing, summary, ctrl_error, interrupted)
 
 

@@ -1,7 +1,14 @@
 """``flexrt run``: bring the drive up, run the control cycle on the CAN bus, stop safely, write the records.
 
 :func:`execute` writes ``records.npz`` (per-cycle records, see :mod:`flexrt.master.records`) and ``timing.json``
-into the output folder whatever happens, and returns the error (if any) for the caller to report.
+into the output folder whatever happens, and returns the error (if any) for the caller to report. Two exceptions:
+a bus another master holds (:class:`~flexrt.app.claims.BenchBusy`, exit 2) writes nothing; an interruption is
+re-raised after the files are written.
+
+Errors are named by their cause: a bus that fails under the loop (the hub gone, the interface down) is a
+:class:`~flexrt.errors.BusError` (exit 5) even where a watchdog saw it first; a watchdog stop right after a host
+stall names the stall (:mod:`flexrt.app.stalls`). A clean-up that fails (a dead bus's shutdown) is a note and
+never hides the run's own outcome or its files.
 """
 
 from __future__ import annotations
@@ -13,6 +20,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from flexrt.app.causes import bus_gone, close_bus, collect_failures, name_the_cause
+from flexrt.app.causes import one_line as _one_line
+from flexrt.app.claims import BenchBusy, bus_claim
 from flexrt.app.interrupts import terminate_interrupts
 from flexrt.bus.resolve import ResolvedBus, open_bus, resolve_bus
 from flexrt.config import RunConfig
@@ -66,7 +76,6 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
     """
     say = log or (lambda *a, **k: None)
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     duration = cfg.hil.duration if duration is None else duration
     loop: ControlLoop | None = None
     result: LoopResult | None = None
@@ -77,10 +86,16 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
     info: Any = None
     session: DriveSession | None = None
     notes: list[str] = []
+    first_deadline: float | None = None
+    gone: str | None = None  # why the bus cannot be opened after an error (causes.bus_gone)
+    failed: list[BaseException] = []  # what the clean-up raised (a dead bus's shutdown, ...)
     with contextlib.ExitStack() as stack:
+        stack.push(collect_failures(failed))  # the last to run: no clean-up error escapes before the files are written
         try:
             stack.enter_context(terminate_interrupts())
             resolved = stack.enter_context(resolve_bus(bus_cfg or cfg.bus))
+            stack.enter_context(bus_claim(resolved.config))  # BenchBusy: another master has this bus
+            out_dir.mkdir(parents=True, exist_ok=True)
             say(f"flexrt run: bus {resolved.description}")
             name = cfg.hil_controller()
             step = (step_factory or default_step_factory)(cfg, name)
@@ -88,9 +103,9 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             step.reset()
             node = cfg.drive.node_id
             loop_bus = open_bus(resolved.config, loop_filters(node, cfg.drive.pdo_layout), receive_own_messages=True)
-            stack.callback(loop_bus.shutdown)
+            stack.callback(close_bus, loop_bus)
             session = DriveSession(cfg, open_bus(resolved.config, bringup_filters(node)))
-            stack.callback(session.close)
+            stack.callback(_quiet, session.close)
             info = session.bring_up()
             notes += [f"drive: {n}" for n in info.notes]
             say(f"flexrt run: drive node {node} up (vendor 0x{info.vendor_id:08X}, product 0x{info.product_code:08X},"
@@ -115,17 +130,27 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
                 # the whole heap among it), and the loop sends its first heartbeat at once
                 session.hand_over()
                 stack.callback(_release, cfg, resolved, session, notes, say)
-                result = loop.run(timer, time.monotonic() + 0.05)
+                first_deadline = time.monotonic() + 0.05
+                result = loop.run(timer, first_deadline)
         except BaseException as e:  # noqa: BLE001 - reported after the records are written
             error = e
+            gone = bus_gone(resolved, e)  # now, while the bus (and a hub we started) still stands
         finally:
             leave_realtime()
+    for e in failed:  # a clean-up that failed: the run's own outcome stays
+        if error is None and isinstance(e, KeyboardInterrupt):
+            error = e
+        else:
+            notes.append(f"clean-up: {_one_line(e) or type(e).__name__}")
+    if isinstance(error, BenchBusy):
+        raise error
+    error, stops = name_the_cause(cfg, loop, error, first_deadline, gone)
     if loop is not None and loop.records.stream_error:
         notes.append(f"flight recorder stopped: {loop.records.stream_error}")
     if info is None and session is not None:  # bring-up failed: what it had skipped so far
         notes += [f"drive: {n}" for n in session.sdo.notes]
     rt.notes[:0] = notes
-    timing = write_outputs(cfg, out_dir, loop, result, error, rt, resolved, timer_kind, info)
+    timing = write_outputs(cfg, out_dir, loop, result, error, rt, resolved, timer_kind, info, stops)
     if isinstance(error, KeyboardInterrupt):
         raise error
     return RunOutcome(result, timing, out_dir, error, rt.notes)
@@ -147,10 +172,16 @@ def _release(cfg: RunConfig, resolved: ResolvedBus, session: DriveSession, notes
         say(f"flexrt run: {notes[-1]}")
 
 
+def _quiet(fn: Any) -> None:
+    with contextlib.suppress(Exception):
+        fn()
+
+
 def write_outputs(cfg: RunConfig, out_dir: Path, loop: ControlLoop | None, result: LoopResult | None,
                   error: BaseException | None, rt: RealtimeReport, resolved: ResolvedBus | None, timer_kind: str,
-                  info: Any) -> dict[str, Any]:
-    """records.npz (if the loop ran) and timing.json (always)."""
+                  info: Any, stops: dict[str, Any] | None = None) -> dict[str, Any]:
+    """records.npz (if the loop ran) and timing.json (always); ``stops``: :func:`name_the_cause`'s times."""
+    out_dir.mkdir(parents=True, exist_ok=True)
     timing: dict[str, Any] = {"rate_hz": cfg.rate_hz, "period_s": cfg.period, "node_id": cfg.drive.node_id,
                               "controller": _safe(cfg.hil_controller)}
     if loop is not None:
@@ -175,6 +206,7 @@ def write_outputs(cfg: RunConfig, out_dir: Path, loop: ControlLoop | None, resul
         "notes": rt.notes,
         "bus": resolved.description if resolved is not None else None,
         "drive": asdict(info) if info is not None else None,
+        **(stops or {}),
     })
     if loop is not None:
         loop.records.save(out_dir / RECORDS_FILE, timing)
@@ -187,15 +219,6 @@ def _safe(fn: Any) -> Any:
         return fn()
     except Exception:  # noqa: BLE001
         return None
-
-
-def _one_line(e: BaseException | None) -> str:
-    if e is None:
-        return ""
-    if isinstance(e, KeyboardInterrupt):
-        return "interrupted"
-    text = str(e).strip().splitlines()
-    return text[0] if text else type(e).__name__
 
 
 def fmt_percentiles(stats: dict[str, Any] | None) -> str:
@@ -214,3 +237,4 @@ def print_summary(outcome: RunOutcome) -> None:
     for note in outcome.notes:
         print(f"  note: {note}")
     print(f"  -> {outcome.out_dir / RECORDS_FILE}, {outcome.out_dir / TIMING_FILE}")
+
