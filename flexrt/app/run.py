@@ -111,7 +111,8 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             say(f"flexrt run: drive node {node} up (vendor 0x{info.vendor_id:08X}, product 0x{info.product_code:08X},"
                 f" CST), controller {name!r}, {cfg.rate_hz:g} Hz for {duration:g} s")
             loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), duration=duration,
-                               master_heartbeat=(session.master_id, cfg.wall_ms(cfg.drive.heartbeat_ms) / 1000.0))
+                               master_heartbeat=(session.master_id, cfg.wall_ms(cfg.drive.heartbeat_ms) / 1000.0),
+                               status=None if log is None else lambda s: say(f"flexrt run: {s}"))
             try:  # the flight recorder: the records on disk as the run goes (records.stream), readable after SIGKILL
                 loop.records.stream_to(out_dir / RECORDS_STREAM, {"rate_hz": cfg.rate_hz, "node_id": node})
             except OSError as e:

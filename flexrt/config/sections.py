@@ -207,6 +207,7 @@ class HilConfig:
     # the drive's torque actual (0x6077) off the command it follows by more than this [N m] ...
     torque_actual_band: float = 0.1
     torque_actual_cycles: int = 3  # ... in this many control cycles in a row: safe stop (another node commanding)
+    status_period: float = 1.0  # [s] between live status lines of flexrt run / hil (0: none)
     position_limits: tuple[float, float] | None = None  # [rad] soft limits (low, high) on the link angle: safe stop
     realtime: bool = True  # SCHED_FIFO when permitted
     time_scale: float = 1.0  # wall period = time_scale * period (sync clock only: a slow-motion bench)

@@ -145,7 +145,7 @@ class DriveSession:
         rpdos, tpdos = pdoconfig.configure(sdo, self.node_id, d.pdo_layout, d.link_position)
         parameters.write_timing(sdo, cfg)
         if self.heartbeat is None:
-            self.heartbeat = MasterHeartbeat(self.network.bus, self.master_id, self.cfg.wall_ms(d.heartbeat_ms) / 1000.0)
+            self.heartbeat = MasterHeartbeat(self.network.bus, self.master_id, cfg.wall_ms(d.heartbeat_ms) / 1000.0)
             self.heartbeat.start()
         self.consumer_sub = parameters.write_heartbeats(sdo, cfg, self.master_id)
         parameters.write_options(sdo, cfg)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from enum import Enum
 
 import can
@@ -39,6 +40,7 @@ from flexrt.master.records import (
     CycleRecords,
     records_capacity,
 )
+from flexrt.master.status import StatusLine
 from flexrt.master.step import ControlStep
 from flexrt.master.watchdogs import Stop
 from flexrt.model.build import make_reference
@@ -61,7 +63,8 @@ class ControlCycle:
     handshake; ``enable_timeout`` [s] per handshake step; ``heartbeat_timeout`` [s] without a drive heartbeat
     (None: off; default max(3 heartbeat periods, 0x1016 timeout)); ``max_send_failures`` failed transmits in
     consecutive cycles end the run; ``master_heartbeat`` (master node id, period [s]): the loop sends the master's
-    heartbeat after a cycle's RPDO1 whenever a period has passed.
+    heartbeat after a cycle's RPDO1 whenever a period has passed; ``status``: where the live status line goes
+    (every ``hil.status_period``; None: nowhere).
 
     Readable state: :attr:`phase`, :attr:`cycle` (index since the first SYNC), :attr:`k` (control sample index),
     :attr:`u` [N m] and :attr:`torque_raw` [per-mille] last commanded, :attr:`controlword`, :attr:`records`,
@@ -72,7 +75,7 @@ class ControlCycle:
                  duration: float | None = None, clock: Clock = time.monotonic, records: CycleRecords | None = None,
                  enable_timeout: float = 2.0, heartbeat_timeout: float | None = -1.0,
                  max_send_failures: int = 3, master_heartbeat: tuple[int, float] | None = None,
-                 echo: bool = True) -> None:
+                 echo: bool = True, status: Callable[[str], None] | None = None) -> None:
         d = cfg.drive
         self.cfg, self.bus, self.step, self.scaling, self.clock = cfg, bus, step, scaling, clock
         self.node_id = d.node_id
@@ -91,6 +94,7 @@ class ControlCycle:
         self.heartbeat_timeout = heartbeat_timeout
         self.max_send_failures = max_send_failures
         self.records = records or CycleRecords(records_capacity(cfg, self.duration, enable_timeout), cfg.period)
+        self.status = StatusLine(cfg.hil.status_period, status)  # the live status line (``status``: print)
         own = OwnFrames(d.node_id)
         self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock, own=own, echo=echo)
         self.outbox = Outbox(bus, d.node_id, master_heartbeat, own)
@@ -244,9 +248,11 @@ class ControlCycle:
         stop = limits.position_limit(y, t, self.cfg.hil.position_limits)
         if stop is not None:
             return stop
+        e1 = y - self._reference(t)[0]
+        self.status.add(e1)
         limit = self.max_following_error
         if limit is not None:
-            stop = watchdogs.following_error(y - self._reference(t)[0], t, limit)
+            stop = watchdogs.following_error(e1, t, limit)
             if stop is not None:
                 return stop
         stop = self._torque_followed(self.inbox.sample.values[pdomap.TQ])

@@ -91,7 +91,9 @@ class ControlLoop(ControlCycle):
                 self.send_sync()
                 self.collect(deadline + window)
                 self.command()
-                self.outbox.heartbeat(self.clock())
+                now = self.clock()
+                self.outbox.heartbeat(now)
+                self.status.due(now, max(self.k, 0) * self.period, self.missed, self.late_frames)
                 self.records.stream(self.clock())  # flight recorder: finished rows to disk every ~50 ms, after RPDO1
         except BaseException as e:
             self.end_reason = str(e) or type(e).__name__
