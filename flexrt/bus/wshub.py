@@ -91,6 +91,8 @@ class WebsocketHub:
         self._running = False
 
     def serve(self, poll: float = 0.2) -> None:
+        """Run until :meth:`stop`: each wait lasts at most ``poll`` [s], and ends by the next periodic grid point
+        or log flush deadline; the sockets are served first, then the frames due, then the log."""
         select, periodic, log, clock = self.sel.select, self.periodic, self.log, self.clock
         while self._running:
             timeout = poll
