@@ -9,7 +9,7 @@ import sys
 from flexrt.errors import FlexrtError
 
 # Subcommand modules under flexrt.commands, each with register(subparsers)
-COMMANDS = ("sim", "check", "run", "hil", "vcan", "probe")
+COMMANDS = ("sim", "check", "run", "hil", "vcan", "probe", "recover")
 
 
 def build_parser() -> argparse.ArgumentParser:

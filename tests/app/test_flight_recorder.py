@@ -176,6 +176,17 @@ def test_sigkill_of_the_controller_leaves_its_records_and_the_drives_watchdog_ra
     ramp = wall[np.flatnonzero(tau == 0.0)[0]] - p["drive_wall"][emcy[0]]
     assert ramp >= tau0 / slope - 0.012  # a ramp, not a cut (minus the catch-up steps of its timers)
     assert (-np.diff(np.abs(tau)) <= slope * (np.diff(wall) + 0.012) + 1e-9).all()
+    # `flexrt recover RUN_DIR` does the same for a folder nobody finished (here: as if flexrt hil had died too)
+    for name in ("records.npz", "timing.json", "metrics.json"):
+        (out / name).unlink()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-m", "flexrt", "recover", str(out)], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0 and r.stderr == "", (r.stdout, r.stderr)
+    assert re.search(r"^flexrt recover: records\.npz missing .*: recovered from records\.stream, \d+ rows", r.stdout,
+                     re.M), r.stdout
+    assert "RMS e1 bench" in r.stdout and (out / "metrics.json").exists()
+    assert npz(out / "records.npz")["k"].tobytes() == rec["k"].tobytes()
 
 
 @pytest.mark.realtime
