@@ -23,7 +23,7 @@ from flexrt.bus.resolve import open_bus, resolve_bus
 from flexrt.config import BusConfig, ObjectRef, RunConfig
 from flexrt.errors import BringUpError, BusError
 from flexrt.master import drivechecks, faults, pdoconfig
-from flexrt.master.bringup import DriveSession, bringup_filters, settle_timeout
+from flexrt.master.bringup import DriveSession, settle_timeout
 from flexrt.master.dictionary import object_name
 from flexrt.master.sdoaccess import DriveSdo
 from flexrt.protocol import bustime, cia301
@@ -32,12 +32,13 @@ from flexrt.protocol import cia402 as c
 DEFAULT_BITRATE = 1_000_000  # [bit/s]
 OD_SYNC_COUNTER = 0x1019  # synchronous counter overflow value (CiA 301)
 SYNC_DLC = 0  # the master's SYNC carries no counter
+EVIDENCE_WAIT = 1.0  # [s] a silent drive: this long more for an error frame or its heartbeat, before saying why
 
 
 def probe_bus(cfg: RunConfig, bus_cfg: BusConfig, bitrate: float = DEFAULT_BITRATE) -> dict[str, Any]:
     """Resolve ``bus_cfg`` (``auto`` as ``flexrt run`` does), open a bring-up Bus on it and :func:`probe`."""
-    with resolve_bus(bus_cfg) as resolved:
-        report = probe(cfg, open_bus(resolved.config, bringup_filters(cfg.drive.node_id)), bitrate)
+    with resolve_bus(bus_cfg) as resolved:  # unfiltered: what else is on the bus says why a drive is silent
+        report = probe(cfg, open_bus(resolved.config, None), bitrate)
         report["bus"] = resolved.description
         return report
 
@@ -54,15 +55,16 @@ def probe(cfg: RunConfig, bus: can.BusABC, bitrate: float = DEFAULT_BITRATE) -> 
 
 
 def _alive(session: DriveSession) -> None:
-    """One upload of 0x1018:1: an abort is an answer too; no answer is the one line."""
+    """One upload of 0x1018:1: an abort is an answer too; no answer is the one line, with the likely cause from what
+    the bus carried meanwhile (:class:`~flexrt.master.buswatch.BusWatch`: error frames, heartbeats, other nodes)."""
     node, timeout = session.node_id, session.cfg.hil.sdo_timeout
     try:
         session.node.sdo.upload(cia301.OD_IDENTITY, 1)
     except SdoAbortedError:
         pass
     except SdoCommunicationError:
-        raise BringUpError(f"no SDO answer from node {node} within {timeout:g} s (drive powered, on this bus, "
-                           f"drive.node_id {node}?)") from None
+        session.watch.evidence(EVIDENCE_WAIT)
+        raise BringUpError(f"no SDO answer from node {node} within {timeout:g} s: {session.watch.cause()}") from None
     except (can.CanError, OSError) as e:
         raise BusError(f"CAN error while probing node {node}: {e}") from None
 

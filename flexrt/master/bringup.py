@@ -37,6 +37,7 @@ import canopen
 from flexrt.config import RunConfig
 from flexrt.errors import BringUpError
 from flexrt.master import drivechecks, faults, parameters, pdoconfig
+from flexrt.master.buswatch import BusWatch
 from flexrt.master.dictionary import DriveDictionary
 from flexrt.master.heartbeat import MASTER_NODE_ID, MasterHeartbeat
 from flexrt.master.release import disarm
@@ -93,12 +94,14 @@ class DriveSession:
             raise BringUpError(f"bring-up step 'load drive.eds': cannot read {cfg.drive.eds}: {e}") from None
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # [s] notifier poll; bounds the time close() takes
+        self.watch = BusWatch(self.node_id, sees_all=bus.filters is None)  # why the drive is silent, if it is
+        self.network.listeners.append(self.watch)
         self.node = canopen.RemoteNode(self.node_id, self.dictionary.od)
         self.node.sdo.RESPONSE_TIMEOUT = cfg.hil.sdo_timeout
         self.node.sdo.MAX_RETRIES = 1  # canopen counts attempts: one request, no retry
         self.network.add_node(self.node)
         self.dictionary.attach(self.node.sdo.upload)
-        self.sdo = DriveSdo(self.node, self.dictionary, cfg.hil.sdo_timeout)
+        self.sdo = DriveSdo(self.node, self.dictionary, cfg.hil.sdo_timeout, self.watch.cause)
         self.heartbeat: MasterHeartbeat | None = None
         self.started = False
         self.consumer_sub: int | None = None  # armed 0x1016 sub (disarmed on close)
@@ -128,7 +131,7 @@ class DriveSession:
             self.node.nmt.send_command(cia301.NMT_RESET_COMM)
         if not self._bootup.wait(cfg.hil.bootup_timeout):
             raise sdo.fail("wait for boot-up", f"no boot-up from node {self.node_id} within "
-                           f"{cfg.hil.bootup_timeout:g} s")
+                           f"{cfg.hil.bootup_timeout:g} s: {self.watch.cause('a boot-up')}")
 
     def configure(self, dry: bool = False) -> DriveInfo:
         """Steps 2-8 but the NMT start, on a drive in pre-operational: checks, PDOs, parameters, CST confirmed.

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import can
 import canopen
@@ -47,10 +47,12 @@ class DriveSdo:
     :attr:`notes` collects what bring-up skipped and why (one line each).
     """
 
-    def __init__(self, node: canopen.RemoteNode, dictionary: DriveDictionary, timeout: float) -> None:
+    def __init__(self, node: canopen.RemoteNode, dictionary: DriveDictionary, timeout: float,
+                 silence: Callable[[], str] | None = None) -> None:
         self.node = node
         self.dictionary = dictionary
         self.timeout = timeout
+        self.silence = silence  # the likely cause of an SDO timeout (:class:`~flexrt.master.buswatch.BusWatch`)
         self.notes: list[str] = []
 
     # ------------------------------------------------------------------ steps and their failures
@@ -67,6 +69,8 @@ class DriveSdo:
         except canopen.SdoCommunicationError as e:
             reason = (f"SDO timeout after {self.timeout:g} s" if "No SDO response" in str(e)
                       else f"SDO error: {e}")
+            if self.silence is not None and "No SDO response" in str(e):
+                reason += f" ({self.silence()})"
             raise self.fail(name, reason) from None
         except (can.CanError, OSError) as e:
             raise self.fail(name, f"CAN error: {e}") from None

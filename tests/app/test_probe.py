@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import copy
 import json
+import re
+import threading
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -177,8 +179,66 @@ def test_no_answer_is_one_line(tmp_path, capsys) -> None:
     """Nobody on the channel: one line on stderr, non-zero, no traceback."""
     code, out, err = _probe(tmp_path, f"probe-{uuid.uuid4().hex[:10]}", _mapping("maxon-epos4.eds"), capsys)
     assert code != 0 and out == ""
-    assert err.splitlines() == ["flexrt probe: no SDO answer from node 1 within 0.2 s (drive powered, on this bus, "
-                                "drive.node_id 1?)"]
+    assert err.splitlines() == ["flexrt probe: no SDO answer from node 1 within 0.2 s: nothing at all on the bus: "
+                                "drive powered and connected, the bus up at the drive's bitrate? (a wrong bitrate "
+                                "shows as error frames on a real controller; a bus-off one stays silent without "
+                                "restart-ms)"]
+
+
+class Beating:
+    """Frames from another node on ``channel`` every 20 ms (a thread) while inside: error frames, or a heartbeat."""
+
+    def __init__(self, channel: str, msg: can.Message) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.msg = msg
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self.stop.wait(0.02):
+            self.bus.send(self.msg)
+
+    def __enter__(self) -> Beating:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(2.0)
+        self.bus.shutdown()
+
+
+@pytest.mark.parametrize("msg, cause", [
+    # what a controller at a bitrate other than the drive's reports: stuff / form errors (protocol violations)
+    (can.Message(arbitration_id=0x008 | 0x080, is_error_frame=True, data=bytes([0, 0, 0x04, 0, 0, 0, 0, 0])),
+     "CAN error frames \\(protocol violation x\\d+, bus error x\\d+\\): frames are corrupted on the wire: most "
+     "likely a bitrate other than the drive's, or termination; check the bitrate"),
+    (can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8)),
+     "CAN error frames \\(bus-off x\\d+\\): the CAN controller went bus-off, most often at a wrong bitrate "
+     "\\(restart-ms"),
+    (can.Message(arbitration_id=0x020, is_error_frame=True, data=bytes(8)),
+     "CAN error frames \\(no ACK x\\d+\\): nobody acknowledged our frames: the drive is off, not on this bus, or at "
+     "another bitrate"),
+    (can.Message(arbitration_id=0x705, is_extended_id=False, data=bytes([0x7F])),
+     "heard node\\(s\\) 5 but not node 1: is drive.node_id right\\?"),
+])
+def test_a_silent_drive_is_one_line_with_the_likely_cause(tmp_path, capsys, msg: can.Message, cause: str) -> None:
+    channel = f"probe-{uuid.uuid4().hex[:10]}"
+    with Beating(channel, msg):
+        code, out, err = _probe(tmp_path, channel, _mapping("maxon-epos4.eds"), capsys)
+    assert code == 3 and out == "" and len(err.splitlines()) == 1
+    assert re.match(r"^flexrt probe: no SDO answer from node 1 within 0.2 s: " + cause, err), err
+
+
+def test_a_stopped_drive_is_named_so(play, tmp_path, capsys) -> None:
+    p = play("maxon-epos4.eds")
+    master = can.Bus(interface="virtual", channel=p.channel)
+    master.send(can.Message(arbitration_id=cia301.NMT_ID, is_extended_id=False, data=bytes([cia301.NMT_STOP, NODE])))
+    master.shutdown()
+    code, _, err = _probe(tmp_path, p.channel, _mapping("maxon-epos4.eds"), capsys)
+    assert code == 3 and err.splitlines() == [
+        "flexrt probe: no SDO answer from node 1 within 0.2 s: node 1's heartbeat says NMT stopped, where no SDO is "
+        "served: NMT pre-operational (or a power cycle) first"]
 
 
 @pytest.mark.parametrize("fault_reset", [False, True])

@@ -173,7 +173,9 @@ def test_with_the_file_no_upload_asks_what_exists(make) -> None:
     ({"overrides": {(cia301.OD_IDENTITY, 1): 0x1234}},
      r"^bring-up step 'read 0x1018 identity': vendor/product 0x00001234/0x00402001, configured drive.vendor_id/"
      r"product_code 0x00000F1E/0x00402001$"),
-    ({"bootup": False}, r"^bring-up step 'wait for boot-up': no boot-up from node 1 within 0.5 s$"),
+    ({"bootup": False}, r"^bring-up step 'wait for boot-up': no boot-up from node 1 within 0.5 s: nothing from node "
+                        r"1: drive powered and connected, the bus up at the drive's bitrate\? \(a wrong bitrate shows "
+                        r"as error frames on a real controller; a bus-off one stays silent without restart-ms\)$"),
 ])
 def test_bringup_failures_name_the_step(make, drive_options: dict[str, Any], message: str) -> None:
     p = make(**drive_options)
@@ -183,7 +185,10 @@ def test_bringup_failures_name_the_step(make, drive_options: dict[str, Any], mes
 
 def test_bringup_sdo_timeout_message(make) -> None:
     p = make(make_config(hil={"sdo_timeout": 0.1}), sdo=False)  # the drive does not answer SDO (boot-up still comes)
-    with pytest.raises(BringUpError, match=r"^bring-up step 'read 0x1000 device type': SDO timeout after 0.1 s$"):
+    with pytest.raises(BringUpError, match=r"^bring-up step 'read 0x1000 device type': SDO timeout after 0.1 s "
+                                           r"\(node 1's heartbeat is on the bus \(pre-operational\) but an SDO "
+                                           r"answer did not come: another master busy with it, or its SDO server "
+                                           r"elsewhere\)$"):
         p.session.bring_up()
     assert p.drive.counters.sdo_requests == 0 and p.drive.counters.ignored_frames >= 1
 
