@@ -68,6 +68,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(0.0 < h.torque_actual_band <= 100.0, "hil.torque_actual_band", "must be in (0, 100] N m")
     _check(1 <= h.torque_actual_cycles <= 1000, "hil.torque_actual_cycles", "must be in [1, 1000]")
     _check(0.0 <= h.status_period <= 3600.0, "hil.status_period", "must be in [0, 3600] s")
+    _check(0.0 < h.recovery_step <= 100.0, "hil.recovery_step", "must be in (0, 100] N m per sample")
+    _check(0 <= h.recovery_samples <= 100_000, "hil.recovery_samples", "must be in [0, 100000]")
     _check(0.05 <= cfg.emulator.reply_deadline_fraction <= 0.95, "emulator.reply_deadline_fraction",
            "must be in [0.05, 0.95]")
     _check(h.max_missed >= 1, "hil.max_missed", f"must be at least 1, got {h.max_missed}")

@@ -208,6 +208,10 @@ class HilConfig:
     torque_actual_band: float = 0.1
     torque_actual_cycles: int = 3  # ... in this many control cycles in a row: safe stop (another node commanding)
     status_period: float = 1.0  # [s] between live status lines of flexrt run / hil (0: none)
+    # after missed samples or skipped periods the command moves at most recovery_step [N m] per sample, while
+    # coasting and for recovery_samples samples after the first new measurement (docs/design.md "Recovery")
+    recovery_step: float = 0.01
+    recovery_samples: int = 20
     position_limits: tuple[float, float] | None = None  # [rad] soft limits (low, high) on the link angle: safe stop
     realtime: bool = True  # SCHED_FIFO when permitted
     time_scale: float = 1.0  # wall period = time_scale * period (sync clock only: a slow-motion bench)

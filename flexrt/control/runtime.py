@@ -92,6 +92,8 @@ class ControlStep:
         self.lowpass_a = math.exp(-cc.torque_lowpass * T) if cc.torque_lowpass else 0.0
         self.u_max = self.scaling.max_torque
         self.ramp_rate = T / cfg.drive.torque_ramp if cfg.drive.torque_ramp > 0 else 0.0  # scale per sample
+        self.recovery_step = cfg.hil.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
+        self.recovery_samples = cfg.hil.recovery_samples
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
         self.reset()
@@ -109,6 +111,9 @@ class ControlStep:
         self.u_law: Any = 0.0  # unshaped law output of the last step
         self.xhat: tuple[Any, ...] = self.observer.xh  # estimate of x(t_k) before the update
         self.dhat: Any = 0.0
+        self.coasting = False  # a sample or a period was missed since the last measurement
+        self.recovering = 0  # samples left with the torque rate bounded (after a gap)
+        self.recovery_budget = 0  # samples the bound may still last
 
     def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None,
                  d_true: tuple[Any, Any] | None = None) -> Any:
@@ -134,6 +139,12 @@ class ControlStep:
                  command: bool) -> Any:
         obs = self.observer
         prior = obs.xh
+        if y is None or not command:
+            self.coasting = True
+            self.recovering = self.recovery_samples
+            self.recovery_budget = 10 * self.recovery_samples
+        elif self.coasting:  # the first measurement after a gap: the bounded rate goes on for recovery_samples
+            self.coasting = False
         if y is None:
             y = prior[0]
         t = k * self.T
@@ -156,6 +167,14 @@ class ControlStep:
             u = self.u_f = self.lowpass_a * self.u_f + (1.0 - self.lowpass_a) * u
         ops = self.ops
         u = ops.clip(u, -self.u_max, self.u_max)
+        if self.recovering and command:  # re-acquiring after a gap: no torque kick from the first corrections
+            step = self.recovery_step
+            bounded = ops.clip(u, self.u_prev - step, self.u_prev + step)
+            if not self.coasting:  # counts down on samples the bound did not bite, at most 10x as long
+                self.recovery_budget -= 1
+                if bounded == u or self.recovery_budget <= 0:
+                    self.recovering -= 1
+            u = bounded
         if self.ramp_rate and k * self.ramp_rate < 1.0:  # the enable ramp: 0 at k = 0, 1 from torque_ramp on
             u = u * (k * self.ramp_rate)
         if self.quantise:

@@ -1,0 +1,58 @@
+"""Recovery after a gap (hil.recovery_step / recovery_samples): while the step coasts and for a while after the
+first new measurement the command moves at most recovery_step per sample, so the observer's first corrections
+make no torque kick; without gaps nothing changes. Lockstep with the real emulated drive, design A, a run of the
+default config whose drive does not answer 12 SYNCs in a row (a 12 ms stall)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from flexrt.config import RunConfig, load_config
+from flexrt.control.runtime import build_control_step
+from tests.master.test_loop_lockstep import Rig
+from tests.support.config import ROOT
+
+GAP_AT, GAP = 1500, 12
+
+
+def config(recovery_step: float) -> RunConfig:
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, max_missed=1000, max_following_error=None,
+                                                            recovery_step=recovery_step))
+
+
+def torque(recovery_step: float, gap: int) -> tuple[np.ndarray, np.ndarray]:
+    cfg = config(recovery_step)
+    rig = Rig(cfg, duration=2.0, step=build_control_step(cfg, cfg.hil_controller()))
+    rig.lost_syncs = set(range(GAP_AT, GAP_AT + gap))
+    try:
+        rig.loop.run(rig.timer)
+        rec = rig.loop.records
+        return rec.k[: rec.n].copy(), rec.u[: rec.n].copy()
+    finally:
+        rig.close()
+
+
+def steps_after_gap(k: np.ndarray, u: np.ndarray) -> np.ndarray:
+    i = int(np.flatnonzero(k == GAP_AT - 1)[0])  # the row of the first missed sample (SYNC GAP_AT)
+    return np.abs(np.diff(u[i - 1: i + GAP + 60]))
+
+
+@pytest.fixture(scope="module")
+def runs() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    return {"bounded": torque(0.01, GAP), "unbounded": torque(100.0, GAP), "no-gap": torque(0.01, 0),
+            "no-gap-unbounded": torque(100.0, 0)}
+
+
+def test_without_gaps_the_bound_never_acts(runs) -> None:
+    assert np.array_equal(runs["no-gap"][1], runs["no-gap-unbounded"][1])
+
+
+def test_after_a_12_sample_gap_no_step_exceeds_the_bound(runs) -> None:
+    bounded, unbounded = steps_after_gap(*runs["bounded"]), steps_after_gap(*runs["unbounded"])
+    lsb = 1e-3  # the drive's torque LSB (1 per-mille of 1 N m): the command is quantised after the bound
+    assert bounded.max() <= 0.01 + lsb + 1e-12
+    assert unbounded.max() > 2 * 0.01  # the kick the bound removes
