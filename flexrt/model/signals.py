@@ -59,13 +59,23 @@ class SmoothStepReference:
         return (out[0], out[1], out[2], out[3], out[4])
 
 
-def _step_tables() -> tuple[tuple[tuple[float, int], ...], ...]:
-    """Per derivative order 0..4: the (coefficient, power) terms of d^n/du^n of SmoothStepReference's s(u)."""
+def _step_tables() -> tuple[tuple[float, ...], ...]:
+    """Per derivative order 0..4: the coefficients of d^n/du^n of SmoothStepReference's s(u), highest power first
+    (for Horner's rule), down to u^0."""
     out = []
     for order in range(5):
-        out.append(tuple((c * math.perm(5 + i, order), 5 + i - order)
-                         for i, c in enumerate(SmoothStepReference._C)))
+        coeffs = [0.0] * (10 - order)  # index = power
+        for i, c in enumerate(SmoothStepReference._C):
+            coeffs[5 + i - order] = c * math.perm(5 + i, order)
+        out.append(tuple(reversed(coeffs)))
     return tuple(out)
+
+
+def _horner(coeffs: tuple[float, ...], u: float) -> float:
+    acc = 0.0
+    for c in coeffs:
+        acc = acc * u + c
+    return acc
 
 
 _STEP_TABLES = _step_tables()
@@ -98,7 +108,7 @@ class RampedReference:
         if u <= 0.0:
             return (r[0] + self.offset, r[1], r[2], r[3], r[4])
         scale = self._scale
-        out = [r[n] + scale[n] * sum(c * u**p for c, p in _STEP_TABLES[n]) for n in range(5)]
+        out = [r[n] + scale[n] * _horner(_STEP_TABLES[n], u) for n in range(5)]
         out[0] += self.offset
         return (out[0], out[1], out[2], out[3], out[4])
 
