@@ -30,7 +30,8 @@ def reaction_time(cfg: RunConfig) -> float:
 
 def let_the_drive_react(controller: Child | None, cfg: RunConfig, log: Callable[[str], None]) -> None:
     """If ``controller`` was killed by a signal: say so in one line and leave the drive alone for
-    :func:`reaction_time`. Otherwise (it ended by itself, its stop sequence ran; or it still runs) return at once."""
+    :func:`reaction_time`. Otherwise (it ended by itself, its stop sequence ran; or it still runs) return at once.
+    Never raises: an interruption during the wait only ends it (the caller stops the processes next)."""
     proc = controller.proc if controller is not None else None
     code = proc.poll() if proc is not None else None
     if code is None or code >= 0:
@@ -42,4 +43,7 @@ def let_the_drive_react(controller: Child | None, cfg: RunConfig, log: Callable[
     wait = reaction_time(cfg)
     log(f"flexrt hil: the controller was killed ({name}), no stop sequence: the drive is left to its own watchdogs "
         f"for {wait:.2f} s before the bench stops it")
-    time.sleep(wait)
+    try:
+        time.sleep(wait)
+    except KeyboardInterrupt:  # Ctrl-C / SIGTERM (Terminated) meanwhile: the caller goes on stopping the bench now
+        log("flexrt hil: interrupted while the drive was left alone; stopping it now")
