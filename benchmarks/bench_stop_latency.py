@@ -6,12 +6,14 @@ when the first RPDO1 with torque 0 went out.
 
 Per run: the delay [ms] from the signal (``time.time()`` just before ``kill``) to the first torque-0 RPDO1 in
 ``bus.log`` (the hub's receive stamp, same clock), whether torque stayed 0 after it, and the torque the emulated
-drive applied last (plant.npz). Then the median and p90 per signal and over all runs.
+drive applied last (plant.npz), and how the controller's run ended (a run that ended by itself before the signal
+has no delay). Then the median and p90 per signal and over all runs. Another bench on this machine is waited for.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
@@ -28,16 +30,27 @@ from flexrt.app.stoplatency import torque_zero_after  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
 
 
-def one_run(config: Path, out: Path, sig: signal.Signals, after: float) -> tuple[float | None, bool, float | None]:
-    """(delay [s] or None, torque held at 0, last applied torque [N m] or None) of one interrupted bench."""
+def one_run(config: Path, out: Path, sig: signal.Signals, after: float
+            ) -> tuple[float | None, bool, float | None, str]:
+    """(delay [s] or None, torque held at 0, last applied torque [N m] or None, how the controller's run ended) of
+    one interrupted bench."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(config), "--duration", "20", "--out",
-                             str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        if "controller started" in line:
+    while True:  # another bench on this machine (the lock refuses ours): wait for it
+        proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(config), "--duration", "20", "--out",
+                                 str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
+        assert proc.stdout is not None
+        said = []
+        for line in proc.stdout:
+            said.append(line)
+            if "controller started" in line:
+                break
+        if any("controller started" in line for line in said):
             break
+        proc.wait(30)
+        if not any("another bench is running" in line for line in said):
+            raise SystemExit("".join(said))
+        time.sleep(1.0)
     time.sleep(after)  # bring-up, then control
     t_signal = time.time()
     proc.send_signal(sig)
@@ -48,7 +61,8 @@ def one_run(config: Path, out: Path, sig: signal.Signals, after: float) -> tuple
     if (out / "plant.npz").exists():
         with np.load(out / "plant.npz") as p:
             last = float(p["tau"][-1])
-    return (zero.delay if zero else None), bool(zero and zero.held), last
+    end = json.loads((out / "timing.json").read_text()).get("end", "") if (out / "timing.json").exists() else ""
+    return (zero.delay if zero else None), bool(zero and zero.held), last, str(end)
 
 
 def main() -> None:
@@ -60,14 +74,14 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "bench-stop")
     args = ap.parse_args()
     delays: dict[str, list[float]] = {s: [] for s in args.signals}
-    print(f"{'run':>4} {'signal':>7} {'to torque 0 [ms]':>17} {'held at 0':>10} {'last applied [N m]':>19}")
+    print(f"{'run':>4} {'signal':>7} {'to torque 0 [ms]':>17} {'held at 0':>10} {'last applied [N m]':>19}  end")
     for i in range(args.runs):
         name = args.signals[i % len(args.signals)]
-        d, held, last = one_run(args.config, args.out / f"run{i}", getattr(signal, f"SIG{name}"), args.after)
+        d, held, last, end = one_run(args.config, args.out / f"run{i}", getattr(signal, f"SIG{name}"), args.after)
         if d is not None:
             delays[name].append(d)
         print(f"{i:>4} {'SIG' + name:>7} {'-' if d is None else f'{d * 1e3:.2f}':>17} {str(held):>10} "
-              f"{'-' if last is None else f'{last:+.4f}':>19}", flush=True)
+              f"{'-' if last is None else f'{last:+.4f}':>19}  {end}", flush=True)
     every = [d for v in delays.values() for d in v]
     for name, v in [*delays.items(), ("all", every)]:
         if v:
