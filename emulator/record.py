@@ -69,22 +69,13 @@ class Recorder:
     def _append(self, kind: int, node: DriveNode, now: float, counts: tuple[int, int, int]) -> None:
         if self._row >= self.chunk:
             self._grow()
-        r = self._chunks[-1][self._row]
         axis, pv = node.axis, node.pv
-        r["kind"] = kind
-        r["sync"] = node.counters.syncs
-        r["wall"] = now
-        r["t"] = axis.t if axis.released else math.nan
-        r["x"] = axis.x
-        r["tau"] = node.torque.applied
-        r["target_tau"] = node.scaling.torque_si(node.device.target_raw)
-        r["statusword"] = pv[od.K_STATUSWORD]
-        r["nmt"] = node.nmt.state.value
-        r["state"] = plant.STATE_INDEX[node.sm.state]
-        r["error_code"] = pv[od.K_ERROR_CODE]
-        r["error_register"] = pv[od.K_ERROR_REGISTER]
-        r["emcys"] = node.counters.emcys
-        r["link_counts"], r["motor_counts"], r["motor_velocity"] = counts
+        # one tuple in plant.ROW's field order: a whole-row store is several times cheaper than field by field
+        self._chunks[-1][self._row] = (
+            kind, node.counters.syncs, now, axis.t if axis.released else math.nan, axis.x, node.torque.applied,
+            node.scaling.torque_si(node.device.target_raw), pv[od.K_STATUSWORD], node.nmt.state.value,
+            plant.STATE_INDEX[node.sm.state], pv[od.K_ERROR_CODE], pv[od.K_ERROR_REGISTER], node.counters.emcys,
+            *counts)
         self._row += 1
         self.rows += 1
         self._last = self._state(node)
