@@ -32,7 +32,7 @@ def bench_trace(cfg: RunConfig, name: str, records_path: Path, plant_path: Path)
         released = np.isfinite(p["t"])
         tp, x, tau = p["t"][released], p["x"][released], p["tau"][released]
     n = min(len(y), len(tp))
-    ref = make_reference(cfg)
+    ref = make_reference(cfg, float(y[0]) if len(y) else None)  # shifted to the first sample, as the step's (issue 8)
     plant = make_plant(cfg)
     nominal = nominal_params(cfg)
     ratio = nominal.I / nominal.J

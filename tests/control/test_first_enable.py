@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from flexrt.app.report import finish_bench_folder
 from flexrt.config import ReferenceConfig, RunConfig, load_config
 from flexrt.control.runtime import ControlStep, rest_state
 from flexrt.model.build import make_reference, true_params
@@ -125,7 +126,7 @@ def test_bench_from_an_arm_off_the_reference_equals_the_offline_simulation(tmp_p
     first sample (bench = simulation, sample for sample) and its following-error watchdog (0.5 rad) watches the same
     shifted reference (against x1d it would stop the run at once)."""
     cfg = _config(torque_ramp=0.1)
-    records, _ = run_lockstep(cfg, tmp_path)
+    records, plant = run_lockstep(cfg, tmp_path)
     rec = np.load(records)
     ctl = rec["k"] >= 0
     n = 1000
@@ -133,6 +134,9 @@ def test_bench_from_an_arm_off_the_reference_equals_the_offline_simulation(tmp_p
     assert sim["y"][0] == pytest.approx(Y0, abs=1e-4)
     np.testing.assert_array_equal(rec["y"][ctl][:n], sim["y"])
     np.testing.assert_array_equal(rec["u"][ctl][:n], sim["u"])
+    # the run folder's comparison tracks the same shifted reference on both sides
+    cmp = finish_bench_folder(cfg, tmp_path, records, plant, cfg.hil.duration, plots_on=False)
+    assert cmp["identical"] is True and cmp["rms_e1_relative_difference"] == 0.0
 
 
 def test_leaving_the_position_limits_stops_safely(tmp_path: Path) -> None:
