@@ -47,12 +47,14 @@ def test_send_periodic_on_a_grid_until_stopped_several_per_client(hub: LoopbackS
         stamps = [m.timestamp for m in a]
         diffs = [t1 - t0 for t0, t1 in zip(stamps, stamps[1:], strict=False)]
         assert abs(statistics.median(diffs) - PERIOD) < 0.5e-3
-        # no drift: each frame's stamp sits on the first one's grid, whatever the lateness of the ones before
-        k, phase = 0, []
+        # no drift: the stamps stay on one grid, whatever the lateness of the frames before (a task that waits a
+        # period after each late send drifts by its lateness every frame: ~0.1 ms here, 5 ms after 50 frames)
+        k, offset = 0, [0.0]
         for d, t in zip(diffs, stamps[1:], strict=True):
             k += round(d / PERIOD)
-            phase.append(abs(t - stamps[0] - k * PERIOD))
-        assert statistics.median(phase[len(phase) // 2:]) < 1e-3, phase[-10:]
+            offset.append(t - stamps[0] - k * PERIOD)
+        base = statistics.quantiles(offset, n=10)[0]  # the grid, as the on-time frames show it
+        assert statistics.median(o - base for o in offset[len(offset) // 2:]) < 1e-3, offset[-10:]
         collect(rx, 0.1)  # frames in flight before the stop reached the hub
         after = collect(rx, 0.3)
         assert _of(after, 0x123) == [] and len(_of(after, 0x124)) >= 10  # the other task runs on
