@@ -27,6 +27,7 @@ from types import FrameType
 import can
 
 from emulator.drive import DriveNode
+from emulator.faults import FaultPlayer
 from emulator.record import stream_path
 from flexrt.config import load_config
 from flexrt.errors import BusError, ConfigError
@@ -110,7 +111,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     rc = 0
     drive: DriveNode | None = None
     try:
-        drive = DriveNode(cfg, bus, clock_mode=args.clock, node_id=args.node_id, eds=eds)
+        player = FaultPlayer(cfg.faults.drive_side(), bus)  # faults.schedule (emulator.faults); none: bus as is
+        drive = DriveNode(cfg, player.bus, clock_mode=args.clock, node_id=args.node_id, eds=eds)
+        player.attach(drive)
         if args.record:
             _stream(drive, args.record)
         drive.start()
@@ -119,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(READY_LINE, flush=True)
         wall, cpu = time.monotonic(), time.thread_time()
         while not stop:
-            drive.poll(POLL_TIMEOUT)
+            player.poll(POLL_TIMEOUT)
             now, used = time.monotonic(), time.thread_time()
             gap = (now - wall) - (used - cpu) - POLL_TIMEOUT  # neither waiting nor running: not scheduled
             if gap >= GAP_NOTE:

@@ -9,7 +9,7 @@ import sys
 from flexrt.errors import FlexrtError
 
 # Subcommand modules under flexrt.commands, each with register(subparsers)
-COMMANDS = ("sim", "check", "run", "hil", "vcan", "probe", "recover")
+COMMANDS = ("sim", "check", "run", "hil", "vcan", "probe", "recover", "faults")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from flexrt.config.faults import FaultsConfig
+
 
 @dataclass(frozen=True)
 class PlantConfig:
@@ -253,6 +255,7 @@ class RunConfig:
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     hil: HilConfig = field(default_factory=HilConfig)
+    faults: FaultsConfig = field(default_factory=FaultsConfig)  # flexrt.config.faults
 
     @property
     def period(self) -> float:
