@@ -5,9 +5,9 @@
 Starts the hub (or, with ``--stock``, python-can-remote's own server), runs python-can's ``send_periodic`` from
 one client and listens on another. A frame's lateness is its bus stamp (the server's forward time) minus its grid
 point. After a stall the server sends once, for the newest grid point passed, so a lateness lies in [0, period)
-and a stamp's phase on the grid gives it; the grid's origin is put at the 0.1 % quantile of the phases (centred
-on their circular mean). Grid points without a frame (skipped in stalls) are counted. Prints p50 / p99 / p99.9 / max
-lateness [us]; compare runs on an idle and a busy host.
+and a stamp's phase on the grid gives it; the grid's phase is the one that makes the frames least late on
+average (the lower edge of the on-time frames' cluster). Grid points without a frame (skipped in stalls) are
+counted. Prints p10 / p50 / p90 / p99 / p99.9 / max lateness [us]; compare runs on an idle and a busy host.
 """
 
 from __future__ import annotations
@@ -46,18 +46,19 @@ def main() -> int:
         tx.shutdown()
         rx.shutdown()
     s, per = np.asarray(stamps), args.period
-    angle = 2 * np.pi * np.mod(s - s[0], per) / per
-    centre = per * np.arctan2(np.sin(angle).mean(), np.cos(angle).mean()) / (2 * np.pi)  # circular mean phase
-    v = np.mod(s - s[0] - centre + per / 2, per) - per / 2  # phases around it, in [-per/2, per/2)
-    origin = s[0] + centre + np.percentile(v, 0.1)
+    phase = np.mod(s - s[0], per)
+    candidates = np.unique(np.percentile(phase, np.linspace(0, 100, 401)))
+    mean_late = [np.mod(phase - c, per).mean() for c in candidates]
+    origin = s[0] + candidates[int(np.argmin(mean_late))]  # the grid phase that makes the frames least late
     late_s = np.mod(s - origin, per)
     late = late_s * 1e6
     k = np.round((s - origin - late_s) / per)
     skipped = int(k[-1] - k[0] + 1 - len(s))
-    q = np.percentile(late, [50, 99, 99.9])
+    q = np.percentile(late, [50, 99, 99.9, 10, 90])
     print(f"{'stock server' if args.stock else 'hub'}, period {args.period * 1e3:g} ms, {len(s)} frames, "
           f"{skipped} grid points skipped")
-    print(f"lateness us: p50 {q[0]:.0f}  p99 {q[1]:.0f}  p99.9 {q[2]:.0f}  max {late.max():.0f}")
+    print(f"lateness us: p10 {q[3]:.0f}  p50 {q[0]:.0f}  p90 {q[4]:.0f}  p99 {q[1]:.0f}  p99.9 {q[2]:.0f}  "
+          f"max {late.max():.0f}")
     return 0
 
 
