@@ -67,6 +67,7 @@ class Inbox:
         self._wall = wall  # the clock of the buses' frame timestamps (host time)
         self.sample = SampleAssembler(node_id, layout)
         self._watched = frozenset(self.own.watched)
+        self._syncs_before = 0  # SYNCs sent before this cycle's
         self.emcy_id = cia301.EMCY_BASE + node_id
         self.heartbeat_id = cia301.HEARTBEAT_BASE + node_id
         self.flags = 0
@@ -91,9 +92,10 @@ class Inbox:
         return n
 
     def begin(self) -> None:
-        """A new cycle: no flags, nothing of the sample gathered."""
+        """A new cycle: no flags, nothing of the sample gathered; its SYNC not sent yet."""
         self.flags = 0
         self.sample.reset()
+        self._syncs_before = self.own.syncs_sent
 
     def drain(self, stopping: bool) -> Stop | None:
         """Handle every frame queued now, then start this cycle's sample (the SYNC goes out next).
@@ -179,8 +181,9 @@ class Inbox:
         own = self.own
         if not own.own(msg):
             return None if stopping else watchdogs.foreign_frame(own.describe(msg))
-        if msg.arbitration_id == cia301.SYNC_ID and self.echo and own.newest_sync_echoed and not self.sample.started:
-            self.sample.start(msg.timestamp)
+        if (msg.arbitration_id == cia301.SYNC_ID and self.echo and own.newest_sync_echoed
+                and own.syncs_sent > self._syncs_before and not self.sample.started):
+            self.sample.start(msg.timestamp)  # the echo of this cycle's SYNC (a late echo of the last one is not)
         return None
 
     def _count(self, flags: int) -> None:

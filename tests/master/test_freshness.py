@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from flexrt.errors import SafetyStop
-from flexrt.master.records import FLAG_LATE_FRAME, FLAG_STOPPING
+from flexrt.master.records import FLAG_LATE_FRAME, FLAG_MISSED, FLAG_STOPPING
 from flexrt.protocol import cia301, cia402, codec
 from tests.master.test_loop_lockstep import Rig, at
 from tests.support.config import make_config
@@ -152,3 +152,21 @@ def test_the_intruders_frame_is_named_even_when_taken_for_an_echo_first() -> Non
     assert own.own(sync)  # the intruder's, taken for the echo
     assert not own.own(sync)  # the real echo: nothing outstanding
     assert own.foreign == 1
+
+
+def test_a_late_echo_and_answer_are_the_last_cycles_not_the_next(rig_factory) -> None:
+    """The bus (the hub) stalls after a SYNC: its echo and the drive's answer reach the loop only after the deadline,
+    before the next cycle's SYNC. That late echo must not start the next cycle's sample (it is the echo of the
+    last SYNC, not of this one): the late answer is refused, the next cycle takes its own sample after its own
+    SYNC. Before the fix each such stall made every following cycle use the previous SYNC's sample for good."""
+    rig: Rig = rig_factory(make_config(**long_run()), duration=0.3, marks_own=False)
+    stalls = {60, 120, 200}
+    rig.pre.append(lambda n: setattr(rig.loop_bus, "stall_next", True) if n in stalls else None)
+    rig.loop.run(rig.timer)
+    rec = rig.loop.records
+    for n in stalls:
+        assert rec.flags[n - 1] & FLAG_MISSED  # the stalled cycle: no sample by its deadline
+        assert rec.flags[n] & FLAG_LATE_FRAME and not rec.flags[n] & FLAG_MISSED  # the late answer refused
+    control = np.flatnonzero((rec.k[: rec.n] >= 0) & ~(rec.flags[: rec.n] & FLAG_STOPPING).astype(bool))
+    assert rig.loop.missed == len(stalls)  # one miss per stall, not a cycle late for good
+    assert np.all(np.isfinite(rec.sample_to_command_us[control][~(rec.flags[control] & FLAG_MISSED).astype(bool)]))

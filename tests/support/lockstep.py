@@ -33,6 +33,9 @@ class LockstepBus(can.BusABC):
         self.on_sync = on_sync
         self.pre_sync = pre_sync
         self.marks_own = marks_own
+        self.stall_next = False  # the next SYNC's echo and answer reach the loop only after its deadline
+        self._held: list[can.Message] = []  # frames the stall holds back (then read before anything else)
+        self._late: Callable[[], Any] | None = None
         self.rpdo_id = cia301.RPDO1_BASE + node_id
         self.fail_sends = 0
         super().__init__(channel=channel, can_filters=can_filters)
@@ -43,14 +46,25 @@ class LockstepBus(can.BusABC):
             self.fail_sends -= 1
             raise can.CanOperationError("Failed to transmit: No buffer space available [Error Code 105]")
         sync = msg.arbitration_id == cia301.SYNC_ID
+        if self._late is not None:  # the loop's next frame (RPDO1, after its deadline): the stall ends, the
+            late, self._late = self._late, None  # held echo and the drive's answer come before the next cycle
+            late()
         if sync and self.pre_sync is not None:
             self.pre_sync()
         self._bus.send(msg)
-        if sync:
+        if sync and self.stall_next:
+            self.stall_next = False
+            while (held := self._bus.recv(0.0)) is not None:  # the bus (the hub) stalls here: the echo and
+                self._held.append(held)  # all before it are held back
+            self._late = self.on_sync
+        elif sync:
             self.on_sync()
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        msg = self._bus.recv(0.0)
+        if self._held and self._late is None:
+            msg: can.Message | None = self._held.pop(0)
+        else:
+            msg = self._bus.recv(0.0) if not self._held else None
         if msg is not None and not self.marks_own:
             msg.is_rx = True
         return msg, False
