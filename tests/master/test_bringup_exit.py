@@ -39,10 +39,15 @@ CONSUMER_MS = 100  # the drive's watch on the master heartbeat
 GAP = 0.4  # [s] between runs: an armed consumer fires in it
 
 
+# at 100 Hz (slow enough for a drive served by a thread in real time) the filter and observer within Nyquist
+SLOW_CONTROLLER = {"c": {"kind": "cfb_paper", "filter": {"wn": 250.0}, "observer": {"design": {"radius": 100.0}}}}
+
+
 def exit_config(**drive: Any) -> RunConfig:
     return make_config(100.0, drive={"heartbeat_ms": 20, "heartbeat_timeout_ms": CONSUMER_MS,
                                      "abort_connection_option": c.ABORT_FAULT, **drive},
-                       hil={"duration": 0.3, "max_following_error": None, "bootup_timeout": 1.0})
+                       hil={"duration": 0.3, "max_following_error": None, "bootup_timeout": 1.0},
+                       controllers=SLOW_CONTROLLER)
 
 
 class Drive:
