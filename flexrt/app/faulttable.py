@@ -12,13 +12,16 @@ from typing import Any
 
 HEADER = ("fault", "detected at cycle", "reaction", "torque at stop", "records complete", "no orphan", "verdict")
 MESSAGE_WIDTH = 110  # characters of the reaction's message kept in the table
+NOT_DETECTED = 20  # [cycles] without a bound, a missed or late sample counted later than this is not the fault's
 
 
 def _detected(r: dict[str, Any]) -> str:
     n, bound = r.get("detected_at_cycle"), r.get("bound")
     by = "drive " if "drive <=" in r.get("expect", "") else ""
+    if bound is None:  # the controller cannot tell: a counted event long after is another one
+        return "not detected" if n is None or n > NOT_DETECTED else f"{n} (counted)"
     if n is None:
-        return "-" if bound is None else f"never (<= {bound})"
+        return f"never (<= {bound})"
     return f"{by}{n}" + (f" (<= {bound})" if bound is not None else "")
 
 

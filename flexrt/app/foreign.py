@@ -44,7 +44,8 @@ def frames_of(spec: ForeignSpec, node_id: int, rated_torque: float) -> tuple[can
 
 
 class ForeignNode:
-    """Sends ``spec``'s frames on ``bus`` from a daemon thread once :meth:`start` is called; :meth:`stop` ends it."""
+    """Sends ``spec``'s frames on ``bus`` from a daemon thread once :meth:`start` is called, then closes ``bus``;
+    :meth:`stop` ends it early."""
 
     def __init__(self, spec: ForeignSpec, bus: can.BusABC, node_id: int, rated_torque: float) -> None:
         self.spec = spec
@@ -55,6 +56,10 @@ class ForeignNode:
         self.errors = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"foreign-{spec.frame}", daemon=True)
+
+    @property
+    def started(self) -> bool:
+        return self._thread.ident is not None
 
     def start(self) -> None:
         self._thread.start()
@@ -75,6 +80,12 @@ class ForeignNode:
         self.sent += 1
 
     def _run(self) -> None:
+        try:
+            self._frames()
+        finally:  # while the bench's bus still serves: a bus left open fails to close once its server is gone
+            close_quietly(self.bus)
+
+    def _frames(self) -> None:
         if not self.repeat:
             self._send()
             return
@@ -97,5 +108,8 @@ class ForeignNode:
 def close_quietly(bus: can.BusABC | None) -> None:
     """Shut a python-can bus down, ignoring a server that is already gone."""
     if bus is not None:
-        with contextlib.suppress(Exception):
+        try:
             bus.shutdown()
+        except Exception:  # python-can's remote client raises OSError and others here
+            with contextlib.suppress(AttributeError):
+                bus._is_shutdown = True  # type: ignore[attr-defined]  # not once more from its __del__

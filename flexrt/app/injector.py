@@ -90,7 +90,8 @@ class Injector:
             node.stop()
         self._thread.join(5.0)
         for node in self._nodes:
-            close_quietly(node.bus)
+            if not node.started:
+                close_quietly(node.bus)
             if node.first_sent is not None:
                 self.events.append({"kind": "foreign_node", "frame": node.spec.frame, "mono": node.first_sent,
                                     "sent": node.sent, "send_errors": node.errors})

@@ -1,0 +1,59 @@
+"""The fault campaign: each standard row is a real `flexrt hil` bench (emulator and controller processes on the
+embedded bus) with its fault injected, measured from its run folder and judged (flexrt.app.campaign).
+
+A row's verdict is the one the README's table shows: detection within the row's bound, the reaction, zero torque
+after it (the drive's own rows), records readable to within 100 ms of the fault, no process left. Rows that fail
+because the controller lacks what would handle the fault are strict xfails that name what is missing: they turn
+into failures the day the feature lands, so that the mark is removed.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flexrt.app.campaign import LiveStatus, run_row
+from flexrt.app.faultrows import standard_rows
+from flexrt.config import load_config
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "default.yaml"
+pytestmark = pytest.mark.realtime
+
+MISSING = {  # row -> what the controller lacks (issue 9 item 2: re-acquisition without a torque kick)
+    "encoder_glitch": "one encoder sample 2000 counts off drives the command to rated torque: no innovation gating",
+    "encoder_stuck_100ms": "a stuck motor encoder drives the command to rated torque before the following error "
+                           "stops the run: no plausibility check of the encoders",
+}
+ROWS = standard_rows()
+
+
+@pytest.mark.parametrize("row", [pytest.param(r, id=r.name, marks=[pytest.mark.xfail(reason=MISSING[r.name],
+                                                                                    strict=True)]
+                                              if r.name in MISSING else []) for r in ROWS])
+def test_campaign_row(row, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    cfg = load_config(CONFIG)
+    out = io.StringIO()
+    result = run_row(cfg, CONFIG, row, tmp_path / row.name, LiveStatus(out))
+    assert result["measured"]["injected"], result
+    assert result["verdict"] == "pass", result["why"]
+    assert "RMS e1" in out.getvalue()  # the live status line ran (at most one line a second off a terminal)
+
+
+def test_the_command_writes_the_table_and_exits_2_on_a_wrong_row(tmp_path: Path) -> None:
+    bad = subprocess.run([sys.executable, "-m", "flexrt", "faults", str(CONFIG), "--only", "nope", "--out",
+                          str(tmp_path / "bad")], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "no row 'nope'" in bad.stderr
+    assert not (tmp_path / "bad").exists()
+    run = subprocess.run([sys.executable, "-m", "flexrt", "faults", str(CONFIG), "--only", "foreign_sdo", "--out",
+                          str(tmp_path / "c")], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    rows = json.loads((tmp_path / "c" / "faults.json").read_text())["rows"]
+    assert [r["name"] for r in rows] == ["foreign_sdo"] and rows[0]["verdict"] == "pass"
+    table = (tmp_path / "c" / "faults.md").read_text()
+    assert table.startswith("| fault | detected at cycle | reaction | torque at stop |") and "foreign_sdo" in table
