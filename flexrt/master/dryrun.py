@@ -25,10 +25,12 @@ import threading
 from dataclasses import dataclass, field
 
 from flexrt.errors import BringUpError
+from flexrt.master import faults
 from flexrt.master.bringup import DriveInfo, DriveSession
 from flexrt.master.dictionary import object_name
 from flexrt.master.journal import WriteJournal, Written, as_int
 from flexrt.protocol import cia301
+from flexrt.protocol import cia402 as c
 
 STATE_LOOK_PERIODS = 2.5  # heartbeat periods awaited for the drive's state (plus the SDO timeout)
 COMMUNICATION = (0x1000, 0x1FFF)  # CiA 301's communication profile area: what NMT reset communication reloads
@@ -103,6 +105,7 @@ def rehearse(session: DriveSession) -> DryRunReport:
     journal = WriteJournal(session.node.sdo)
     try:
         report.nmt_found = _look(session, watch, journal, report)
+        _not_driven(session)
         if report.nmt_found != cia301.HB_PRE_OPERATIONAL:
             with sdo.step("NMT pre-operational"):
                 nmt.send_command(cia301.NMT_PRE_OPERATIONAL)
@@ -149,6 +152,15 @@ def _look(session: DriveSession, watch: _StateWatch, journal: WriteJournal, repo
         report.notes.append(f"no heartbeat within {STATE_LOOK_PERIODS:g} periods of 0x1017 = {period_ms} ms: the "
                             "NMT state found is not known, the drive is left pre-operational")
     return state
+
+
+def _not_driven(session: DriveSession) -> None:
+    """A drive in Operation enabled is being driven (another master, another run): the dry run does not take it over
+    (NMT pre-operational would end its PDOs under torque)."""
+    sw, state = faults.state(session.sdo)
+    if state in (c.DriveState.OPERATION_ENABLED, c.DriveState.QUICK_STOP_ACTIVE):
+        raise session.sdo.fail("drive state", f"the drive is in '{state.value}' (statusword 0x{sw:04X}): another "
+                               "master is driving it; stop that first, the dry run does not take a drive over")
 
 
 def _reload(session: DriveSession, journal: WriteJournal, report: DryRunReport) -> int:

@@ -6,6 +6,9 @@ the Technosoft iPOS (no cyclic synchronous torque) in one line with exit 2, as `
 
 from __future__ import annotations
 
+import re
+import threading
+import time
 import uuid
 from pathlib import Path
 from typing import Any
@@ -19,6 +22,7 @@ from canopen import objectdictionary as odt
 from emulator.nmt import NmtState
 from flexrt.cli import main
 from flexrt.protocol import cia301
+from flexrt.protocol.cia402 import DriveState
 from tests.app.test_probe import Played, _mapping, play  # noqa: F401 - the fixture
 from tests.support.config import CST_DRIVES, real_drive
 from tests.support.drive import Downloads
@@ -172,3 +176,50 @@ def test_dry_run_with_a_dictionary_learnt_over_sdo(play, tmp_path, capsys) -> No
     code, out, _ = _run(tmp_path, p.channel, _mapping(name, eds=None), capsys, "--dry-run")
     assert code == 0 and out.splitlines()[-1] == "dry run: the drive is as it was found"
     assert _store_as(p, store) and p.drive.nmt.state is NmtState.PRE_OPERATIONAL
+
+
+class OtherMaster:
+    """Another master driving the drive: RPDO1 (Nanotec's default: controlword, modes of operation) then SYNC every
+    2 ms from a thread, so that the drive's RPDO / SYNC watchdog (20 periods) stays quiet."""
+
+    def __init__(self, channel: str) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.controlword = 0x06
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.wait(0.002):
+            self.bus.send(can.Message(arbitration_id=0x201, is_extended_id=False,
+                                      data=self.controlword.to_bytes(2, "little") + bytes([10])))
+            self.bus.send(can.Message(arbitration_id=cia301.SYNC_ID, is_extended_id=False))
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(2.0)
+        self.bus.shutdown()
+
+
+def test_a_drive_in_operation_enabled_is_not_taken_over(play, tmp_path, capsys) -> None:  # noqa: F811
+    """Another master drives it (operational, Operation enabled): one line, nothing written, left as it runs."""
+    name = "nanotec-c5e.eds"
+    p = play(name, overrides=HEARTBEAT_ON)
+    reader = Uploader(p, name)
+    other = OtherMaster(p.channel)
+    try:
+        reader.network.nmt.send_command(cia301.NMT_START)
+        for cw in (0x06, 0x07, 0x0F):
+            other.controlword = cw
+            time.sleep(0.05)
+        assert p.drive.state is DriveState.OPERATION_ENABLED
+        downloads = Downloads(p.drive)
+        code, out, err = _run(tmp_path, p.channel, _mapping(name, torque_constant=0.1), capsys, "--dry-run")
+        assert p.drive.state is DriveState.OPERATION_ENABLED and p.drive.nmt.state is NmtState.OPERATIONAL
+    finally:
+        other.close()
+        reader.close()
+    assert code == 3 and len(err.splitlines()) == 1 and re.match(
+        r"^flexrt run: bring-up step 'drive state': the drive is in 'operation enabled' \(statusword 0x[0-9A-F]{4}\): "
+        r"another master is driving it; stop that first, the dry run does not take a drive over$", err)
+    assert downloads.data == {}
