@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
+from typing import NoReturn
 
 from flexrt.errors import FlexrtError
 
@@ -12,8 +14,16 @@ from flexrt.errors import FlexrtError
 COMMANDS = ("sim", "check", "run", "hil", "vcan", "probe", "recover", "faults")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (``flexrt sim: --seed: invalid int value: 'x'``), exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        message = re.sub(r"^argument (\S+?)(/\S+)?: ", r"\1: ", message)
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flexrt", description=__doc__)
+    parser = OneLineParser(prog="flexrt", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         try:

@@ -15,6 +15,12 @@ class ConfigError(FlexrtError, ValueError):
     exit_code = 2
 
 
+class OutputError(FlexrtError):
+    """A file or folder the command must write cannot be created or written; the message names it."""
+
+    exit_code = 2
+
+
 class BringUpError(FlexrtError):
     """The drive did not come up; the message names the bring-up step that failed."""
 

@@ -35,7 +35,7 @@ def test_numeric_strings_are_coerced() -> None:
         (_with(plant={"stifness": 7.0}), "plant.stifness: unknown key"),
         (_with(plant={"substep": 10}), "plant.substep: unknown key (did you mean 'substeps'?)"),
         (_with(rate_hz="fast"), "rate_hz: expected a number, got 'fast'"),
-        (_with(rate_hz=-1000), "rate_hz: must be positive, got -1000.0"),
+        (_with(rate_hz=-1000), "rate_hz: must be in [1, 20000] Hz, got -1000.0"),
         (_with(plant={"substeps": 2.5}), "plant.substeps: expected an integer, got 2.5"),
         (_with(sensing={"quantise_link": "yes"}), "sensing.quantise_link: expected true or false, got 'yes'"),
         ({"controllers": {"a": {"kind": "pid", "observer": {"design": {}}}}},
@@ -70,7 +70,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         ("controllers:\n  a: {kind: cfb_delta, observer: {design: {}}}\nplant: {stifness: 1}\n",
          "plant.stifness: unknown key"),
         ("rate_hz: [1]\n", "rate_hz: expected a number, got [1]"),
-        ("rate_hz: -5\n", "rate_hz: must be positive, got -5.0"),
+        ("rate_hz: -5\n", "rate_hz: must be in [1, 20000] Hz, got -5.0"),
         ("plant: {I: 1\n", "invalid YAML"),
     ],
 )

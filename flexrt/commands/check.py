@@ -7,7 +7,6 @@ import json
 from typing import Any
 
 from flexrt.config import load_config
-from flexrt.sim.stability import check
 
 
 def register(sub: Any) -> None:
@@ -19,6 +18,8 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
+    from flexrt.sim.stability import check  # once the input is valid (commands/__init__.py)
+
     report = check(cfg)
     if args.json:
         print(json.dumps(report, indent=2))

@@ -11,11 +11,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from flexrt.app.hil import HilError, run_hil
-from flexrt.app.interrupts import terminate_interrupts
-from flexrt.app.report import describe
-from flexrt.app.run import fmt_percentiles
+from flexrt.commands.outdir import make_out_dir
 from flexrt.config import load_config
+from flexrt.config.overrides import with_flags
+from flexrt.errors import HilError
 
 
 def register(subparsers: Any) -> None:
@@ -32,8 +31,16 @@ def register(subparsers: Any) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
-    out = args.out or Path("runs") / f"{cfg.name}-hil"
+    cfg = with_flags(load_config(args.config), {"hil.duration": ("--duration", args.duration),
+                                                "emulator.clock": ("--clock", args.clock),
+                                                "hil.time_scale": ("--time-scale", args.time_scale)})
+    out = make_out_dir(args.out or Path("runs") / f"{cfg.name}-hil", "--out" if args.out else "run folder")
+    # the bench's modules only once the input is valid: a bad input is refused at once (commands/__init__.py)
+    from flexrt.app.hil import run_hil
+    from flexrt.app.interrupts import terminate_interrupts
+    from flexrt.app.report import describe
+    from flexrt.app.run import fmt_percentiles
+
     with terminate_interrupts():  # SIGTERM stops the bench as Ctrl-C does: no child left, the run folder written
         res = run_hil(cfg, Path(args.config), out, duration=args.duration, clock=args.clock,
                       time_scale=args.time_scale)

@@ -12,9 +12,9 @@ import json
 import sys
 from typing import Any
 
-from flexrt.app.probe import DEFAULT_BITRATE, probe_bus
 from flexrt.commands.busargs import add_bus_options, bus_of
 from flexrt.config import load_config
+from flexrt.config.overrides import check_flag
 
 EXIT_WOULD_NOT_COME_UP = 2
 
@@ -24,14 +24,18 @@ def register(subparsers: Any) -> None:
                               description=__doc__)
     p.add_argument("config", help="run configuration (YAML)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    p.add_argument("--bitrate", type=float, default=DEFAULT_BITRATE, help="CAN bitrate for the bus load [bit/s]")
+    p.add_argument("--bitrate", type=float, default=None,
+                   help="CAN bitrate for the bus load [bit/s] (default 1e6)")
     add_bus_options(p)
     p.set_defaults(func=handler)
 
 
 def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
-    report = probe_bus(cfg, bus_of(cfg.bus, args), args.bitrate)
+    check_flag(args.bitrate, "[1000, 1e7] bit/s", "--bitrate")
+    from flexrt.app.probe import probe_bus  # once the input is valid (commands/__init__.py)
+
+    report = probe_bus(cfg, bus_of(cfg.bus, args), **({} if args.bitrate is None else {"bitrate": args.bitrate}))
     if args.json:
         print(json.dumps(report, indent=2))
     else:

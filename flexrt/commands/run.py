@@ -11,9 +11,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from flexrt.app.run import execute, print_summary
 from flexrt.commands.busargs import add_bus_options, bus_of
+from flexrt.commands.outdir import make_out_dir
 from flexrt.config import load_config
+from flexrt.config.overrides import with_flags
 
 
 def register(subparsers: Any) -> None:
@@ -29,8 +30,7 @@ def register(subparsers: Any) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
-    out = args.out or Path("runs") / f"{cfg.name}-run"
+    cfg = with_flags(load_config(args.config), {"hil.duration": ("--duration", args.duration)})
     bus_cfg = bus_of(cfg.bus, args)
     if args.dry_run:  # no run folder: nothing runs
         from flexrt.app.run import dry_run
@@ -41,6 +41,9 @@ def handler(args: argparse.Namespace) -> int:
         if failure is not None:
             raise failure
         return 0
+    out = make_out_dir(args.out or Path("runs") / f"{cfg.name}-run", "--out" if args.out else "run folder")
+    from flexrt.app.run import execute, print_summary  # once the input is valid (commands/__init__.py)
+
     outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print)
     print_summary(outcome)
     if outcome.error is not None:

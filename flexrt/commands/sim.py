@@ -7,12 +7,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from flexrt.config import load_config
-from flexrt.errors import ConfigError
-from flexrt.sim import plots, runfolder
-from flexrt.sim.closed_loop import simulate
-from flexrt.sim.metrics import trace_metrics
-from flexrt.sim.montecarlo import run_monte_carlo
+from flexrt.commands.outdir import make_out_dir, writing_to
+from flexrt.config import RunConfig, load_config
+from flexrt.config.overrides import check_flag
 
 
 def register(sub: Any) -> None:
@@ -28,11 +25,23 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
-    if args.monte_carlo is not None and args.monte_carlo < 1:
-        raise ConfigError(f"--monte-carlo: needs at least 1 plant, got {args.monte_carlo}")
-    if not 0.0 <= args.spread < 0.9:
-        raise ConfigError(f"--spread: must be in [0, 0.9), got {args.spread}")
-    out = runfolder.prepare(args.out or runfolder.default_out_dir(cfg, "sim"), cfg)
+    check_flag(args.monte_carlo, "[1, 100000] plants", "--monte-carlo")
+    check_flag(args.spread, "[0, 0.9)", "--spread")
+    check_flag(args.seed, "[0, 4294967295]", "--seed")
+    from flexrt.sim import runfolder  # the simulation's modules once the input is valid (commands/__init__.py)
+
+    out = make_out_dir(args.out or runfolder.default_out_dir(cfg, "sim"), "--out" if args.out else "run folder")
+    with writing_to(out):
+        return _simulate(args, cfg, out)
+
+
+def _simulate(args: argparse.Namespace, cfg: RunConfig, out: Path) -> int:
+    from flexrt.sim import plots, runfolder
+    from flexrt.sim.closed_loop import simulate
+    from flexrt.sim.metrics import trace_metrics
+    from flexrt.sim.montecarlo import run_monte_carlo
+
+    runfolder.prepare(out, cfg)
     t0 = time.perf_counter()
     traces = [simulate(cfg, name) for name in cfg.controllers]
     metrics: dict[str, Any] = {"config": str(args.config), "window": list(cfg.metrics.window),

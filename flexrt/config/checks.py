@@ -1,9 +1,12 @@
-"""Range and consistency checks of a loaded configuration, beyond what the types express."""
+"""Checks of a loaded configuration beyond what the types express: first every numeric field's range (the table
+of :mod:`flexrt.config.bounds`), then what ties fields together (counts, patterns, cross-field limits)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
+from flexrt.config.bounds import check_bounds
 from flexrt.config.sections import ControllerConfig, RunConfig
 from flexrt.errors import ConfigError
 
@@ -13,8 +16,18 @@ def _check(cond: bool, path: str, msg: str) -> None:
         raise ConfigError(f"{path}: {msg}")
 
 
+MAX_SAMPLES = 10_000_000  # offline samples (duration x rate_hz) or bench cycles: both are held in memory
+
+
 def validate(cfg: RunConfig) -> RunConfig:
-    """Range and consistency checks that the types alone do not express."""
+    """Every numeric field in its range (:func:`~flexrt.config.bounds.check_bounds`), then the consistency checks."""
+    check_bounds(cfg)
+    _check(re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}", cfg.name) is not None, "name",
+           f"must be 1-64 letters, digits, '.', '_' or '-' (it names the run folder), got {cfg.name[:80]!r}")
+    _check(cfg.duration * cfg.rate_hz <= MAX_SAMPLES, "duration",
+           f"{cfg.duration:g} s at {cfg.rate_hz:g} Hz is more than {MAX_SAMPLES:.0e} samples")
+    _check(cfg.hil.duration * cfg.rate_hz <= MAX_SAMPLES, "hil.duration",
+           f"{cfg.hil.duration:g} s at {cfg.rate_hz:g} Hz is more than {MAX_SAMPLES:.0e} cycles")
     _check(cfg.rate_hz > 0, "rate_hz", f"must be positive, got {cfg.rate_hz}")
     _check(cfg.rate_hz <= 20000, "rate_hz", f"must be at most 20000, got {cfg.rate_hz}")
     _check(cfg.duration > 0, "duration", f"must be positive, got {cfg.duration}")
@@ -60,6 +73,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(len(cfg.controllers) > 0, "controllers", "at least one controller is needed")
     for name, c in cfg.controllers.items():
         _validate_controller(c, f"controllers.{name}")
+        _check(not c.predictor or (cfg.sensing.delay_periods == 1 and c.observer.delay_aware),
+               f"controllers.{name}.predictor", "needs sensing.delay_periods 1 and a delay-aware observer")
     w0, w1 = cfg.metrics.window
     _check(0 <= w0 < w1, "metrics.window", f"needs 0 <= start < end, got [{w0}, {w1}]")
     h = cfg.hil

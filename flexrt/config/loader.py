@@ -2,23 +2,29 @@
 
 Unknown keys, wrong types and missing required keys raise :class:`~flexrt.errors.ConfigError` whose message starts
 with the dotted key path (``plant.stifness: unknown key (did you mean 'stiffness'?)``). Floats accept ints and
-numeric strings such as ``1e-3`` (which PyYAML reads as a string) and must be finite.
+numeric strings such as ``1e-3`` (which PyYAML reads as a string) and must be finite; free-form (``Any``) values
+are bounded in size and depth (:mod:`flexrt.config.freeform`); every numeric field's range is checked after the
+build (:mod:`flexrt.config.bounds`, from :func:`~flexrt.config.checks.validate`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import types
 import typing
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-
 from flexrt.config.checks import validate
+from flexrt.config.freeform import MAX_STRING, check_freeform
 from flexrt.config.sections import ObjectRef, RunConfig
+from flexrt.config.yamlfile import read_yaml
 from flexrt.errors import ConfigError
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother = 3, 6, 4, 60, 60
 
 
 def _type_name(tp: Any) -> str:
@@ -29,7 +35,14 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if tp is Any:
+        check_freeform(value, path)
         return value
+    if origin in (dict, tuple) and args[-1 if origin is dict else 0] is Any:  # free-form: bounded as a whole
+        if not isinstance(value, dict if origin is dict else list | tuple):
+            raise ConfigError(f"{path}: expected a {'mapping' if origin is dict else 'list'}, got "
+                              f"{type(value).__name__}")
+        check_freeform(value, path)
+        return {str(k): v for k, v in value.items()} if origin is dict else tuple(value)
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
@@ -42,10 +55,10 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
             except ConfigError as e:
                 errors.append(str(e))
         raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: expected one of "
-                          + ", ".join(_type_name(a) for a in args if a is not type(None)) + f", got {value!r}")
+                          + ", ".join(_type_name(a) for a in args if a is not type(None)) + f", got {_short(value)}")
     if origin is Literal:
         if value not in args:
-            raise ConfigError(f"{path}: must be one of {', '.join(map(repr, args))}, got {value!r}")
+            raise ConfigError(f"{path}: must be one of {', '.join(map(repr, args))}, got {_short(value)}")
         return value
     if tp is ObjectRef:
         return _object_ref(value, path)
@@ -66,36 +79,48 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
         return tuple(_coerce(v, a, f"{path}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{path}: expected true or false, got {value!r}")
+            raise ConfigError(f"{path}: expected true or false, got {_short(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{path}: expected an integer, got {value!r}")
+            raise ConfigError(f"{path}: expected an integer, got {_short(value)}")
         return value
     if tp is float:
         if isinstance(value, bool):
-            raise ConfigError(f"{path}: expected a number, got {value!r}")
+            raise ConfigError(f"{path}: expected a number, got {_short(value)}")
         try:
             out = float(value)
         except (TypeError, ValueError):
-            raise ConfigError(f"{path}: expected a number, got {value!r}") from None
+            raise ConfigError(f"{path}: expected a number, got {_short(value)}") from None
+        except OverflowError:
+            raise ConfigError(f"{path}: must be finite, got an integer of {len(str(value))} digits") from None
         if not math.isfinite(out):
-            raise ConfigError(f"{path}: must be finite, got {value!r}")
+            raise ConfigError(f"{path}: must be finite, got {_short(value)}")
         return out
     if tp is complex:
         if isinstance(value, list | tuple) and len(value) == 2:
             return complex(_coerce(value[0], float, path), _coerce(value[1], float, path))
         if isinstance(value, str):
             try:
-                return complex(value.replace(" ", "").replace("i", "j"))
+                out_c = complex(value.replace(" ", "").replace("i", "j"))
             except ValueError:
                 raise ConfigError(f"{path}: expected a complex number like -400 or '-323.6+235.1j'") from None
+            if not (math.isfinite(out_c.real) and math.isfinite(out_c.imag)):
+                raise ConfigError(f"{path}: must be finite, got {_short(value)}")
+            return out_c
         return complex(_coerce(value, float, path))
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{path}: expected a string, got {value!r}")
+            raise ConfigError(f"{path}: expected a string, got {_short(value)}")
+        if len(value) > MAX_STRING or "\x00" in value:
+            raise ConfigError(f"{path}: must be at most {MAX_STRING} characters, without NUL")
         return value
     raise ConfigError(f"{path}: unsupported type {tp}")  # pragma: no cover - schema bug
+
+
+def _short(value: Any) -> str:
+    """``repr`` of a user's value, bounded in length and work: a wrong value may be a whole list, or an alias bomb."""
+    return _REPR.repr(value)
 
 
 def _object_ref(value: Any, path: str) -> ObjectRef:
@@ -111,9 +136,10 @@ def _object_ref(value: Any, path: str) -> ObjectRef:
         else:
             raise ValueError
     except ValueError:
-        raise ConfigError(f"{path}: expected an object like '0x60E4:1', got {value!r}") from None
+        raise ConfigError(f"{path}: expected an object like '0x60E4:1', got {_short(value)}") from None
     if not (0x1000 <= index <= 0xFFFF and 0 <= sub <= 0xFF):
-        raise ConfigError(f"{path}: object index must be in 0x1000..0xFFFF and sub-index in 0..255, got {value!r}")
+        raise ConfigError(f"{path}: object index must be in 0x1000..0xFFFF and sub-index in 0..255, "
+                          f"got {_short(value)}")
     return ObjectRef(index, sub)
 
 
@@ -176,12 +202,7 @@ def _with_profile(drive: dict[str, Any], base: Path) -> dict[str, Any]:
         return drive
     path = (base / profile).resolve()
     drive["profile"] = str(path)
-    try:
-        values = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise ConfigError(f"drive.profile: cannot read {profile} ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        raise ConfigError(f"drive.profile: {profile} is not valid YAML ({getattr(e, 'problem', e)})") from None
+    values = read_yaml(path, "drive.profile", profile)
     if not isinstance(values, dict):
         raise ConfigError(f"drive.profile: {profile} must be a mapping of drive keys")
     if "profile" in values:
@@ -194,17 +215,7 @@ def _with_profile(drive: dict[str, Any], base: Path) -> dict[str, Any]:
 def load_config(path: str | Path) -> RunConfig:
     """Read and validate a YAML run configuration; raises ConfigError with the key path on any mistake."""
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}:{where} invalid YAML ({getattr(e, 'problem', e)})") from None
-    return from_mapping(data, str(path), p.resolve().parent)
+    return from_mapping(read_yaml(p, str(path)), str(path), p.resolve().parent)
 
 
 def to_mapping(cfg: Any) -> Any:
