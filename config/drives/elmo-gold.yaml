@@ -11,4 +11,4 @@ torque_scale: rated_torque                    # per-mille of 0x6076, which ships
                                               # torque in Elmo's tool, or sdo: [{object: 0x6076, value: <mN m>}]
 quick_stop_option: 2
 abort_connection_option: 3
-torque_ramp: 0.1                              # [s] first enable: the command scaled from 0 to 1 (flexrt)
+torque_ramp: 0.05                             # [s] first enable: the command scaled from 0 to 1 (flexrt)

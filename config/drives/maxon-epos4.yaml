@@ -13,4 +13,4 @@ torque_scale: rated_torque                    # 0x6071/0x6077 in per-mille of 0x
                                               # sdo: [{object: 0x6076, value: <mN m>}]
 quick_stop_option: 2                          # 0x605A: quick stop ramp, then switch on disabled
 abort_connection_option: 3                    # 0x6007: quick stop on a communication loss
-torque_ramp: 0.1                              # [s] first enable: the command scaled from 0 to 1 (flexrt)
+torque_ramp: 0.05                             # [s] first enable: the command scaled from 0 to 1 (flexrt)

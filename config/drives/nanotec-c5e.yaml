@@ -12,4 +12,4 @@ rated_current: 0x203B:1                       # motor rated current [mA] (I2t pa
 # torque_constant: <N m/A>                    # your motor's kt; rated current [mA] x kt must be rated_torque_mNm
 quick_stop_option: 2
 abort_connection_option: 3
-torque_ramp: 0.1                              # [s] first enable: the command scaled from 0 to 1 (flexrt)
+torque_ramp: 0.05                             # [s] first enable: the command scaled from 0 to 1 (flexrt)
