@@ -1,9 +1,8 @@
 """The emulated CiA 402 servo drive node: frames in, frames out, the plant stepped on SYNC.
 
-:class:`DriveNode` is steppable and single-threaded: the caller passes every received frame to
-:meth:`DriveNode.on_message` with the time ``now`` [s] of its clock and calls :meth:`DriveNode.tick` for the
-timers (heartbeat, watchdogs); :meth:`DriveNode.poll` does both from the node's bus. SDO requests are served by
-canopen's ``LocalNode`` called from here, so no thread of canopen's runs either.
+:class:`DriveNode` is steppable, single-threaded: :meth:`~DriveNode.on_message` takes each frame with the time ``now``
+[s] of its clock, :meth:`~DriveNode.tick` runs the timers, :meth:`~DriveNode.poll` does both from the node's bus.
+SDO requests are served by canopen's ``LocalNode`` called from here, so no thread of canopen's runs either.
 
 The node owns the bus I/O and composes its parts, each of one concept: object store and EDS/DCF (:mod:`emulator.od`;
 the configuration's values in it, :mod:`emulator.startup`), SDO side (:mod:`emulator.sdo_effects`), NMT side
@@ -37,6 +36,7 @@ import can
 
 from emulator import od, pdo, startup
 from emulator.axis import Axis, TorqueStage
+from emulator.backlog import Backlog
 from emulator.counters import DriveCounters
 from emulator.device import DeviceControl
 from emulator.emcy import EmcyProducer
@@ -66,7 +66,6 @@ class DriveNode:
     defaults (:mod:`emulator.od`, :mod:`emulator.startup`). record: keep the per-SYNC record (:mod:`emulator.record`).
 
     Options that make it another drive (bring-up against a drive that differs from the configuration):
-
     overrides: ``{(index, subindex): raw value}`` start-up values written after those of ``cfg.drive``, restored
         on every NMT reset like them (e.g. ``{(0x1000, 0): 0x00020191}``, a CiA 401 device). The drive reports
         them over SDO; those it acts on (0x6072, 0x6087, 0x6007, 0x605A, 0x6060, 0x1016, 0x1017, PDO parameters)
@@ -76,8 +75,8 @@ class DriveNode:
     bootup: send the boot-up frame (0x700 + id, 0x00) at power-on and after NMT resets (False: it is lost).
     sdo: answer SDO requests (False: they are ignored and counted, as of a node whose SDO server is dead).
 
-    Its parts are attributes (``objs``, ``nmt``, ``device`` with ``sm`` and ``torque``, ``pdos``, ``sync``,
-    ``emcy``, ``axis``, ``recorder``); ``pv`` holds the process values (raw), ``counters`` the event counts.
+    Its parts are attributes (``objs``, ``nmt``, ``device`` with ``sm`` and ``torque``, ``pdos``, ``sync``, ``emcy``,
+    ``axis``, ``recorder``, ``rx``); ``pv`` holds the process values (raw), ``counters`` the event counts.
     """
 
     def __init__(self, cfg: RunConfig, bus: can.BusABC, *, clock: Callable[[], float] = time.monotonic,
@@ -92,6 +91,7 @@ class DriveNode:
             raise ConfigError(f"drive.node_id: must be in [1, 127], got {self.node_id}")
         self.cfg = cfg
         self.bus = bus
+        self.rx = Backlog(bus)  # the receive queue, with a look ahead for a newer SYNC (emulator.backlog)
         self.clock = clock
         self.serves_sdo = sdo
         self.period = cfg.period
@@ -154,13 +154,13 @@ class DriveNode:
     def poll(self, timeout: float | None, max_batch: int = 32) -> int:
         """Receive and handle up to ``max_batch`` frames (the first waits ``timeout`` [s]), then :meth:`tick`."""
         n = 0
-        msg = self.bus.recv(timeout)
+        msg = self.rx.recv(timeout)
         while msg is not None:
             self.on_message(msg, self.clock())
             n += 1
             if n >= max_batch:
                 break
-            msg = self.bus.recv(0.0)
+            msg = self.rx.recv(0.0)
         self.tick(self.clock())
         return n
 
@@ -256,7 +256,7 @@ class DriveNode:
         if len(msg.data) > 1:
             self.counters.ignored_frames += 1
             return
-        handled, now = now, self.sync.latched_at(msg.timestamp, now)
+        now = self.sync.latched_at(msg.timestamp, now)
         c = self.counters
         c.syncs += 1
         dt = self.sync.on_sync(msg.timestamp, now, self.axis)
@@ -281,7 +281,7 @@ class DriveNode:
         pv = self.pv
         pv[self.link_key], pv[od.K_POSITION], pv[od.K_VELOCITY] = counts
         # (d) transmit: a real drive samples at SYNC in hard real time and never answers old SYNCs in a burst
-        if operational and not self.sync.too_late(handled - now, c):
+        if operational and not self.sync.too_late(self.clock() - now, self.rx.sync_waiting(), c):
             self.pdos.transmit()
         if self.recorder is not None:
             self.recorder.on_sync(self, now, counts)

@@ -73,13 +73,13 @@ class SyncClock:
         age = time.time() - stamp
         return now - age if 0.0 < age < MAX_STAMP_AGE else now
 
-    def too_late(self, age: float, counters: DriveCounters) -> bool:
-        """A SYNC handled ``age`` [s] after it reached the bus (:meth:`latched_at`): True (counted in
-        ``unanswered_syncs``) if beyond the reply deadline. Its answer would reach the master after the master's
-        deadline, or after the next SYNC, where it would pass for that SYNC's: a real drive, which samples in hard
-        real time, never answers a backlog of SYNCs after a stall; it drops them. The plant and the torque still
-        step on it (physical time passed)."""
-        if age <= self.reply_deadline:
+    def too_late(self, age: float, newer: bool, counters: DriveCounters) -> bool:
+        """A SYNC about to be answered ``age`` [s] after it reached the bus (:meth:`latched_at`), ``newer``: the
+        next SYNC already waiting. True (counted in ``unanswered_syncs``) if either, or beyond the reply deadline:
+        the answer would reach the master after its deadline, or after the next SYNC, where it would pass for that
+        SYNC's. A real drive, which samples in hard real time, never answers a backlog of SYNCs after a stall; it
+        drops them. The plant and the torque still step on it (physical time passed)."""
+        if age <= self.reply_deadline and not newer:
             return False
         counters.unanswered_syncs += 1
         return True
