@@ -2,8 +2,10 @@
 
     python benchmarks/bench_cycle.py [--cycles 20000] [--layout compact standard]
 
-The bus answers every SYNC at once with the layout's TPDOs from prebuilt, reused frames, and keeps the drive's
-CiA 402 state with the emulator's pure state machine, so the figures are the loop's own work (plus the control
+The bus echoes the loop's own frames (as ``receive_own_messages`` does: the sample starts at the SYNC's echo),
+answers every SYNC at once with the layout's TPDOs from prebuilt, reused frames, reports as torque actual the
+torque of the last RPDO1 (as the drive does, so the plausibility watchdog holds), and keeps the drive's CiA 402
+state with the emulator's pure state machine, so the figures are the loop's own work (plus the control
 step: the shipped ``design_a``, and a zero law for the loop alone). Also printed: the Python heap's growth over the
 measured cycles (tracemalloc), which must stay at zero for a hot path that allocates nothing lasting.
 """
@@ -50,21 +52,31 @@ class CannedDrive(can.BusABC):
         self.frames = [can.Message(arbitration_id=p.cob_id, data=bytearray(p.layout.size), is_extended_id=False)
                        for p in pdomap.sample_pdos(node_id, layout)]
         self.queue: deque[can.Message] = deque()
+        self.echoes = {i: can.Message(arbitration_id=i, data=bytearray(8), is_extended_id=False, is_rx=False)
+                       for i in (cia301.SYNC_ID, self.rpdo_id, cia301.NMT_ID)}  # reused: no allocation per frame
+        self.pending_torque = self.torque = 0
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         aid = msg.arbitration_id
+        echo = self.echoes.get(aid)
+        if echo is not None:
+            echo.data[: len(msg.data)] = msg.data
+            echo.dlc = len(msg.data)
+            echo.timestamp = time.time()
+            self.queue.append(echo)
         if aid == self.rpdo_id:
-            self.cw = codec.RPDO1.unpack_from(msg.data)[0]
+            self.cw, self.pending_torque = codec.RPDO1.unpack_from(msg.data)
         elif aid == cia301.SYNC_ID:
             self.sm.controlword(self.cw)
+            self.torque = self.pending_torque  # applied at SYNC, reported in this SYNC's sample
             sw = self.sm.statusword()
             link = int(0.5 * math.sin(self.k * 1e-3) * self.scale)
             self.k += 1
             now = time.time()
             if self.layout == "compact":
-                codec.TPDO_COMPACT.pack_into(self.frames[0].data, 0, sw, link, -12)
+                codec.TPDO_COMPACT.pack_into(self.frames[0].data, 0, sw, link, self.torque)
             else:
-                codec.TPDO1.pack_into(self.frames[0].data, 0, sw, -12, 10)
+                codec.TPDO1.pack_into(self.frames[0].data, 0, sw, self.torque, 10)
                 codec.TPDO2.pack_into(self.frames[1].data, 0, link, 0)
                 codec.TPDO3.pack_into(self.frames[2].data, 0, link)
             for m in self.frames:
@@ -84,7 +96,7 @@ class ZeroStep:
     xhat = (0.0, 0.0, 0.0, 0.0)
     dhat = 0.0
 
-    def reset(self) -> None:
+    def reset(self, y0: float | None = None) -> None:
         pass
 
     def __call__(self, k: int, y: float | None) -> float:
@@ -117,6 +129,7 @@ def bench(cfg, step, layout: str, cycles: int) -> tuple[list[float], int]:
     for _ in range(1000):  # enabling handshake and warm-up
         cycle()
     assert loop.phase is Phase.CONTROL
+    assert loop.inbox.echo and loop.missed == 0 and loop.torque_mismatches == 0  # the real path: bus order
     for n in range(cycles):
         t0 = clock()
         cycle()
