@@ -87,6 +87,23 @@ class Bench:
                     "controller": r"controller started \(pid (\d+)"}
         self.pid = {name: int(m.group(1)) for name, pat in patterns.items() if (m := re.search(pat, text))}
 
+    def in_control(self, after: float = 0.5) -> None:
+        """Read the output on until the drive is up (a busy host may still be importing at a fixed delay), then
+        ``after`` [s] more of control."""
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line)
+            if "flexrt run: drive node" in line:
+                break
+        time.sleep(after)
+
+    def running(self) -> bool:
+        """Still running (else the bench ended by itself before the test acted: its output says why)."""
+        if self.proc.poll() is None and all(_alive(p) for p in self.pid.values()):
+            return True
+        code, text, err = self.finish()
+        pytest.fail(f"the bench ended before the test acted (exit {code}): {err or text}")
+
     def finish(self, timeout: float = 90.0) -> tuple[int, str, str]:
         rest, err = self.proc.communicate(timeout=timeout)
         return self.proc.returncode, "".join(self.lines) + rest, err
@@ -101,7 +118,8 @@ def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         out = tmp_path / sig.name
         bench = Bench(out)
-        time.sleep(2.0)  # bring-up (~0.5 s), then control
+        bench.in_control(1.0)
+        assert bench.running()
         t_signal = time.time()
         bench.proc.send_signal(sig)
         code, text, err = bench.finish()
@@ -125,7 +143,8 @@ def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: 
     before = qos.read_text() if qos.exists() else None
     out = tmp_path / "run"
     bench = Bench(out)
-    time.sleep(1.5)
+    bench.in_control(1.0)
+    assert bench.running()
     children = _descendants(bench.proc.pid)
     assert set(bench.pid.values()) <= children and len(children) >= 3, (bench.pid, children)
     bench.proc.kill()
@@ -168,7 +187,8 @@ def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(t
     (no traceback anywhere in the bench's output), after writing records.npz and timing.json."""
     out = tmp_path / "run"
     bench = Bench(out)
-    time.sleep(2.0)
+    bench.in_control(1.0)
+    assert bench.running()
     os.kill(bench.pid["hub"], signal.SIGKILL)
     code, text, err = bench.finish()
     assert "Traceback" not in text + err + (out / "controller.log").read_text()
@@ -188,7 +208,8 @@ def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
     frozen."""
     out = tmp_path / "run"
     bench = Bench(out)
-    time.sleep(2.0)
+    bench.in_control(1.0)
+    assert bench.running()
     for p in bench.pid.values():
         os.kill(p, signal.SIGSTOP)
     time.sleep(0.060)
@@ -200,5 +221,5 @@ def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
     m = re.search(r"host stall of (\d+) ms at t=([0-9.]+) s: both processes were frozen; see README 'Real-time' "
                   r"\(EMCY from drive node 1: code 0x8250", err)
     assert m is not None, (text, err)
-    assert 40 <= int(m.group(1)) <= 500 and 1.0 <= float(m.group(2)) <= 2.5, m.group(0)
+    assert 40 <= int(m.group(1)) <= 500 and 0.0 < float(m.group(2)) < 2.1, m.group(0)
     assert len(err.strip().splitlines()) == 1

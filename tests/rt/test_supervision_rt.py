@@ -63,8 +63,9 @@ with polling_idle([0, 1], print, {path!r}) as done:
     owner.kill()  # SIGKILL: no exit path of the owner runs
     owner.wait(5)
     end = time.monotonic() + 5.0
-    while time.monotonic() < end and "n/a" in ((tmp_path / "cpu0").read_text(), (tmp_path / "cpu1").read_text()):
-        time.sleep(0.02)
+    restored = ("0", "20")
+    while time.monotonic() < end and ((tmp_path / "cpu0").read_text(), (tmp_path / "cpu1").read_text()) != restored:
+        time.sleep(0.02)  # (a read between the guard's truncate and write sees "")
     assert (tmp_path / "cpu0").read_text() == "0" and (tmp_path / "cpu1").read_text() == "20"
 
 
