@@ -11,7 +11,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from flexrt.commands.outdir import make_out_dir
+from flexrt.commands.busargs import check_interface
+from flexrt.commands.outdir import run_folder
 from flexrt.config import load_config
 from flexrt.config.overrides import with_flags
 from flexrt.errors import HilError
@@ -34,14 +35,16 @@ def handler(args: argparse.Namespace) -> int:
     cfg = with_flags(load_config(args.config), {"hil.duration": ("--duration", args.duration),
                                                 "emulator.clock": ("--clock", args.clock),
                                                 "hil.time_scale": ("--time-scale", args.time_scale)})
-    out = make_out_dir(args.out or Path("runs") / f"{cfg.name}-hil", "--out" if args.out else "run folder")
+    check_interface(cfg.bus)
+    out = args.out or Path("runs") / f"{cfg.name}-hil"
     # the bench's modules only once the input is valid: a bad input is refused at once (commands/__init__.py)
     from flexrt.app.hil import run_hil
     from flexrt.app.interrupts import terminate_interrupts
     from flexrt.app.report import describe
     from flexrt.app.run import fmt_percentiles
 
-    with terminate_interrupts():  # SIGTERM stops the bench as Ctrl-C does: no child left, the run folder written
+    with run_folder(out, "--out" if args.out else "run folder"), terminate_interrupts():
+        # SIGTERM stops the bench as Ctrl-C does: no child left, the run folder written
         res = run_hil(cfg, Path(args.config), out, duration=args.duration, clock=args.clock,
                       time_scale=args.time_scale)
     t = res.timing or {}

@@ -3,7 +3,8 @@
 :func:`make_out_dir` is called once everything else is checked, right before the run starts, so that a run that
 never starts leaves no folder behind. It refuses a path that exists and is not a writable folder, or whose first
 existing parent is not one, and then creates it (a refusal only then, e.g. on a read-only file system, is one line
-too).
+too). :func:`run_folder` does the same for the length of a run, and removes the folders it created if the run
+ends in an error before writing anything into them (a second bench refused by the bench lock, ...).
 """
 
 from __future__ import annotations
@@ -39,6 +40,21 @@ def make_out_dir(out: Path, label: str) -> Path:
     except OSError as e:
         raise OutputError(f"{label}: cannot create {out} ({e.strerror or type(e).__name__})") from None
     return out
+
+
+@contextlib.contextmanager
+def run_folder(out: Path, label: str) -> Iterator[Path]:
+    """:func:`make_out_dir` for the block; if the block raises, the folders this created and that are still empty
+    are removed again (never a folder that existed, never one with a file in it)."""
+    new = [p for p in (out, *out.parents) if not p.exists()]
+    make_out_dir(out, label)
+    try:
+        yield out
+    except BaseException:
+        for p in new:  # the deepest first
+            with contextlib.suppress(OSError):
+                p.rmdir()  # only an empty folder
+        raise
 
 
 @contextlib.contextmanager

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from flexrt.commands.busargs import add_bus_options, bus_of
-from flexrt.commands.outdir import make_out_dir
+from flexrt.commands.outdir import run_folder
 from flexrt.config import load_config
 from flexrt.config.overrides import with_flags
 
@@ -41,10 +41,11 @@ def handler(args: argparse.Namespace) -> int:
         if failure is not None:
             raise failure
         return 0
-    out = make_out_dir(args.out or Path("runs") / f"{cfg.name}-run", "--out" if args.out else "run folder")
+    out = args.out or Path("runs") / f"{cfg.name}-run"
     from flexrt.app.run import execute, print_summary  # once the input is valid (commands/__init__.py)
 
-    outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print)
+    with run_folder(out, "--out" if args.out else "run folder"):
+        outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print)
     print_summary(outcome)
     if outcome.error is not None:
         raise outcome.error

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from flexrt.commands.outdir import make_out_dir, writing_to
+from flexrt.commands.outdir import run_folder, writing_to
 from flexrt.config import RunConfig, load_config
 from flexrt.config.overrides import check_flag
 
@@ -30,8 +30,8 @@ def run(args: argparse.Namespace) -> int:
     check_flag(args.seed, "[0, 4294967295]", "--seed")
     from flexrt.sim import runfolder  # the simulation's modules once the input is valid (commands/__init__.py)
 
-    out = make_out_dir(args.out or runfolder.default_out_dir(cfg, "sim"), "--out" if args.out else "run folder")
-    with writing_to(out):
+    out = args.out or runfolder.default_out_dir(cfg, "sim")
+    with run_folder(out, "--out" if args.out else "run folder"), writing_to(out):
         return _simulate(args, cfg, out)
 
 

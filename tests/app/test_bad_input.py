@@ -71,19 +71,22 @@ EDITS: dict[str, tuple[Callable[[str], str], str]] = {
                                                    "hil: {controller: design_a, duration: 3.0e7"),
                                "hil.duration: must be in (0, 3600] s, got 30000000.0"),
     "a run name that climbs out of runs/": (lambda t: t.replace("name: default", "name: ../../x"), "name: must be"),
+    "a misspelt bus interface": (lambda t: t.replace("bus: {interface: auto}", "bus: {interface: sockettcan}"),
+                                 "bus.interface: unknown python-can interface 'sockettcan' (auto, or one of "),
 }
+NOT_CHECKED_BY = {"a misspelt bus interface": ("check", "sim")}  # the offline commands open no bus
 
 
-def _cli(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+def _cli(cwd: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     root = Path(__file__).resolve().parents[2]
     return subprocess.run([sys.executable, "-m", "flexrt", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=TIMEOUT, env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
+                          timeout=TIMEOUT, env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin", **(env or {})})
 
 
-def _refused(cwd: Path, message: str, *args: str) -> None:
+def _refused(cwd: Path, message: str, *args: str, env: dict[str, str] | None = None) -> None:
     """The command ends with exit 2 and exactly one stderr line holding ``message``, and leaves no folder."""
     before = set(cwd.iterdir())
-    r = _cli(cwd, *args)
+    r = _cli(cwd, *args, env=env)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2, (args, r.returncode, r.stderr[-2000:])
     assert "Traceback" not in r.stderr, r.stderr[-2000:]
@@ -98,13 +101,10 @@ def test_a_bad_config_is_one_line_on_sim_check_and_hil(root: Path, tmp_path: Pat
     edited = edit(text)
     assert edited != text, "the edit no longer applies to config/default.yaml"
     (tmp_path / "bad.yaml").write_text(edited)
-    _refused(tmp_path, message, "check", "bad.yaml")
-    _refused(tmp_path, message, "sim", "bad.yaml", "--no-plots")
-    _refused(tmp_path, message, "sim", "bad.yaml", "--out", "out")
-    _refused(tmp_path, message, "hil", "bad.yaml", "--out", "out")
-    _refused(tmp_path, message, "hil", "bad.yaml")
-    _refused(tmp_path, message, "run", "bad.yaml", "--out", "out")
-    _refused(tmp_path, message, "probe", "bad.yaml")
+    for command, *args in (("check",), ("sim", "--no-plots"), ("sim", "--out", "out"), ("hil", "--out", "out"),
+                           ("hil",), ("run", "--out", "out"), ("probe",)):
+        if command not in NOT_CHECKED_BY.get(name, ()):
+            _refused(tmp_path, message, command, "bad.yaml", *args)
 
 
 @pytest.mark.parametrize(("raw", "message"), [
@@ -159,3 +159,20 @@ def test_hil_refuses_at_load_before_any_process(root: Path, tmp_path: Path) -> N
                        env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
     assert r.returncode == 2 and r.stdout == "", r.stdout  # "flexrt hil: bus ..." would be the bench starting
     assert not (tmp_path / "out").exists()
+
+
+def test_a_second_bench_leaves_no_folder(root: Path, tmp_path: Path) -> None:
+    """Refused by the bench lock after every input was valid: the run never started, its folder is removed."""
+    from flexrt.app.claims import BENCH
+    from flexrt.rt.lock import acquire
+
+    locks = tmp_path / "locks"
+    locks.mkdir()
+    work = tmp_path / "work"
+    work.mkdir()
+    held = acquire(BENCH, locks)
+    try:
+        _refused(work, "another bench is running on this machine", "hil", str(root / "config" / "default.yaml"),
+                 "--out", "a/b", env={"XDG_RUNTIME_DIR": str(locks)})
+    finally:
+        held.release()
