@@ -30,6 +30,7 @@ from flexrt.app.injector import Injector
 from flexrt.config import RunConfig
 from flexrt.config.faults import CampaignRow, FaultsConfig
 from flexrt.errors import ConfigError, FlexrtError
+from flexrt.model.build import drive_scaling
 
 LOCK_WAIT = 300.0  # [s] a row waits this long for another bench to finish
 STATUS_PERIOD = 0.5  # [s] the controller's status line in a row's bench
@@ -142,7 +143,10 @@ def assess(cfg: RunConfig, row: CampaignRow, out_dir: Path, injector: Injector, 
     t_inj = _t_inj(row, ev.began, injector)
     d = cfg.drive
     max_torque = d.rated_torque_mNm / 1000.0 * d.max_torque_permille / 1000.0
-    m = measure(ev, t_inj, cfg.period, max_torque, expect.drive_alive)
+    kinds = {f.kind for f in row.faults} | {getattr(f.params, "frame", None) for f in row.faults}
+    by_count = not kinds & {"encoder_glitch", "encoder_stuck", "sync"}  # wrong counts by design; foreign SYNCs
+    m = measure(ev, t_inj, cfg.period, max_torque, expect.drive_alive,
+                drive_scaling(cfg).link_rad if by_count else None)
     lag_rec, lag_drv = m.get("records_end_before_fault_ms"), m.get("drive_end_before_fault_ms")
     m["records_ok"] = (lag_rec is not None and lag_rec <= RECORDS_WITHIN * 1e3 and lag_drv is not None
                        and lag_drv <= RECORDS_WITHIN * 1e3)

@@ -14,6 +14,7 @@ import json
 import math
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from flexrt.recording import plant
 from flexrt.recording.stream import StreamError, read_stream
 
 RECORDS_WITHIN = 0.100  # [s] the records must reach this close to the fault (the flight recorder's promise)
+STALE_WINDOW = 50  # [cycles] after the fault's cycle in which a stale sample used is the fault's doing
 _BEGAN = re.compile(r"fault (\w+) began at ([\d.]+) s \(monotonic\)")
 _COUNTED = FLAG_MISSED | FLAG_LATE_FRAME | FLAG_BAD_FRAME | FLAG_STOPPING
 
@@ -70,15 +72,22 @@ def read_evidence(out_dir: Path) -> Evidence:
     return Evidence(rows["records"], drive, timing, began, t0, problems)
 
 
-def measure(ev: Evidence, t_inj: float | None, period: float, max_torque: float, drive_alive: bool
-            ) -> dict[str, Any]:
-    """The measured facts of one bench with the fault at monotonic ``t_inj`` [s] (None: it never took effect)."""
+def measure(ev: Evidence, t_inj: float | None, period: float, max_torque: float, drive_alive: bool,
+            link_rad: Callable[[int], float] | None = None) -> dict[str, Any]:
+    """The measured facts of one bench with the fault at monotonic ``t_inj`` [s] (None: it never took effect).
+
+    ``link_rad`` (counts -> rad): also count the stale samples used (:func:`stale_used`); None: not checked."""
     out: dict[str, Any] = {"injected": t_inj is not None, "problems": list(ev.problems)}
     rec, drv = ev.records, ev.drive
+    stale = stale_used(rec, drv, link_rad) if link_rad is not None else None
+    if stale is not None:
+        out["stale_used"] = len(stale)  # over the whole run: also those the fault did not cause
     if t_inj is None or ev.t0 is None:
         return out
     c_inj = math.floor((t_inj - ev.t0) / period)
     out["fault_cycle"] = c_inj
+    if stale is not None:
+        out["stale_after_fault"] = sum(c_inj <= c <= c_inj + STALE_WINDOW for c in stale)
     ctl = rec[rec["cycle"] >= c_inj] if len(rec) else rec
     flagged = ctl[(ctl["flags"] & _COUNTED) != 0] if len(ctl) else ctl
     stops = ctl[(ctl["flags"] & FLAG_STOPPING) != 0] if len(ctl) else ctl
@@ -99,6 +108,24 @@ def measure(ev: Evidence, t_inj: float | None, period: float, max_torque: float,
     if reactions and drive_alive:
         out.update(_torque_after(drv, min(reactions)))
     return out
+
+
+def stale_used(rec: np.ndarray, drv: np.ndarray, link_rad: Callable[[int], float]) -> list[int] | None:
+    """The cycles of the control rows whose sample's link angle is not the count the drive latched at that row's
+    SYNC (record row i sends SYNC i + 1; valid while the controller is the only SYNC producer). A sample at rest
+    cannot be told by count, nor harm. None: no rows to compare."""
+    if not len(rec) or not len(drv):
+        return None
+    sync = drv[drv["kind"] == plant.KIND_SYNC]
+    counts = dict(zip(sync["sync"].tolist(), sync["link_counts"].tolist(), strict=True))
+    used = np.flatnonzero((rec["k"] >= 0) & ((rec["flags"] & (FLAG_STOPPING | FLAG_MISSED)) == 0)
+                          & np.isfinite(rec["y"]))
+    stale: list[int] = []
+    for i in used.tolist():
+        c = counts.get(i + 1)
+        if c is not None and float(rec["y"][i]) != link_rad(c):
+            stale.append(int(rec["cycle"][i]))
+    return stale
 
 
 def _drive_reaction(drv: np.ndarray, t_inj: float) -> tuple[float, str] | None:

@@ -20,7 +20,9 @@ emulator signal     controller   hil.max_missed + 2 (its stop)          stop; a 
 =================== ============ ====================================== =========================================
 
 Every row also needs: records readable to within 100 ms of the fault, no process of the bench left, no cycle at
-rated torque, and zero torque after any reaction (the drive's rows).
+rated torque, zero torque after any reaction (the drive's rows), and no stale sample used within 50 cycles of the
+fault (by encoder count against the drive's rows, :func:`flexrt.app.faultcheck.stale_used`; not for the rows
+whose counts are wrong by design, the encoder faults, nor with a second SYNC producer).
 """
 
 from __future__ import annotations
@@ -129,6 +131,8 @@ def judge(m: dict[str, Any], e: Expect, stopped: bool, message: str | None) -> l
         why.append("no one-line message")
     if e.stop is False and stopped:
         why.append(f"stopped ({message}) where it should ride through")
+    if m.get("stale_after_fault"):
+        why.append(f"{m['stale_after_fault']} stale samples used within 50 cycles of the fault")
     if m.get("saturated_cycles"):
         why.append(f"{m['saturated_cycles']} cycles at rated torque")
     reacted = m.get("controller_stop_after") is not None or m.get("drive_reaction") is not None

@@ -31,8 +31,8 @@ def _reaction(r: dict[str, Any]) -> str:
         return f"rode through: completed, {r.get('missed')} missed, {r.get('late_frames')} late"
     text = (r.get("reaction") or "-").replace("|", "/").replace("\n", " ")
     drive = m.get("drive_reaction")
-    if drive and drive not in text:
-        text = f"{text}; {drive}"
+    if drive and drive not in text:  # the drive first where it is the one that must react
+        text = f"{drive}; controller: {text}" if "drive <=" in r.get("expect", "") else f"{text}; {drive}"
     return text if len(text) <= MESSAGE_WIDTH else text[: MESSAGE_WIDTH - 3] + "..."
 
 
@@ -42,7 +42,8 @@ def _torque(r: dict[str, Any]) -> str:
         z, after = m["torque_zero_after_ms"], m["torque_after_zero"]
         if z is None:
             return f"not 0 (up to {after:.3f} N m)"
-        return f"0 after {z:g} ms" + (f", then {after:.3f} N m" if after else "")
+        when = "after the final stop" if r.get("completed") else "after the reaction"
+        return f"0 {z:g} ms {when}" + (f", then {after:.3f} N m" if after else "")
     if not r.get("completed") and m.get("last_command") is not None and "emulator" in r["name"]:
         return f"drive process down; last command {m['last_command']:+.3f} N m"
     return "-"

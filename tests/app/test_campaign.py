@@ -25,7 +25,9 @@ ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "default.yaml"
 pytestmark = pytest.mark.realtime
 
-MISSING = {  # row -> what the controller lacks (issue 9 item 2: re-acquisition without a torque kick)
+MISSING = {  # row -> what the controller lacks (issue 9 items 1 and 2: freshness, re-acquisition without a kick)
+    "delay_tpdo_2ms": "TPDOs sent 2 ms late are used as the samples of later SYNCs (2 periods old, unflagged): bus "
+                      "order alone cannot tell a delayed frame from the current one",
     "encoder_glitch": "one encoder sample 2000 counts off drives the command to rated torque: no innovation gating",
     "encoder_stuck_100ms": "a stuck motor encoder drives the command to rated torque before the following error "
                            "stops the run: no plausibility check of the encoders",
