@@ -11,7 +11,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from flexrt.commands.outdir import make_out_dir
+from flexrt.commands.outdir import run_folder
 from flexrt.config import load_config
 
 
@@ -29,12 +29,14 @@ def handler(args: argparse.Namespace) -> int:
     from flexrt.app.campaign import rows_of
 
     rows_of(cfg, args.only)  # a wrong --only is refused before anything is written
-    out = make_out_dir(args.out or Path("runs") / f"{cfg.name}-faults", "--out" if args.out else "run folder")
+    out = args.out or Path("runs") / f"{cfg.name}-faults"
     from flexrt.app.campaign import run_campaign
     from flexrt.app.faulttable import table
     from flexrt.app.interrupts import terminate_interrupts
 
-    with terminate_interrupts():  # SIGTERM stops the campaign as Ctrl-C does: the bench stops cleanly
+    # SIGTERM stops the campaign as Ctrl-C does: the bench stops cleanly; a campaign refused before its first row
+    # (another bench running) leaves no folder
+    with run_folder(out, "--out" if args.out else "run folder"), terminate_interrupts():
         results = run_campaign(cfg, Path(args.config), out, args.only)
     print(table(results))
     failed = [r["name"] for r in results if r["verdict"] != "pass"]
