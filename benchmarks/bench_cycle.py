@@ -129,7 +129,7 @@ def bench(cfg, step, layout: str, cycles: int) -> tuple[list[float], int]:
     for _ in range(1000):  # enabling handshake and warm-up
         cycle()
     assert loop.phase is Phase.CONTROL
-    assert loop.inbox.echo and loop.missed == 0 and loop.torque_mismatches == 0  # the real path: bus order
+    assert loop.inbox.echo and loop.missed == 0 and loop.guards.torque.mismatches == 0  # the real path: bus order
     for n in range(cycles):
         t0 = clock()
         cycle()

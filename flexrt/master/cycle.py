@@ -9,12 +9,12 @@
 4. :meth:`~ControlCycle.command` - update (the enabling handshake, or ``u = step(k, y)``) and write (RPDO1), then
    finish the record row, then raise a watchdog's stop.
 
-Reading is :class:`~flexrt.master.inbox.Inbox`'s, writing :class:`~flexrt.master.outbox.Outbox`'s; the handshake is
-:class:`~flexrt.master.enabler.Enabler`'s and every stop decision a :mod:`~flexrt.master.watchdogs` function's.
-Problems inside the cycle (bad or late frame, missed sample, overrun) are counted. A watchdog's
-:class:`~flexrt.master.watchdogs.Stop` stays pending while the rest of the cycle is skipped (no SYNC, no RPDO1 after
-it; only after K consecutive misses does the held command still go out), and :meth:`~ControlCycle.command` raises it
-once, after the row is finished. In :attr:`Phase.STOPPING` (the stop sequence) no watchdog stops anything any more.
+Reading is :class:`~flexrt.master.inbox.Inbox`'s, writing :class:`~flexrt.master.outbox.Outbox`'s, the handshake
+:class:`~flexrt.master.enabler.Enabler`'s, the checks of each sample :mod:`~flexrt.master.guards`', every stop
+decision a :mod:`~flexrt.master.watchdogs` function's. Bad or late frames, missed samples, overruns are counted. A
+watchdog's :class:`~flexrt.master.watchdogs.Stop` stays pending while the rest of the cycle is skipped (no SYNC, no
+RPDO1 after it; after K consecutive misses the held command still goes out); :meth:`~ControlCycle.command` raises
+it once, after the row is finished. In :attr:`Phase.STOPPING` (the stop sequence) no watchdog stops anything.
 """
 
 from __future__ import annotations
@@ -27,8 +27,9 @@ from enum import Enum
 import can
 
 from flexrt.config import RunConfig
-from flexrt.master import limits, pdomap, watchdogs
+from flexrt.master import pdomap, watchdogs
 from flexrt.master.enabler import Enabler
+from flexrt.master.guards import ControlGuards
 from flexrt.master.inbox import Inbox
 from flexrt.master.outbox import Outbox
 from flexrt.master.ownframes import OwnFrames
@@ -43,7 +44,6 @@ from flexrt.master.records import (
 from flexrt.master.status import StatusLine
 from flexrt.master.step import ControlStep
 from flexrt.master.watchdogs import Stop
-from flexrt.model.build import make_reference
 from flexrt.model.scaling import Scaling
 from flexrt.protocol import cia402 as c
 from flexrt.rt.timer import Clock
@@ -66,9 +66,8 @@ class ControlCycle:
     heartbeat after a cycle's RPDO1 whenever a period has passed; ``status``: where the live status line goes
     (every ``hil.status_period``; None: nowhere).
 
-    Readable state: :attr:`phase`, :attr:`cycle` (index since the first SYNC), :attr:`k` (control sample index),
-    :attr:`u` [N m] and :attr:`torque_raw` [per-mille] last commanded, :attr:`controlword`, :attr:`records`,
-    :attr:`missed` and the other counters, :attr:`diverged_at`.
+    State: :attr:`phase`, :attr:`cycle` (since the first SYNC), :attr:`k` (control sample), :attr:`u` [N m] and
+    :attr:`torque_raw` [per-mille] last commanded, :attr:`controlword`, :attr:`records`, counters, :attr:`diverged_at`.
     """
 
     def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlStep, scaling: Scaling, *,
@@ -85,8 +84,6 @@ class ControlCycle:
         self.duration = cfg.hil.duration if duration is None else duration
         self.n_control = max(1, round(self.duration / self.period))
         self.max_missed = cfg.hil.max_missed
-        self.max_following_error = cfg.hil.max_following_error
-        self._reference = make_reference(cfg)
         self.enable_timeout = enable_timeout
         self.enabler = Enabler(d.node_id, max(1, math.ceil(enable_timeout / self.wall_period)), enable_timeout)
         if heartbeat_timeout is not None and heartbeat_timeout < 0:
@@ -98,11 +95,7 @@ class ControlCycle:
         own = OwnFrames(d.node_id)
         self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock, own=own, echo=echo)
         self.outbox = Outbox(bus, d.node_id, master_heartbeat, own)
-        self.torque_band = cfg.hil.torque_actual_band
-        self.torque_cycles = cfg.hil.torque_actual_cycles
-        self.torque_mismatches = 0  # control cycles in a row with the torque actual off the command
-        self._followed_raw = 0  # the torque [per-mille] of the last RPDO1 before this cycle's SYNC
-        self._max_raw = abs(d.max_torque_permille)  # the drive clamps its target torque to +-0x6072
+        self.guards = ControlGuards(cfg, scaling, self.status)  # the checks of each sample, torque actual too
         self.intruded = False  # the stop was for another node on the loop's COB-IDs
         self.phase = Phase.ENABLING
         self.cycle = -1  # cycle index since the first SYNC
@@ -121,10 +114,7 @@ class ControlCycle:
     # ------------------------------------------------------------------ phases
 
     def begin_cycle(self, expirations: int = 1, wake: float | None = None, deadline: float | None = None) -> None:
-        """Start a cycle: ``expirations`` periods since the last one (> 1: overrun, skipped), wake vs deadline [s].
-        The first cycle drops what was queued before it (the bring-up's traffic is not the loop's)."""
-        if self.cycle < 0:
-            self.inbox.discard_queued()
+        """Start a cycle: ``expirations`` periods since the last one (> 1: overrun, skipped), wake vs deadline [s]."""
         self.cycle += expirations
         self.inbox.begin()
         self.outbox.begin()
@@ -137,8 +127,7 @@ class ControlCycle:
             self.overruns += 1
             self.skipped += expirations - 1
             flags = FLAG_OVERRUN
-            if control:
-                # no SYNC went out for the skipped periods (no catch-up burst), but time passed under the held
+            if control:  # no SYNC for the skipped periods (no catch-up burst), but time passed under the held
                 # torque: the step coasts through them so that its observer stays on the plant's time
                 for cycle in range(self.cycle - expirations + 1, self.cycle):
                     self.step.coast(cycle - self._k0_cycle)
@@ -149,10 +138,9 @@ class ControlCycle:
         self._flags = flags
 
     def send_sync(self) -> None:
-        """Read the frames left from earlier cycles (EMCY / heartbeat still count), then send SYNC (not after a
-        stop)."""
+        """Read the frames left from earlier cycles (EMCY / heartbeat still count), then SYNC (not after a stop)."""
         stop = self.inbox.drain(self.phase is Phase.STOPPING)
-        self._followed_raw = self.torque_raw  # what the drive takes on at this SYNC (it applies RPDO1 at SYNC)
+        self.guards.torque.sync_sent(self.torque_raw)  # what the drive takes on at this SYNC
         if stop is None:
             error = self.outbox.sync()
             if error is not None:
@@ -181,16 +169,6 @@ class ControlCycle:
         if stop is not None:
             self.intruded = stop.intruder
             raise stop.exception()
-
-    def stop_steps(self) -> tuple[int | None, ...]:
-        """The stop sequence after torque 0, one SYNC period each: controlwords, None for NMT pre-operational.
-
-        Normally shutdown (0x06), disable voltage (0x00), then NMT. Against an intruder on the loop's COB-IDs the
-        sequence must win at once: quick stop (0x02), then NMT pre-operational, after which the drive takes no
-        RPDO from anyone (its 0x6007 reaction to leaving operational follows)."""
-        if self.intruded:
-            return (c.CW_QUICK_STOP, None)
-        return (c.CW_SHUTDOWN, c.CW_DISABLE_VOLTAGE, None)
 
     # ------------------------------------------------------------------ update and write, per phase
 
@@ -233,29 +211,15 @@ class ControlCycle:
             self.records.control_start_cycle = self.cycle
             self._flags &= ~FLAG_ENABLING
             self.step.reset(y)
-            self._reference = make_reference(self.cfg, y)
+            self.guards.start(y)
             return None
         self.torque_raw = 0
         return self._write()
 
     def _control(self, i: int, statusword: int, y: float) -> Stop | None:
-        """``u = step(k, y)`` and its RPDO1, behind the drive-status and following-error watchdogs."""
-        stop = watchdogs.drive_status(self.node_id, statusword)
-        if stop is not None:
-            return stop
+        """``u = step(k, y)`` and its RPDO1, behind the per-sample watchdogs (:mod:`flexrt.master.guards`)."""
         k = self.k = self.cycle - self._k0_cycle
-        t = k * self.period
-        stop = limits.position_limit(y, t, self.cfg.hil.position_limits)
-        if stop is not None:
-            return stop
-        e1 = y - self._reference(t)[0]
-        self.status.add(e1)
-        limit = self.max_following_error
-        if limit is not None:
-            stop = watchdogs.following_error(e1, t, limit)
-            if stop is not None:
-                return stop
-        stop = self._torque_followed(self.inbox.sample.values[pdomap.TQ])
+        stop = self.guards.check(k * self.period, statusword, y, self.inbox.sample.values[pdomap.TQ])
         if stop is not None:
             return stop
         clock = self.clock
@@ -278,18 +242,6 @@ class ControlCycle:
         if k + 1 >= self.n_control or (i >= 0 and rec.n >= rec.capacity - 8):
             self._complete()
         return None
-
-    def _torque_followed(self, actual_raw: int) -> Stop | None:
-        """The torque-actual plausibility watchdog: the drive reports the torque it took on at this SYNC."""
-        expected = min(max(self._followed_raw, -self._max_raw), self._max_raw)
-        scaling = self.scaling
-        actual, target = scaling.torque_si(actual_raw), scaling.torque_si(expected)
-        if abs(actual - target) <= self.torque_band:
-            self.torque_mismatches = 0
-            return None
-        self.torque_mismatches += 1
-        return watchdogs.torque_mismatch(self.torque_mismatches, self.torque_cycles, actual, target,
-                                         self.torque_band)
 
     def _coast(self, i: int) -> Stop | None:
         """No complete sample by the deadline: in control the step coasts on its observer's prediction (no

@@ -68,6 +68,7 @@ class Inbox:
         self.sample = SampleAssembler(node_id, layout)
         self._watched = frozenset(self.own.watched)
         self._syncs_before = 0  # SYNCs sent before this cycle's
+        self._begun = False
         self.emcy_id = cia301.EMCY_BASE + node_id
         self.heartbeat_id = cia301.HEARTBEAT_BASE + node_id
         self.flags = 0
@@ -92,7 +93,11 @@ class Inbox:
         return n
 
     def begin(self) -> None:
-        """A new cycle: no flags, nothing of the sample gathered; its SYNC not sent yet."""
+        """A new cycle: no flags, nothing of the sample gathered; its SYNC not sent yet. The first drops what was
+        queued before it (the bring-up's traffic is not the loop's)."""
+        if not self._begun:
+            self._begun = True
+            self.discard_queued()
         self.flags = 0
         self.sample.reset()
         self._syncs_before = self.own.syncs_sent

@@ -26,6 +26,7 @@ from flexrt.master.cycle import ControlCycle, Phase
 from flexrt.master.inbox import loop_filters
 from flexrt.master.records import records_capacity
 from flexrt.master.step import ControlStep, StepFactory
+from flexrt.protocol import cia402 as c
 from flexrt.rt.timer import PeriodicTimer
 
 __all__ = ["ControlLoop", "ControlStep", "LoopResult", "Phase", "StepFactory", "loop_filters", "records_capacity",
@@ -102,9 +103,19 @@ class ControlLoop(ControlCycle):
             self.stop_sequence(timer)
         return LoopResult(self.end_reason == "completed", self.end_reason, self._stop_signal)
 
+    def stop_steps(self) -> tuple[int | None, ...]:
+        """The stop sequence after torque 0, one SYNC period each: controlwords, None for NMT pre-operational.
+
+        Normally shutdown (0x06), disable voltage (0x00), then NMT. Against an intruder on the loop's COB-IDs the
+        sequence must win at once: quick stop (0x02), then NMT pre-operational, after which the drive takes no
+        RPDO from anyone (its 0x6007 reaction to leaving operational follows)."""
+        if self.intruded:
+            return (c.CW_QUICK_STOP, None)
+        return (c.CW_SHUTDOWN, c.CW_DISABLE_VOLTAGE, None)
+
     def stop_sequence(self, timer: PeriodicTimer | None = None) -> None:
         """Torque 0 now; then, one SYNC period each, controlword 0x06, 0x00, NMT pre-operational; SYNC ends.
-        Against an intruder (:meth:`ControlCycle.stop_steps`): torque 0 with quick stop now, then NMT at once.
+        Against an intruder (:meth:`stop_steps`): torque 0 with quick stop now, then NMT at once.
 
         Never raises (a dead bus only makes the sends fail); the cycles are recorded with FLAG_STOPPING. Each
         command is followed by a SYNC, since the drive applies RPDO1 values at SYNC.

@@ -110,7 +110,7 @@ def test_torque_actual_off_the_command_for_three_cycles_stops(rig_factory) -> No
     with pytest.raises(SafetyStop, match=r"torque actual [+-]0\.005 N m disagrees with the command .* by more than "
                                          r"hil.torque_actual_band 0.1 N m for 3 cycles"):
         rig.loop.run(rig.timer)
-    assert rig.loop.torque_mismatches == 3
+    assert rig.loop.guards.torque.mismatches == 3
     assert rpdos(rig.frames())[-1] == (cia402.CW_QUICK_STOP, 0)
 
 
@@ -119,7 +119,7 @@ def test_torque_actual_following_the_command_never_stops(rig_factory) -> None:
     rig: Rig = rig_factory(make_config(**long_run()), duration=0.5)
     result = rig.loop.run(rig.timer)
     assert result.completed
-    assert rig.loop.torque_mismatches == 0
+    assert rig.loop.guards.torque.mismatches == 0
     assert max(abs(t) for _, t in rpdos(rig.frames())) > 150  # the band (100 per-mille) was exercised
 
 
