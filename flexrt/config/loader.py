@@ -196,11 +196,11 @@ def from_mapping(data: Any, source: str = "config", base: Path | None = None) ->
 def _with_profile(drive: dict[str, Any], base: Path) -> dict[str, Any]:
     drive = dict(drive)
     if isinstance(drive.get("eds"), str):
-        drive["eds"] = str((base / drive["eds"]).resolve())
+        drive["eds"] = str(_resolve(base, drive["eds"], "drive.eds"))
     profile = drive.get("profile")
     if not isinstance(profile, str):
         return drive
-    path = (base / profile).resolve()
+    path = _resolve(base, profile, "drive.profile")
     drive["profile"] = str(path)
     values = read_yaml(path, "drive.profile", profile)
     if not isinstance(values, dict):
@@ -208,8 +208,16 @@ def _with_profile(drive: dict[str, Any], base: Path) -> dict[str, Any]:
     if "profile" in values:
         raise ConfigError(f"drive.profile: {profile} names another profile (profiles do not nest)")
     if isinstance(values.get("eds"), str):
-        values["eds"] = str((path.parent / values["eds"]).resolve())
+        values["eds"] = str(_resolve(path.parent, values["eds"], "drive.eds"))
     return {**values, **drive}
+
+
+def _resolve(base: Path, name: str, key: str) -> Path:
+    """``base / name`` made absolute; ConfigError ``key: ...`` for a name no file can have (a NUL, too long)."""
+    try:
+        return (base / name).resolve()
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{key}: not a usable path ({getattr(e, 'strerror', None) or e})") from None
 
 
 def load_config(path: str | Path) -> RunConfig:

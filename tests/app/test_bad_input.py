@@ -71,6 +71,8 @@ EDITS: dict[str, tuple[Callable[[str], str], str]] = {
                                                    "hil: {controller: design_a, duration: 3.0e7"),
                                "hil.duration: must be in (0, 3600] s, got 30000000.0"),
     "a run name that climbs out of runs/": (lambda t: t.replace("name: default", "name: ../../x"), "name: must be"),
+    "a NUL in drive.profile": (lambda t: t.replace("drive:\n", 'drive:\n  profile: "a\\0b"\n', 1),
+                               "drive.profile: not a usable path (embedded null byte)"),
     "a misspelt bus interface": (lambda t: t.replace("bus: {interface: auto}", "bus: {interface: sockettcan}"),
                                  "bus.interface: unknown python-can interface 'sockettcan' (auto, or one of "),
 }
