@@ -5,7 +5,8 @@ drive-side ones, :mod:`emulator.faults`), an :class:`~flexrt.app.injector.Inject
 signals, :func:`~flexrt.app.hil.run_hil` runs the bench in ``DIR/<row>`` (without the offline comparison), then
 :mod:`flexrt.app.faultcheck` reads the run folder back and :func:`flexrt.app.faultrows.judge` gives the verdict.
 A row whose bench cannot start (the machine's bench lock held by another bench) waits for it up to
-:data:`LOCK_WAIT`. The results go to ``DIR/faults.json`` and the table to ``DIR/faults.md`` (and stdout).
+:data:`LOCK_WAIT`. The results go to ``DIR/faults.json`` and the table to ``DIR/faults.md`` (and stdout), after
+each row; an interruption (Ctrl-C, SIGTERM) stops the row's bench as ``flexrt hil`` does and ends the campaign.
 
 Live status (one line, rewritten in place on a terminal; otherwise at most one line per second): the row, the
 controller's own status line (control time, RMS e1 so far, missed, late: ``hil.status_period``).
@@ -90,7 +91,7 @@ def run_row(cfg: RunConfig, config_path: Path, row: CampaignRow, out_dir: Path, 
             say: Callable[[str], None] = print) -> dict[str, Any]:
     """One bench with ``row``'s faults in ``out_dir``; the measured facts and the verdict (a dict for JSON)."""
     rcfg = row_config(cfg, row)
-    injector = Injector(row.faults, out_dir, rcfg, row.duration)
+    injector = Injector(rcfg.faults.schedule, out_dir, rcfg, row.duration)  # the config's own schedule too
 
     def log(line: str) -> None:
         injector.log(line)
@@ -167,7 +168,8 @@ def assess(cfg: RunConfig, row: CampaignRow, out_dir: Path, injector: Injector, 
             "reaction": message, "exit_codes": res.exit_codes if res is not None else None,
             "missed": timing.get("missed"), "late_frames": timing.get("late_frames"),
             "injections": injector.events, "pids": injector.pids, "measured": m,
-            "verdict": "pass" if not why else "fail", "why": why, "out_dir": str(out_dir)}
+            "verdict": "interrupted" if res is not None and res.interrupted else "pass" if not why else "fail",
+            "why": why, "out_dir": str(out_dir), "interrupted": res is not None and res.interrupted}
 
 
 def run_campaign(cfg: RunConfig, config_path: Path, out_dir: Path, only: str | None = None,
@@ -184,6 +186,9 @@ def run_campaign(cfg: RunConfig, config_path: Path, out_dir: Path, only: str | N
         say(f"flexrt faults: [{i}/{len(rows)}] {row.name}: {r['verdict']}"
             + (f" ({'; '.join(r['why'])})" if r["why"] else ""))
         (out_dir / "faults.json").write_text(json.dumps({"rows": results}, indent=2, default=str) + "\n")
-    text = table(results)
-    (out_dir / "faults.md").write_text(text + "\n")
+        if r["interrupted"]:  # Ctrl-C / SIGTERM: the bench stopped cleanly; no further row
+            break
+    (out_dir / "faults.md").write_text(table(results) + "\n")
+    if results and results[-1]["interrupted"]:
+        raise KeyboardInterrupt
     return results

@@ -61,7 +61,8 @@ def table(results: list[dict[str, Any]]) -> str:
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     for r in results:
         orphans = r["measured"].get("survivors")
-        verdict = "**pass**" if r["verdict"] == "pass" else "**FAIL**: " + "; ".join(r["why"])
+        fail = "**FAIL**: " + "; ".join(r["why"])
+        verdict = {"pass": "**pass**", "interrupted": "interrupted"}.get(r["verdict"], fail)
         cells = (f"{r['name']}", _detected(r), _reaction(r), _torque(r), _records(r),
                  "yes" if not orphans else "no: " + ", ".join(orphans), verdict)
         lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
