@@ -35,6 +35,7 @@ import dataclasses
 import json
 import signal
 import sys
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,6 +100,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     the offline comparison. Returns exit codes and the run's timing; never leaves a child running.
     """
     out_dir = Path(out_dir)
+    log = _one_at_a_time(log)  # the children's echo comes from their output threads: whole lines, never mixed
     duration = cfg.hil.duration if duration is None else duration
     cfg = dataclasses.replace(
         cfg, emulator=dataclasses.replace(cfg.emulator, clock=clock or cfg.emulator.clock),
@@ -197,6 +199,15 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
     if timing is not None and ctrl_error is not None:
         ctrl_error = explain_stop(timing, children[0].lines if children else [], ctrl_error)
     return HilResult(bus_text, codes, out_dir, timing, summary, ctrl_error, interrupted)
+
+
+def _one_at_a_time(log: Callable[[str], None]) -> Callable[[str], None]:
+    lock = threading.Lock()
+
+    def say(text: str) -> None:
+        with lock:
+            log(text)
+    return say
 
 
 def _quiet(fn: Callable[[], Any]) -> Callable[[], None]:

@@ -203,7 +203,7 @@ def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(t
 
 def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
     """The whole bench frozen for 60 ms (SIGSTOP of hub, emulator and controller; as a VM stall does, they come
-    back a few milliseconds apart, the drive first): the emulated drive's RPDO watchdog stops the run as a real
+    back some milliseconds apart, the drive first): the emulated drive's RPDO watchdog stops the run as a real
     drive's would, and the one-line message says it was a host stall, how long, and that both processes were
     frozen."""
     out = tmp_path / "run"
@@ -215,7 +215,7 @@ def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
     time.sleep(0.060)
     for name in ("hub", "emulator"):
         os.kill(bench.pid[name], signal.SIGCONT)
-    time.sleep(0.005)
+    time.sleep(0.020)  # time for the drive to take its turn first, on a busy host too
     os.kill(bench.pid["controller"], signal.SIGCONT)
     code, text, err = bench.finish()
     m = re.search(r"host stall of (\d+) ms at t=([0-9.]+) s: both processes were frozen; see README 'Real-time' "
