@@ -13,11 +13,13 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from flexrt.app.interrupts import Terminated, forwarding_interrupts, terminate_interrupts
 from flexrt.app.stoplatency import torque_zero_after
 from flexrt.errors import BusError
 from flexrt.rt.process import CPU_RESUME_LATENCY
@@ -28,7 +30,6 @@ ENV = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
 NODE = 1  # drive.node_id of config/default.yaml
 BUSY_WAIT = 300.0  # [s] a bench of someone else's on this machine is waited for this long
 
-pytestmark = pytest.mark.realtime
 
 
 def _alive(pid: int) -> bool:
@@ -53,6 +54,18 @@ def _descendants(pid: int) -> set[int]:
         frontier = {p for p, pp in parent.items() if pp in frontier} - out
         out |= frontier
     return out
+
+
+@contextlib.contextmanager
+def _fallback_handlers() -> Iterator[None]:
+    """While inside, a signal the code under test does not handle is ignored here instead of ending pytest."""
+    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    before = {s: signal.signal(s, lambda *a: None) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
 
 
 def _nothing_in(folder: Path) -> bool:
@@ -109,6 +122,30 @@ class Bench:
         return self.proc.returncode, "".join(self.lines) + rest, err
 
 
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_are_interruptions(sig: signal.Signals) -> None:
+    """A real signal to this process: inside terminate_interrupts it raises Terminated (a KeyboardInterrupt)."""
+    with _fallback_handlers(), pytest.raises(Terminated, match=sig.name), terminate_interrupts():
+        os.kill(os.getpid(), sig)
+        time.sleep(2)  # the handler runs at the next bytecode; reached only if it is not there
+
+
+def test_forwarding_passes_every_signal_on_and_interrupts_once() -> None:
+    """The supervisor's handler forwards each signal at once and raises only for the first, so that the clean-up
+    the first one started is not broken off by the next."""
+    got: list[int] = []
+    with _fallback_handlers(), pytest.raises(KeyboardInterrupt), forwarding_interrupts(got.append):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5)
+        finally:  # the clean-up: more signals come, none interrupts it
+            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(0.05)
+    assert got == [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
+
+
+@pytest.mark.realtime
 def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
     """SIGINT (Ctrl-C), SIGTERM and SIGHUP to `flexrt hil` mid-run: the controller gets it from the signal handler,
     and the first RPDO1 with torque 0 follows within milliseconds (bound on the median: 100 ms; the benchmark
@@ -135,6 +172,7 @@ def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
     assert float(np.median(delays)) <= 0.100, delays
 
 
+@pytest.mark.realtime
 def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: Path) -> None:
     """SIGKILL of `flexrt hil` runs none of its exit paths: every child (hub, emulator, controller and the PM QoS
     guard) goes within a few seconds by PR_SET_PDEATHSIG (each through its own clean exit: the controller still
@@ -159,6 +197,7 @@ def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: 
         assert (r["k"] >= 0).sum() > 300 and r["u"][-1] == 0.0
 
 
+@pytest.mark.realtime
 def test_a_second_bench_refuses_and_the_first_runs_on(tmp_path: Path) -> None:
     """While a bench runs, a second `flexrt hil` and a `flexrt run` on the first one's bus refuse in one line
     naming the first's pid, exit 2, and write nothing; the first completes undisturbed."""
@@ -182,6 +221,7 @@ def test_a_second_bench_refuses_and_the_first_runs_on(tmp_path: Path) -> None:
     assert timing["completed"] and timing["cycles"] + timing["skipped_periods"] == 4000
 
 
+@pytest.mark.realtime
 def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(tmp_path: Path) -> None:
     """The embedded hub killed under a running controller: the controller exits with BusError's code in one line
     (no traceback anywhere in the bench's output), after writing records.npz and timing.json."""
@@ -201,6 +241,7 @@ def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(t
         assert (r["k"] >= 0).sum() > 200
 
 
+@pytest.mark.realtime
 def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
     """The whole bench frozen for 60 ms (SIGSTOP of hub, emulator and controller; as a VM stall does, they come
     back some milliseconds apart, the drive first): the emulated drive's RPDO watchdog stops the run as a real
