@@ -51,6 +51,13 @@ def test_numeric_strings_are_coerced() -> None:
                                                                            "poles": [-1, -2]}}}}},
          "controllers.a.observer.design.poles: needs 5 poles, got 2"),
         ([1, 2], "config: expected a mapping, got list"),
+        (_with(hil={"poll_cpus": list(range(2000))}), "hil.poll_cpus: at most 1024 entries, got 2000"),
+        ({"controllers": {f"c{i}": GOOD["controllers"]["a"] for i in range(33)}},
+         "controllers: at most 32 (each is simulated side by side), got 33"),
+        (_with(bus={"options": {"a": [[[[[[[[[1]]]]]]]]]}}),
+         "bus.options: nested more than 8 levels deep (at bus.options.a[0][0][0][0][0][0][0])"),
+        (_with(bus={"options": {"when": float("nan")}}), "bus.options.when: must be finite, got nan"),
+        (_with(plant={"K": 10**400}), "plant.K: must be finite, got an integer of 401 digits"),
     ],
 )
 def test_config_errors_name_the_key(data, message: str) -> None:

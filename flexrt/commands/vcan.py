@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from flexrt.bus.vcan import VcanError, vcan_down, vcan_status, vcan_up
+from flexrt.config.overrides import check_flag
 from flexrt.errors import FlexrtError
 
 
@@ -22,6 +23,7 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_flag(args.txqueuelen, "[1, 1000000] frames", "--txqueuelen")
     try:
         if args.action == "up":
             vcan_up(args.channel, args.txqueuelen)

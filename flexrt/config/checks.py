@@ -17,6 +17,7 @@ def _check(cond: bool, path: str, msg: str) -> None:
 
 
 MAX_SAMPLES = 10_000_000  # offline samples (duration x rate_hz) or bench cycles: both are held in memory
+MAX_CONTROLLERS = 32
 
 
 def validate(cfg: RunConfig) -> RunConfig:
@@ -44,6 +45,8 @@ def validate(cfg: RunConfig) -> RunConfig:
         lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if w.signed else (0, (1 << bits) - 1)
         _check(lo <= w.value <= hi, f"drive.sdo[{i}].value", f"{w.value} does not fit in {bits} bits")
     _check(len(cfg.controllers) > 0, "controllers", "at least one controller is needed")
+    _check(len(cfg.controllers) <= MAX_CONTROLLERS, "controllers",
+           f"at most {MAX_CONTROLLERS} (each is simulated side by side), got {len(cfg.controllers)}")
     for name, c in cfg.controllers.items():
         _validate_controller(c, f"controllers.{name}")
         _check(not c.predictor or (cfg.sensing.delay_periods == 1 and c.observer.delay_aware),

@@ -23,6 +23,7 @@ from flexrt.config.sections import ObjectRef, RunConfig
 from flexrt.config.yamlfile import read_yaml
 from flexrt.errors import ConfigError
 
+MAX_ITEMS = 1024  # entries of one list or mapping of the schema (CPU lists, SDO writes, fault schedules, ...)
 _REPR = reprlib.Repr()
 _REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother = 3, 6, 4, 60, 60
 
@@ -67,11 +68,15 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: expected a mapping, got {type(value).__name__}")
+        if len(value) > MAX_ITEMS:
+            raise ConfigError(f"{path}: at most {MAX_ITEMS} entries, got {len(value)}")
         _, vt = args
         return {str(k): _coerce(v, vt, f"{path}.{k}") for k, v in value.items()}
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{path}: expected a list, got {type(value).__name__}")
+        if len(value) > MAX_ITEMS:
+            raise ConfigError(f"{path}: at most {MAX_ITEMS} entries, got {len(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_coerce(v, args[0], f"{path}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
