@@ -3,8 +3,10 @@
 :func:`claim` takes ``<dir>/flexrt-<name>.lock`` (``dir``: ``$XDG_RUNTIME_DIR`` if set, else the system's temporary
 folder) with ``flock(LOCK_EX | LOCK_NB)`` and writes its pid into it; :class:`Claimed` is raised with the holder's
 pid if another process has it. The kernel drops a ``flock`` when the last descriptor of its open file goes, so a
-holder killed by SIGKILL leaves no stale claim; the file itself stays (harmless, reused). The descriptor is
-close-on-exec: child processes do not inherit the claim.
+holder killed by SIGKILL leaves no stale claim (its file stays, and is reused). A release removes the file, so that
+claims on one-off names (a bus channel on an ephemeral port) do not pile up; :func:`acquire` therefore checks, once
+it holds the lock, that the path still names the file it locked, and starts again if a release removed it in
+between. The descriptor is close-on-exec: child processes do not inherit the claim.
 """
 
 from __future__ import annotations
@@ -36,7 +38,11 @@ class Claim:
     fd: int
 
     def release(self) -> None:
+        """Remove the lock file (while still holding it), then drop the lock; idempotent."""
         if self.fd >= 0:
+            with contextlib.suppress(OSError):
+                if os.stat(self.path).st_ino == os.fstat(self.fd).st_ino:
+                    os.unlink(self.path)
             os.close(self.fd)
             self.fd = -1
 
@@ -62,18 +68,26 @@ def holder_of(path: Path) -> int | None:
 def acquire(name: str, directory: Path | None = None) -> Claim:
     """Take the claim ``name`` now or raise :class:`Claimed`; OSError if the lock file cannot be opened."""
     path = lock_path(name, directory)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise Claimed(name, path, holder_of(path)) from None
-    except BaseException:
-        os.close(fd)
-        raise
-    os.ftruncate(fd, 0)
-    os.write(fd, f"{os.getpid()}\n".encode())
-    return Claim(name, path, fd)
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            try:
+                current: int | None = os.stat(path).st_ino
+            except FileNotFoundError:
+                current = None
+            if current != os.fstat(fd).st_ino:  # released and removed between our open and our lock: again
+                os.close(fd)
+                continue
+        except BlockingIOError:
+            os.close(fd)
+            raise Claimed(name, path, holder_of(path)) from None
+        except BaseException:
+            os.close(fd)
+            raise
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        return Claim(name, path, fd)
 
 
 @contextlib.contextmanager

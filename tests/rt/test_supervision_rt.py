@@ -120,5 +120,36 @@ with claim("bench", Path({str(tmp_path)!r})):
     holder.wait(5)
     with claim("bench", tmp_path) as held:
         assert holder_of(held.path) == os.getpid()
+    assert not lock_path("bench", tmp_path).exists()  # a release leaves no file behind
     with claim("bench", tmp_path):  # released on the way out
         pass
+
+
+def test_a_claim_survives_releases_racing_with_it(tmp_path: Path) -> None:
+    """Two processes taking and releasing one claim as fast as they can: never both hold it (the release removes
+    the file; a taker that locked a removed file starts again)."""
+    code = f"""
+import os, sys, time
+from pathlib import Path
+from flexrt.rt.lock import Claimed, acquire
+d = Path({str(tmp_path)!r})
+held = 0
+end = time.monotonic() + 1.5
+while time.monotonic() < end:
+    try:
+        c = acquire("race", d)
+    except Claimed:
+        continue
+    marker = d / "inside"
+    assert not marker.exists(), "two holders at once"
+    marker.write_text(str(os.getpid()))
+    marker.unlink()
+    held += 1
+    c.release()
+print(held)
+"""
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, env=ENV) for _ in range(2)]
+    outs = [p.communicate(timeout=30) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    assert all(int(out) > 0 for out, _ in outs), outs
