@@ -234,12 +234,19 @@ def _walk(value: Any, tp: Any, path: str, pattern: str, out: list[tuple[str, str
         for k, v in value.items():
             _walk(v, args[1], f"{path}.{k}", f"{pattern}.*", out)
     elif isinstance(value, list | tuple):
-        et = args[0] if origin is tuple and len(args) == 2 and args[1] is Ellipsis else Any
         for i, v in enumerate(value):
-            _walk(v, args[i] if origin is tuple and et is Any and i < len(args) else et, f"{path}[{i}]",
-                  f"{pattern}[{i}]", out)
+            _walk(v, _element_type(origin, args, i), f"{path}[{i}]", f"{pattern}[{i}]", out)
     elif isinstance(value, int | float | complex):
         out.append((path, pattern, value))
+
+
+def _element_type(origin: Any, args: tuple[Any, ...], i: int) -> Any:
+    """The type of item ``i`` of a ``tuple[X, ...]`` or ``tuple[X, Y]`` (Any in a free-form list)."""
+    if origin is not tuple:
+        return Any
+    if len(args) == 2 and args[1] is Ellipsis:
+        return args[0]
+    return args[i] if i < len(args) else Any
 
 
 def _fits(value: Any, tp: Any) -> bool:
