@@ -13,6 +13,7 @@ import io
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -59,3 +60,34 @@ def test_the_command_writes_the_table_and_exits_2_on_a_wrong_row(tmp_path: Path)
     assert [r["name"] for r in rows] == ["foreign_sdo"] and rows[0]["verdict"] == "pass"
     table = (tmp_path / "c" / "faults.md").read_text()
     assert table.startswith("| fault | detected at cycle | reaction | torque at stop |") and "foreign_sdo" in table
+
+
+def test_the_injector_learns_the_bench_from_the_hil_parent_lines(tmp_path: Path) -> None:
+    from flexrt.app.injector import Injector
+
+    inj = Injector((), tmp_path, load_config(CONFIG), 1.0)
+    for line in ("flexrt hil: bus remote:ws://127.0.0.1:42133/ (embedded loopback hub, python-can-remote protocol, "
+                 "pid 4242)", "flexrt hil: emulator ready (pid 4243)",
+                 "flexrt hil: controller started (pid 4244), 2.5 s of control", "  flexrt run: status: t 0.50 s"):
+        inj.log(line)
+    assert inj.bus is not None and (inj.bus.interface, inj.bus.channel) == ("remote", "ws://127.0.0.1:42133/")
+    assert inj.pids == {"bus server": 4242, "emulator": 4243, "controller": 4244}
+
+
+def test_an_orphan_is_any_live_process_naming_the_row_folder(tmp_path: Path) -> None:
+    from flexrt.app.faultcheck import survivors
+
+    row = tmp_path / "row"
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", str(row / "plant.npz")])
+    try:
+        deadline = time.monotonic() + 5.0
+        found = survivors({}, row)
+        while not any(str(proc.pid) in s for s in found) and time.monotonic() < deadline:  # until it has exec'd
+            time.sleep(0.02)
+            found = survivors({}, row)
+        assert any(str(proc.pid) in s for s in found), found
+        assert survivors({"emulator": proc.pid}, tmp_path / "other") == [f"emulator (pid {proc.pid})"]
+    finally:
+        proc.kill()
+        proc.wait()
+    assert survivors({"emulator": proc.pid}, row) == []
