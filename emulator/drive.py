@@ -281,7 +281,7 @@ class DriveNode:
         pv = self.pv
         pv[self.link_key], pv[od.K_POSITION], pv[od.K_VELOCITY] = counts
         # (d) transmit: a real drive samples at SYNC in hard real time and never answers old SYNCs in a burst
-        if operational and not self.sync.too_late(self.clock() - now, self.rx.sync_waiting(), c):
+        if operational and not self.sync.too_late(self.clock(), self.rx.sync_waiting(), c):
             self.pdos.transmit()
         if self.recorder is not None:
             self.recorder.on_sync(self, now, counts)

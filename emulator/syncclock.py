@@ -73,13 +73,15 @@ class SyncClock:
         age = time.time() - stamp
         return now - age if 0.0 < age < MAX_STAMP_AGE else now
 
-    def too_late(self, age: float, newer: bool, counters: DriveCounters) -> bool:
-        """A SYNC about to be answered ``age`` [s] after it reached the bus (:meth:`latched_at`), ``newer``: the
-        next SYNC already waiting. True (counted in ``unanswered_syncs``) if either, or beyond the reply deadline:
-        the answer would reach the master after its deadline, or after the next SYNC, where it would pass for that
-        SYNC's. A real drive, which samples in hard real time, never answers a backlog of SYNCs after a stall; it
-        drops them. The plant and the torque still step on it (physical time passed)."""
-        if age <= self.reply_deadline and not newer:
+    def too_late(self, now: float, newer: bool, counters: DriveCounters) -> bool:
+        """The last SYNC about to be answered at drive time ``now`` [s]; ``newer``: the next SYNC already waiting.
+        True (counted in ``unanswered_syncs``) if so, or if ``now`` is beyond the reply deadline counted from the
+        SYNC's slot on the master's grid (:class:`~emulator.syncgrid.SyncGrid`), not from its arrival: a SYNC that
+        came late leaves less time before the next one, which is due on the grid. A later answer would reach the
+        master after its deadline or after the next SYNC, where it would pass for that SYNC's. A real drive, which
+        samples in hard real time, never answers a backlog of SYNCs after a stall; it drops them. The plant and
+        the torque still step on it (physical time passed)."""
+        if now - self._grid.slot <= self.reply_deadline and not newer:
             return False
         counters.unanswered_syncs += 1
         return True
@@ -93,8 +95,9 @@ class SyncClock:
         return dt
 
     def _step(self, stamp: float, now: float, axis: Axis) -> float:
+        periods = self._grid.periods(now)  # the grid, on either clock: the reply deadline counts from its slot
         if self.mode == "sync":
-            return self._grid.periods(now) * self.period
+            return periods * self.period
         if axis.released and self.t0 is not None:
             return min(max(now - self.t0 - axis.t, 0.0), MAX_STEP)
         local = now - self.last_update

@@ -121,8 +121,8 @@ class EmulatorConfig:
 
     clock: Literal["wall", "sync"] = "wall"  # wall: the plant follows time; sync: whole periods of the SYNC grid
     sync_timeout_periods: int = 20  # no SYNC / no RPDO for this many periods while enabled: EMCY 0x8250
-    # a SYNC the drive gets to later than this fraction of a period after it arrived is not answered (counted):
-    # a real drive samples at SYNC in hard real time and never answers old SYNCs in a burst
+    # a SYNC whose answer would go out later than this fraction of a period after its slot on the master's SYNC
+    # grid is not answered (counted): a real drive samples at SYNC in hard real time, never answers a backlog
     reply_deadline_fraction: float = 0.5
 
 

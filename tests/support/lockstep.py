@@ -35,7 +35,7 @@ class LockstepBus(can.BusABC):
         self.marks_own = marks_own
         self.stall_next = False  # the next SYNC's echo and answer reach the loop only after its deadline
         self._held: list[can.Message] = []  # frames the stall holds back (then read before anything else)
-        self._late: Callable[[], Any] | None = None
+        self._late: Callable[[], Any] | None = None  # set while the stall lasts
         self.rpdo_id = cia301.RPDO1_BASE + node_id
         self.fail_sends = 0
         super().__init__(channel=channel, can_filters=can_filters)
@@ -47,18 +47,17 @@ class LockstepBus(can.BusABC):
             raise can.CanOperationError("Failed to transmit: No buffer space available [Error Code 105]")
         sync = msg.arbitration_id == cia301.SYNC_ID
         if self._late is not None:  # the loop's next frame (RPDO1, after its deadline): the stall ends, the
-            late, self._late = self._late, None  # held echo and the drive's answer come before the next cycle
-            late()
+            self._late = None  # held echo and the drive's answer come before the next cycle
         if sync and self.pre_sync is not None:
             self.pre_sync()
         self._bus.send(msg)
-        if sync and self.stall_next:
-            self.stall_next = False
-            while (held := self._bus.recv(0.0)) is not None:  # the bus (the hub) stalls here: the echo and
-                self._held.append(held)  # all before it are held back
+        if sync:
+            self.on_sync()  # the drive answers on time ...
+        if sync and self.stall_next:  # ... but the bus (the hub) stalls: the echo, the answer and all before them
+            self.stall_next = False  # reach the loop only after its deadline
+            while (held := self._bus.recv(0.0)) is not None:
+                self._held.append(held)
             self._late = self.on_sync
-        elif sync:
-            self.on_sync()
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._held and self._late is None:
