@@ -177,3 +177,7 @@ def test_a_fault_names_exactly_one_kind() -> None:
         Fault(at=1.0)
     with pytest.raises(ConfigError, match=r"faults.schedule\[0\].stall.durtion: unknown key"):
         from_mapping({"faults": {"schedule": [{"stall": {"durtion": 1}}]}})
+    with pytest.raises(ConfigError, match=r"faults.schedule\[0\].stall.duration: must be in \(0, 10\] s"):
+        make_config(faults={"schedule": [{"stall": {"duration": 20}}]})
+    with pytest.raises(ConfigError, match=r"faults.campaign\[0\].faults\[0\].drop_tpdo.probability: must be in"):
+        make_config(faults={"campaign": [{"name": "x", "faults": [{"drop_tpdo": {"probability": 1.5}}]}]})
