@@ -29,7 +29,7 @@ def check_freeform(value: Any, path: str) -> None:
 def _walk(value: Any, field: str, path: str, depth: int, budget: list[int]) -> None:
     budget[0] -= 1
     if budget[0] < 0:
-        raise ConfigError(f"{field}: too large: more than {MAX_VALUES} values (YAML aliases expanded)")
+        raise ConfigError(f"{field}: too large: more than {MAX_VALUES} values (each use of a YAML alias counts)")
     if isinstance(value, dict | list | tuple):
         if depth >= MAX_DEPTH:
             raise ConfigError(f"{field}: nested more than {MAX_DEPTH} levels deep (at {path})")

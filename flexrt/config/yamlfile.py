@@ -1,9 +1,11 @@
 """Reading one YAML file (a config or a drive profile) into plain data, every failure a one-line ConfigError.
 
-The file must be at most :data:`MAX_BYTES` long and UTF-8 text; YAML errors give their line. A document nested
-beyond what the parser can recurse into is refused the same way. Aliases are not expanded here: PyYAML builds an
-aliased node once and shares it, and the free-form fields that could hold such a structure are measured later with
-a budget (:mod:`flexrt.config.freeform`).
+The file must be at most :data:`MAX_BYTES` long and UTF-8 text; YAML errors give their line. It is parsed by
+libyaml where PyYAML has it (``CSafeLoader``: the same safe types, ~7x faster, so that even the largest file
+allowed parses in well under a second; it refuses nesting beyond ~1000 levels) and by the pure-Python
+``SafeLoader`` otherwise, whose recursion limit then gives the same message. Aliases are not expanded here: PyYAML
+builds an aliased node once and shares it, and the free-form fields that could hold such a structure are measured
+later with a budget (:mod:`flexrt.config.freeform`).
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import yaml
 
 from flexrt.errors import ConfigError
 
-MAX_BYTES = 1 << 20  # a config is a few kB; a megabyte is not a config
+MAX_BYTES = 256 << 10  # a config is a few kB; this is 60 times config/default.yaml
+LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def read_yaml(path: Path, key: str, name: str = "") -> Any:
@@ -30,7 +33,7 @@ def read_yaml(path: Path, key: str, name: str = "") -> Any:
     except ValueError as e:  # a NUL in the path
         raise ConfigError(f"{key}: cannot read{n} ({e})") from None
     if len(raw) > MAX_BYTES:
-        raise ConfigError(f"{key}:{n} too large (more than {MAX_BYTES >> 20} MiB): not a config file")
+        raise ConfigError(f"{key}:{n} too large (more than {MAX_BYTES >> 10} KiB): not a config file")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -38,10 +41,10 @@ def read_yaml(path: Path, key: str, name: str = "") -> Any:
         raise ConfigError(f"{key}:{n} line {line}: not UTF-8 text (byte 0x{raw[e.start]:02X} at offset {e.start})"
                           ) from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=LOADER)  # a safe loader: plain data only
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{key}:{n}{where} invalid YAML ({getattr(e, 'problem', None) or e})") from None
     except RecursionError:
-        raise ConfigError(f"{key}:{n} invalid YAML (nested too deeply)") from None
+        raise ConfigError(f"{key}:{n} invalid YAML (exceeded maximum nesting depth)") from None

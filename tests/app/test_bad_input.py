@@ -46,7 +46,7 @@ EDITS: dict[str, tuple[Callable[[str], str], str]] = {
                                     "rate_hz: expected a number, got [["),
     "deep nesting": (lambda t: t.replace("bus: {interface: auto}",
                                          "bus: {interface: auto, options: {a: " + "[" * 3000 + "]" * 3000 + "}}"),
-                     "invalid YAML (nested too deeply)"),
+                     "invalid YAML (exceeded maximum nesting depth)"),
     "nan in observer.gains.L": (lambda t: t.replace(DESIGN, GAINS % (".nan", "0.45")),
                                 "controllers.design_a.observer.gains.L[0]: must be finite, got nan"),
     "nan in observer.gains.mu1": (lambda t: t.replace(DESIGN, GAINS % ("0.81", ".nan")),
@@ -111,7 +111,8 @@ def test_a_bad_config_is_one_line_on_sim_check_and_hil(root: Path, tmp_path: Pat
 
 @pytest.mark.parametrize(("raw", "message"), [
     (b"name: x\nrate_hz: \xff\xfe\n", "bad.yaml: line 2: not UTF-8 text (byte 0xFF at offset 17)"),
-    (b"# " + b"x" * (1 << 20) + b"\n", "bad.yaml: too large (more than 1 MiB)"),
+    (b"# " + b"x" * (256 << 10) + b"\n", "bad.yaml: too large (more than 256 KiB)"),
+    (b"bus: {options: {a: [" + b"1, " * 87000 + b"1]}}\n", "bus.options: too large: more than 1000 values"),
 ])
 def test_a_file_that_is_no_config_is_one_line(tmp_path: Path, raw: bytes, message: str) -> None:
     (tmp_path / "bad.yaml").write_bytes(raw)
