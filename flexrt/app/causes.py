@@ -22,10 +22,12 @@ from flexrt.master.loop import ControlLoop
 
 
 def name_the_cause(cfg: RunConfig, loop: ControlLoop | None, error: BaseException | None,
-                   first_deadline: float | None, gone: str | None) -> tuple[BaseException | None, dict[str, Any]]:
+                   first_deadline: float | None, gone: str | None, stopped_at: float | None = None
+                   ) -> tuple[BaseException | None, dict[str, Any]]:
     """The run's error named by its cause (see the module), and the stop's times for timing.json: CLOCK_MONOTONIC
     of cycle 0 (``first_deadline_monotonic``), of control start and of the stop, and the ``host_stall``.
-    ``gone``: :func:`bus_gone` right after the error, while the run's bus (and a hub it started) still stood."""
+    ``gone``: :func:`bus_gone` right after the error, while the run's bus (and a hub it started) still stood;
+    ``stopped_at``: CLOCK_MONOTONIC when the error left the loop (after its stop sequence)."""
     if gone is not None and error is not None:
         error = BusError(f"CAN bus lost during the run: {one_line(error)} (reopening it: {gone})")
     if loop is None or first_deadline is None:
@@ -39,7 +41,7 @@ def name_the_cause(cfg: RunConfig, loop: ControlLoop | None, error: BaseExceptio
                              "stop_monotonic": first_deadline + int(rec.cycle[n - 1]) * wall if n else None}
     if isinstance(error, SafetyStop) and is_stall_stop(str(error)):
         stall = controller_stall({k: v[:n] for k, v in rec.arrays().items()}, cfg.period, cfg.hil.time_scale,
-                                 start, first_deadline)
+                                 start, first_deadline, stopped_at)
         if stall is not None:
             stops["host_stall"] = stall_record(stall, one_line(error))
             return SafetyStop(f"{stall_message(stall, 'the controller was frozen')} ({one_line(error)})"), stops

@@ -88,6 +88,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
     notes: list[str] = []
     first_deadline: float | None = None
     gone: str | None = None  # why the bus cannot be opened after an error (causes.bus_gone)
+    stopped_at: float | None = None  # CLOCK_MONOTONIC when the loop's error reached us
     failed: list[BaseException] = []  # what the clean-up raised (a dead bus's shutdown, ...)
     with contextlib.ExitStack() as stack:
         stack.push(collect_failures(failed))  # the last to run: no clean-up error escapes before the files are written
@@ -135,6 +136,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
                 result = loop.run(timer, first_deadline)
         except BaseException as e:  # noqa: BLE001 - reported after the records are written
             error = e
+            stopped_at = time.monotonic()  # the loop's stop sequence is done (host stalls: app/stalls.py)
             gone = bus_gone(resolved, e)  # now, while the bus (and a hub we started) still stands
         finally:
             leave_realtime()
@@ -145,7 +147,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             notes.append(f"clean-up: {_one_line(e) or type(e).__name__}")
     if isinstance(error, BenchBusy):
         raise error
-    error, stops = name_the_cause(cfg, loop, error, first_deadline, gone)
+    error, stops = name_the_cause(cfg, loop, error, first_deadline, gone, stopped_at)
     if loop is not None and loop.records.stream_error:
         notes.append(f"flight recorder stopped: {loop.records.stream_error}")
     if info is None and session is not None:  # bring-up failed: what it had skipped so far

@@ -58,10 +58,14 @@ def stall_message(stall: Stall, frozen: str) -> str:
 
 
 def controller_stall(rec: Mapping[str, np.ndarray], period: float, time_scale: float, control_start_cycle: int,
-                     first_deadline: float | None) -> Stall | None:
+                     first_deadline: float | None, stopped_at: float | None = None) -> Stall | None:
     """The controller's last stall that ended within :data:`STOP_WINDOW` before the stop (the first row of the
     stop sequence, else the last row), from the records' ``cycle``, ``skipped``, ``wake_lateness_us`` and
-    ``flags``; None if there is none. ``first_deadline``: CLOCK_MONOTONIC of cycle 0 (None: unknown)."""
+    ``flags``; None if there is none. ``first_deadline``: CLOCK_MONOTONIC of cycle 0 (None: unknown).
+
+    A stall can also fall inside the very cycle that stopped (frozen while it waited for its sample, then stopped
+    on what had arrived meanwhile): no later wake-up records it. With ``stopped_at`` (CLOCK_MONOTONIC when the stop
+    sequence had ended, one period per stop row), the time that cycle took beyond its period is that stall."""
     cycle = np.asarray(rec["cycle"], dtype=float)
     if cycle.size == 0:
         return None
@@ -72,6 +76,12 @@ def controller_stall(rec: Mapping[str, np.ndarray], period: float, time_scale: f
     stop = int(stopping[0]) if stopping.size else cycle.size - 1
     if stopping.size and stop > 0:
         stop -= 1  # the last cycle before the stop sequence
+    if first_deadline is not None and stopped_at is not None:
+        begun = first_deadline + cycle[stop] * wall + late[stop]
+        inner = stopped_at - stopping.size * wall - begun - wall  # the stopping cycle beyond its own period
+        if inner >= MIN_STALL:
+            t0 = (cycle[stop] - control_start_cycle) * period + late[stop] / time_scale + period
+            return Stall(float(t0), float(inner), float(begun + wall), float(begun + wall + inner))
     window = int(np.ceil(STOP_WINDOW / wall))
     hits = [i for i in range(stop, -1, -1) if gap[i] >= MIN_STALL and cycle[stop] - cycle[i] <= window]
     if not hits:

@@ -20,8 +20,10 @@ import numpy as np
 import pytest
 
 from flexrt.app.interrupts import Terminated, forwarding_interrupts, terminate_interrupts
+from flexrt.app.stalls import controller_stall, explain_stop
 from flexrt.app.stoplatency import torque_zero_after
 from flexrt.errors import BusError
+from flexrt.master.records import FLAG_STOPPING
 from flexrt.rt.process import CPU_RESUME_LATENCY
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -143,6 +145,39 @@ def test_forwarding_passes_every_signal_on_and_interrupts_once() -> None:
             os.kill(os.getpid(), signal.SIGHUP)
             time.sleep(0.05)
     assert got == [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
+
+
+def _records(n: int, stop_rows: int = 3) -> dict[str, np.ndarray]:
+    """n control cycles at 1 kHz that woke 5 us late, then the stop sequence's rows."""
+    total = n + stop_rows
+    flags = np.zeros(total, np.uint8)
+    flags[n:] = FLAG_STOPPING
+    return {"cycle": np.arange(total), "skipped": np.zeros(total, np.uint32),
+            "wake_lateness_us": np.full(total, 5.0), "flags": flags}
+
+
+def test_a_stall_is_found_in_the_wake_ups_or_inside_the_stopping_cycle() -> None:
+    """The controller's side of a host stall, on records as the loop writes them (1 kHz, cycle 0 due at 100 s):
+    a late wake-up 10 ms before the stop; a freeze inside the cycle that stopped (no later wake-up shows it: only
+    the time the stop took does); neither; and the bench's verdict against the emulator's own loop gaps."""
+    period, first = 1e-3, 100.0
+    rec = _records(1000)
+    rec["skipped"][990], rec["wake_lateness_us"][990] = 59, 400.0  # woke 59.4 ms after its deadline
+    s = controller_stall(rec, period, 1.0, 0, first, first + 1.004)
+    assert s is not None and s.length == pytest.approx(0.0594) and s.t == pytest.approx(0.990 - 0.059)
+    assert s.end == pytest.approx(first + 0.9904)
+    rec = _records(1000)  # frozen 60 ms while cycle 999 waited for its sample; stopped on arrival, 3 stop rows
+    s = controller_stall(rec, period, 1.0, 0, first, first + 0.999 + 0.001 + 0.060 + 0.003)
+    assert s is not None and s.length == pytest.approx(0.060, abs=1e-4) and s.t == pytest.approx(1.000, abs=1e-4)
+    assert controller_stall(_records(1000), period, 1.0, 0, first, first + 1.0035) is None
+    timing = {"host_stall": {"t": s.t, "length": s.length, "start": s.start, "end": s.end, "reason": "EMCY ..."}}
+    gap = f"flexrt-emulator: loop gap of 58.0 ms ending at {first + 1.059:.6f} s (monotonic)"
+    assert explain_stop(timing, [gap], "x").startswith("host stall of 60 ms at t=1.00 s: both processes were frozen")
+    assert "the controller was frozen" in explain_stop(timing, [], "x")
+    only_drive = {"stop_monotonic": first + 1.02, "control_start_monotonic": first, "time_scale": 1.0}
+    assert explain_stop(only_drive, [gap], "no samples from drive node 1 for 20 periods").startswith(
+        "host stall of 58 ms at t=1.00 s: the emulator was frozen")
+    assert explain_stop(only_drive, [gap], "following error +0.6 rad") == "following error +0.6 rad"
 
 
 @pytest.mark.realtime
