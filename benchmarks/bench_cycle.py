@@ -108,6 +108,9 @@ class ZeroStep:
     def diverged(self) -> bool:
         return False
 
+    def predicted_link(self) -> float:
+        return math.nan
+
 
 def bench(cfg, step, layout: str, cycles: int) -> tuple[list[float], int]:
     """Per-cycle times [us] over ``cycles`` control cycles, then the heap growth [B] over as many more."""

@@ -214,6 +214,12 @@ class HilConfig:
     # coasting and for recovery_samples samples after the first new measurement (docs/design.md "Recovery")
     recovery_step: float = 0.01
     recovery_samples: int = 20
+    # a sample whose link angle is off the observer's prediction by more than innovation_gate [rad] +
+    # innovation_growth [rad] x n^2 (n: samples coasted before it) is not used: coasted, counted as missed
+    innovation_gate: float = 0.005
+    innovation_growth: float = 1e-4
+    frozen_samples: int = 5  # the same link count this many samples in a row while the observer has the arm
+    frozen_speed: float = 0.5  # moving faster than this [rad/s]: a frozen encoder, stop
     position_limits: tuple[float, float] | None = None  # [rad] soft limits (low, high) on the link angle: safe stop
     realtime: bool = True  # SCHED_FIFO when permitted
     time_scale: float = 1.0  # wall period = time_scale * period (sync clock only: a slow-motion bench)

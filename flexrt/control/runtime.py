@@ -189,6 +189,10 @@ class ControlStep:
             self.dhat = obs.lumped_hat()
         return u
 
+    def predicted_link(self) -> float:
+        """The observer's prediction of the link angle at the next sample [rad] (what the sample is gated on)."""
+        return float(self.observer.xh[0])
+
     def diverged(self) -> Any:
         """The observer's estimate or the last law output beyond the config's sane bounds, or not finite: what
         a controller that sees only the bus can tell of a divergence (the offline run checks the plant too)."""

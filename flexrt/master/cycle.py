@@ -2,12 +2,10 @@
 
 :class:`ControlCycle` runs one cycle in phases, so that a lockstep test can interleave a drive emulator by hand:
 
-1. :meth:`~ControlCycle.begin_cycle` - account for the wake-up (lateness vs the absolute deadline, skipped
-   periods) and open the cycle's record row;
+1. :meth:`~ControlCycle.begin_cycle` - the wake-up (lateness, skipped periods), the cycle's record row opened;
 2. :meth:`~ControlCycle.send_sync` - read the frames left from earlier cycles (never this cycle's sample), send SYNC;
 3. :meth:`~ControlCycle.collect` - read the sample's TPDOs until a deadline (``hil.deadline_fraction`` of the period);
-4. :meth:`~ControlCycle.command` - update (the enabling handshake, or ``u = step(k, y)``) and write (RPDO1), then
-   finish the record row, then raise a watchdog's stop.
+4. :meth:`~ControlCycle.command` - update (handshake, or ``u = step(k, y)``), write (RPDO1), finish the row, raise.
 
 Reading is :class:`~flexrt.master.inbox.Inbox`'s, writing :class:`~flexrt.master.outbox.Outbox`'s, the handshake
 :class:`~flexrt.master.enabler.Enabler`'s, the checks of each sample :mod:`~flexrt.master.guards`', every stop
@@ -35,6 +33,7 @@ from flexrt.master.outbox import Outbox
 from flexrt.master.ownframes import OwnFrames
 from flexrt.master.records import (
     FLAG_ENABLING,
+    FLAG_IMPLAUSIBLE,
     FLAG_MISSED,
     FLAG_OVERRUN,
     FLAG_STOPPING,
@@ -108,6 +107,7 @@ class ControlCycle:
         self._flags = 0  # this cycle's FLAG_* of the cycle itself (the inbox and the outbox keep theirs)
         self._pending: Stop | None = None  # a watchdog's stop, raised by command()
         self.missed = self.consecutive_missed = self.overruns = self.skipped = 0
+        self.implausible = self.implausible_run = 0  # samples off the prediction (all, in a row), not used
         self.diverged_at: float | None = None  # [s] control time at which the step diverged (run stopped)
         self.end_reason = ""
 
@@ -154,8 +154,7 @@ class ControlCycle:
             stop = self.inbox.collect(until, self.phase is Phase.STOPPING)
             if self.phase is not Phase.STOPPING:
                 self._pending = stop
-            if self.phase is Phase.ENABLING:
-                self.inbox.no_echo()  # a bus that echoes nothing: receive stamps only (noted)
+            self.inbox.no_echo()  # a bus that echoes nothing: receive stamps only (noted)
         return self.inbox.sample.complete
 
     def command(self) -> None:
@@ -181,15 +180,16 @@ class ControlCycle:
         sample = self.inbox.sample
         if not sample.complete:
             return self._coast(i)
-        self.consecutive_missed = 0
         values = sample.values
-        sw = values[pdomap.SW]
-        y = self.scaling.link_rad(values[pdomap.Q2])
+        sw, y = values[pdomap.SW], self.scaling.link_rad(values[pdomap.Q2])
         if i >= 0:
-            self.records.put_sample(i, sw, y, self.scaling.torque_si(values[pdomap.TQ]))
-            if sample.has_motor:
-                self.records.q1[i] = self.scaling.motor_rad(values[pdomap.Q1])
-                self.records.dq1[i] = self.scaling.motor_rad(values[pdomap.DQ1])
+            self.records.put_raw_sample(i, values, self.scaling, sample.has_motor)
+        if self.phase is Phase.CONTROL and not self.guards.plausible(
+                y, self.step.predicted_link(), self.consecutive_missed, self.implausible_run):
+            self.implausible, self.implausible_run = self.implausible + 1, self.implausible_run + 1
+            self._flags |= FLAG_IMPLAUSIBLE
+            return self._coast(i)  # not used: the step coasts, as for a missed sample
+        self.consecutive_missed = self.implausible_run = 0
         if self.phase is Phase.ENABLING:
             stop = self._enable(sw, y)
             if stop is not None or self.phase is not Phase.CONTROL:
@@ -219,7 +219,7 @@ class ControlCycle:
     def _control(self, i: int, statusword: int, y: float) -> Stop | None:
         """``u = step(k, y)`` and its RPDO1, behind the per-sample watchdogs (:mod:`flexrt.master.guards`)."""
         k = self.k = self.cycle - self._k0_cycle
-        stop = self.guards.check(k * self.period, statusword, y, self.inbox.sample.values[pdomap.TQ])
+        stop = self.guards.check(k * self.period, statusword, y, self.inbox.sample.values[pdomap.TQ], self.step.xhat[1])
         if stop is not None:
             return stop
         clock = self.clock
@@ -251,7 +251,8 @@ class ControlCycle:
         self.consecutive_missed += 1
         self._flags |= FLAG_MISSED
         if self.phase is not Phase.STOPPING:
-            stop = watchdogs.consecutive_misses(self.node_id, self.consecutive_missed, self.max_missed)
+            stop = watchdogs.consecutive_misses(self.node_id, self.consecutive_missed, self.max_missed,
+                                                self.implausible_run)
             if stop is not None:
                 failed = self._write()  # the held command still goes out
                 return stop if failed is None else failed

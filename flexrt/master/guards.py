@@ -1,9 +1,17 @@
 """The watchdogs on each control sample, before the step runs on it (pure: no I/O, no allocation on the normal path).
 
-In order: the drive's status (fault bit, Operation enabled), the soft position limits (``hil.position_limits``),
-the following error against the reference the step tracks (``hil.max_following_error``; the error also feeds the
-live status line), the torque actual against the command (:class:`~flexrt.master.torquewatch.TorqueWatch`). The
-first that fires is the cycle's stop.
+:meth:`ControlGuards.plausible` gates the sample itself first: a link angle off the observer's prediction by more
+than ``hil.innovation_gate`` + ``hil.innovation_growth`` n^2 (n: samples coasted just before) is not used; the cycle
+coasts instead, for at most :data:`GATE_RUN` samples in a row; then the samples are taken with the gate open for
+:data:`REACQUIRE` samples, and the observer re-acquires under the recovery torque bound (a coasting prediction
+drifts off a plant that really is elsewhere). Normal
+innovations on the bench are ~0.1 mrad (p50) to 2 mrad (max); an encoder glitch, or a sample several periods old on
+a fast arm, is far beyond and would kick the command. A **frozen encoder** (the same count for ``hil.frozen_samples``
+samples in a row while the observer has the arm moving faster than ``hil.frozen_speed``: at 2^17 counts/rev,
+0.5 rad/s is 10 counts per ms) is a stop. Then, in order: the drive's status (fault bit, Operation enabled), the
+soft position limits (``hil.position_limits``), the following error against the reference the step tracks
+(``hil.max_following_error``; the error also feeds the live status line), the torque actual against the command
+(:class:`~flexrt.master.torquewatch.TorqueWatch`). The first that fires is the cycle's stop.
 """
 
 from __future__ import annotations
@@ -15,6 +23,9 @@ from flexrt.master.torquewatch import TorqueWatch
 from flexrt.master.watchdogs import Stop
 from flexrt.model.build import make_reference
 from flexrt.model.scaling import Scaling
+
+GATE_RUN = 2  # samples refused in a row at most, then taken ...
+REACQUIRE = 50  # ... with the gate open for this many samples: the observer re-acquires (under the recovery bound)
 
 
 class ControlGuards:
@@ -29,14 +40,46 @@ class ControlGuards:
         self.reference = make_reference(cfg)
         self.status = status
         self.torque = TorqueWatch(cfg, scaling)
+        self.gate = cfg.hil.innovation_gate  # [rad]
+        self.growth = cfg.hil.innovation_growth  # [rad per coasted sample^2]
+        self.frozen_samples = cfg.hil.frozen_samples
+        self.frozen_speed = cfg.hil.frozen_speed  # [rad/s]
+        self._last_y = float("nan")
+        self._same = 0  # samples in a row with the same link count
+        self._open = 0  # samples left with the gate open (re-acquiring)
+
+    def plausible(self, y: float, predicted: float, coasted: int, refused: int) -> bool:
+        """The link angle ``y`` [rad] against the step's prediction ``predicted`` [rad] (NaN: not gated) after
+        ``coasted`` samples without a measurement, ``refused`` of them by this gate: within the gate (which widens
+        with the prediction's age), or taken anyway after :data:`GATE_RUN` refusals."""
+        if self._open:
+            self._open -= 1
+            return True
+        if refused >= GATE_RUN:
+            self._open = REACQUIRE
+            return True
+        return not abs(y - predicted) > self.gate + self.growth * coasted * coasted
+
+    def frozen(self, t: float, y: float, speed: float) -> Stop | None:
+        """The link count ``y`` [rad] against the last one, the observer's link speed ``speed`` [rad/s]."""
+        self._same = self._same + 1 if y == self._last_y and abs(speed) > self.frozen_speed else 0
+        self._last_y = y
+        if self._same + 1 < self.frozen_samples:
+            return None
+        return Stop(f"link encoder frozen at t = {t:.3f} s: the same count for {self._same + 1} samples while the "
+                    f"observer has the arm moving at {speed:+.2f} rad/s (hil.frozen_samples, hil.frozen_speed)")
 
     def start(self, y0: float) -> None:
         """Control starts with the link measured at ``y0`` [rad]."""
         self.reference = make_reference(self.cfg, y0)
 
-    def check(self, t: float, statusword: int, y: float, torque_actual_raw: int) -> Stop | None:
-        """The sample of control time ``t`` [s]: statusword, link angle ``y`` [rad], torque actual [per-mille]."""
+    def check(self, t: float, statusword: int, y: float, torque_actual_raw: int, speed: float) -> Stop | None:
+        """The sample of control time ``t`` [s]: statusword, link angle ``y`` [rad], torque actual [per-mille];
+        ``speed`` [rad/s]: the observer's link speed."""
         stop = watchdogs.drive_status(self.node_id, statusword)
+        if stop is not None:
+            return stop
+        stop = self.frozen(t, y, speed)
         if stop is not None:
             return stop
         stop = limits.position_limit(y, t, self.position_limits)

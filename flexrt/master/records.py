@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 
 from flexrt.config import RunConfig
+from flexrt.master import pdomap
+from flexrt.model.scaling import Scaling
 from flexrt.recording.stream import StreamWriter
 
 FLAG_MISSED = 1  # the sample did not arrive complete by the deadline
@@ -51,10 +53,11 @@ FLAG_ENABLING = 8  # enabling handshake (no control yet)
 FLAG_STOPPING = 16  # stop sequence
 FLAG_SEND_FAILED = 32  # a transmit failed (e.g. ENOBUFS)
 FLAG_LATE_FRAME = 64  # a TPDO of an earlier cycle arrived (discarded)
+FLAG_IMPLAUSIBLE = 128  # the sample was off the observer's prediction beyond the gate: not used (also missed)
 
 FLAG_NAMES = {FLAG_MISSED: "missed", FLAG_OVERRUN: "overrun", FLAG_BAD_FRAME: "bad_frame",
               FLAG_ENABLING: "enabling", FLAG_STOPPING: "stopping", FLAG_SEND_FAILED: "send_failed",
-              FLAG_LATE_FRAME: "late_frame"}
+              FLAG_LATE_FRAME: "late_frame", FLAG_IMPLAUSIBLE: "implausible"}
 
 _FLOAT_FIELDS = ("wake_lateness_us", "sample_to_command_us", "compute_us", "y", "u", "dhat", "q1", "dq1",
                  "tau_actual")
@@ -117,6 +120,15 @@ class CycleRecords:
         self.statusword[i] = statusword
         self.y[i] = y
         self.tau_actual[i] = tau_actual
+
+    def put_raw_sample(self, i: int, values: list[int], scaling: Scaling, motor: bool) -> None:
+        """Row ``i``'s sample from its raw values (:data:`~flexrt.master.pdomap.SAMPLE_FIELDS` slots), in SI; the
+        motor's angle and velocity too when the layout samples them (``motor``)."""
+        self.put_sample(i, values[pdomap.SW], scaling.link_rad(values[pdomap.Q2]),
+                        scaling.torque_si(values[pdomap.TQ]))
+        if motor:
+            self.q1[i] = scaling.motor_rad(values[pdomap.Q1])
+            self.dq1[i] = scaling.motor_rad(values[pdomap.DQ1])
 
     def put_step(self, i: int, k: int, u: float, xhat: object, dhat: float) -> None:
         """Row ``i``'s control step: sample index ``k``, command ``u`` [N m], the step's estimates after it."""

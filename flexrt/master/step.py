@@ -25,5 +25,7 @@ class ControlStep(Protocol):
 
     def diverged(self) -> bool: ...  # estimate or law output beyond sane bounds, or not finite
 
+    def predicted_link(self) -> float: ...  # the link angle [rad] it predicts for its next sample (NaN: none)
+
 
 StepFactory = Callable[[RunConfig, str], ControlStep]  # (config, controller name) -> a fresh step

@@ -61,10 +61,15 @@ def heartbeat_lost(node_id: int, silent_for: float, timeout: float | None) -> St
     return Stop(f"no heartbeat from drive node {node_id} for {timeout:g} s")
 
 
-def consecutive_misses(node_id: int, count: int, limit: int) -> Stop | None:
-    """``count`` consecutive cycles without a complete sample: a stop from ``limit`` (``hil.max_missed``) on."""
+def consecutive_misses(node_id: int, count: int, limit: int, implausible: int = 0) -> Stop | None:
+    """``count`` consecutive cycles without a usable sample (``implausible`` of them off the prediction): a stop
+    from ``limit`` (``hil.max_missed``) on."""
     if count < limit:
         return None
+    if implausible:
+        return Stop(f"no usable samples from drive node {node_id} for {count} periods ({implausible} off the "
+                    f"observer's prediction beyond hil.innovation_gate: a stuck or faulty encoder, or samples not of "
+                    f"this SYNC)")
     return Stop(f"no samples from drive node {node_id} for {count} periods")
 
 

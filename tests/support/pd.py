@@ -29,6 +29,9 @@ class PdStep:
     def diverged(self) -> bool:
         return not all(math.isfinite(v) for v in self.xhat)
 
+    def predicted_link(self) -> float:
+        return math.nan  # no observer: its samples are not gated
+
     def __call__(self, k: int, y: float | None) -> float:
         if y is None:
             y = 0.0 if self.y_prev is None else self.y_prev

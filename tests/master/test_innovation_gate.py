@@ -1,0 +1,110 @@
+"""The innovation gate (hil.innovation_gate, hil.innovation_growth): a sample whose link angle is off the observer's
+prediction far beyond what the plant can do is not used (at most 2 in a row); the step coasts instead and the row is
+flagged implausible (and missed). A frozen encoder on a moving arm stops the run naming it. Lockstep with the
+real emulated drive and design A, the default config; the drive's link encoder is made to glitch once, to keep an
+offset, or to stick while the arm moves fast."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from flexrt.config import RunConfig, load_config
+from flexrt.control.runtime import build_control_step
+from flexrt.errors import SafetyStop
+from flexrt.master.records import FLAG_IMPLAUSIBLE, FLAG_MISSED
+from tests.master.test_loop_lockstep import Rig
+from tests.support.config import ROOT
+
+GLITCH_AT, GLITCH_COUNTS = 1500, 2000  # SYNC number; ~96 mrad at 2^17 counts/rev
+STUCK_AT = 6290  # SYNC number: t ~ 6.28 s, where the sine reference moves at ~2 pi rad/s
+
+
+def config(gate: float = 0.005) -> RunConfig:
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, max_following_error=None, innovation_gate=gate))
+
+
+def rig_with_encoder(cfg: RunConfig, duration: float, link: Callable[[int, int], int]) -> Rig:
+    """A rig whose drive reports ``link(sync number, true link count)`` as its link count."""
+    rig = Rig(cfg, duration=duration, step=build_control_step(cfg, cfg.hil_controller()))
+    encoders = rig.drive.axis.encoders
+
+    def reported() -> tuple[int, int, int]:
+        true_link, motor, velocity = encoders()
+        return link(rig.syncs, true_link), motor, velocity
+
+    rig.drive.axis.encoders = reported  # type: ignore[method-assign]
+    return rig
+
+
+def glitch(n: int, counts: int) -> int:
+    return counts + GLITCH_COUNTS if n == GLITCH_AT else counts
+
+
+def run_glitch(gate: float) -> tuple[Rig, np.ndarray]:
+    rig = rig_with_encoder(config(gate), 2.0, glitch)
+    rig.loop.run(rig.timer)
+    rec = rig.loop.records
+    return rig, np.abs(np.diff(rec.u[GLITCH_AT - 5: GLITCH_AT + 40]))
+
+
+def test_a_glitch_is_not_used_and_makes_no_kick() -> None:
+    rig, steps = run_glitch(0.005)
+    try:
+        row = GLITCH_AT - 1
+        assert rig.loop.records.flags[row] & (FLAG_IMPLAUSIBLE | FLAG_MISSED) == FLAG_IMPLAUSIBLE | FLAG_MISSED
+        assert rig.loop.implausible == 1 and rig.loop.missed == 1
+        assert steps.max() <= 0.011  # the recovery bound after the one coasted sample
+    finally:
+        rig.close()
+
+
+def test_without_the_gate_the_glitch_kicks() -> None:
+    """The control: the same glitch with the gate wide open is used, and the command jumps."""
+    rig, steps = run_glitch(10.0)
+    try:
+        assert rig.loop.implausible == 0
+        assert steps.max() > 0.1
+    finally:
+        rig.close()
+
+
+def test_a_stuck_encoder_on_a_moving_arm_stops_the_run_naming_it() -> None:
+    """Stuck at ~6 rad/s: the frozen-encoder check stops within hil.frozen_samples (5) samples, before the command
+    reaches the limit."""
+    held: dict[str, int] = {}
+
+    def stuck(n: int, counts: int) -> int:
+        if n >= STUCK_AT:
+            return held.setdefault("counts", counts)
+        return counts
+
+    rig = rig_with_encoder(config(), 7.0, stuck)
+    try:
+        with pytest.raises(SafetyStop, match=r"link encoder frozen at t = 6\.\d+ s: the same count for 5 samples "
+                                             r"while the observer has the arm moving at [+-]\d\.\d+ rad/s"):
+            rig.loop.run(rig.timer)
+        assert rig.stopped_row() - (STUCK_AT - 1) <= 8
+        rec = rig.loop.records
+        limit = rig.loop.scaling.max_torque
+        assert np.abs(rec.u[STUCK_AT - 1: rig.stopped_row() + 1]).max() < 0.9 * limit  # no cycle at the limit
+    finally:
+        rig.close()
+
+
+def test_a_lasting_offset_is_taken_after_two_refusals() -> None:
+    """The plant really is elsewhere (here: the encoder offset by 200 counts, 9.6 mrad, from SYNC 1500 on, as after
+    a jump the observer could not follow): two samples refused, then taken, and the run goes on without a stop or
+    a cycle at the torque limit."""
+    rig = rig_with_encoder(config(), 2.0, lambda n, c: c + 200 if n >= GLITCH_AT else c)
+    try:
+        assert rig.loop.run(rig.timer).completed
+        assert rig.loop.implausible == 2
+        rec = rig.loop.records
+        assert np.abs(rec.u[: rec.n]).max() < 0.9 * rig.loop.scaling.max_torque
+    finally:
+        rig.close()
