@@ -52,6 +52,7 @@ class SyncClock:
         self._last_stamp: float | None = None
         self._grid = SyncGrid(wall_period, timeout_periods)
         self._seen_at = 0.0  # drive time of the last SYNC (or of start / enable) [s]
+        self.arrived = 0.0  # drive time the last SYNC reached the bus [s]
         self._alarm = False
 
     @property
@@ -74,14 +75,15 @@ class SyncClock:
         return now - age if 0.0 < age < MAX_STAMP_AGE else now
 
     def too_late(self, now: float, newer: bool, counters: DriveCounters) -> bool:
-        """The last SYNC about to be answered at drive time ``now`` [s]; ``newer``: the next SYNC already waiting.
-        True (counted in ``unanswered_syncs``) if so, or if ``now`` is beyond the reply deadline counted from the
-        SYNC's slot on the master's grid (:class:`~emulator.syncgrid.SyncGrid`), not from its arrival: a SYNC that
-        came late leaves less time before the next one, which is due on the grid. A later answer would reach the
-        master after its deadline or after the next SYNC, where it would pass for that SYNC's. A real drive, which
-        samples in hard real time, never answers a backlog of SYNCs after a stall; it drops them. The plant and
-        the torque still step on it (physical time passed)."""
-        if now - self._grid.slot <= self.reply_deadline and not newer:
+        """The last SYNC, which reached the bus at drive time :attr:`arrived`, about to be answered at ``now`` [s];
+        ``newer``: the next SYNC already waiting. True (counted in ``unanswered_syncs``) if so, or if ``now`` is
+        beyond the reply deadline: the answer would reach the master after its deadline or after the next SYNC,
+        where it would pass for that SYNC's. A real drive, which samples in hard real time, never answers a backlog
+        of SYNCs after a stall; it drops them. The plant and the torque still step on it (physical time passed).
+        (Counted from the SYNC's slot on the master's grid instead, the deadline was stricter for a late SYNC, but a
+        SYNC the master sent more than a period late shifted the grid by a period and every answer after it was
+        dropped: measured, docs/design.md.)"""
+        if now - self.arrived <= self.reply_deadline and not newer:
             return False
         counters.unanswered_syncs += 1
         return True
@@ -90,14 +92,13 @@ class SyncClock:
         """A SYNC at drive time ``now`` (its receive stamp ``stamp``): the plant step it brings [s], in [0,
         MAX_STEP]; the watchdog is re-armed and the catch-up counts from ``now``."""
         dt = self._step(stamp, now, axis)
-        self.last_update = self._seen_at = now
+        self.last_update = self._seen_at = self.arrived = now
         self._alarm = False
         return dt
 
     def _step(self, stamp: float, now: float, axis: Axis) -> float:
-        periods = self._grid.periods(now)  # the grid, on either clock: the reply deadline counts from its slot
         if self.mode == "sync":
-            return periods * self.period
+            return self._grid.periods(now) * self.period
         if axis.released and self.t0 is not None:
             return min(max(now - self.t0 - axis.t, 0.0), MAX_STEP)
         local = now - self.last_update

@@ -37,9 +37,3 @@ class SyncGrid:
         n = j - self._j
         self._j, self._last = j, now
         return n
-
-    @property
-    def slot(self) -> float:
-        """The grid time of the last SYNC's period [s, drive time]: when it was due (its arrival minus the master's
-        lateness and the path's delay, as far as the envelope knows them); the next SYNC is due a period later."""
-        return (self._origin or 0.0) + self._j * self.wall_period

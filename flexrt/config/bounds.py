@@ -104,6 +104,7 @@ BOUNDS: dict[str, str] = {
     "hil.status_period": "[0, 3600] s",
     "hil.recovery_step": "(0, 100] N m",
     "hil.recovery_samples": "[0, 100000] samples",
+    "hil.recovery_gap": "[1, 100000] samples",
     "hil.innovation_gate": "(0, 100] rad",
     "hil.innovation_growth": "[0, 1] rad",
     "hil.frozen_samples": "[2, 1000] samples",

@@ -214,6 +214,7 @@ class HilConfig:
     # coasting and for recovery_samples samples after the first new measurement (docs/design.md "Recovery")
     recovery_step: float = 0.01
     recovery_samples: int = 20
+    recovery_gap: int = 2  # [samples] shorter gaps are not bounded after (their kick is within the law's own steps)
     # a sample whose link angle is off the observer's prediction by more than innovation_gate [rad] +
     # innovation_growth [rad] x n^2 (n: samples coasted before it) is not used: coasted, counted as missed
     innovation_gate: float = 0.005

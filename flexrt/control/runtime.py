@@ -94,6 +94,7 @@ class ControlStep:
         self.ramp_rate = T / cfg.drive.torque_ramp if cfg.drive.torque_ramp > 0 else 0.0  # scale per sample
         self.recovery_step = cfg.hil.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
         self.recovery_samples = cfg.hil.recovery_samples
+        self.recovery_gap = cfg.hil.recovery_gap  # gaps shorter than this [samples] are not bounded after
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
         self.reset()
@@ -114,6 +115,7 @@ class ControlStep:
         self.coasting = False  # a sample or a period was missed since the last measurement
         self.recovering = 0  # samples left with the torque rate bounded (after a gap)
         self.recovery_budget = 0  # samples the bound may still last
+        self.gap = 0  # samples coasted in the last gap
 
     def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None,
                  d_true: tuple[Any, Any] | None = None) -> Any:
@@ -140,11 +142,16 @@ class ControlStep:
         obs = self.observer
         prior = obs.xh
         if y is None or not command:
+            if not self.coasting:
+                self.gap = 0
             self.coasting = True
+            self.gap += 1
             self.recovering = self.recovery_samples
-            self.recovery_budget = 10 * self.recovery_samples
-        elif self.coasting:  # the first measurement after a gap: the bounded rate goes on for recovery_samples
-            self.coasting = False
+            self.recovery_budget = 2 * self.recovery_samples
+        elif self.coasting:  # the first measurement after a gap: the bounded rate goes on for recovery_samples,
+            self.coasting = False  # unless the gap was too short to drift (its first correction makes no kick)
+            if self.gap < self.recovery_gap:
+                self.recovering = 0
         if y is None:
             y = prior[0]
         t = k * self.T
@@ -170,7 +177,7 @@ class ControlStep:
         if self.recovering and command:  # re-acquiring after a gap: no torque kick from the first corrections
             step = self.recovery_step
             bounded = ops.clip(u, self.u_prev - step, self.u_prev + step)
-            if not self.coasting:  # counts down on samples the bound did not bite, at most 10x as long
+            if not self.coasting:  # counts down on samples the bound did not bite, at most 2x as long
                 self.recovery_budget -= 1
                 if bounded == u or self.recovery_budget <= 0:
                     self.recovering -= 1

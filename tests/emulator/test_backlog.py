@@ -78,20 +78,3 @@ def test_frames_read_ahead_come_out_first_and_in_order() -> None:
         tx.shutdown()
         rx.shutdown()
 
-
-def test_a_sync_that_came_late_on_the_grid_is_not_answered_even_at_once() -> None:
-    """The deadline counts from the SYNC's slot on the master's grid, not from its arrival: a SYNC 60 ms late on a
-    100 ms grid (deadline 50 ms) leaves too little time before the next one, which is due on the grid; handled at
-    once, it is still not answered. SYNCs on the grid are."""
-    with enabled() as bench:
-        drive, master = bench.drive, bench.master
-        drive.clock = time.monotonic
-        drive.sync.stamped = True
-        t0 = time.monotonic()
-        answered = []
-        for j, late in enumerate((0.0, 0.0, 0.0, 0.06)):
-            time.sleep(max(0.0, t0 + j * 0.1 + late - time.monotonic()))
-            master.send(cia301.SYNC_ID)
-            answered.append(TPDO1 in [m.arbitration_id for m in master.step()])
-        assert answered == [True, True, True, False]
-        assert drive.counters.unanswered_syncs == 1
