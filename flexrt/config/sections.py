@@ -217,7 +217,7 @@ class HilConfig:
     recovery_gap: int = 2  # [samples] shorter gaps are not bounded after (their kick is within the law's own steps)
     # a sample whose link angle is off the observer's prediction by more than innovation_gate [rad] +
     # innovation_growth [rad] x n^2 (n: samples coasted before it) is not used: coasted, counted as missed
-    innovation_gate: float = 0.005
+    innovation_gate: float = 0.02
     innovation_growth: float = 1e-4
     frozen_samples: int = 5  # the same link count this many samples in a row while the observer has the arm
     frozen_speed: float = 0.5  # moving faster than this [rad/s]: a frozen encoder, stop

@@ -4,9 +4,10 @@
 than ``hil.innovation_gate`` + ``hil.innovation_growth`` n^2 (n: samples coasted just before) is not used; the cycle
 coasts instead, for at most :data:`GATE_RUN` samples in a row; then the samples are taken with the gate open for
 :data:`REACQUIRE` samples, and the observer re-acquires under the recovery torque bound (a coasting prediction
-drifts off a plant that really is elsewhere). Normal
-innovations on the bench are ~0.1 mrad (p50) to 2 mrad (max); an encoder glitch, or a sample several periods old on
-a fast arm, is far beyond and would kick the command. A **frozen encoder** (the same count for ``hil.frozen_samples``
+drifts off a plant that really is elsewhere). Innovations
+on the bench are ~0.1 mrad (p50) to 2 mrad (max) on a quiet host, up to ~11 mrad on a jittery one (a sample taken
+0.6 ms late at 8 rad/s; 20 mrad by default is above both); an encoder glitch is far beyond, and would kick the
+command. A **frozen encoder** (the same count for ``hil.frozen_samples``
 samples in a row while the observer has the arm moving faster than ``hil.frozen_speed``: at 2^17 counts/rev,
 0.5 rad/s is 10 counts per ms) is a stop. Then, in order: the drive's status (fault bit, Operation enabled), the
 soft position limits (``hil.position_limits``), the following error against the reference the step tracks

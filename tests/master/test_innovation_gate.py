@@ -23,7 +23,7 @@ GLITCH_AT, GLITCH_COUNTS = 1500, 2000  # SYNC number; ~96 mrad at 2^17 counts/re
 STUCK_AT = 6290  # SYNC number: t ~ 6.28 s, where the sine reference moves at ~2 pi rad/s
 
 
-def config(gate: float = 0.005) -> RunConfig:
+def config(gate: float = 0.02) -> RunConfig:
     cfg = load_config(ROOT / "config" / "default.yaml")
     return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, max_following_error=None, innovation_gate=gate))
 
@@ -53,7 +53,7 @@ def run_glitch(gate: float) -> tuple[Rig, np.ndarray]:
 
 
 def test_a_glitch_is_not_used_and_makes_no_kick() -> None:
-    rig, steps = run_glitch(0.005)
+    rig, steps = run_glitch(0.02)
     try:
         row = GLITCH_AT - 1
         assert rig.loop.records.flags[row] & (FLAG_IMPLAUSIBLE | FLAG_MISSED) == FLAG_IMPLAUSIBLE | FLAG_MISSED
@@ -97,10 +97,10 @@ def test_a_stuck_encoder_on_a_moving_arm_stops_the_run_naming_it() -> None:
 
 
 def test_a_lasting_offset_is_taken_after_two_refusals() -> None:
-    """The plant really is elsewhere (here: the encoder offset by 200 counts, 9.6 mrad, from SYNC 1500 on, as after
+    """The plant really is elsewhere (here: the encoder offset by 600 counts, 29 mrad, from SYNC 1500 on, as after
     a jump the observer could not follow): two samples refused, then taken, and the run goes on without a stop or
     a cycle at the torque limit."""
-    rig = rig_with_encoder(config(), 2.0, lambda n, c: c + 200 if n >= GLITCH_AT else c)
+    rig = rig_with_encoder(config(), 2.0, lambda n, c: c + 600 if n >= GLITCH_AT else c)
     try:
         assert rig.loop.run(rig.timer).completed
         assert rig.loop.implausible == 2
