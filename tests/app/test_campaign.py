@@ -26,12 +26,10 @@ ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "default.yaml"
 pytestmark = pytest.mark.realtime
 
-MISSING = {  # row -> what the controller lacks (issue 9 items 1 and 2: freshness, re-acquisition without a kick)
-    "delay_tpdo_2ms": "TPDOs sent 2 ms late are used as the samples of later SYNCs (2 periods old, unflagged): bus "
-                      "order alone cannot tell a delayed frame from the current one",
-    "encoder_glitch": "one encoder sample 2000 counts off drives the command to rated torque: no innovation gating",
-    "encoder_stuck_100ms": "a stuck motor encoder drives the command to rated torque before the following error "
-                           "stops the run: no plausibility check of the encoders",
+MISSING = {  # row -> what the controller cannot do (issue 9 item 1: freshness without in-frame evidence)
+    "delay_tpdo_2ms": "TPDOs sent a whole number of periods late (2 ms) are used as the samples of later SYNCs: bus "
+                      "order and timing cannot tell them from the current ones, the innovation gate only on a fast "
+                      "arm, and no CST drive in shared/drives can map a stamp or counter into its TPDO",
 }
 ROWS = standard_rows()
 
