@@ -61,7 +61,7 @@ def read_evidence(out_dir: Path) -> Evidence:
     began: dict[str, float] = {}
     try:
         for m in _BEGAN.finditer((out_dir / "emulator.log").read_text(errors="replace")):
-            began.setdefault(m.group(1), float(m.group(2)))
+            began[m.group(1)] = float(m.group(2))  # the last: a folder run again appends to its log
     except OSError:
         problems.append("emulator.log missing")
     t0 = timing.get("first_deadline_monotonic")
