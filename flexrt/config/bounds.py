@@ -107,6 +107,7 @@ BOUNDS: dict[str, str] = {
     "hil.recovery_gap": "[1, 100000] samples",
     "hil.innovation_gate": "(0, 100] rad",
     "hil.innovation_growth": "[0, 1] rad",
+    "hil.max_sync_lateness": "(0, 1] s",
     "hil.frozen_samples": "[2, 1000] samples",
     "hil.frozen_speed": "(0, 1000] rad/s",
     "hil.cpu": "[0, 1023]",

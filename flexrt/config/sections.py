@@ -218,6 +218,7 @@ class HilConfig:
     # a sample whose link angle is off the observer's prediction by more than innovation_gate [rad] +
     # innovation_growth [rad] x n^2 (n: samples coasted before it) is not used: coasted, counted as missed
     innovation_gate: float = 0.02
+    max_sync_lateness: float = 0.0002  # [s] a SYNC sent later than this after its deadline: its sample is not used
     innovation_growth: float = 1e-4
     frozen_samples: int = 5  # the same link count this many samples in a row while the observer has the arm
     frozen_speed: float = 0.5  # moving faster than this [rad/s]: a frozen encoder, stop

@@ -127,8 +127,7 @@ class ControlCycle:
             self.overruns += 1
             self.skipped += expirations - 1
             flags = FLAG_OVERRUN
-            if control:  # no SYNC for the skipped periods (no catch-up burst), but time passed under the held
-                # torque: the step coasts through them so that its observer stays on the plant's time
+            if control:  # no SYNC for the skipped periods, but time passed under the held torque: coasted through
                 for cycle in range(self.cycle - expirations + 1, self.cycle):
                     self.step.coast(cycle - self._k0_cycle)
         if self.phase is Phase.ENABLING:
@@ -137,12 +136,13 @@ class ControlCycle:
             flags |= FLAG_STOPPING
         self._flags = flags
 
-    def send_sync(self) -> None:
-        """Read the frames left from earlier cycles (EMCY / heartbeat still count), then SYNC (not after a stop)."""
+    def send_sync(self, deadline: float | None = None) -> None:
+        """Read the frames left from earlier cycles (EMCY / heartbeat still count), then SYNC (not after a stop); the
+        cycle's ``deadline`` [s, loop clock], if it has one, tells how far off the grid the drive latches."""
         stop = self.inbox.drain(self.phase is Phase.STOPPING)
-        self.guards.torque.sync_sent(self.torque_raw)  # what the drive takes on at this SYNC
         if stop is None:
             error = self.outbox.sync()
+            self.guards.sync_sent(self.torque_raw, self.clock(), deadline)  # the drive latches on it, applies RPDO1
             if error is not None:
                 stop = self._transmit_failed(error)
         if self._pending is None:

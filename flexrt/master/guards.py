@@ -4,7 +4,10 @@
 than ``hil.innovation_gate`` + ``hil.innovation_growth`` n^2 (n: samples coasted just before) is not used; the cycle
 coasts instead, for at most :data:`GATE_RUN` samples in a row; then the samples are taken with the gate open for
 :data:`REACQUIRE` samples, and the observer re-acquires under the recovery torque bound (a coasting prediction
-drifts off a plant that really is elsewhere). Innovations
+drifts off a plant that really is elsewhere). A sample whose SYNC went out later than ``hil.max_sync_lateness``
+after its deadline is refused the same way: the drive latched it off the k T grid the observer assumes, and at
+6 rad/s a 474 us late SYNC made a 3 mrad innovation and a 0.25 N m step, then 0.56 N m (until the sampling instant
+itself is used: issue 11). Innovations
 on the bench are ~0.1 mrad (p50) to 2 mrad (max) on a quiet host, up to ~11 mrad on a jittery one (a sample taken
 0.6 ms late at 8 rad/s; 20 mrad by default is above both); an encoder glitch is far beyond, and would kick the
 command. A **frozen encoder** (the same count for ``hil.frozen_samples``
@@ -48,11 +51,24 @@ class ControlGuards:
         self._last_y = float("nan")
         self._same = 0  # samples in a row with the same link count
         self._open = 0  # samples left with the gate open (re-acquiring)
+        self.max_off_grid = cfg.hil.max_sync_lateness  # [s of plant time]
+        self.time_scale = cfg.hil.time_scale
+        self.off_grid = 0.0  # [s of plant time] how late after its deadline this cycle's SYNC went out
+        self.refused_off_grid = 0
+
+    def sync_sent(self, torque_raw: int, now: float, deadline: float | None) -> None:
+        """This cycle's SYNC went out at ``now`` [s, loop clock], its period's ``deadline`` [s] (None: unknown), with
+        ``torque_raw`` the last RPDO1's torque [per-mille]."""
+        self.torque.sync_sent(torque_raw)
+        self.off_grid = (now - deadline) / self.time_scale if deadline is not None else 0.0
 
     def plausible(self, y: float, predicted: float, coasted: int, refused: int) -> bool:
         """The link angle ``y`` [rad] against the step's prediction ``predicted`` [rad] (NaN: not gated) after
         ``coasted`` samples without a measurement, ``refused`` of them by this gate: within the gate (which widens
         with the prediction's age), or taken anyway after :data:`GATE_RUN` refusals."""
+        if self.off_grid > self.max_off_grid and refused < GATE_RUN:  # latched off the grid: never used
+            self.refused_off_grid += 1
+            return False
         if self._open:
             self._open -= 1
             return True

@@ -89,7 +89,7 @@ class ControlLoop(ControlCycle):
                 expirations = timer.wait()
                 deadline = timer.deadline
                 self.begin_cycle(expirations, self.clock(), deadline)
-                self.send_sync()
+                self.send_sync(deadline)
                 self.collect(deadline + window)
                 self.command()
                 now = self.clock()

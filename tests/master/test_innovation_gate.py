@@ -17,7 +17,9 @@ from flexrt.control.runtime import build_control_step
 from flexrt.errors import SafetyStop
 from flexrt.master.records import FLAG_IMPLAUSIBLE, FLAG_MISSED
 from tests.master.test_loop_lockstep import Rig
+from tests.support.clock import FakeClock
 from tests.support.config import ROOT
+from tests.support.lockstep import FakeTimer
 
 GLITCH_AT, GLITCH_COUNTS = 1500, 2000  # SYNC number; ~96 mrad at 2^17 counts/rev
 STUCK_AT = 6290  # SYNC number: t ~ 6.28 s, where the sine reference moves at ~2 pi rad/s
@@ -106,5 +108,36 @@ def test_a_lasting_offset_is_taken_after_two_refusals() -> None:
         assert rig.loop.implausible == 2
         rec = rig.loop.records
         assert np.abs(rec.u[: rec.n]).max() < 0.9 * rig.loop.scaling.max_torque
+    finally:
+        rig.close()
+
+
+class LateTimer(FakeTimer):
+    """The fake timer, waking ``late`` [s] after the deadlines of the waits in ``at`` (no period lost)."""
+
+    def __init__(self, period: float, clock: FakeClock, late: float, at: set[int]) -> None:
+        super().__init__(period, clock)
+        self.late, self.at = late, at
+
+    def wait(self) -> int:
+        n = super().wait()
+        if self.waits in self.at:
+            self.clock.now += self.late
+        return n
+
+
+def test_a_sample_latched_off_the_grid_is_not_used() -> None:
+    """SYNCs sent 0.5 ms after their deadline (hil.max_sync_lateness 0.2 ms) at 6 rad/s: the drive latches them
+    3 mrad off where the observer expects; those samples are not used (coasted, flagged), the others are."""
+    cfg = config()
+    rig = Rig(cfg, duration=7.0, step=build_control_step(cfg, cfg.hil_controller()))
+    late = {STUCK_AT + 10 * j for j in range(5)}  # waits ~ SYNC numbers, where the arm moves at ~2 pi rad/s
+    rig.timer = LateTimer(cfg.period, rig.clock, 0.0005, late)
+    try:
+        assert rig.loop.run(rig.timer).completed
+        rec = rig.loop.records
+        refused = {int(c) + 1 for c in rec.cycle[: rec.n][(rec.flags[: rec.n] & FLAG_IMPLAUSIBLE) != 0]}
+        assert refused == late  # exactly those (row cycle + 1 = the wait that started it)
+        assert rig.loop.guards.refused_off_grid == len(late)
     finally:
         rig.close()
