@@ -31,6 +31,7 @@ from flexrt.model.plant import PlantParams
 from flexrt.model.scaling import Scaling
 from flexrt.ops import SCALAR, Ops
 
+STEP_PEAK_DECAY = 0.98  # per sample: the bound after a gap remembers the law's steps of the last ~50 samples
 
 def observer_gains(cc: ControllerConfig, params: PlantParams, T: float) -> IloGains:
     """Raw gains from the config, or the pole-placement design for this sample period."""
@@ -95,6 +96,7 @@ class ControlStep:
         self.recovery_step = cfg.hil.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
         self.recovery_samples = cfg.hil.recovery_samples
         self.recovery_gap = cfg.hil.recovery_gap  # gaps shorter than this [samples] are not bounded after
+        self.track_steps = ops is SCALAR  # the bound's memory of recent steps (gaps happen on the bus only)
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
         self.reset()
@@ -116,6 +118,8 @@ class ControlStep:
         self.recovering = 0  # samples left with the torque rate bounded (after a gap)
         self.recovery_budget = 0  # samples the bound may still last
         self.gap = 0  # samples coasted in the last gap
+        self.step_peak = 0.0  # [N m] the largest recent step of the command (decaying by STEP_PEAK_DECAY a sample)
+        self.gap_step = self.recovery_step  # [N m] the bound of the present gap
 
     def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None,
                  d_true: tuple[Any, Any] | None = None) -> Any:
@@ -142,8 +146,9 @@ class ControlStep:
         obs = self.observer
         prior = obs.xh
         if y is None or not command:
-            if not self.coasting:
-                self.gap = 0
+            if not self.coasting:  # the gap begins: the bound is the larger of recovery_step and the law's recent
+                self.gap = 0  # steps (a start-up transient must not be throttled by a gap inside it)
+                self.gap_step = max(self.recovery_step, self.step_peak)
             self.coasting = True
             self.gap += 1
             self.recovering = self.recovery_samples
@@ -175,7 +180,7 @@ class ControlStep:
         ops = self.ops
         u = ops.clip(u, -self.u_max, self.u_max)
         if self.recovering and command:  # re-acquiring after a gap: no torque kick from the first corrections
-            step = self.recovery_step
+            step = self.gap_step
             bounded = ops.clip(u, self.u_prev - step, self.u_prev + step)
             if not self.coasting:  # counts down on samples the bound did not bite, at most 2x as long
                 self.recovery_budget -= 1
@@ -191,6 +196,8 @@ class ControlStep:
             obs.update(y, acting)
             self.u_acting = acting
         if command:
+            if self.track_steps and not self.coasting:  # the law's recent largest step, decaying (scalar runs)
+                self.step_peak = max(abs(u - self.u_prev), STEP_PEAK_DECAY * self.step_peak)
             self.xhat = prior
             self.u_prev = u
             self.dhat = obs.lumped_hat()

@@ -56,3 +56,36 @@ def test_after_a_12_sample_gap_no_step_exceeds_the_bound(runs) -> None:
     lsb = 1e-3  # the drive's torque LSB (1 per-mille of 1 N m): the command is quantised after the bound
     assert bounded.max() <= 0.01 + lsb + 1e-12
     assert unbounded.max() > 2 * 0.01  # the kick the bound removes
+
+
+def start_up_gap(track_steps: bool) -> Rig:
+    """Three SYNCs unanswered inside design A's start-up transient (control sample ~7-9, the law stepping by
+    ~0.3 N m a sample), with the following-error watchdog on (0.5 rad)."""
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    step = build_control_step(cfg, cfg.hil_controller())
+    step.track_steps = track_steps  # type: ignore[attr-defined]
+    rig = Rig(cfg, duration=0.5, step=step)
+    rig.lost_syncs = {11, 12, 13}
+    return rig
+
+
+def test_a_gap_inside_the_start_up_transient_is_not_throttled() -> None:
+    """The bound after a gap is the larger of hil.recovery_step and the law's own recent steps: the start-up
+    transient goes on as it would have, and the run completes."""
+    rig = start_up_gap(True)
+    try:
+        assert rig.loop.run(rig.timer).completed
+    finally:
+        rig.close()
+
+
+def test_with_a_fixed_bound_the_same_gap_stops_the_run() -> None:
+    """The control: a fixed 10 mN m bound throttles the transient and the arm falls 0.5 rad behind (what stopped
+    benches at t ~ 0.1 s)."""
+    from flexrt.errors import SafetyStop
+    rig = start_up_gap(False)
+    try:
+        with pytest.raises(SafetyStop, match=r"following error \+0\.5\d\d rad at t = 0\.0\d\d s"):
+            rig.loop.run(rig.timer)
+    finally:
+        rig.close()
