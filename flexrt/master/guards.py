@@ -66,6 +66,8 @@ class ControlGuards:
         """The link angle ``y`` [rad] against the step's prediction ``predicted`` [rad] (NaN: not gated) after
         ``coasted`` samples without a measurement, ``refused`` of them by this gate: within the gate (which widens
         with the prediction's age), or taken anyway after :data:`GATE_RUN` refusals."""
+        if predicted != predicted:  # NaN: a step without an observer (nothing to gate for)
+            return True
         if self.off_grid > self.max_off_grid and refused < GATE_RUN:  # latched off the grid: never used
             self.refused_off_grid += 1
             return False

@@ -7,6 +7,7 @@ then plays.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +44,9 @@ def make_config(rate_hz: float = 1000.0, *, drive: dict[str, Any] | None = None,
     theirs."""
     data: dict[str, Any] = {
         "rate_hz": rate_hz,
-        "controllers": {"c": {"kind": "cfb_paper", "observer": {"design": {"radius": 400.0}}}},
+        # the filter and observer within Nyquist (pi x rate_hz) at the slow rates some tests run at
+        "controllers": {"c": {"kind": "cfb_paper", "filter": {"wn": min(800.0, 0.5 * math.pi * rate_hz)},
+                              "observer": {"design": {"radius": min(400.0, 0.5 * math.pi * rate_hz)}}}},
         "reference": {"kind": "smooth_step", "start": 0.0, "end": 0.5, "t0": 0.0, "rise_time": 0.1},
         "drive": dict(drive or {}),
         "emulator": {"clock": "sync", **(emulator or {})},
