@@ -20,6 +20,8 @@ soft position limits (``hil.position_limits``), the following error against the 
 
 from __future__ import annotations
 
+import math
+
 from flexrt.config import RunConfig
 from flexrt.master import limits, watchdogs
 from flexrt.master.status import StatusLine
@@ -51,7 +53,9 @@ class ControlGuards:
         self._last_y = float("nan")
         self._same = 0  # samples in a row with the same link count
         self._open = 0  # samples left with the gate open (re-acquiring)
-        self.max_off_grid = cfg.hil.max_sync_lateness  # [s of plant time]
+        # [s of plant time]; none for the emulator on its sync clock, whose plant moves by whole periods of the
+        # master's grid: it latches on the grid however late the SYNC (a real drive latches at reception)
+        self.max_off_grid = math.inf if cfg.emulator.clock == "sync" else cfg.hil.max_sync_lateness
         self.time_scale = cfg.hil.time_scale
         self.off_grid = 0.0  # [s of plant time] how late after its deadline this cycle's SYNC went out
         self.refused_off_grid = 0
