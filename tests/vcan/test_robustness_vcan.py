@@ -40,13 +40,16 @@ SYNC, RPDO1, NMT = 0x080, 0x200 + NODE, 0x000
 LINK = link_frame()  # the sample's link-position TPDO (drive.pdo_layout of the config)
 FLAG_MISSED, FLAG_OVERRUN, FLAG_BAD, FLAG_STOPPING, FLAG_SEND_FAILED, FLAG_LATE = 1, 2, 4, 16, 32, 64
 SAFETY_STOP_EXIT = 4
-# reasons a controller may legitimately stop for under random foreign traffic (random NMT / SYNC / RPDO frames)
+# reasons a controller may legitimately stop for under random foreign traffic (random NMT / SYNC / RPDO / SDO
+# frames: on the controller's own COB-IDs they are foreign traffic, a stop of its own)
 CLEAR_REASONS = re.compile(
     r"^(completed|EMCY from drive node 1: code 0x[0-9A-F]{4} \(.+\), error register 0x[0-9A-F]{2}"
     r"|drive node 1 left NMT operational \(heartbeat: .+\)|drive node 1 left operation enabled: .+"
     r"|drive node 1 reports a fault .+|no samples from drive node 1 for \d+ periods"
     r"|no heartbeat from drive node 1 for .+|CAN error frame on the bus .+"
-    r"|following error [+-]\d\.\d{3} rad at t = \d+\.\d{3} s, beyond hil\.max_following_error .+)$")
+    r"|following error [+-]\d\.\d{3} rad at t = \d+\.\d{3} s, beyond hil\.max_following_error .+"
+    r"|foreign traffic: .+|torque actual [+-]\d\.\d{3} N m disagrees with the command .+"  # the flood on own IDs
+    r"|no usable samples from drive node 1 for \d+ periods .+|link encoder frozen at .+)$")
 
 
 @dataclass
