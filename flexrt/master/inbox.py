@@ -68,6 +68,7 @@ class Inbox:
         self.sample = SampleAssembler(node_id, layout)
         self._watched = frozenset(self.own.watched)
         self._syncs_before = 0  # SYNCs sent before this cycle's
+        self.suspect = False  # the last cycle's sample never came complete
         self._begun = False
         self.emcy_id = cia301.EMCY_BASE + node_id
         self.heartbeat_id = cia301.HEARTBEAT_BASE + node_id
@@ -99,6 +100,7 @@ class Inbox:
             self._begun = True
             self.discard_queued()
         self.flags = 0
+        self.suspect = not self.sample.complete  # the last cycle's answer never came: it may come in this one
         self.sample.reset()
         self._syncs_before = self.own.syncs_sent
 
@@ -129,9 +131,15 @@ class Inbox:
                          f"first {ECHO_GRACE} SYNCs: sample freshness rests on receive stamps only")
 
     def collect(self, until: float, stopping: bool) -> Stop | None:
-        """Receive until the sample is complete or until ``until`` [s, loop clock]; a stop ends it at once."""
+        """Receive until the sample is complete or until ``until`` [s, loop clock]; a stop ends it at once.
+
+        After a cycle whose sample never came (:attr:`suspect`) it receives until ``until`` in any case and keeps
+        the last sample: the drive answers in order, so when the late answer to the last SYNC lands just after
+        this SYNC (a bus or a drive that stalled near the period's end), this SYNC's own answer follows it and
+        replaces it (the first is counted late). Measured: 5 such stale samples in five loaded 20 s benches."""
         recv, clock, sample = self.bus.recv, self.clock, self.sample
-        while not sample.complete:
+        wait = self.suspect
+        while wait or not sample.complete:
             remaining = until - clock()
             msg = recv(remaining if remaining > 0.0 else 0.0)
             if msg is None:

@@ -205,6 +205,9 @@ def test_a_drive_in_operation_enabled_is_not_taken_over(play, tmp_path, capsys) 
     """Another master drives it (operational, Operation enabled): one line, nothing written, left as it runs."""
     name = "nanotec-c5e.eds"
     p = play(name, overrides=HEARTBEAT_ON)
+    # the other master is a thread of this test process: a GIL stall of 20 ms would trip the drive's SYNC / RPDO
+    # watchdog (20 periods) and fault it, which is not what this test is about
+    p.drive.sync.timeout_periods = p.drive.pdos.timeout_periods = 500
     reader = Uploader(p, name)
     other = OtherMaster(p.channel)
     try:
