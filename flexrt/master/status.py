@@ -38,4 +38,7 @@ class StatusLine:
         following = self._next + self.period
         self._next = following if following > now else now + self.period  # on the grid, no burst after a stall
         if self.say is not None and self.e1_n:
-            self.say(f"status: t {t:6.2f} s, RMS e1 {self.rms_e1 * 1e3:7.3f} mrad, missed {missed}, late {late}")
+            try:
+                self.say(f"status: t {t:6.2f} s, RMS e1 {self.rms_e1 * 1e3:7.3f} mrad, missed {missed}, late {late}")
+            except (OSError, ValueError):  # nobody reads it any more (the parent died: broken pipe): the run goes on
+                self.period = 0.0

@@ -51,3 +51,15 @@ def test_the_loop_reports_while_it_runs() -> None:
     assert times == sorted(times) and times[-1] > 0.3
     final = rig.loop.status.rms_e1 * 1e3  # over the whole run; the last line was up to 0.1 s before its end
     assert 0.0 < float(parsed[-1].group(2)) and abs(float(parsed[-1].group(2)) / final - 1.0) < 0.1
+
+
+def test_a_broken_pipe_ends_the_status_lines_not_the_run() -> None:
+    """The parent that read the lines died (SIGKILL of flexrt hil): the write fails, the lines stop, no raise."""
+    def broken(line: str) -> None:
+        raise BrokenPipeError(32, "Broken pipe")
+
+    s = StatusLine(1.0, broken)
+    s.add(0.001)
+    s.due(0.0, 0.0, 0, 0)  # must not raise
+    assert s.period == 0.0
+    s.due(5.0, 5.0, 0, 0)
