@@ -244,7 +244,10 @@ def timing_summary(rec: CycleRecords) -> dict[str, Any]:
         "missed": missed,
         "missed_fraction": missed / cycles if cycles else None,
         "overruns": int(((flags & FLAG_OVERRUN) != 0).sum()),
-        "skipped_periods": int(rec.skipped[:n].sum()),
+        # periods skipped inside control (cycles + skipped_periods = the control periods: the first control row's
+        # skips happened while enabling); all phases in skipped_periods_total
+        "skipped_periods": int(rec.skipped[:n][control][1:].sum()),
+        "skipped_periods_total": int(rec.skipped[:n].sum()),
         "bad_frames_cycles": int(((flags & FLAG_BAD_FRAME) != 0).sum()),
         "late_frame_cycles": int(((flags & FLAG_LATE_FRAME) != 0).sum()),
         "send_failures": int(((flags & FLAG_SEND_FAILED) != 0).sum()),

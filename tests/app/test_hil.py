@@ -91,12 +91,15 @@ def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
         assert key in timing
     for key in ("wake_lateness_us", "sample_to_command_us", "compute_us"):
         assert set(timing[key]) >= {"p50", "p99", "p999", "max"}
-    # functional check (timing: the benchmark): every control period is a record row or a period skipped after an
-    # overrun, counted as such; a busy host makes overruns, a lost period would not add up
-    assert timing["cycles"] + timing["skipped_periods"] == 200 and timing["missed"] <= 20, timing
+    assert timing["missed"] <= 20, timing
     with np.load(tmp_path / "records.npz") as r:
         ctl = r["k"] >= 0
-        assert ctl.sum() == timing["cycles"] and r["k"][ctl][-1] == 199
+        assert ctl.sum() == timing["cycles"] and r["k"][ctl][0] == 0 and r["k"][ctl][-1] == 199
+        # functional check (timing: the benchmark): every control period is a record row or a period skipped after
+        # an overrun, counted as such; a busy host makes overruns (in enabling and stopping too), a lost period
+        # would not add up
+        k, skipped = r["k"][ctl].astype(np.int64), r["skipped"][ctl].astype(np.int64)
+        assert np.array_equal(np.diff(k), 1 + skipped[1:]), (k, skipped)
         assert list(r["controlword"][-3:][:2]) == [0x06, 0x00]
         assert abs(np.nanmean(r["y"][ctl][-20:]) - 0.5) < 0.15
     with np.load(plant) as p:  # the drive process's side: it followed the loop through enable, control, stop
