@@ -16,6 +16,8 @@ import contextlib
 import signal
 from collections.abc import Callable, Iterator
 
+from flexrt.rt.signals import handling
+
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # handled as SIGINT is
 INTERRUPTING = (signal.SIGINT, *TERMINATING)
 
@@ -31,25 +33,10 @@ def _raise(signum: int) -> None:
 
 
 @contextlib.contextmanager
-def _handlers(handler: Callable[[int, object], None], signals: tuple[int, ...]) -> Iterator[None]:
-    previous: dict[int, object] = {}
-    try:
-        for s in signals:
-            previous[s] = signal.signal(s, handler)
-    except ValueError:  # not the main thread: leave the defaults
-        pass
-    try:
-        yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)  # type: ignore[arg-type]
-
-
-@contextlib.contextmanager
 def terminate_interrupts() -> Iterator[None]:
     """While inside (main thread only), SIGTERM and SIGHUP raise :class:`Terminated`; handlers installed inside
     (the control loop's) take precedence while they are."""
-    with _handlers(lambda signum, frame: _raise(signum), TERMINATING):
+    with handling(lambda signum, frame: _raise(signum), TERMINATING):
         yield
 
 
@@ -67,5 +54,5 @@ def forwarding_interrupts(forward: Callable[[int], None]) -> Iterator[None]:
             raised = True
             _raise(signum)
 
-    with _handlers(handler, INTERRUPTING):
+    with handling(handler, INTERRUPTING):
         yield

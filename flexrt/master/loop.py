@@ -27,6 +27,7 @@ from flexrt.master.inbox import loop_filters
 from flexrt.master.records import records_capacity
 from flexrt.master.step import ControlStep, StepFactory
 from flexrt.protocol import cia402 as c
+from flexrt.rt.signals import handling
 from flexrt.rt.timer import PeriodicTimer
 
 __all__ = ["ControlLoop", "ControlStep", "LoopResult", "Phase", "StepFactory", "loop_filters", "records_capacity",
@@ -173,18 +174,8 @@ def stop_on_signals(loop: ControlLoop, signals: tuple[int, ...] = (signal.SIGINT
                     ) -> Iterator[None]:
     """While inside, SIGINT/SIGTERM/SIGHUP ask ``loop`` to stop (then the stop sequence runs, at the next turn of
     the loop: within a period); handlers restored after."""
-    previous: dict[int, object] = {}
-
     def handler(signum: int, frame: object) -> None:
         loop.request_stop(f"stopped by {signal.Signals(signum).name}", signum)
 
-    try:
-        for s in signals:
-            previous[s] = signal.signal(s, handler)
-    except ValueError:  # not the main thread: leave the defaults
-        pass
-    try:
+    with handling(handler, signals):
         yield
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)  # type: ignore[arg-type]
