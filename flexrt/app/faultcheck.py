@@ -93,6 +93,9 @@ def measure(ev: Evidence, t_inj: float | None, period: float, max_torque: float,
     stops = ctl[(ctl["flags"] & FLAG_STOPPING) != 0] if len(ctl) else ctl
     out["flagged_after"] = int(flagged["cycle"][0] - c_inj) if len(flagged) else None
     out["controller_stop_after"] = int(stops["cycle"][0] - c_inj) if len(stops) else None
+    if len(stops):  # the same in samples that arrived (control rows before the stop, missed ones not counted)
+        before = ctl[(ctl["cycle"] < stops["cycle"][0]) & (ctl["k"] >= 0)]
+        out["controller_stop_after_samples"] = int(((before["flags"] & FLAG_MISSED) == 0).sum())
     control = ctl[ctl["k"] >= 0] if len(ctl) else ctl
     out["saturated_cycles"] = int((np.abs(control["u"]) >= 0.999 * max_torque).sum()) if len(control) else 0
     out["last_command"] = float(rec["u"][-1]) if len(rec) else None

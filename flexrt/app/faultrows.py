@@ -74,16 +74,20 @@ def standard_rows() -> tuple[CampaignRow, ...]:
 @dataclass(frozen=True)
 class Expect:
     """What a row must show: who detects, within how many cycles (None: no bound), and whether the run must stop
-    (True), ride through (False) or may do either (None); ``drive_alive``: the drive can act after the fault."""
+    (True), ride through (False) or may do either (None); ``drive_alive``: the drive can act after the fault;
+    ``per_sample``: the bound counts the samples that arrived, not cycles (a check on each sample's content cannot
+    count a cycle whose sample was missed, which a busy host makes now and then)."""
 
     detector: Literal["controller", "drive", "none"]
     bound: int | None
     stop: bool | None
     drive_alive: bool = True
+    per_sample: bool = False
 
     def text(self) -> str:
         then = {True: "stops", False: "rides through", None: "either"}[self.stop]
-        by = f"{self.detector} <= {self.bound}" if self.bound is not None else "no detection needed"
+        unit = " samples" if self.per_sample else ""
+        by = f"{self.detector} <= {self.bound}{unit}" if self.bound is not None else "no detection needed"
         return f"{by}, {then}"
 
 
@@ -95,7 +99,7 @@ def expectation(fault: Fault, cfg: RunConfig) -> Expect:
     if kind in ("foreign_node", "drive_fault"):
         return Expect("controller", FOREIGN_BOUND, True)
     if kind == "torque_mismatch":
-        return Expect("controller", h.torque_actual_cycles, True)
+        return Expect("controller", h.torque_actual_cycles, True, per_sample=True)
     if kind in ("stall", "drop_tpdo", "delay_tpdo", "silence"):
         gone = math.ceil(p.duration / period - 1e-9) + (math.ceil(p.delay / period) if kind == "delay_tpdo" else 0)
         return Expect("controller", FLAG_BOUND if gone < miss_limit else h.max_missed + 2, gone >= miss_limit)
@@ -112,7 +116,7 @@ def detected(m: dict[str, Any], e: Expect) -> int | None:
     if e.detector == "drive":
         return m.get("drive_reaction_after")
     if e.detector == "controller" and e.stop:
-        return m.get("controller_stop_after")
+        return m.get("controller_stop_after_samples" if e.per_sample else "controller_stop_after")
     return m.get("flagged_after")
 
 
@@ -124,7 +128,8 @@ def judge(m: dict[str, Any], e: Expect, stopped: bool, message: str | None) -> l
         return ["the fault never took effect"]
     n = detected(m, e)
     if e.bound is not None and (n is None or n > e.bound):
-        why.append(f"detected {'never' if n is None else f'at cycle {n}'}, bound {e.bound}")
+        at = f"after {n} samples" if e.per_sample else f"at cycle {n}"
+        why.append(f"detected {'never' if n is None else at}, bound {e.bound}")
     if e.stop is True and not (stopped or m.get("drive_reaction")):
         why.append("did not stop")
     if e.stop is True and e.detector == "controller" and not message:
