@@ -16,7 +16,7 @@ import contextlib
 import signal
 from collections.abc import Callable, Iterator
 
-from flexrt.rt.signals import handling
+from flexrt.rt.signals import begin_exit, exit_path_scope, handling
 
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)  # handled as SIGINT is
 INTERRUPTING = (signal.SIGINT, *TERMINATING)
@@ -32,11 +32,17 @@ def _raise(signum: int) -> None:
     raise Terminated(signal.Signals(signum).name)
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    if begin_exit():  # a repeat is absorbed: the clean-up the first one started runs to its end
+        _raise(signum)
+
+
 @contextlib.contextmanager
 def terminate_interrupts() -> Iterator[None]:
-    """While inside (main thread only), SIGTERM and SIGHUP raise :class:`Terminated`; handlers installed inside
-    (the control loop's) take precedence while they are."""
-    with handling(lambda signum, frame: _raise(signum), TERMINATING):
+    """While inside (main thread only), the first SIGTERM or SIGHUP raises :class:`Terminated` and the later ones
+    are absorbed (:func:`flexrt.rt.signals.begin_exit`, a signal the control loop took counts as the first);
+    handlers installed inside (the control loop's) take precedence while they are."""
+    with exit_path_scope(), handling(_interrupt, TERMINATING):
         yield
 
 

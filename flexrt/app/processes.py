@@ -1,8 +1,11 @@
 """The bench's child processes: each in its own process group, its output in a log file, stopped with escalation.
 
 A :class:`Child` is started with ``start_new_session`` so that stopping it (SIGINT, then SIGTERM, then SIGKILL to
-the whole group, each after :data:`STOP_TIMEOUT`) also ends anything it started; its output lines are kept, copied
-to ``log_path`` and optionally echoed, and :meth:`Child.wait_ready` waits for its ready line.
+the whole group, each after :data:`STOP_TIMEOUT`) also ends anything it started. Its stdout and stderr are its log
+file itself (``log_path``, opened for appending), not a pipe to us: when we die, SIGKILL included, the child's exit
+path still writes its lines, and a print there cannot fail on a broken pipe before the child has saved its records.
+A thread follows the file: the lines are kept, optionally echoed, and :meth:`Child.wait_ready` waits for the ready
+line.
 
 Every child dies with its parent: it gets SIGTERM (its own clean exit path) when the process that started it dies,
 SIGKILL included (:mod:`flexrt.rt.lifeline`, ``PR_SET_PDEATHSIG``). Start children from the main thread.
@@ -24,6 +27,7 @@ from flexrt.errors import HilError
 from flexrt.rt.lifeline import parent_death_preexec
 
 STOP_TIMEOUT = 5.0  # [s] per signal when stopping a child
+FOLLOW_POLL = 0.02  # [s] between reads of a child's log file at its end
 
 
 @dataclass
@@ -42,25 +46,45 @@ class Child:
     _thread: threading.Thread | None = None
 
     def start(self, env: dict[str, str] | None = None) -> Child:
-        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, start_new_session=True, env=env, text=True,
-                                     bufsize=1, preexec_fn=parent_death_preexec())
-        self._thread = threading.Thread(target=self._pump, name=f"hil-{self.name}-output", daemon=True)
+        """Start the child (unbuffered output: ``PYTHONUNBUFFERED`` is set, see :func:`child_env`)."""
+        env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1")
+        with open(self.log_path, "ab") as log:  # the child holds its own descriptor of it; ours is closed
+            start = log.tell()
+            self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                         start_new_session=True, env=env, preexec_fn=parent_death_preexec())
+        self._thread = threading.Thread(target=self._follow, args=(start,), name=f"hil-{self.name}-output",
+                                        daemon=True)
         self._thread.start()
         return self
 
-    def _pump(self) -> None:
-        assert self.proc is not None and self.proc.stdout is not None
-        with open(self.log_path, "a") as log:
-            for line in self.proc.stdout:
-                log.write(line)
-                log.flush()
-                text = line.rstrip("\n")
-                self.lines.append(text)
-                if self.ready_line is not None and text.strip() == self.ready_line:
-                    self.ready.set()
-                if self.echo is not None:
-                    self.echo(text)
+    def _follow(self, start: int) -> None:
+        """Read the log file from ``start`` as the child writes it, line by line, until the child has exited and
+        everything it wrote is read."""
+        assert self.proc is not None
+        with open(self.log_path, "rb") as log:
+            log.seek(start)
+            pending = b""
+            while True:
+                exited = self.proc.poll() is not None  # before the read: nothing written after it is missed
+                chunk = log.read()
+                if chunk:
+                    pending += chunk
+                    *lines, pending = pending.split(b"\n")
+                    for line in lines:
+                        self._line(line.decode(errors="replace"))
+                elif exited:
+                    break
+                else:
+                    time.sleep(FOLLOW_POLL)
+            if pending:
+                self._line(pending.decode(errors="replace"))
+
+    def _line(self, text: str) -> None:
+        self.lines.append(text)
+        if self.ready_line is not None and text.strip() == self.ready_line:
+            self.ready.set()
+        if self.echo is not None:
+            self.echo(text)
 
     def wait_ready(self, timeout: float) -> None:
         end = time.monotonic() + timeout

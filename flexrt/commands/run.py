@@ -42,11 +42,14 @@ def handler(args: argparse.Namespace) -> int:
             raise failure
         return 0
     out = args.out or Path("runs") / f"{cfg.name}-run"
+    from flexrt.app.interrupts import terminate_interrupts
     from flexrt.app.run import execute, print_summary  # once the input is valid (commands/__init__.py)
 
-    with run_folder(out, "--out" if args.out else "run folder"):
+    # the whole command is the exit path's scope: a repeated SIGTERM (one per thread of a dying parent) cannot end
+    # the process between the run's clean-up and its files
+    with run_folder(out, "--out" if args.out else "run folder"), terminate_interrupts():
         outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print)
-    print_summary(outcome)
+        print_summary(outcome)
     if outcome.error is not None:
         raise outcome.error
     result = outcome.result

@@ -27,7 +27,7 @@ from flexrt.master.inbox import loop_filters
 from flexrt.master.records import records_capacity
 from flexrt.master.step import ControlStep, StepFactory
 from flexrt.protocol import cia402 as c
-from flexrt.rt.signals import handling
+from flexrt.rt.signals import begin_exit, handling
 from flexrt.rt.timer import PeriodicTimer
 
 __all__ = ["ControlLoop", "ControlStep", "LoopResult", "Phase", "StepFactory", "loop_filters", "records_capacity",
@@ -175,7 +175,8 @@ def stop_on_signals(loop: ControlLoop, signals: tuple[int, ...] = (signal.SIGINT
     """While inside, SIGINT/SIGTERM/SIGHUP ask ``loop`` to stop (then the stop sequence runs, at the next turn of
     the loop: within a period); handlers restored after."""
     def handler(signum: int, frame: object) -> None:
-        loop.request_stop(f"stopped by {signal.Signals(signum).name}", signum)
+        if begin_exit():  # the first: the process's exit path begins here (a repeat: the stop is under way)
+            loop.request_stop(f"stopped by {signal.Signals(signum).name}", signum)
 
     with handling(handler, signals):
         yield

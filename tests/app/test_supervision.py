@@ -24,7 +24,6 @@ from flexrt.app.stalls import controller_stall, explain_stop
 from flexrt.app.stoplatency import torque_zero_after
 from flexrt.errors import BusError
 from flexrt.master.records import FLAG_STOPPING
-from flexrt.recording.stream import read_stream
 from flexrt.rt.process import CPU_RESUME_LATENCY
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -133,6 +132,28 @@ def test_sigterm_and_sighup_are_interruptions(sig: signal.Signals) -> None:
         time.sleep(2)  # the handler runs at the next bytecode; reached only if it is not there
 
 
+def test_repeated_sigterms_do_not_cut_the_exit_path_short() -> None:
+    """PR_SET_PDEATHSIG fires once per thread of a dying multi-threaded parent: the first SIGTERM interrupts, the
+    repeats during the clean-up (here after the inner scope ended too, where the records are written) are absorbed,
+    and once the outermost scope ends a SIGTERM interrupts again."""
+    cleaned = False
+    with _fallback_handlers():
+        with pytest.raises(Terminated), terminate_interrupts():
+            try:
+                with terminate_interrupts():  # the command's scope around execute's
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    time.sleep(5)  # reached only if the handler did not raise
+            finally:  # the clean-up and the files: more SIGTERMs come, none interrupts it
+                for _ in range(3):
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    time.sleep(0.01)
+                cleaned = True
+        assert cleaned
+        with pytest.raises(Terminated), terminate_interrupts():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+
+
 def test_forwarding_passes_every_signal_on_and_interrupts_once() -> None:
     """The supervisor's handler forwards each signal at once and raises only for the first, so that the clean-up
     the first one started is not broken off by the next."""
@@ -229,16 +250,13 @@ def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: 
     assert not [p for p in children if _alive(p)]
     if before is not None:
         assert qos.read_text() == before
-    # the controller's own exit path ran: its stop sequence (torque 0) is in its records. records.npz is written by
-    # the exit path too, but in ~1 run of 3 here the controller ends after its stop sequence and before it (an open
-    # defect, closing note of issue 9); the flight recorder's stream has the same rows then
-    if (out / "records.npz").exists():
-        with np.load(out / "records.npz") as npz:
-            k, u = npz["k"], npz["u"]
-    else:
-        rows = read_stream(out / "records.stream").rows
-        k, u = rows["k"], rows["u"]
+    # the controller's own exit path ran to its end: its stop sequence (torque 0) is in records.npz, timing.json
+    # and its log are written, though a SIGTERM comes per thread of the dead parent (flexrt.rt.signals)
+    with np.load(out / "records.npz") as npz:
+        k, u = npz["k"], npz["u"]
     assert (k >= 0).sum() > 300 and u[-1] == 0.0
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["end"] != "completed" and "flexrt run:" in (out / "controller.log").read_text()
 
 
 @pytest.mark.realtime
