@@ -49,6 +49,7 @@ from emulator.syncclock import SyncClock
 from flexrt.config import RunConfig
 from flexrt.errors import ConfigError
 from flexrt.model.build import drive_scaling, make_plant
+from flexrt.model.jitter import Jitter
 from flexrt.protocol import cia301, cia402
 
 __all__ = ["DriveCounters", "DriveNode"]
@@ -110,6 +111,7 @@ class DriveNode:
                                cfg.emulator.sync_timeout_periods)
         self.sync = SyncClock(self.clock_mode, self.period, self.wall_period, cfg.emulator.sync_timeout_periods,
                               stamped=clock is time.monotonic, reply_deadline=cfg.emulator.reply_deadline_fraction)
+        self.latch_delay = Jitter(cfg.emulator.latch_delay, delay=True)  # extra SYNC-to-latch delay (wall clock)
         self.axis = Axis(make_plant(cfg), self.scaling, cfg.plant.initial_state,
                          self.period if self.clock_mode == "sync" else None)
         self.torque = TorqueStage(self.scaling, cfg.drive.max_torque_permille, cfg.drive.torque_slope_permille_s)
@@ -257,6 +259,8 @@ class DriveNode:
             self.counters.ignored_frames += 1
             return
         now = self.sync.latched_at(msg.timestamp, now)
+        if self.latch_delay.on:  # the encoders latch later than the SYNC's reception, by the drive's own jitter
+            now += self.latch_delay.next()  # (its TPDOs still leave when handled: at most ~0.1 ms early)
         c = self.counters
         c.syncs += 1
         dt = self.sync.on_sync(msg.timestamp, now, self.axis)

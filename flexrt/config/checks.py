@@ -58,6 +58,14 @@ def validate(cfg: RunConfig) -> RunConfig:
            f"needs low < high [rad], got {list(h.position_limits or ())}")
     _check(h.time_scale == 1.0 or cfg.emulator.clock == "sync", "hil.time_scale",
            "slowing the bench down needs emulator.clock: sync (the plant advances by whole SYNC periods)")
+    jitters = (("sensing.latch_jitter", cfg.sensing.latch_jitter), ("emulator.latch_delay", cfg.emulator.latch_delay))
+    for key, j in jitters:
+        _check(j.kind != "uniform" or j.low_us <= j.high_us, f"{key}.high_us",
+               f"needs low_us <= high_us, got [{j.low_us:g}, {j.high_us:g}] us")
+    _check(cfg.emulator.latch_delay.kind == "none" or cfg.emulator.clock == "wall", "emulator.latch_delay",
+           "needs emulator.clock: wall (the sync clock's plant moves by whole periods)")
+    _check(cfg.sensing.timestamps == "none" or cfg.emulator.clock == "wall", "sensing.timestamps",
+           "needs emulator.clock: wall (the sync clock latches on the k T grid, whatever the SYNC's instant)")
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",
            f"names no controller (have: {', '.join(cfg.controllers)})")
     return cfg

@@ -116,6 +116,19 @@ class DriveConfig:
 
 
 @dataclass(frozen=True)
+class JitterConfig:
+    """A distribution of sampling-instant offsets [us] (docs/design.md "Time-stamped samples"): none, uniform on
+    [low_us, high_us], or normal (mean_us, std_us; as a delay, clipped at 0), drawn i.i.d. per sample from ``seed``."""
+
+    kind: Literal["none", "uniform", "normal"] = "none"
+    low_us: float = 0.0
+    high_us: float = 100.0
+    mean_us: float = 0.0
+    std_us: float = 25.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class EmulatorConfig:
     """The emulated drive only (a real drive has its own firmware for these): plant clock and watchdogs."""
 
@@ -124,6 +137,8 @@ class EmulatorConfig:
     # a SYNC whose answer would go out later than this fraction of a period after its slot on the master's SYNC
     # grid is not answered (counted): a real drive samples at SYNC in hard real time, never answers a backlog
     reply_deadline_fraction: float = 0.5
+    # an extra delay from SYNC reception to the encoder latch (a drive's own sampling jitter); none: at reception
+    latch_delay: JitterConfig = field(default_factory=JitterConfig)
 
 
 @dataclass(frozen=True)
@@ -133,6 +148,13 @@ class SensingConfig:
     delay_periods: int = 1  # torque computed from sample k acts from t_{k+1} (1) or t_k (0)
     quantise_link: bool = True
     quantise_torque: bool = True
+    # the sample's real instant, used by the observer (docs/design.md "Time-stamped samples"): none (k T assumed),
+    # sync_send (the master's clock as the SYNC leaves), sync_echo (the bus stamp of the SYNC's own echo); offline,
+    # any of the stamps gives the step the true offset plus a normal stamp error of std stamp_error_us
+    timestamps: Literal["none", "sync_send", "sync_echo"] = "none"
+    stamp_error_us: float = 0.0
+    # offline only: the sampling instants' offsets from the k T grid that the simulation plays (the bench's jitter)
+    latch_jitter: JitterConfig = field(default_factory=JitterConfig)
 
 
 @dataclass(frozen=True)

@@ -136,11 +136,15 @@ class Ilo:
         self.xh: tuple[Any, ...] = tuple(x0)
         self.gamma: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)
 
-    def update(self, y: Any, u: Any) -> None:
+    def update(self, y: Any, u: Any, offset: float = 0.0) -> None:
         """Take sample y [rad] at t and the torque u [N m] acting over [t, t + T); ``xh`` becomes the prediction
-        for t + T and ``gamma`` the learning state of sample t. Call once per sample period, in order."""
+        for t + T and ``gamma`` the learning state of sample t. Call once per sample period, in order.
+
+        ``offset`` [s]: y was taken at t + offset, off the grid (a time-stamped sample): the innovation compares it
+        with the estimate moved there, xh1 + offset xh2 (measurement-time correction, docs/design.md "Time-stamped
+        samples"); 0 is the grid, bit for bit the update without it."""
         xh1, xh2, xh3, xh4 = self.xh
-        e = y - xh1
+        e = y - xh1 if offset == 0.0 else y - (xh1 + offset * xh2)
         g = self._learn(*self.gamma, e)
         c = self.coeff
         L0, L1, L2, L3 = self._L
@@ -152,6 +156,16 @@ class Ilo:
             xh1, xh2, xh3, xh4, L0 * e + g[0], c.a22 * self.ops.sin(xh1) + L1 * e + g[1], L2 * e + g[2], w3
         )
         self.gamma = g
+
+    def moved(self, x: tuple[Any, ...], dt: float, u: Any) -> tuple[Any, ...]:
+        """The estimate ``x`` of the state at t moved to t + ``dt`` [s] under torque ``u`` [N m], to first order
+        along the observer's model (disturbance estimates included): x + dt f(x, u)."""
+        x1, x2, x3, x4 = x
+        c = self.coeff
+        tau = u + friction(x4, self.params, self.ops) if self.friction_in_model else u
+        acc1 = c.a21 * x1 + c.a22 * self.ops.sin(x1) + c.a23 * x3 + self.gamma[1]
+        acc2 = c.a41 * x1 + c.a42 * x3 + c.b41 * tau + self.gamma[3]
+        return (x1 + dt * x2, x2 + dt * acc1, x3 + dt * x4, x4 + dt * acc2)
 
     @property
     def d1_hat(self) -> Any:

@@ -99,6 +99,9 @@ class ControlStep:
         self.track_steps = ops is SCALAR  # the bound's memory of recent steps (gaps happen on the bus only)
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
+        # [s] the next sample's real instant minus k T (time-stamped samples, docs/design.md): set by the caller
+        # before the call; 0: on the grid, the step bit for bit as without stamps
+        self.sample_offset = 0.0
         self.reset()
 
     def reset(self, y0: float | None = None) -> None:
@@ -157,13 +160,14 @@ class ControlStep:
             self.coasting = False  # unless the gap was too short to drift (its first correction makes no kick)
             if self.gap < self.recovery_gap:
                 self.recovering = 0
+        offset = self.sample_offset if y is not None and command else 0.0  # a coasted period has no instant
         if y is None:
             y = prior[0]
         t = k * self.T
         updated = self.delay == 1 and self.delay_aware
         if updated:  # the torque acting over [t_k, t_{k+1}): applied at this SYNC, or still held (no SYNC)
             acting = self.u_prev if command else self.u_acting
-            obs.update(y, acting)
+            obs.update(y, acting, offset)
             self.u_acting = acting
         if x_true is not None:
             r, x1, xs = self.reference(t), y, x_true
@@ -193,12 +197,12 @@ class ControlStep:
             u = self.scaling.quantise_torque(u, ops)
         if not updated:
             acting = u if command else self.u_acting
-            obs.update(y, acting)
+            obs.update(y, acting, offset)
             self.u_acting = acting
         if command:
             if self.track_steps and not self.coasting:  # the law's recent largest step, decaying (scalar runs)
                 self.step_peak = max(abs(u - self.u_prev), STEP_PEAK_DECAY * self.step_peak)
-            self.xhat = prior
+            self.xhat = prior if offset == 0.0 else obs.moved(prior, offset, self.u_acting)  # x at the sample's instant
             self.u_prev = u
             self.dhat = obs.lumped_hat()
         return u

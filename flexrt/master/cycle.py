@@ -40,6 +40,7 @@ from flexrt.master.records import (
     CycleRecords,
     records_capacity,
 )
+from flexrt.master.stamps import SampleStamps
 from flexrt.master.status import StatusLine
 from flexrt.master.step import ControlStep
 from flexrt.master.watchdogs import Stop
@@ -95,6 +96,8 @@ class ControlCycle:
         self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock, own=own, echo=echo)
         self.outbox = Outbox(bus, d.node_id, master_heartbeat, own)
         self.guards = ControlGuards(cfg, scaling, self.status)  # the checks of each sample, torque actual too
+        self.stamps = SampleStamps(cfg.sensing.timestamps, cfg.period, cfg.hil.time_scale)  # each sample's instant
+        self._sync_after = math.nan  # [s, loop clock] this cycle's SYNC was sent just before (the send stamp)
         self.intruded = False  # the stop was for another node on the loop's COB-IDs
         self.phase = Phase.ENABLING
         self.cycle = -1  # cycle index since the first SYNC
@@ -141,8 +144,14 @@ class ControlCycle:
         cycle's ``deadline`` [s, loop clock], if it has one, tells how far off the grid the drive latches."""
         stop = self.inbox.drain(self.phase is Phase.STOPPING)
         if stop is None:
+            before = self.clock()
             error = self.outbox.sync()
-            self.guards.sync_sent(self.torque_raw, self.clock(), deadline)  # the drive latches on it, applies RPDO1
+            self._sync_after = after = self.clock()
+            self.guards.sync_sent(self.torque_raw, after, deadline)  # the drive latches on it, applies RPDO1
+            i = self._row
+            if i >= 0:
+                self.records.sync_before[i] = before
+                self.records.sync_after[i] = after
             if error is not None:
                 stop = self._transmit_failed(error)
         if self._pending is None:
@@ -222,6 +231,8 @@ class ControlCycle:
         stop = self.guards.check(k * self.period, statusword, y, self.inbox.sample.values[pdomap.TQ], self.step.xhat[1])
         if stop is not None:
             return stop
+        offset = self.stamps.offset(k, self._sync_after, self.inbox.sync_echo_at)  # [s] the sample off k T
+        self.step.sample_offset = offset
         clock = self.clock
         t0 = clock()
         u = self.step(k, y)
@@ -238,6 +249,7 @@ class ControlCycle:
         if i >= 0:
             rec.put_step(i, k, u, self.step.xhat, self.step.dhat)
             rec.compute_us[i] = (t1 - t0) * 1e6
+            rec.sample_offset_us[i] = offset * 1e6
             rec.sample_to_command_us[i] = (t2 - self.inbox.sample_time) * 1e6
         if k + 1 >= self.n_control or (i >= 0 and rec.n >= rec.capacity - 8):
             self._complete()
@@ -296,5 +308,6 @@ class ControlCycle:
         i = self._row
         if i >= 0:
             self._row = -1
+            self.records.sync_echo[i] = self.inbox.sync_echo_at
             self.records.finish_row(i, self.controlword, self._flags | self.inbox.flags | self.outbox.flags,
                                     self.scaling.torque_si(self.torque_raw))

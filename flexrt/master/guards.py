@@ -6,8 +6,8 @@ coasts instead, for at most :data:`GATE_RUN` samples in a row; then the samples 
 :data:`REACQUIRE` samples, and the observer re-acquires under the recovery torque bound (a coasting prediction
 drifts off a plant that really is elsewhere). A sample whose SYNC went out later than ``hil.max_sync_lateness``
 after its deadline is refused the same way: the drive latched it off the k T grid the observer assumes, and at
-6 rad/s a 474 us late SYNC made a 3 mrad innovation and a 0.25 N m step, then 0.56 N m (until the sampling instant
-itself is used: issue 11). Innovations
+6 rad/s a 474 us late SYNC made a 3 mrad innovation and a 0.25 N m step, then 0.56 N m; with ``sensing.timestamps`` the
+step uses the sampling instant itself (:mod:`~flexrt.master.stamps`) and no sample is refused for it. Innovations
 on the bench are ~0.1 mrad (p50) to 2 mrad (max) on a quiet host, up to ~11 mrad on a jittery one (a sample taken
 0.6 ms late at 8 rad/s; 20 mrad by default is above both); an encoder glitch is far beyond, and would kick the
 command. A **frozen encoder** (the same count for ``hil.frozen_samples``
@@ -55,7 +55,9 @@ class ControlGuards:
         self._open = 0  # samples left with the gate open (re-acquiring)
         # [s of plant time]; none for the emulator on its sync clock, whose plant moves by whole periods of the
         # master's grid: it latches on the grid however late the SYNC (a real drive latches at reception)
-        self.max_off_grid = math.inf if cfg.emulator.clock == "sync" else cfg.hil.max_sync_lateness
+        # nor with time-stamped samples (sensing.timestamps): the step refers each sample to its grid instant
+        stamped = cfg.sensing.timestamps != "none"
+        self.max_off_grid = math.inf if cfg.emulator.clock == "sync" or stamped else cfg.hil.max_sync_lateness
         self.time_scale = cfg.hil.time_scale
         self.off_grid = 0.0  # [s of plant time] how late after its deadline this cycle's SYNC went out
         self.refused_off_grid = 0

@@ -78,6 +78,7 @@ class Inbox:
         self.last_heartbeat = clock()
         self.operational_seen = False
         self.sample_time = 0.0  # [s, loop clock] when the last complete sample's final TPDO reached the bus
+        self.sync_echo_at = float("nan")  # [s, loop clock] when this cycle's SYNC echo reached the bus (NaN: none)
 
     def discard_queued(self) -> int:
         """Drop every frame queued before the loop starts (the bring-up's SDO and NMT traffic, its own frames on
@@ -101,6 +102,7 @@ class Inbox:
             self.discard_queued()
         self.flags = 0
         self.suspect = not self.sample.complete  # the last cycle's answer never came: it may come in this one
+        self.sync_echo_at = float("nan")
         self.sample.reset()
         self._syncs_before = self.own.syncs_sent
 
@@ -197,6 +199,7 @@ class Inbox:
         if (msg.arbitration_id == cia301.SYNC_ID and self.echo and own.newest_sync_echoed
                 and own.syncs_sent > self._syncs_before and not self.sample.started):
             self.sample.start(msg.timestamp)  # the echo of this cycle's SYNC (a late echo of the last one is not)
+            self.sync_echo_at = self._received_at(msg)  # its bus stamp: the sample's instant (flexrt.master.stamps)
         return None
 
     def _count(self, flags: int) -> None:

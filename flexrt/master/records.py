@@ -19,6 +19,11 @@ q1                   rad      motor position (standard layout: TPDO2); NaN if mi
 dq1                  rad/s    motor velocity (standard layout: TPDO2); NaN if missed or not mapped
 tau_actual           N m      torque actual value from TPDO1; NaN if missed
 statusword           -        0x6041 from TPDO1 (0 if missed)
+sample_offset_us     us       the sample's instant off the k T grid as the step was told (sensing.timestamps); NaN
+                              if no step ran on a sample
+sync_before          s        loop clock just before this cycle's SYNC was sent; NaN if none
+sync_after           s        loop clock just after it was sent (the ``sync_send`` stamp)
+sync_echo            s        the bus stamp of its own echo, on the loop clock (the ``sync_echo`` stamp); NaN if none
 controlword          -        0x6040 sent in this cycle's RPDO1
 skipped              -        whole periods skipped (overrun) before this cycle
 flags                -        bit set of FLAG_* below
@@ -60,7 +65,7 @@ FLAG_NAMES = {FLAG_MISSED: "missed", FLAG_OVERRUN: "overrun", FLAG_BAD_FRAME: "b
               FLAG_LATE_FRAME: "late_frame", FLAG_IMPLAUSIBLE: "implausible"}
 
 _FLOAT_FIELDS = ("wake_lateness_us", "sample_to_command_us", "compute_us", "y", "u", "dhat", "q1", "dq1",
-                 "tau_actual")
+                 "tau_actual", "sample_offset_us", "sync_before", "sync_after", "sync_echo")
 _NAMES = ("cycle", "k", *_FLOAT_FIELDS, "xhat", "statusword", "controlword", "skipped", "flags")
 ROW = np.dtype([("cycle", "<i8"), ("k", "<i8"), *((f, "<f8") for f in _FLOAT_FIELDS), ("xhat", "<f8", (4,)),
                 ("statusword", "<u2"), ("controlword", "<u2"), ("skipped", "<u4"), ("flags", "u1")])

@@ -14,6 +14,8 @@ class ControlStep(Protocol):
 
     xhat: Sequence[float]  # observer estimate after the last call: q1 [rad], dq1 [rad/s], q2 [rad], dq2 [rad/s]
     dhat: float  # lumped disturbance estimate after the last call [N m]
+    # [s] the next sample's real instant minus k T, set by the loop before each call (sensing.timestamps; 0: none)
+    sample_offset: float
 
     # back to the initial state; the loop calls it when control starts, with the first sample's link angle y0 [rad]
     # (the step starts there: its observer at rest at y0, its reference shifted to y0, as make_reference(cfg, y0))

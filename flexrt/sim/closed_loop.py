@@ -2,6 +2,7 @@
 
 At t_k the link encoder is sampled (floor-quantised counts); the torque computed from it acts from t_{k+1}
 (``sensing.delay_periods = 1``) or at once (0), held over the period; the plant is integrated by RK4 substeps.
+t_k = k T, or off the grid by the latch jitter ``sensing.latch_jitter`` (:mod:`flexrt.sim.sampling`).
 The same loop runs one plant with floats or N plants with numpy arrays (Monte Carlo), with the very same
 :class:`~flexrt.control.runtime.ControlStep` and :class:`~flexrt.model.plant.Plant`. Runs are deterministic:
 the same config gives the same bits, and a sync-clock bench run equals :func:`simulate` sample for sample
@@ -22,6 +23,7 @@ from flexrt.control.runtime import ControlStep
 from flexrt.model.build import make_plant, nominal_params, true_params
 from flexrt.model.plant import Plant, PlantParams, friction
 from flexrt.ops import ARRAY, SCALAR
+from flexrt.sim.sampling import sample_offsets
 
 TRACE_FIELDS = ("t", "r", "y", "q1", "dq1", "q2", "dq2", "xh1", "xh2", "xh3", "xh4", "u", "u_law",
                 "d_lumped", "d_lumped_hat")
@@ -88,8 +90,10 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
     ref = step.reference
     diag = cc.true_states
     ratio = nominal.I / nominal.J
+    offsets, given = (a.tolist() for a in sample_offsets(cfg, n))  # the jitter played, the stamps told (0: k T)
     for k in range(n):
-        t = k * T
+        t = k * T + offsets[k]  # the sample's real instant
+        step.sample_offset = given[k]
         y = scaling.quantise_link(x[0]) if quantise_link else x[0]
         # d2 depends on the torque acting (its Delta b41 tau_u term): with delay 0 that is the command being
         # computed, so the diagnostic gets the value at the previous command (the trace the exact one)
@@ -105,7 +109,7 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
             col[k] = v
         if _diverged(x, xh, step.u_law, cfg, SCALAR):
             return Trace(name, cc.kind, data, k + 1, True, t)
-        x = plant.advance(x, t, applied, T)
+        x = plant.advance(x, t, applied, T if k + 1 >= n else T + (offsets[k + 1] - offsets[k]))
         u_prev = u
     return Trace(name, cc.kind, data, n)
 
