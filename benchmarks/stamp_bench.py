@@ -33,47 +33,11 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from flexrt.app.stampcheck import SOURCES, stamp_errors  # noqa: E402
 from flexrt.config import load_config, to_mapping  # noqa: E402
 
 KEYS = ("rms_err_x2", "rms_err_x3", "rms_err_x4", "rms_err_lumped_d", "tv_tau", "rms_e1")
-SOURCES = ("sync_before", "sync_after", "sync_echo")
 DELAY = {"kind": "uniform", "low_us": 0.0, "high_us": 100.0, "seed": 7}
-
-
-def stamp_errors(run: Path) -> dict[str, dict[str, float]]:
-    """Per source: mean, std, p99 of stamp - true latch [us] and the std of the offset error [us] (control rows)."""
-    with np.load(run / "records.npz") as r:
-        k = r["k"]
-        stamps = {s: r[s] for s in SOURCES if s in r.files}
-    with np.load(run / "plant.npz") as p:
-        sync, wall = p["sync"], p["wall"]
-    truth = np.full(len(k), np.nan)  # row i sent SYNC i + 1 (each row one SYNC): the drive's row of it
-    rows = sync - 1
-    ok = (rows >= 0) & (rows < len(k))
-    truth[rows[ok]] = wall[ok]
-    ctl = np.flatnonzero(k >= 0)
-    out: dict[str, dict[str, float]] = {}
-    if not ctl.size:
-        return out
-    i0 = ctl[0]
-    for name, s in stamps.items():
-        err = (s - truth)[ctl] * 1e6
-        good = np.isfinite(err)
-        if not good.any():
-            continue
-        e = err[good]
-        offset_err = err[good] - (s[i0] - truth[i0]) * 1e6  # delta_stamp - delta_true: origin's error included
-        out[name] = {"mean": float(e.mean()), "std": float(e.std()), "p99": float(np.percentile(e, 99)),
-                     "offset_std": float(np.nanstd(offset_err)), "n": int(good.sum())}
-    true_off = (truth[ctl] - truth[i0] - (k[ctl] - k[i0]) * load_period(run)) * 1e6
-    f = np.isfinite(true_off)
-    out["true_offset"] = {"mean": float(true_off[f].mean()), "std": float(true_off[f].std()),
-                          "p99": float(np.percentile(true_off[f], 99)), "offset_std": float("nan"), "n": int(f.sum())}
-    return out
-
-
-def load_period(run: Path) -> float:
-    return load_config(run / "config.yaml").period
 
 
 def ratios(run: Path) -> dict[str, float]:

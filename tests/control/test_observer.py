@@ -99,3 +99,21 @@ def test_observer_converges_on_model_data() -> None:
         x = plant.advance(x, k * T, u, T)
     np.testing.assert_allclose(obs.xh, x, atol=1e-5, rtol=1e-3)
     assert obs.lumped_hat() == pytest.approx(d / P.J, rel=5e-3)  # nonlinear terms held over T: 0.1 % bias
+
+
+def test_a_time_stamped_sample_is_referred_back_to_the_grid() -> None:
+    """A sample taken ``offset`` after the grid instant that shows exactly the estimate moved there (xh1 + offset
+    xh2) is no innovation: the update equals the on-grid update of the estimate's own xh1; offset 0 is the
+    update without it."""
+    p = PlantParams()
+    T = 1e-3
+    g = design_ilo(p.coefficients(), T, design_poles("butterworth", 400.0))
+    x0 = (0.3, 6.0, 0.31, 5.5)
+    a, b, c = (Ilo(p, T, g, True) for _ in range(3))
+    for o in (a, b, c):
+        o.reset(x0)
+    a.update(0.3, 0.05)
+    b.update(0.3 + 80e-6 * 6.0, 0.05, 80e-6)
+    assert a.xh == pytest.approx(b.xh, abs=1e-12) and a.gamma == pytest.approx(b.gamma, abs=1e-12)
+    c.update(0.3, 0.05, 0.0)
+    assert c.xh == a.xh and c.gamma == a.gamma

@@ -1,0 +1,43 @@
+"""Time-stamped samples on a real bench run (``flexrt hil``, the emulator process on the loopback bus): the offsets
+the step was told against the drive's own record of when it latched (real time: marked)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import flexrt.app.hil as hil
+from flexrt.app.stampcheck import latch_per_row, stamp_errors
+from flexrt.config import load_config
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.realtime
+def test_the_echo_stamp_gives_the_drives_latch_instant(tmp_path: Path) -> None:
+    """2 s of the default bench with ``sensing.timestamps: sync_echo``: each offset the step used matches the true
+    latch's offset from the grid (measured: ~1 us std; 20 us is a loaded host's margin), the send stamp is the
+    worse source (it misses the bus's path), and the run completes."""
+    cfg_path = ROOT / "config" / "default.yaml"
+    base = load_config(cfg_path)
+    cfg = dataclasses.replace(base, sensing=dataclasses.replace(base.sensing, timestamps="sync_echo"),
+                              drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=1000),
+                              emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200))
+    out = tmp_path / "run"
+    res = hil.run_hil(cfg, cfg_path, out, duration=2.0, log=lambda s: None, echo_children=False)
+    assert res.exit_codes == {"emulator": 0, "controller": 0}, res.controller_error
+    err = stamp_errors(out)
+    assert err["sync_echo"]["n"] > 1500
+    assert err["sync_echo"]["offset_std"] < 20.0, err
+    assert err["sync_after"]["offset_std"] > err["sync_echo"]["offset_std"], err
+    with np.load(out / "records.npz") as r:
+        k, told = r["k"], r["sample_offset_us"]
+    wall = latch_per_row(out, len(k))
+    ctl = np.flatnonzero((k >= 0) & np.isfinite(told))
+    true = (wall[ctl] - wall[ctl[0]] - (k[ctl] - k[ctl[0]]) * cfg.period) * 1e6
+    used = np.isfinite(true)
+    assert used.sum() > 1500
+    assert np.percentile(np.abs(told[ctl][used] - true[used]), 99) < 20.0
