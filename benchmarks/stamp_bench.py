@@ -6,7 +6,9 @@ stamps do to the estimate errors and the torque TV, bench against offline (issue
         [--variants none,sync_send,sync_echo,none+delay,sync_echo+delay]
 
 ``--bench N`` first runs N benches (``flexrt hil``) of each variant of ``config/default.yaml``, one after the
-other: ``sensing.timestamps`` = the variant's name, ``+delay`` adding ``emulator.latch_delay: uniform 0-100 us``.
+other: ``sensing.timestamps`` = the variant's name (``drive``: with ``drive.pdo_layout: compact_stamped``), ``+delay``
+adding ``emulator.latch_delay: uniform 0-100 us``. A run a host stall ended is run again (at most 3 times); only
+completed runs are reported.
 
 Per run it prints, for each stamp source (the loop's clock just before / just after ``bus.send(SYNC)``, the bus
 stamp of the SYNC's own echo), the stamp minus the drive's true latch instant (``plant.npz`` ``wall``: the SYNC's
@@ -37,6 +39,7 @@ from flexrt.app.stampcheck import SOURCES, stamp_errors  # noqa: E402
 from flexrt.config import load_config, to_mapping  # noqa: E402
 
 KEYS = ("rms_err_x2", "rms_err_x3", "rms_err_x4", "rms_err_lumped_d", "tv_tau", "rms_e1")
+ATTEMPTS = 3  # runs of a variant's slot until one completes
 DELAY = {"kind": "uniform", "low_us": 0.0, "high_us": 100.0, "seed": 7}
 
 
@@ -50,6 +53,8 @@ def variant_config(variant: str, folder: Path) -> Path:
     stamps, _, delay = variant.partition("+")
     data = to_mapping(load_config(ROOT / "config" / "default.yaml"))
     data["sensing"]["timestamps"] = stamps
+    if stamps == "drive":  # the drive's own stamp 0x1013 rides in TPDO2
+        data["drive"]["pdo_layout"] = "compact_stamped"
     if delay:
         data["emulator"]["latch_delay"] = DELAY
     path = folder / f"{variant}.yaml"
@@ -65,21 +70,30 @@ def bench(n: int, duration: float, out: Path, variants: list[str]) -> dict[str, 
         for v in variants:
             run = out / f"{v}-{i}"
             cfg = variant_config(v, out)
-            subprocess.run([sys.executable, "-m", "flexrt", "hil", str(cfg), "--duration", str(duration),
-                            "--out", str(run)], check=False, env=env, stdout=subprocess.DEVNULL)
-            if (run / "metrics.json").is_file():
-                runs[v].append(run)
+            for _ in range(ATTEMPTS):  # a host stall on this shared VM ends a run by the watchdogs' design
+                subprocess.run([sys.executable, "-m", "flexrt", "hil", str(cfg), "--duration", str(duration),
+                                "--out", str(run)], check=False, env=env, stdout=subprocess.DEVNULL)
+                if completed(run):
+                    runs[v].append(run)
+                    break
     return runs
+
+
+def completed(run: Path) -> bool:
+    """The run did its whole duration (timing.json) and has its bench/offline metrics."""
+    timing = run / "timing.json"
+    return (run / "metrics.json").is_file() and timing.is_file() and bool(json.loads(timing.read_text())["completed"])
 
 
 def report(label: str, runs: list[Path]) -> None:
     print(f"== {label}: {len(runs)} run(s) {' '.join(r.name for r in runs)}")
     errs = [stamp_errors(r) for r in runs]
-    for src in ("true_offset", *SOURCES):
+    for src in ("true_offset", *SOURCES, "told"):
         vals = [e[src] for e in errs if src in e]
         if vals:
             med = {k: float(np.median([v[k] for v in vals])) for k in ("mean", "std", "p99", "offset_std")}
-            what = "delta_true (latch - grid)" if src == "true_offset" else f"{src} - latch"
+            what = {"true_offset": "delta_true (latch - grid)", "told": "offset told - delta_true"}.get(
+                src, f"{src} - latch")
             print(f"  {what:28s} mean {med['mean']:8.2f}  std {med['std']:7.2f}  p99 {med['p99']:8.2f} us"
                   + ("" if src == "true_offset" else f"   offset error std {med['offset_std']:6.2f} us"))
     rs = [ratios(r) for r in runs]
@@ -95,7 +109,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/stamp-bench"))
     ap.add_argument("--variants", default="none,sync_send,sync_echo,none+delay,sync_echo+delay")
     a = ap.parse_args()
-    groups: dict[str, list[Path]] = {str(r): [r] for r in a.runs}
+    groups: dict[str, list[Path]] = {str(r): [r] for r in a.runs if completed(r)}
     if a.bench:
         groups.update(bench(a.bench, a.duration, a.out, a.variants.split(",")))
     for label, runs in groups.items():

@@ -12,7 +12,7 @@ the configuration's values in it, :mod:`emulator.startup`), SDO side (:mod:`emul
 On each SYNC k (the drive's side of the cycle, docs/design.md "On the bus"):
 
     (a) advance the plant from SYNC k-1 to now under the torque held during that interval (:class:`SyncClock`),
-    (b) sample the encoders,
+    (b) sample the encoders (and, when its file has 0x1013, stamp their latch on the drive clock [us]),
     (c) apply the newest synchronous RPDO received since SYNC k-1 (controlword, then the target torque is
         latched: clamped to +-0x6072, quantised) - the torque acting from now on,
     (d) send the enabled TPDOs in order TPDO1, TPDO2, TPDO3 (not for a SYNC got to too late), record the row.
@@ -49,7 +49,6 @@ from emulator.syncclock import SyncClock
 from flexrt.config import RunConfig
 from flexrt.errors import ConfigError
 from flexrt.model.build import drive_scaling, make_plant
-from flexrt.model.jitter import Jitter
 from flexrt.protocol import cia301, cia402
 
 __all__ = ["DriveCounters", "DriveNode"]
@@ -110,8 +109,8 @@ class DriveNode:
         self.pdos = PdoRuntime(self.objs, self.pv, self._send, self.emcy, self.counters,
                                cfg.emulator.sync_timeout_periods)
         self.sync = SyncClock(self.clock_mode, self.period, self.wall_period, cfg.emulator.sync_timeout_periods,
-                              stamped=clock is time.monotonic, reply_deadline=cfg.emulator.reply_deadline_fraction)
-        self.latch_delay = Jitter(cfg.emulator.latch_delay, delay=True)  # extra SYNC-to-latch delay (wall clock)
+                              stamped=clock is time.monotonic, reply_deadline=cfg.emulator.reply_deadline_fraction,
+                              latch_delay=cfg.emulator.latch_delay)
         self.axis = Axis(make_plant(cfg), self.scaling, cfg.plant.initial_state,
                          self.period if self.clock_mode == "sync" else None)
         self.torque = TorqueStage(self.scaling, cfg.drive.max_torque_permille, cfg.drive.torque_slope_permille_s)
@@ -210,8 +209,7 @@ class DriveNode:
 
     def meta(self) -> dict[str, Any]:
         """Scalars saved with the record."""
-        return {"period": self.period, "clock": self.clock_mode, "node_id": self.node_id,
-                **asdict(self.counters)}
+        return {"period": self.period, "clock": self.clock_mode, "node_id": self.node_id, **asdict(self.counters)}
 
     def save_record(self, path: str | Path) -> None:
         """Write the per-SYNC record to ``path`` (.npz)."""
@@ -259,10 +257,7 @@ class DriveNode:
             self.counters.ignored_frames += 1
             return
         now = self.sync.latched_at(msg.timestamp, now)
-        if self.latch_delay.on:  # the encoders latch later than the SYNC's reception, by the drive's own jitter
-            now += self.latch_delay.next()  # (its TPDOs still leave when handled: at most ~0.1 ms early)
-        c = self.counters
-        c.syncs += 1
+        self.counters.syncs += 1
         dt = self.sync.on_sync(msg.timestamp, now, self.axis)
         # (a) physics over the past interval, (b) encoders
         self.axis.advance(dt, self.torque.applied)
@@ -284,8 +279,9 @@ class DriveNode:
         self.device.settle(dt, follow=True)
         pv = self.pv
         pv[self.link_key], pv[od.K_POSITION], pv[od.K_VELOCITY] = counts
+        pv[od.K_TIME_STAMP] = int(now * 1e6) & 0xFFFFFFFF  # the latch on the drive clock [us] (0x1013, if in its file)
         # (d) transmit: a real drive samples at SYNC in hard real time and never answers old SYNCs in a burst
-        if operational and not self.sync.too_late(self.clock(), self.rx.sync_waiting(), c):
+        if operational and not self.sync.too_late(self.clock(), self.rx.sync_waiting(), self.counters):
             self.pdos.transmit()
         if self.recorder is not None:
             self.recorder.on_sync(self, now, counts)

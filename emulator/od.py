@@ -49,11 +49,12 @@ K_TARGET_TORQUE: Key = (cia402.OD_TARGET_TORQUE, 0)
 K_MAX_TORQUE: Key = (cia402.OD_MAX_TORQUE, 0)
 K_TORQUE_ACTUAL: Key = (cia402.OD_TORQUE_ACTUAL, 0)
 K_CONSUMER_HEARTBEAT: Key = (cia301.OD_CONSUMER_HEARTBEAT, 1)
+K_TIME_STAMP: Key = (cia301.OD_TIME_STAMP, 0)  # [us] of the drive clock at the last SYNC's latch (files that have it)
 OD_DIAGNOSTICS = 0x2000  # manufacturer object of flexrt_drive.eds only: subs 1..5 = the first five DriveCounters
 
 # read from the drive's state, never from the store: a start-up value for one of these would never be seen
 COMPUTED: frozenset[Key] = frozenset({K_ERROR_REGISTER, K_ERROR_CODE, K_STATUSWORD, K_MODES_DISPLAY, K_POSITION,
-                                      K_VELOCITY, K_TARGET_TORQUE, K_TORQUE_ACTUAL})
+                                      K_VELOCITY, K_TARGET_TORQUE, K_TORQUE_ACTUAL, K_TIME_STAMP})
 
 # what the drive reports where its file gives no value (numbers without one read 0)
 _DRIVE_FACTS: dict[Key, int] = {(cia301.OD_DEVICE_TYPE, 0): cia402.DEVICE_TYPE_402,

@@ -24,6 +24,8 @@ import time
 from emulator.axis import Axis
 from emulator.counters import DriveCounters
 from emulator.syncgrid import SyncGrid
+from flexrt.config import JitterConfig
+from flexrt.model.jitter import Jitter
 
 CATCH_UP_PERIODS = 3  # without SYNC for this long, the node keeps the torque ramp (and a wall-clock plant) going
 MAX_STEP = 1.0  # [s] longest single plant advance (a suspended process does not stall the node for minutes)
@@ -36,17 +38,19 @@ class SyncClock:
     mode: ``"sync"`` or ``"wall"``; period: control period [s]; wall_period: SYNC spacing on the drive clock [s];
     timeout_periods: SYNC watchdog (``emulator.sync_timeout_periods``); stamped: the node runs on the process's
     real clock (``time.monotonic``), so frame receive stamps (``time.time()``) can be related to it;
-    reply_deadline: a SYNC got to later than this fraction of ``wall_period`` after it arrived is not answered.
+    reply_deadline: a SYNC got to later than this fraction of ``wall_period`` after it arrived is not answered;
+    latch_delay: an extra delay from a SYNC's reception to the latch (``emulator.latch_delay``; stamped clocks only).
     """
 
     def __init__(self, mode: str, period: float, wall_period: float, timeout_periods: int,
-                 stamped: bool = False, reply_deadline: float = 0.5) -> None:
+                 stamped: bool = False, reply_deadline: float = 0.5, latch_delay: JitterConfig | None = None) -> None:
         self.mode = mode
         self.reply_deadline = reply_deadline * wall_period  # [s]
         self.period = period
         self.wall_period = wall_period
         self.timeout_periods = timeout_periods
         self.stamped = stamped
+        self.latch_delay = Jitter(latch_delay or JitterConfig(), delay=True)
         self.last_update = 0.0  # drive time the plant / torque stage was last brought up to [s]
         self.t0: float | None = None  # drive time of the SYNC that released the brake [s]
         self._last_stamp: float | None = None
@@ -68,11 +72,12 @@ class SyncClock:
         """When the SYNC reached the bus, on the drive clock: a drive latches its encoders on SYNC reception,
         not when its firmware gets to the frame. ``stamp`` is the frame's receive stamp (socketcan: the kernel's;
         loopback hub: the hub's; both on ``time.time()``), moved onto the drive clock by its age. Without
-        ``stamped`` (an injected clock, unrelated to the stamps) and for implausible ages: ``now``."""
+        ``stamped`` (an injected clock, unrelated to the stamps) and for implausible ages: ``now``. Plus the latch
+        delay, if any: the drive's own jitter (its TPDOs still leave when the SYNC is handled, up to it early)."""
         if not self.stamped:
             return now
         age = time.time() - stamp
-        return now - age if 0.0 < age < MAX_STAMP_AGE else now
+        return (now - age if 0.0 < age < MAX_STAMP_AGE else now) + self.latch_delay.next()
 
     def too_late(self, now: float, newer: bool, counters: DriveCounters) -> bool:
         """The last SYNC, which reached the bus at drive time :attr:`arrived`, about to be answered at ``now`` [s];

@@ -34,10 +34,12 @@ def latch_per_row(run: Path, rows: int) -> np.ndarray:
 def stamp_errors(run: Path) -> dict[str, dict[str, float]]:
     """Per source of run folder ``run``: mean, std, p99 of stamp - true latch [us] over the control rows, the std
     of the offset error delta_stamp - delta_true [us] (what the observer sees: the grid origin's error included)
-    and the count; ``true_offset``: the true delta_k [us] itself."""
+    and the count; ``true_offset``: the true delta_k [us] itself; ``told`` (a stamped run): the offsets the step
+    was told minus the true ones [us] (p99 of their magnitude), whichever source gave them."""
     with np.load(run / "records.npz") as r:
         k = r["k"]
         stamps = {s: r[s] for s in SOURCES if s in r.files}
+        told = r["sample_offset_us"] if "sample_offset_us" in r.files else None
     truth = latch_per_row(run, len(k))
     ctl = np.flatnonzero(k >= 0)
     out: dict[str, dict[str, float]] = {}
@@ -57,6 +59,13 @@ def stamp_errors(run: Path) -> dict[str, dict[str, float]]:
     f = np.isfinite(true_off)
     out["true_offset"] = {"mean": float(true_off[f].mean()), "std": float(true_off[f].std()),
                           "p99": float(np.percentile(true_off[f], 99)), "offset_std": float("nan"), "n": int(f.sum())}
+    if told is not None and load_config(run / "config.yaml").sensing.timestamps != "none":
+        e = told[ctl] - true_off  # the offsets the step was told, whatever their source
+        g = np.isfinite(e)
+        if g.any():
+            out["told"] = {"mean": float(e[g].mean()), "std": float(e[g].std()),
+                           "p99": float(np.percentile(np.abs(e[g]), 99)), "offset_std": float(e[g].std()),
+                           "n": int(g.sum())}
     return out
 
 

@@ -64,6 +64,8 @@ def validate(cfg: RunConfig) -> RunConfig:
                f"needs low_us <= high_us, got [{j.low_us:g}, {j.high_us:g}] us")
     _check(cfg.emulator.latch_delay.kind == "none" or cfg.emulator.clock == "wall", "emulator.latch_delay",
            "needs emulator.clock: wall (the sync clock's plant moves by whole periods)")
+    _check(cfg.sensing.timestamps != "drive" or cfg.drive.pdo_layout == "compact_stamped", "sensing.timestamps",
+           "drive needs drive.pdo_layout: compact_stamped (the TPDO with the drive's time stamp 0x1013)")
     _check(cfg.sensing.timestamps == "none" or cfg.emulator.clock == "wall", "sensing.timestamps",
            "needs emulator.clock: wall (the sync clock latches on the k T grid, whatever the SYNC's instant)")
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",

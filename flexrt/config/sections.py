@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from flexrt.config.faults import FaultsConfig
+from flexrt.config.jitter import JitterConfig
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,8 @@ class DriveConfig:
     torque_slope_permille_s: int = 10000  # 0x6087: quick-stop ramp to zero [per-mille/s]
     vendor_id: int = 0x00000F1E  # 0x1018:01, checked at bring-up (a drive's EDS: [DeviceInfo] VendorNumber)
     product_code: int = 0x00402001  # 0x1018:02 (EDS: ProductNumber)
-    pdo_layout: Literal["standard", "compact"] = "compact"  # cyclic TPDOs the master maps (flexrt.master.pdomap)
+    # cyclic TPDOs the master maps (flexrt.master.pdomap)
+    pdo_layout: Literal["standard", "compact", "compact_stamped"] = "compact"
     # What differs between drives (a profile in config/drives/ sets these; docs/design.md, "Drive profiles"):
     profile: str | None = None  # a drive profile (YAML mapping of these keys): its values are this section's defaults
     eds: str | None = None  # the drive's EDS/DCF; None: the emulated drive's own (emulator/flexrt_drive.eds)
@@ -113,19 +115,6 @@ class DriveConfig:
     # (the simulation configs: the reference figures are without it; the drive profiles turn it on)
     torque_ramp: float = 0.0
     sdo: tuple[SdoWrite, ...] = ()  # extra writes in pre-operational, after the PDOs, in this order
-
-
-@dataclass(frozen=True)
-class JitterConfig:
-    """A distribution of sampling-instant offsets [us] (docs/design.md "Time-stamped samples"): none, uniform on
-    [low_us, high_us], or normal (mean_us, std_us; as a delay, clipped at 0), drawn i.i.d. per sample from ``seed``."""
-
-    kind: Literal["none", "uniform", "normal"] = "none"
-    low_us: float = 0.0
-    high_us: float = 100.0
-    mean_us: float = 0.0
-    std_us: float = 25.0
-    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -149,9 +138,10 @@ class SensingConfig:
     quantise_link: bool = True
     quantise_torque: bool = True
     # the sample's real instant, used by the observer (docs/design.md "Time-stamped samples"): none (k T assumed),
-    # sync_send (the master's clock as the SYNC leaves), sync_echo (the bus stamp of the SYNC's own echo); offline,
+    # sync_send (the master's clock as the SYNC leaves), sync_echo (the bus stamp of the SYNC's own echo), drive (the
+    # drive's own 0x1013 stamp of its latch, in TPDO2 of drive.pdo_layout compact_stamped); offline,
     # any of the stamps gives the step the true offset plus a normal stamp error of std stamp_error_us
-    timestamps: Literal["none", "sync_send", "sync_echo"] = "none"
+    timestamps: Literal["none", "sync_send", "sync_echo", "drive"] = "none"
     stamp_error_us: float = 0.0
     # offline only: the sampling instants' offsets from the k T grid that the simulation plays (the bench's jitter)
     latch_jitter: JitterConfig = field(default_factory=JitterConfig)

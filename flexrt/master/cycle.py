@@ -94,18 +94,15 @@ class ControlCycle:
         self.status = StatusLine(cfg.hil.status_period, status)  # the live status line (``status``: print)
         own = OwnFrames(d.node_id)
         self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock, own=own, echo=echo)
-        self.outbox = Outbox(bus, d.node_id, master_heartbeat, own)
+        self.outbox = Outbox(bus, d.node_id, master_heartbeat, own, clock)
         self.guards = ControlGuards(cfg, scaling, self.status)  # the checks of each sample, torque actual too
         self.stamps = SampleStamps(cfg.sensing.timestamps, cfg.period, cfg.hil.time_scale)  # each sample's instant
-        self._sync_after = math.nan  # [s, loop clock] this cycle's SYNC was sent just before (the send stamp)
         self.intruded = False  # the stop was for another node on the loop's COB-IDs
         self.phase = Phase.ENABLING
         self.cycle = -1  # cycle index since the first SYNC
         self.k = -1  # control sample index
         self._k0_cycle = 0
-        self.controlword = c.CW_DISABLE_VOLTAGE
-        self.torque_raw = 0
-        self.u = 0.0
+        self.controlword, self.torque_raw, self.u = c.CW_DISABLE_VOLTAGE, 0, 0.0
         self._row = -1  # the open record row (-1: none, or the records are full)
         self._flags = 0  # this cycle's FLAG_* of the cycle itself (the inbox and the outbox keep theirs)
         self._pending: Stop | None = None  # a watchdog's stop, raised by command()
@@ -140,18 +137,11 @@ class ControlCycle:
         self._flags = flags
 
     def send_sync(self, deadline: float | None = None) -> None:
-        """Read the frames left from earlier cycles (EMCY / heartbeat still count), then SYNC (not after a stop); the
-        cycle's ``deadline`` [s, loop clock], if it has one, tells how far off the grid the drive latches."""
+        """Frames left from earlier cycles (EMCY, heartbeat count), then SYNC (not after a stop); ``deadline`` [s]."""
         stop = self.inbox.drain(self.phase is Phase.STOPPING)
         if stop is None:
-            before = self.clock()
             error = self.outbox.sync()
-            self._sync_after = after = self.clock()
-            self.guards.sync_sent(self.torque_raw, after, deadline)  # the drive latches on it, applies RPDO1
-            i = self._row
-            if i >= 0:
-                self.records.sync_before[i] = before
-                self.records.sync_after[i] = after
+            self.guards.sync_sent(self.torque_raw, self.outbox.sync_after, deadline)  # the drive latches, applies RPDO1
             if error is not None:
                 stop = self._transmit_failed(error)
         if self._pending is None:
@@ -182,8 +172,7 @@ class ControlCycle:
 
     def _update_and_write(self) -> Stop | None:
         i = self._row
-        stop = watchdogs.heartbeat_lost(self.node_id, self.clock() - self.inbox.last_heartbeat,
-                                        self.heartbeat_timeout)
+        stop = watchdogs.heartbeat_lost(self.node_id, self.clock() - self.inbox.last_heartbeat, self.heartbeat_timeout)
         if stop is not None:
             return stop
         sample = self.inbox.sample
@@ -231,8 +220,7 @@ class ControlCycle:
         stop = self.guards.check(k * self.period, statusword, y, self.inbox.sample.values[pdomap.TQ], self.step.xhat[1])
         if stop is not None:
             return stop
-        offset = self.stamps.offset(k, self._sync_after, self.inbox.sync_echo_at)  # [s] the sample off k T
-        self.step.sample_offset = offset
+        offset = self.step.sample_offset = self.stamps.of_cycle(k, self.outbox, self.inbox)  # [s] off k T
         clock = self.clock
         t0 = clock()
         u = self.step(k, y)
@@ -247,9 +235,8 @@ class ControlCycle:
         t2 = clock()
         rec = self.records
         if i >= 0:
-            rec.put_step(i, k, u, self.step.xhat, self.step.dhat)
+            rec.put_step(i, k, u, self.step.xhat, self.step.dhat, offset)
             rec.compute_us[i] = (t1 - t0) * 1e6
-            rec.sample_offset_us[i] = offset * 1e6
             rec.sample_to_command_us[i] = (t2 - self.inbox.sample_time) * 1e6
         if k + 1 >= self.n_control or (i >= 0 and rec.n >= rec.capacity - 8):
             self._complete()
@@ -308,6 +295,6 @@ class ControlCycle:
         i = self._row
         if i >= 0:
             self._row = -1
-            self.records.sync_echo[i] = self.inbox.sync_echo_at
+            self.records.put_stamps(i, self.outbox.sync_before, self.outbox.sync_after, self.inbox.sync_echo_at)
             self.records.finish_row(i, self.controlword, self._flags | self.inbox.flags | self.outbox.flags,
                                     self.scaling.torque_si(self.torque_raw))

@@ -8,6 +8,8 @@ bus or a thread: the loop sends each SYNC itself, so a hung process stops the SY
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 
 import can
 
@@ -20,14 +22,18 @@ class Outbox:
     """The frames of the cycle to drive ``node_id`` on ``bus``.
 
     ``master_heartbeat`` (master node id, period [s]) makes :meth:`heartbeat` send the master's heartbeat.
-    ``own``: the echo accounting told of every SYNC, RPDO1 and NMT frame that went out.
+    ``own``: the echo accounting told of every SYNC, RPDO1 and NMT frame that went out. ``clock`` [s]: the loop's;
+    :attr:`sync_before` / :attr:`sync_after` are its readings just before and after this cycle's SYNC was sent
+    (NaN: none yet this cycle), ``sync_after`` the ``sync_send`` stamp of :mod:`~flexrt.master.stamps`.
     Per cycle :attr:`flags` collects ``FLAG_SEND_FAILED | FLAG_OVERRUN`` of a failed transmit;
     :attr:`consecutive_failures` counts the failed transmits since the last cycle without one (:meth:`begin`).
     """
 
     def __init__(self, bus: can.BusABC, node_id: int, master_heartbeat: tuple[int, float] | None = None,
-                 own: OwnFrames | None = None) -> None:
+                 own: OwnFrames | None = None, clock: Callable[[], float] = time.monotonic) -> None:
         self.bus = bus
+        self.clock = clock
+        self.sync_before = self.sync_after = math.nan
         self.own = own or OwnFrames(node_id)
         self._sync = can.Message(arbitration_id=cia301.SYNC_ID, dlc=0, data=b"", is_extended_id=False)
         self._rpdo = can.Message(arbitration_id=cia301.RPDO1_BASE + node_id, data=bytearray(codec.RPDO1.size),
@@ -52,10 +58,14 @@ class Outbox:
         if not self.flags & FLAG_SEND_FAILED:
             self.consecutive_failures = 0
         self.flags = 0
+        self.sync_before = self.sync_after = math.nan
 
     def sync(self) -> can.CanError | None:
-        """Send SYNC (DLC 0); the transmit error if it failed."""
-        return self._send(self._sync)
+        """Send SYNC (DLC 0), stamped just before and after on the loop's clock; the transmit error if it failed."""
+        self.sync_before = self.clock()
+        error = self._send(self._sync)
+        self.sync_after = self.clock()
+        return error
 
     def rpdo(self, controlword: int, torque_raw: int) -> can.CanError | None:
         """Send RPDO1: controlword 0x6040, target torque 0x6071 [per-mille]; the transmit error if it failed."""

@@ -10,6 +10,10 @@ Two layouts (``drive.pdo_layout``):
     control step needs in one frame: a cycle is SYNC + TPDO1 + RPDO1, two frames fewer on the bus and through every
     hop of a software bus (bus time and load: docs/design.md, "PDO layout"). The motor-side encoder is not sampled
     (its record columns stay NaN).
+``compact_stamped``
+    ``compact``'s TPDO1, then a 4-byte TPDO2: the drive's high-resolution time stamp 0x1013 [us] of its SYNC
+    latch (CiA 301), so the master knows when each sample was taken (``sensing.timestamps: drive``,
+    :mod:`flexrt.master.stamps`). One frame more per cycle (~0.1 ms of a 1 Mbit/s bus).
 
 RPDO1 (controlword, target torque) is the same in both. The mapping entries are CiA 301's
 ``index << 16 | subindex << 8 | bits``; each TPDO's fields name slots of the sample (:data:`SAMPLE_FIELDS`,
@@ -30,9 +34,10 @@ from flexrt.protocol import cia301, codec
 from flexrt.protocol import cia402 as c
 
 # slots of one sample (raw integers), in the sample assembler's preallocated list
-SW, TQ, MODE, Q1, DQ1, Q2 = range(6)
-SAMPLE_FIELDS = ("statusword", "torque_actual", "mode_display", "motor_position", "motor_velocity", "link_position")
-LAYOUTS = ("standard", "compact")
+SW, TQ, MODE, Q1, DQ1, Q2, STAMP = range(7)
+SAMPLE_FIELDS = ("statusword", "torque_actual", "mode_display", "motor_position", "motor_velocity", "link_position",
+                 "time_stamp")
+LAYOUTS = ("standard", "compact", "compact_stamped")
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,7 @@ LINK_BITS = 32  # the link encoder's object is an INTEGER32, whatever object car
 LINK_POSITION = cia301.mapping(c.OD_ADDITIONAL_POSITION, 1, LINK_BITS)  # the default link object, 0x60E4:1
 CONTROLWORD = cia301.mapping(c.OD_CONTROLWORD, 0, 16)
 TARGET_TORQUE = cia301.mapping(c.OD_TARGET_TORQUE, 0, 16)
+TIME_STAMP = cia301.mapping(cia301.OD_TIME_STAMP, 0, 32)
 
 
 def rpdo(node_id: int) -> Pdo:
@@ -97,11 +103,13 @@ def tpdos(node_id: int, layout: str = "standard", link: ObjectLike | None = None
             Pdo("TPDO2", comm[1], maps[1], ids[1], (POSITION, VELOCITY), codec.TPDO2, (Q1, DQ1)),
             Pdo("TPDO3", comm[2], maps[2], ids[2], (link_position,), codec.TPDO3, (Q2,)),
         )
-    if layout == "compact":
+    if layout in ("compact", "compact_stamped"):
+        stamped = layout == "compact_stamped"
         return (
             Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, link_position, TORQUE_ACTUAL), codec.TPDO_COMPACT,
                 (SW, Q2, TQ)),
-            Pdo("TPDO2", comm[1], maps[1], ids[1], None),
+            Pdo("TPDO2", comm[1], maps[1], ids[1], (TIME_STAMP,) if stamped else None,
+                codec.TPDO_STAMP if stamped else None, (STAMP,) if stamped else ()),
             Pdo("TPDO3", comm[2], maps[2], ids[2], None),
         )
     raise ValueError(f"unknown PDO layout {layout!r} (one of {', '.join(LAYOUTS)})")

@@ -135,12 +135,20 @@ class CycleRecords:
             self.q1[i] = scaling.motor_rad(values[pdomap.Q1])
             self.dq1[i] = scaling.motor_rad(values[pdomap.DQ1])
 
-    def put_step(self, i: int, k: int, u: float, xhat: object, dhat: float) -> None:
-        """Row ``i``'s control step: sample index ``k``, command ``u`` [N m], the step's estimates after it."""
+    def put_step(self, i: int, k: int, u: float, xhat: object, dhat: float, offset: float = math.nan) -> None:
+        """Row ``i``'s control step: sample index ``k``, command ``u`` [N m], the step's estimates after it, the
+        sample's ``offset`` from the grid it was told [s]."""
         self.k[i] = k
+        self.sample_offset_us[i] = offset * 1e6
         self.u[i] = u
         self.xhat[i] = xhat
         self.dhat[i] = dhat
+
+    def put_stamps(self, i: int, before: float, after: float, echo: float) -> None:
+        """Row ``i``'s SYNC stamps [s, loop clock]: just before and after it was sent, its echo's (NaN: none)."""
+        self.sync_before[i] = before
+        self.sync_after[i] = after
+        self.sync_echo[i] = echo
 
     def finish_row(self, i: int, controlword: int, flags: int, held_u: float) -> None:
         """Row ``i`` ends: the controlword sent, the cycle's flags, and ``u`` = ``held_u`` [N m] (the command the

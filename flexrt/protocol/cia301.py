@@ -41,6 +41,7 @@ OD_DEVICE_TYPE = 0x1000
 OD_ERROR_REGISTER = 0x1001
 OD_ERROR_HISTORY = 0x1003  # :0 number of errors, :n error n (newest first): code u16 | manufacturer info << 16
 OD_SYNC_PERIOD = 0x1006  # communication cycle period [us]
+OD_TIME_STAMP = 0x1013  # high-resolution time stamp [us], UNSIGNED32 (wraps every ~71.6 min)
 OD_CONSUMER_HEARTBEAT = 0x1016  # :n node id << 16 | time [ms]
 OD_PRODUCER_HEARTBEAT = 0x1017  # [ms]
 OD_IDENTITY = 0x1018  # :1 vendor id, :2 product code, :3 revision, :4 serial

@@ -17,22 +17,25 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.realtime
-def test_the_echo_stamp_gives_the_drives_latch_instant(tmp_path: Path) -> None:
-    """2 s of the default bench with ``sensing.timestamps: sync_echo``: each offset the step used matches the true
-    latch's offset from the grid (measured: ~1 us std; 20 us is a loaded host's margin), the send stamp is the
-    worse source (it misses the bus's path), and the run completes."""
+@pytest.mark.parametrize(("source", "layout"), [("sync_echo", "compact"), ("drive", "compact_stamped")])
+def test_the_stamps_give_the_drives_latch_instant(tmp_path: Path, source: str, layout: str) -> None:
+    """2 s of the default bench with ``sensing.timestamps`` ``sync_echo`` (the SYNC echo's bus stamp) or ``drive``
+    (the emulated drive's 0x1013 in TPDO2): each offset the step used matches the true latch's offset from the grid
+    (measured: ~1 us std; 20 us is a loaded host's margin), the send stamp is the worse source (it misses the bus's
+    path), and the run completes."""
     cfg_path = ROOT / "config" / "default.yaml"
     base = load_config(cfg_path)
-    cfg = dataclasses.replace(base, sensing=dataclasses.replace(base.sensing, timestamps="sync_echo"),
-                              drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=1000),
-                              emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200))
+    cfg = dataclasses.replace(base, sensing=dataclasses.replace(base.sensing, timestamps=source),
+                              drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=1000, pdo_layout=layout),
+                              emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200),
+                              hil=dataclasses.replace(base.hil, max_missed=200))  # a loaded host's stalls: not ours
     out = tmp_path / "run"
     res = hil.run_hil(cfg, cfg_path, out, duration=2.0, log=lambda s: None, echo_children=False)
     assert res.exit_codes == {"emulator": 0, "controller": 0}, res.controller_error
     err = stamp_errors(out)
-    assert err["sync_echo"]["n"] > 1500
-    assert err["sync_echo"]["offset_std"] < 20.0, err
-    assert err["sync_after"]["offset_std"] > err["sync_echo"]["offset_std"], err
+    assert err["told"]["n"] > 1500
+    assert err["told"]["offset_std"] < 20.0, err
+    assert err["sync_after"]["offset_std"] > err["told"]["offset_std"], err
     with np.load(out / "records.npz") as r:
         k, told = r["k"], r["sample_offset_us"]
     wall = latch_per_row(out, len(k))

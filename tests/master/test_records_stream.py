@@ -10,11 +10,14 @@ from flexrt.master.records import FLUSH_INTERVAL, ROW, CycleRecords, records_fro
 from flexrt.recording.stream import read_stream
 from tests.master.test_loop_lockstep import Rig
 
-# records.npz as it was before the flight recorder: key -> (dtype, shape after the row count)
+# records.npz as it was before the flight recorder, plus the sample's offset and SYNC stamps (time-stamped samples):
+# key -> (dtype, shape after the row count)
 NPZ_LAYOUT = {"cycle": ("int64", ()), "k": ("int64", ()), "wake_lateness_us": ("float64", ()),
               "sample_to_command_us": ("float64", ()), "compute_us": ("float64", ()), "y": ("float64", ()),
               "u": ("float64", ()), "dhat": ("float64", ()), "q1": ("float64", ()), "dq1": ("float64", ()),
-              "tau_actual": ("float64", ()), "xhat": ("float64", (4,)), "statusword": ("uint16", ()),
+              "tau_actual": ("float64", ()), "sample_offset_us": ("float64", ()), "sync_before": ("float64", ()),
+              "sync_after": ("float64", ()), "sync_echo": ("float64", ()), "xhat": ("float64", (4,)),
+              "statusword": ("uint16", ()),
               "controlword": ("uint16", ()), "skipped": ("uint32", ()), "flags": ("uint8", ()), "t": ("float64", ())}
 
 
@@ -67,7 +70,7 @@ def test_the_row_is_one_packed_record_that_every_field_views() -> None:
     rec = CycleRecords(10, 0.001)
     fill(rec, 0)
     fill(rec, 3)
-    assert rec.rows.dtype == ROW and ROW.itemsize == 129
+    assert rec.rows.dtype == ROW and ROW.itemsize == 161
     assert rec.rows["k"][1] == 0 and rec.k.base is not None and np.shares_memory(rec.k, rec.rows)
     assert np.isnan(rec.rows["u"][2:]).all() and (rec.rows["k"][2:] == -1).all()
 
