@@ -257,3 +257,17 @@ def test_a_drive_in_fault_is_reported_with_its_history(play, tmp_path, capsys, f
     assert code == (0 if fault_reset else 2)
     assert [line for line in lines if "the drive is in Fault (statusword" in line]
     assert p.drive.state is DriveState.FAULT  # not reset
+
+
+@pytest.mark.parametrize("name", list(REAL_DRIVES))
+def test_the_stamped_layout_needs_the_drives_time_stamp_0x1013(play, tmp_path, capsys, name: str) -> None:
+    """``pdo_layout: compact_stamped`` maps 0x1013 into TPDO2: of the real files only the iPOS has it (UNSIGNED32,
+    mappable), and the probe says so for each; 4 frames a cycle stay within the 1 Mbit/s bus."""
+    p = play(name)
+    code, out, _ = _probe(tmp_path, p.channel, _mapping(name, pdo_layout="compact_stamped"), capsys, "--json")
+    report = json.loads(out)
+    stamp = [e for pdo in report["pdos"] for e in pdo["entries"] if e["object"] == "0x1013:0"]
+    has = name == "technosoft-ipos.eds"
+    assert [(e["present"], e["ok"]) for e in stamp] == [(has, has)]
+    assert code == 2 and any("0x1013:0 is not in the drive's dictionary" in r for r in report["reasons"]) != has
+    assert report["bus_load"]["frames"] == 4 and report["bus_load"]["load_worst_case"] < 0.5
