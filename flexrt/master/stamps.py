@@ -35,6 +35,7 @@ from flexrt.master import pdomap
 
 MIN_FIT = 500  # samples before the drive clock's fitted rate is used (its error: ~jitter x sqrt(12 / n))
 WRAP = 1 << 32  # 0x1013 wraps here [us]
+MAX_PERIODS = 1.0  # an offset beyond +-this many periods is no sampling instant (a bogus stamp): 0 is used instead
 
 class SampleStamps:
     """The offsets delta_k [s] of ``mode``'s stamps (``none``: always 0) for control period ``period`` [s] on a
@@ -47,6 +48,8 @@ class SampleStamps:
         self.time_scale = time_scale
         self.t0 = math.nan  # [s, loop clock] the stamp of sample 0
         self.fallbacks = 0  # samples without their echo, stamped at the send (sync_echo)
+        self.rejected = 0  # offsets beyond MAX_PERIODS periods, not used (the sample taken as on the grid)
+        self.max_offset = MAX_PERIODS * period  # [s]
         self._raw = 0  # drive: the last 0x1013 value [us] and the drive time since sample 0 [us]
         self._elapsed = 0
         self._sums = [0.0] * 5  # drive: n, sum m, sum x, sum m^2, sum m x (m: loop time, x: drive time since sample 0)
@@ -71,11 +74,16 @@ class SampleStamps:
         if not self.on:
             return 0.0
         if self.mode == "drive":
-            return self._drive(k, echo if echo == echo else sent, drive)
-        t = self.stamp(sent, echo)
-        if k == 0:
-            self.t0 = t
-        return (t - self.t0) / self.time_scale - k * self.period
+            delta = self._drive(k, echo if echo == echo else sent, drive)
+        else:
+            t = self.stamp(sent, echo)
+            if k == 0:
+                self.t0 = t
+            delta = (t - self.t0) / self.time_scale - k * self.period
+        if -self.max_offset <= delta <= self.max_offset:
+            return delta
+        self.rejected += 1  # a SYNC a period late would have been a skipped period: the stamp is wrong
+        return 0.0
 
     def _drive(self, k: int, sent: float, raw: int) -> float:
         """delta_k from the drive's stamp ``raw`` [us] (the SYNC stamped ``sent`` on the loop clock, for the rate

@@ -63,3 +63,11 @@ def test_the_stamped_layout_adds_the_drives_time_stamp_in_tpdo2() -> None:
     assert stamped[0] == compact[0] and len(stamped) == 2
     assert stamped[1].entries == (cia301.mapping(cia301.OD_TIME_STAMP, 0, 32),) and stamped[1].fields == (pdomap.STAMP,)
     assert stamped[1].layout is not None and stamped[1].layout.size == 4
+
+
+def test_an_offset_beyond_a_period_is_not_used() -> None:
+    s = SampleStamps("sync_send", T)
+    s.offset(0, 1.0, NAN)
+    assert s.offset(1, 1.0 + T + 0.9 * T, NAN) == pytest.approx(0.9 * T)
+    assert s.offset(2, 1.0 + 2 * T + 1.5 * T, NAN) == 0.0 and s.rejected == 1
+    assert s.offset(3, 1.0 + 3 * T - 2 * T, NAN) == 0.0 and s.rejected == 2
