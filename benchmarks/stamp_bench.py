@@ -1,7 +1,7 @@
 """Time-stamped samples on the bench: each stamp source's error against the drive's true latch, and what the
 stamps do to the estimate errors and the torque TV, bench against offline (issue 11, item 3).
 
-    PYTHONPATH=. python benchmarks/stamp_bench.py RUN_DIR [RUN_DIR ...]
+    PYTHONPATH=. python benchmarks/stamp_bench.py RUN_DIR [RUN_DIR ...]   (grouped by name: <variant>-<i>)
     PYTHONPATH=. python benchmarks/stamp_bench.py --bench 3 [--duration 20] [--out runs/stamp-bench]
         [--variants none,sync_send,sync_echo,none+delay,sync_echo+delay]
 
@@ -91,10 +91,11 @@ def report(label: str, runs: list[Path]) -> None:
     for src in ("true_offset", *SOURCES, "told"):
         vals = [e[src] for e in errs if src in e]
         if vals:
-            med = {k: float(np.median([v[k] for v in vals])) for k in ("mean", "std", "p99", "offset_std")}
+            med = {k: float(np.median([v[k] for v in vals])) for k in ("mean", "std", "iqr_std", "p99", "offset_std")}
             what = {"true_offset": "delta_true (latch - grid)", "told": "offset told - delta_true"}.get(
                 src, f"{src} - latch")
-            print(f"  {what:28s} mean {med['mean']:8.2f}  std {med['std']:7.2f}  p99 {med['p99']:8.2f} us"
+            print(f"  {what:28s} mean {med['mean']:8.2f}  std {med['std']:7.2f}  iqr-std {med['iqr_std']:6.2f}  "
+                  f"p99 {med['p99']:8.2f} us"
                   + ("" if src == "true_offset" else f"   offset error std {med['offset_std']:6.2f} us"))
     rs = [ratios(r) for r in runs]
     line = "  ".join(f"{k} {np.median([r[k] for r in rs if k in r]):.2f}x" for k in KEYS)
@@ -109,7 +110,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/stamp-bench"))
     ap.add_argument("--variants", default="none,sync_send,sync_echo,none+delay,sync_echo+delay")
     a = ap.parse_args()
-    groups: dict[str, list[Path]] = {str(r): [r] for r in a.runs if completed(r)}
+    groups: dict[str, list[Path]] = {}
+    for r in a.runs:  # run folders named <variant>-<i> (as --bench writes them) are reported by variant
+        if completed(r):
+            groups.setdefault(r.name.rsplit("-", 1)[0], []).append(r)
     if a.bench:
         groups.update(bench(a.bench, a.duration, a.out, a.variants.split(",")))
     for label, runs in groups.items():

@@ -33,9 +33,9 @@ def latch_per_row(run: Path, rows: int) -> np.ndarray:
 
 def stamp_errors(run: Path) -> dict[str, dict[str, float]]:
     """Per source of run folder ``run``: mean, std, p99 of stamp - true latch [us] over the control rows, the std
-    of the offset error delta_stamp - delta_true [us] (what the observer sees: the grid origin's error included)
-    and the count; ``true_offset``: the true delta_k [us] itself; ``told`` (a stamped run): the offsets the step
-    was told minus the true ones [us] (p99 of their magnitude), whichever source gave them."""
+    of the offset error delta_stamp - delta_true [us] (what the observer sees: the grid origin's error included),
+    the interquartile spread (:func:`_spread`) and the count; ``true_offset``: the true delta_k [us] itself;
+    ``told`` (a stamped run): the offsets the step was told minus the true ones [us], whichever source gave them."""
     with np.load(run / "records.npz") as r:
         k = r["k"]
         stamps = {s: r[s] for s in SOURCES if s in r.files}
@@ -53,20 +53,23 @@ def stamp_errors(run: Path) -> dict[str, dict[str, float]]:
             continue
         e = err[good]
         offset_err = err[good] - (s[i0] - truth[i0]) * 1e6  # delta_stamp - delta_true: origin's error included
-        out[name] = {"mean": float(e.mean()), "std": float(e.std()), "p99": float(np.percentile(e, 99)),
-                     "offset_std": float(np.nanstd(offset_err)), "n": int(good.sum())}
+        out[name] = {**_spread(e), "offset_std": float(np.nanstd(offset_err)), "n": int(good.sum())}
     true_off = (truth[ctl] - truth[i0] - (k[ctl] - k[i0]) * load_period(run)) * 1e6
     f = np.isfinite(true_off)
-    out["true_offset"] = {"mean": float(true_off[f].mean()), "std": float(true_off[f].std()),
-                          "p99": float(np.percentile(true_off[f], 99)), "offset_std": float("nan"), "n": int(f.sum())}
+    out["true_offset"] = {**_spread(true_off[f]), "offset_std": float("nan"), "n": int(f.sum())}
     if told is not None and load_config(run / "config.yaml").sensing.timestamps != "none":
         e = told[ctl] - true_off  # the offsets the step was told, whatever their source
         g = np.isfinite(e)
         if g.any():
-            out["told"] = {"mean": float(e[g].mean()), "std": float(e[g].std()),
-                           "p99": float(np.percentile(np.abs(e[g]), 99)), "offset_std": float(e[g].std()),
-                           "n": int(g.sum())}
+            out["told"] = {**_spread(e[g]), "offset_std": float(e[g].std()), "n": int(g.sum())}
     return out
+
+
+def _spread(e: np.ndarray) -> dict[str, float]:
+    """mean, std, p99, and the std a normal distribution with the same interquartile range has ("iqr_std": the
+    spread without the host's rare stalls, which dominate the std on a loaded VM) [us]."""
+    p25, p75, p99 = np.percentile(e, [25, 75, 99])
+    return {"mean": float(e.mean()), "std": float(e.std()), "p99": float(p99), "iqr_std": float((p75 - p25) / 1.349)}
 
 
 def load_period(run: Path) -> float:
