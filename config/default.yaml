@@ -41,7 +41,11 @@ emulator:                       # the emulated drive only (flexrt hil, flexrt-em
   clock: wall                   # the plant follows the drive's clock; sync: whole periods of the SYNC grid
   sync_timeout_periods: 20      # no SYNC / RPDO for 20 periods while enabled: EMCY 0x8250, quick stop
 
-sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true}
+# timestamps: none | sync_send | sync_echo | drive: the observer uses each sample's real instant (README
+# "Time-stamped samples"; on the bench sync_echo brings the estimates and the torque TV back to ~1.1x offline;
+# needs emulator.clock: wall); latch_jitter: {kind: normal, mean_us: 16, std_us: 25} plays the bench's jitter in
+# flexrt sim
+sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true, timestamps: none}
 
 controllers:
   design_a:
