@@ -4,7 +4,8 @@ A drive latches sample k at t_k = k T + delta_k, off the grid by its SYNC's path
 i.i.d.; plant time starts at sample 0's latch, so delta_0 = 0, as on the bench where the brake opens at the SYNC
 of sample 0). With ``sensing.timestamps`` the control step is told each sample's offset as a stamp would give it:
 the true offset plus a normal stamp error of std ``sensing.stamp_error_us`` on each stamp, sample 0's included
-(the grid origin is a stamp too). Without, it is told nothing (0: k T assumed).
+(the grid origin is a stamp too). Without, it is told nothing (0: k T assumed). :func:`~flexrt.sim.closed_loop.simulate`
+plays them; the Monte Carlo batch samples on the grid.
 """
 
 from __future__ import annotations
