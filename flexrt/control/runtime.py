@@ -8,7 +8,7 @@ observer's prediction for t_{k+1}, when the new torque starts to act.
 Contract: the torque a step returns is the torque the drive applies (low-passed, clamped to 0x6072, scaled by the
 enable ramp ``drive.torque_ramp`` and, with ``quantise``, rounded to the drive's LSB), and the observer is fed
 exactly that torque over the period it acts in: never the unshaped law output. The step does no I/O and reads no
-clock; t_k = k T comes from the caller.
+clock; t_k = k T comes from the caller, and so does a time-stamped sample's offset from it (``sample_offset``).
 
 First enable (``reset(y0)``, docs/design.md "First enable"): control starts where the arm is. The observer starts
 from rest at the measured link angle y0 (:func:`rest_state`) and the law tracks the reference shifted to start at
