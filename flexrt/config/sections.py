@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from flexrt.config.faults import FaultsConfig
+from flexrt.config.jitter import JitterConfig
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,8 @@ class DriveConfig:
     torque_slope_permille_s: int = 10000  # 0x6087: quick-stop ramp to zero [per-mille/s]
     vendor_id: int = 0x00000F1E  # 0x1018:01, checked at bring-up (a drive's EDS: [DeviceInfo] VendorNumber)
     product_code: int = 0x00402001  # 0x1018:02 (EDS: ProductNumber)
-    pdo_layout: Literal["standard", "compact"] = "compact"  # cyclic TPDOs the master maps (flexrt.master.pdomap)
+    # cyclic TPDOs the master maps (flexrt.master.pdomap)
+    pdo_layout: Literal["standard", "compact", "compact_stamped"] = "compact"
     # What differs between drives (a profile in config/drives/ sets these; docs/design.md, "Drive profiles"):
     profile: str | None = None  # a drive profile (YAML mapping of these keys): its values are this section's defaults
     eds: str | None = None  # the drive's EDS/DCF; None: the emulated drive's own (emulator/flexrt_drive.eds)
@@ -124,6 +126,8 @@ class EmulatorConfig:
     # a SYNC whose answer would go out later than this fraction of a period after its slot on the master's SYNC
     # grid is not answered (counted): a real drive samples at SYNC in hard real time, never answers a backlog
     reply_deadline_fraction: float = 0.5
+    # an extra delay from SYNC reception to the encoder latch (a drive's own sampling jitter); none: at reception
+    latch_delay: JitterConfig = field(default_factory=JitterConfig)
 
 
 @dataclass(frozen=True)
@@ -133,6 +137,14 @@ class SensingConfig:
     delay_periods: int = 1  # torque computed from sample k acts from t_{k+1} (1) or t_k (0)
     quantise_link: bool = True
     quantise_torque: bool = True
+    # the sample's real instant, used by the observer (docs/design.md "Time-stamped samples"): none (k T assumed),
+    # sync_send (the master's clock as the SYNC leaves), sync_echo (the bus stamp of the SYNC's own echo), drive (the
+    # drive's own 0x1013 stamp of its latch, in TPDO2 of drive.pdo_layout compact_stamped); offline,
+    # any of the stamps gives the step the true offset plus a normal stamp error of std stamp_error_us
+    timestamps: Literal["none", "sync_send", "sync_echo", "drive"] = "none"
+    stamp_error_us: float = 0.0
+    # offline only: the sampling instants' offsets from the k T grid that the simulation plays (the bench's jitter)
+    latch_jitter: JitterConfig = field(default_factory=JitterConfig)
 
 
 @dataclass(frozen=True)

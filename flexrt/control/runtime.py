@@ -8,7 +8,7 @@ observer's prediction for t_{k+1}, when the new torque starts to act.
 Contract: the torque a step returns is the torque the drive applies (low-passed, clamped to 0x6072, scaled by the
 enable ramp ``drive.torque_ramp`` and, with ``quantise``, rounded to the drive's LSB), and the observer is fed
 exactly that torque over the period it acts in: never the unshaped law output. The step does no I/O and reads no
-clock; t_k = k T comes from the caller.
+clock; t_k = k T comes from the caller, and so does a time-stamped sample's offset from it (``sample_offset``).
 
 First enable (``reset(y0)``, docs/design.md "First enable"): control starts where the arm is. The observer starts
 from rest at the measured link angle y0 (:func:`rest_state`) and the law tracks the reference shifted to start at
@@ -99,6 +99,9 @@ class ControlStep:
         self.track_steps = ops is SCALAR  # the bound's memory of recent steps (gaps happen on the bus only)
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
+        # [s] the next sample's real instant minus k T (time-stamped samples, docs/design.md): set by the caller
+        # before the call; 0: on the grid, the step bit for bit as without stamps
+        self.sample_offset = 0.0
         self.reset()
 
     def reset(self, y0: float | None = None) -> None:
@@ -157,13 +160,14 @@ class ControlStep:
             self.coasting = False  # unless the gap was too short to drift (its first correction makes no kick)
             if self.gap < self.recovery_gap:
                 self.recovering = 0
+        offset = self.sample_offset if y is not None and command else 0.0  # a coasted period has no instant
         if y is None:
             y = prior[0]
         t = k * self.T
         updated = self.delay == 1 and self.delay_aware
         if updated:  # the torque acting over [t_k, t_{k+1}): applied at this SYNC, or still held (no SYNC)
             acting = self.u_prev if command else self.u_acting
-            obs.update(y, acting)
+            obs.update(y, acting, offset)
             self.u_acting = acting
         if x_true is not None:
             r, x1, xs = self.reference(t), y, x_true
@@ -193,12 +197,12 @@ class ControlStep:
             u = self.scaling.quantise_torque(u, ops)
         if not updated:
             acting = u if command else self.u_acting
-            obs.update(y, acting)
+            obs.update(y, acting, offset)
             self.u_acting = acting
         if command:
             if self.track_steps and not self.coasting:  # the law's recent largest step, decaying (scalar runs)
                 self.step_peak = max(abs(u - self.u_prev), STEP_PEAK_DECAY * self.step_peak)
-            self.xhat = prior
+            self.xhat = prior if offset == 0.0 else obs.moved(prior, offset, self.u_acting)  # x at the sample's instant
             self.u_prev = u
             self.dhat = obs.lumped_hat()
         return u

@@ -19,6 +19,11 @@ q1                   rad      motor position (standard layout: TPDO2); NaN if mi
 dq1                  rad/s    motor velocity (standard layout: TPDO2); NaN if missed or not mapped
 tau_actual           N m      torque actual value from TPDO1; NaN if missed
 statusword           -        0x6041 from TPDO1 (0 if missed)
+sample_offset_us     us       the sample's instant off the k T grid as the step was told (sensing.timestamps); NaN
+                              if no step ran on a sample
+sync_before          s        loop clock just before this cycle's SYNC was sent; NaN if none
+sync_after           s        loop clock just after it was sent (the ``sync_send`` stamp)
+sync_echo            s        the bus stamp of its own echo, on the loop clock (the ``sync_echo`` stamp); NaN if none
 controlword          -        0x6040 sent in this cycle's RPDO1
 skipped              -        whole periods skipped (overrun) before this cycle
 flags                -        bit set of FLAG_* below
@@ -60,7 +65,7 @@ FLAG_NAMES = {FLAG_MISSED: "missed", FLAG_OVERRUN: "overrun", FLAG_BAD_FRAME: "b
               FLAG_LATE_FRAME: "late_frame", FLAG_IMPLAUSIBLE: "implausible"}
 
 _FLOAT_FIELDS = ("wake_lateness_us", "sample_to_command_us", "compute_us", "y", "u", "dhat", "q1", "dq1",
-                 "tau_actual")
+                 "tau_actual", "sample_offset_us", "sync_before", "sync_after", "sync_echo")
 _NAMES = ("cycle", "k", *_FLOAT_FIELDS, "xhat", "statusword", "controlword", "skipped", "flags")
 ROW = np.dtype([("cycle", "<i8"), ("k", "<i8"), *((f, "<f8") for f in _FLOAT_FIELDS), ("xhat", "<f8", (4,)),
                 ("statusword", "<u2"), ("controlword", "<u2"), ("skipped", "<u4"), ("flags", "u1")])
@@ -130,12 +135,20 @@ class CycleRecords:
             self.q1[i] = scaling.motor_rad(values[pdomap.Q1])
             self.dq1[i] = scaling.motor_rad(values[pdomap.DQ1])
 
-    def put_step(self, i: int, k: int, u: float, xhat: object, dhat: float) -> None:
-        """Row ``i``'s control step: sample index ``k``, command ``u`` [N m], the step's estimates after it."""
+    def put_step(self, i: int, k: int, u: float, xhat: object, dhat: float, offset: float = math.nan) -> None:
+        """Row ``i``'s control step: sample index ``k``, command ``u`` [N m], the step's estimates after it, the
+        sample's ``offset`` from the grid it was told [s]."""
         self.k[i] = k
+        self.sample_offset_us[i] = offset * 1e6
         self.u[i] = u
         self.xhat[i] = xhat
         self.dhat[i] = dhat
+
+    def put_stamps(self, i: int, before: float, after: float, echo: float) -> None:
+        """Row ``i``'s SYNC stamps [s, loop clock]: just before and after it was sent, its echo's (NaN: none)."""
+        self.sync_before[i] = before
+        self.sync_after[i] = after
+        self.sync_echo[i] = echo
 
     def finish_row(self, i: int, controlword: int, flags: int, held_u: float) -> None:
         """Row ``i`` ends: the controlword sent, the cycle's flags, and ``u`` = ``held_u`` [N m] (the command the
