@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from emulator import EDS_PATH
-from emulator.__main__ import READY_LINE
+from emulator.__main__ import GAP_LINE, READY_LINE
 from flexrt.protocol import cia301
 from tests.support.config import real_drive
 
@@ -121,7 +121,9 @@ def test_process_serves_sdo_and_writes_record_on_signal(tmp_path: Path, remote_s
             proc.wait()
     assert proc.returncode == 0, err
     assert "Traceback" not in err
-    assert out == ""  # exactly one line on stdout (read above)
+    # nothing on stdout after the ready line (read above) but the notes of host stalls a busy host makes
+    gap = GAP_LINE.split("{")[0]
+    assert [line for line in out.splitlines() if not line.startswith(gap)] == [], out
     with np.load(record) as z:
         assert z["x"].shape[1] == 4
         assert int(z["meta_syncs"]) == 5 and int(z["meta_node_id"]) == 3
