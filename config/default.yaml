@@ -64,6 +64,13 @@ controllers:
       delay_aware: true
       design: {channel: 4, pattern: butterworth, radius: 400.0}
 
+# flexrt identify (flexrt/config/identify.py): a multisine torque of 0.3 N m peak, 0.5-12 Hz, for 24 s at 1 kHz on
+# top of a gentle PD hold of the link at 0 rad (its rate low-passed: the joint's resonance is non-collocated); the
+# guard ramps the excitation out 0.05 rad before the limits; the last quarter is held out for validation
+identify: {excitation: multisine, amplitude: 0.3, band: [0.5, 12.0], duration: 24.0, settle: 1.0,
+           operating_point: 0.0, link_limits: [-0.45, 0.45], guard_margin: 0.05, hold_stiffness: 1.5,
+           hold_damping: 0.05, seed: 1, holdout: 0.25}
+
 metrics: {window: [2.0, 10.0]}
 bus: {interface: auto}
 # deadline 0.75 T: the loopback bus's SYNC -> TPDO is ~110 us p50, ~150 us p99 here (benchmarks/hop_latency.py),

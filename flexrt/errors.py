@@ -43,3 +43,9 @@ class HilError(FlexrtError):
     """The bench's orchestration failed: a process did not start, or ended badly."""
 
     exit_code = 6
+
+
+class IdentifyError(FlexrtError):
+    """``flexrt identify`` got no data it can fit (the excitation did not run, or ran too briefly)."""
+
+    exit_code = 7

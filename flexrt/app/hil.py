@@ -80,10 +80,10 @@ def emulator_command(config: Path, interface: str, channel: str | None, record: 
     return cmd
 
 
-def controller_command(config: Path, out_dir: Path, interface: str, channel: str | None, duration: float
-                       ) -> list[str]:
+def controller_command(config: Path, out_dir: Path, interface: str, channel: str | None, duration: float,
+                       extra: tuple[str, ...] = ()) -> list[str]:
     cmd = [sys.executable, "-m", "flexrt", "run", str(config), "--out", str(out_dir), "--interface", interface,
-           "--duration", repr(duration)]
+           "--duration", repr(duration), *extra]
     if channel is not None:
         cmd += ["--channel", channel]
     return cmd
@@ -91,13 +91,16 @@ def controller_command(config: Path, out_dir: Path, interface: str, channel: str
 
 def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float | None = None,
             clock: str | None = None, time_scale: float | None = None, emulator_cmd: list[str] | None = None,
-            log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True) -> HilResult:
+            log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True,
+            controller_args: tuple[str, ...] = ()) -> HilResult:
     """Run emulator + controller on one bus for ``duration`` [s] of control; see the module docstring.
 
     ``clock`` / ``time_scale`` override ``emulator.clock`` / ``hil.time_scale``; the resolved config is written to
     ``DIR/config.yaml`` and both processes run from it. ``emulator_cmd`` replaces the emulator command (tests);
     interface/channel are appended as ``--interface I --channel C``. ``report``: the sim-style run folder with
-    the offline comparison. Returns exit codes and the run's timing; never leaves a child running.
+    the offline comparison. ``controller_args``: extra arguments of the controller's ``flexrt run`` (``--excite``:
+    the identification excitation instead of the controller). Returns exit codes and the run's timing; never leaves
+    a child running.
     """
     out_dir = Path(out_dir)
     log = _one_at_a_time(log)  # the children's echo comes from their output threads: whole lines, never mixed
@@ -108,11 +111,12 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
                                 time_scale=cfg.hil.time_scale if time_scale is None else time_scale))
     cfg = validate(cfg)
     with bench_claim() if cfg.hil.realtime else contextlib.nullcontext():  # BenchBusy: nothing written
-        return _run_bench(cfg, out_dir, duration, clock, emulator_cmd, log, echo_children, report)
+        return _run_bench(cfg, out_dir, duration, clock, emulator_cmd, log, echo_children, report, controller_args)
 
 
 def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None, emulator_cmd: list[str] | None,
-               log: Callable[[str], None], echo_children: bool, report: bool) -> HilResult:
+               log: Callable[[str], None], echo_children: bool, report: bool,
+               controller_args: tuple[str, ...] = ()) -> HilResult:
     import can
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -168,7 +172,7 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
             emulator.wait_ready(READY_TIMEOUT)
             log(f"flexrt hil: emulator ready (pid {emulator.proc.pid})")
             controller = Child("controller", controller_command(config_path, out_dir, bc.interface, bc.channel,
-                                                                duration),
+                                                                duration, controller_args),
                                out_dir / "controller.log", echo)
             children.append(controller)
             controller.start(env)

@@ -25,12 +25,20 @@ def register(subparsers: Any) -> None:
     p.add_argument("--duration", type=float, default=None, help="seconds of control (default hil.duration)")
     p.add_argument("--dry-run", action="store_true",
                    help="the whole bring-up but the NMT start, then the drive left as found (what it would write)")
+    p.add_argument("--excite", action="store_true",
+                   help="play the identification excitation (identify: section) instead of the controller; "
+                        "flexrt identify runs it")
     add_bus_options(p)
     p.set_defaults(func=handler)
 
 
 def handler(args: argparse.Namespace) -> int:
-    cfg = with_flags(load_config(args.config), {"hil.duration": ("--duration", args.duration)})
+    cfg = load_config(args.config)
+    if args.excite:  # the run as flexrt identify makes it (idempotent): both encoders, the hold's reference, length
+        from flexrt.ident.step import identification_config
+
+        cfg = identification_config(cfg)
+    cfg = with_flags(cfg, {"hil.duration": ("--duration", args.duration)})
     bus_cfg = bus_of(cfg.bus, args)
     if args.dry_run:  # no run folder: nothing runs
         from flexrt.app.run import dry_run
@@ -43,9 +51,11 @@ def handler(args: argparse.Namespace) -> int:
         return 0
     out = args.out or Path("runs") / f"{cfg.name}-run"
     from flexrt.app.run import execute, print_summary  # once the input is valid (commands/__init__.py)
+    from flexrt.ident.step import excitation_factory
 
     with run_folder(out, "--out" if args.out else "run folder"):
-        outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print)
+        outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print,
+                          step_factory=excitation_factory if args.excite else None)
     print_summary(outcome)
     if outcome.error is not None:
         raise outcome.error

@@ -119,6 +119,17 @@ BOUNDS: dict[str, str] = {
     "hil.poll_cpus[*]": "[0, 1023]",
     "hil.sdo_timeout": "(0, 60] s",
     "hil.bootup_timeout": "(0, 600] s",
+    "identify.amplitude": "(0, 1000] N m",
+    "identify.band[*]": "(0, 10000] Hz",
+    "identify.duration": "(0, 3600] s",
+    "identify.settle": "[0, 60] s",
+    "identify.operating_point": "[-100, 100] rad",
+    "identify.link_limits[*]": "[-100, 100] rad",
+    "identify.guard_margin": "[0, 10] rad",
+    "identify.hold_stiffness": "[0, 1e4] N m/rad",
+    "identify.hold_damping": "[0, 1e3] N m s/rad",
+    "identify.seed": "[0, 4294967295]",
+    "identify.holdout": "[0.05, 0.5]",
     **FAULT_BOUNDS,  # the faults: section's ranges, beside its schema (flexrt.config.faults)
 }
 FALLBACK = "[-1e9, 1e9]"  # a numeric field without its line in BOUNDS

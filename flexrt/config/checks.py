@@ -60,7 +60,19 @@ def validate(cfg: RunConfig) -> RunConfig:
            "slowing the bench down needs emulator.clock: sync (the plant advances by whole SYNC periods)")
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",
            f"names no controller (have: {', '.join(cfg.controllers)})")
+    _validate_identify(cfg)
     return cfg
+
+
+def _validate_identify(cfg: RunConfig) -> None:
+    """The excitation's band below Nyquist, its limits around its operating point with room for the guard."""
+    i = cfg.identify
+    f0, f1 = i.band
+    _check(f0 < f1 < cfg.rate_hz / 2, "identify.band", f"needs low < high < rate_hz / 2 [Hz], got [{f0:g}, {f1:g}]")
+    lo, hi = i.link_limits
+    _check(lo + i.guard_margin < i.operating_point < hi - i.guard_margin, "identify.link_limits",
+           f"needs low + guard_margin < operating_point < high - guard_margin [rad], got [{lo:g}, {hi:g}] around "
+           f"{i.operating_point:g} with margin {i.guard_margin:g}")
 
 
 def _validate_controller(c: ControllerConfig, path: str) -> None:
