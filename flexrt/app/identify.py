@@ -28,7 +28,13 @@ from flexrt.ident import report
 from flexrt.ident.assess import assess
 from flexrt.ident.data import load_run
 from flexrt.ident.fit import least_squares
-from flexrt.ident.step import controller_view, excitation_factory, identification_config, run_duration
+from flexrt.ident.step import (
+    ExcitationStep,
+    controller_view,
+    excitation_factory,
+    identification_config,
+    run_duration,
+)
 from flexrt.ident.validate import validate
 from flexrt.model.build import drive_scaling, nominal_params
 from flexrt.model.scaling import TWO_PI
@@ -72,12 +78,20 @@ def identify(cfg: RunConfig, config_path: Path, out: Path, *, target: Literal["e
     return IdentifyResult(summary, out, error)
 
 
-def guard_trip(y: np.ndarray, cfg: RunConfig) -> int | None:
-    """The first sample index of ``y`` outside the step's guard band (None: none), as the step decides it."""
-    i = cfg.identify
-    lo, hi = i.link_limits[0] + i.guard_margin, i.link_limits[1] - i.guard_margin
-    out = np.flatnonzero(np.isfinite(y) & ((y < lo) | (y > hi)))
-    return int(out[0]) if out.size else None
+def guard_trip(records: Path, cfg: RunConfig) -> float | None:
+    """Control time [s] the step's position guard tripped in the run of ``records`` (None: it did not): the step
+    replayed on the recorded link angles (it is deterministic in them), so that the fit knows what the step did."""
+    with np.load(records) as r:
+        k, y = r["k"], r["y"]
+    ctl = k >= 0
+    step = ExcitationStep(cfg)
+    ys = y[ctl]
+    step.reset(float(ys[0]) if ys.size and np.isfinite(ys[0]) else None)
+    for kk, yy in zip(k[ctl].tolist(), ys.tolist(), strict=True):
+        step(kk, yy if yy == yy else None)
+        if step.tripped_at is not None:
+            return step.tripped_at
+    return None
 
 
 def fit_run(cfg: RunConfig, records: Path, out: Path, run_error: str | None = None) -> dict[str, Any]:
@@ -87,9 +101,9 @@ def fit_run(cfg: RunConfig, records: Path, out: Path, run_error: str | None = No
     fs = cfg.rate_hz
     start, n_exc = round(i.settle * fs), round(i.duration * fs)
     whole = load_run(records, cfg, 0, start + n_exc + round(1.0 * fs))
-    trip = guard_trip(whole.data.y[start:start + n_exc], cfg)
-    tripped_at = None if trip is None else (start + trip) / fs
-    used = min(n_exc, whole.data.y.size - start, n_exc if trip is None else trip)
+    tripped_at = guard_trip(records, cfg)
+    trip = None if tripped_at is None else round(tripped_at * fs) - start
+    used = max(0, min(n_exc, whole.data.y.size - start, n_exc if trip is None else trip))
     n_est = round(used * (1.0 - i.holdout))
     if n_est < MIN_FIT_SECONDS * fs:
         why = f"the position guard stopped it at t = {tripped_at:.2f} s" if tripped_at is not None else (
@@ -104,6 +118,9 @@ def fit_run(cfg: RunConfig, records: Path, out: Path, run_error: str | None = No
     val = validate(est, val_ex.data, nominal) if val_ex.data.y.size > 0.5 * fs else None
     counts_per_rad = drive_scaling(cfg).counts_per_rev_link / TWO_PI
     assessment = assess(est, ex, counts_per_rad, tripped_at)
+    if run_error is not None and tripped_at is None:
+        assessment.warnings.insert(0, f"the excitation run stopped early, after {used / fs:.1f} of {i.duration:g} s: "
+                                      f"{run_error}")
     wd = whole.data
     link_range = [float(np.nanmin(wd.y)), float(np.nanmax(wd.y))] if wd.y.size else []
     facts = {"excitation": {"kind": i.excitation, "amplitude_N_m": i.amplitude, "band_Hz": list(i.band),

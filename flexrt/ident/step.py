@@ -12,7 +12,8 @@ the flight recorder are the real ones. Timeline of control time t [s]:
 The hold is a gentle PD on the link angle plus the nominal model's gravity torque at the operating point: it keeps
 the slow rigid-body mode (the arm swings freely on its motor) and the unknown load torque from walking the arm off,
 and it is known exactly to the fit (which needs none of it: the fit uses the torque commanded). The **position
-guard**: a link angle within ``guard_margin`` of ``link_limits`` ramps the excitation out over :data:`GUARD_RAMP`
+guard**: a link angle, now or :data:`GUARD_LOOKAHEAD` ahead at its present rate, within ``guard_margin`` of
+``link_limits`` ramps the excitation out over :data:`GUARD_RAMP`
 and, :data:`GUARD_HOLD` s later, reports the step as diverged, so that the loop runs its stop sequence (torque 0).
 The step never reads ``plant.perturbation`` (the true plant is what is to be found).
 """
@@ -28,7 +29,8 @@ from flexrt.ident.signals import excitation
 from flexrt.model.build import drive_scaling, make_reference
 
 TAIL = 0.3  # [s] of hold after the excitation
-GUARD_RAMP = 0.05  # [s] the excitation ramped out after the guard trips
+GUARD_RAMP = 0.02  # [s] the excitation ramped out after the guard trips
+GUARD_LOOKAHEAD = 0.05  # [s] the guard trips on the link angle predicted this far ahead at its present rate
 GUARD_HOLD = 0.3  # [s] after the trip the step reports divergence: the loop's stop sequence takes the torque to 0
 VELOCITY_LOWPASS = 60.0  # [rad/s] on the differenced link angle of the hold's damping term: well below the joint's
 # resonance (~200 rad/s), whose non-collocated damping would otherwise be negative (measured: unstable at 300)
@@ -111,11 +113,14 @@ class ExcitationStep:
         t = k * self.T
         if y is None:  # a missed sample: the angle predicted by the last rate
             y = (self.xhat[0] + self.v * self.T) if self.y_prev is not None else self.xhat[0]
-        if self.y_prev is not None:
-            self.v += self.alpha * ((y - self.y_prev) / self.T - self.v)
+        raw = 0.0 if self.y_prev is None else (y - self.y_prev) / self.T
+        self.v += self.alpha * (raw - self.v)
         self.y_prev = y
-        self.xhat = (y, self.v, y, self.v)
-        if self.tripped_at is None and not self.low <= y <= self.high:
+        # the measured rate, not the hold's low-passed one: the master's frozen-encoder watchdog reads xhat[1] as
+        # "the arm is moving", and a lagging rate while the link turns round looks like a frozen count
+        self.xhat = (y, raw, y, raw)
+        ahead = y + GUARD_LOOKAHEAD * self.v
+        if self.tripped_at is None and not (self.low <= y <= self.high and self.low <= ahead <= self.high):
             self.tripped_at = t
         if self.tripped_at is not None and t - self.tripped_at >= GUARD_HOLD:
             self._diverged = True
