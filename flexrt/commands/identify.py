@@ -18,6 +18,7 @@ from typing import Any
 from flexrt.commands.busargs import add_bus_options, bus_of
 from flexrt.commands.outdir import run_folder
 from flexrt.config import load_config
+from flexrt.config.overrides import with_flags
 
 
 def register(subparsers: Any) -> None:
@@ -27,12 +28,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/<name>-identify)")
     p.add_argument("--drive", action="store_true",
                    help="excite the real drive on the config's bus instead of starting the emulator")
+    p.add_argument("--clock", choices=("wall", "sync"), default=None,
+                   help="the emulated plant's clock (default emulator.clock); sync: whole SYNC periods, so the drive "
+                        "samples on the k T grid (on a VM the wall clock's latch jitters by tens of microseconds)")
     add_bus_options(p)
     p.set_defaults(func=handler)
 
 
 def handler(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
+    cfg = with_flags(load_config(args.config), {"emulator.clock": ("--clock", args.clock)})
     cfg = dataclasses.replace(cfg, bus=bus_of(cfg.bus, args))
     out = args.out or Path("runs") / f"{cfg.name}-identify"
     from flexrt.app.identify import identify  # once the input is valid (commands/__init__.py)

@@ -29,7 +29,9 @@ from flexrt.model.plant import PlantParams
 
 PARAMS = ("I", "J", "K", "MgL", "a1", "a2")
 UNITS = {"I": "kg m^2", "J": "kg m^2", "K": "N m/rad", "MgL": "N m", "a1": "N m", "a2": "N m"}
-CUTOFF_HZ = 60.0  # the low-pass on both sides: above the band and the joint's resonance (~35 Hz here)
+CUTOFF_HZ = 40.0  # the low-pass on both sides: above the band; near the joint's resonance (35-50 Hz), which a
+# lower cutoff biases (25 Hz: -6 % on a stiff joint offline) and a higher lets in the noise of the bench's sampling
+# instants (60 Hz: twice the jackknife std)
 NUISANCE_KNOTS = 1.0  # [s] between the knots of the unknown load torque's splines (it may vary up to ~0.25 Hz)
 BLOCKS = 8  # jackknife blocks
 SKIP = 0.3  # [s] dropped at the start of a window (the filter's transient)

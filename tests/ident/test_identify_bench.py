@@ -1,0 +1,121 @@
+"""``flexrt identify`` on the bench: the excitation step in the controller process, the emulated drive in its own,
+real CAN frames between them on the embedded loopback bus, and the fit on the controller's records alone.
+
+Two true plants other than config/default.yaml's P15, inside +/-25 % (P15 itself, 24 s: the README's figures):
+``soft`` (I +25 %, J -10 %, K -25 %, MgL +25 %) and ``light`` (I -10 %, J +20 %, K +10 %, MgL -20 %), 12 s of
+excitation each at the real rate (hil.time_scale 1: the wall clock, as flexrt hil runs), and a weak excitation
+(3 mN m) that must come out as low confidence, never a confident wrong answer. A run a host stall stops early is
+run again (at most twice): a stall costs data, not correctness, and this VM is shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from flexrt.app.identify import fit_run, identify
+from flexrt.config import load_config, to_mapping
+from flexrt.ident.step import controller_view, identification_config
+from tests.ident.test_fit import errors
+
+PLANTS = {"soft": {"I": 0.25, "J": -0.10, "K": -0.25, "MgL": 0.25},
+          "light": {"I": -0.10, "J": 0.20, "K": 0.10, "MgL": -0.20}}
+TOLERANCE = {"I": 0.03, "J": 0.03, "K": 0.03, "MgL": 0.03, "a1": 0.25, "a2": 0.25}
+ATTEMPTS = 3
+MIN_FITTED = 4.0  # [s] a run stopped by a host stall before this much data is run again
+
+
+def _config(root: Path, tmp: Path, perturbation: dict[str, float], **identify_kw: float) -> tuple:
+    cfg = load_config(root / "config" / "default.yaml")
+    cfg = dataclasses.replace(cfg, plant=dataclasses.replace(cfg.plant, perturbation=perturbation),
+                              identify=dataclasses.replace(cfg.identify, **identify_kw))
+    path = tmp / "config.yaml"
+    path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    return cfg, path
+
+
+def _identify(cfg, path: Path, out: Path) -> dict:
+    """identify(), again after a run a host stall cut short (the reason is in run_error)."""
+    for attempt in range(ATTEMPTS):
+        res = identify(cfg, path, out / f"attempt{attempt}", log=lambda s: None)
+        fitted = res.summary["excitation"]["seconds_fitted"]
+        if res.run_error is None or fitted >= MIN_FITTED or "stall" not in res.run_error:
+            return res.summary
+    return res.summary
+
+
+@pytest.fixture(scope="module")
+def soft(root: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    tmp = tmp_path_factory.mktemp("soft")
+    cfg, path = _config(root, tmp, PLANTS["soft"], duration=12.0)
+    return cfg, _identify(cfg, path, tmp), tmp
+
+
+def _check_recovered(cfg, summary: dict) -> None:
+    err = errors(summary, cfg)
+    assert all(abs(err[k]) <= TOLERANCE[k] for k in err), (err, summary["warnings"])
+    assert summary["excitation"]["seconds_planned"] <= 30.0 and summary["excitation"]["rate_hz"] == 1000.0
+    lo, hi = summary["link_limits_rad"]
+    assert lo < summary["link_range_rad"][0] and summary["link_range_rad"][1] < hi  # the link stayed inside
+    for name, p in summary["parameters"].items():  # identified means within the tolerance by two std or more
+        if p["confidence"] == "identified":
+            assert 2.0 * p["relative_std"] <= TOLERANCE[name]
+
+
+def test_soft_plant_is_recovered_over_the_bus(soft: tuple) -> None:
+    cfg, summary, _ = soft
+    _check_recovered(cfg, summary)
+
+
+def test_light_plant_is_recovered_over_the_bus(root: Path, tmp_path: Path) -> None:
+    cfg, path = _config(root, tmp_path, PLANTS["light"], duration=12.0)
+    _check_recovered(cfg, _identify(cfg, path, tmp_path))
+
+
+def test_the_fit_never_reads_the_perturbation(soft: tuple) -> None:
+    """The same records fitted with the config as the controller sees it, and with the true plant's perturbation
+    (the emulator's secret) replaced by another: the same numbers, bit for bit."""
+    cfg, summary, tmp = soft
+    records = next(tmp.glob("attempt*/bench/records.npz"))
+    run_cfg = identification_config(cfg)
+    a = fit_run(controller_view(run_cfg), records, tmp / "a")
+    other = dataclasses.replace(run_cfg, plant=dataclasses.replace(run_cfg.plant, perturbation={"I": -0.5, "K": 2.0}))
+    b = fit_run(other, records, tmp / "b")
+    c = fit_run(run_cfg, records, tmp / "c")
+    for name in a["parameters"]:
+        assert a["parameters"][name]["value"] == b["parameters"][name]["value"] == c["parameters"][name]["value"]
+
+
+def test_both_encoders_are_recorded_over_the_standard_layout(soft: tuple) -> None:
+    _, _, tmp = soft
+    bench = next(tmp.glob("attempt*/bench"))
+    used = yaml.safe_load((bench / "config.yaml").read_text())
+    assert used["drive"]["pdo_layout"] == "standard"
+    with np.load(bench / "records.npz") as r:
+        ctl = r["k"] >= 0
+        y, qm = r["y"][ctl], r["q1"][ctl]
+        ok = np.isfinite(y)
+        assert ok.mean() > 0.95 and np.array_equal(ok, np.isfinite(qm))  # 0x6064 in every sample with the link
+        assert np.nanmax(np.abs(y - qm)) < 0.05 and np.nanstd(y - qm) > 1e-4  # a joint that deflects
+
+
+def test_weak_excitation_is_low_confidence_not_a_confident_wrong_answer(root: Path, tmp_path: Path) -> None:
+    cfg, path = _config(root, tmp_path, {"I": 0.15, "J": -0.15, "K": -0.15, "MgL": 0.15}, duration=5.0,
+                        amplitude=0.003)
+    r = subprocess.run([sys.executable, "-m", "flexrt", "identify", str(path), "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=240)
+    summary = json.loads((tmp_path / "out" / "identify.json").read_text())
+    if summary["run_error"] is None:  # (a stall that stopped it early: the same verdict is asked of what ran)
+        assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
+    assert not summary["identified"] and "low confidence:" in r.stdout
+    assert any(w.startswith("weak excitation") for w in summary["warnings"])
+    err = errors(summary, cfg)
+    for name, p in summary["parameters"].items():
+        assert p["confidence"] == "low" or abs(err[name]) <= TOLERANCE[name], (name, p, err[name])
