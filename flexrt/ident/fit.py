@@ -116,6 +116,22 @@ def design(data: Data, nominal: PlantParams, delay: int) -> dict[str, np.ndarray
             "f1": flt[:, 3], "f2": flt[:, 4], "u": flt[:, 5], "nuisance": flt[:, 6:], "keep": keep}
 
 
+def design_pieces(pieces: list[Data], nominal: PlantParams, delay: int) -> dict[str, np.ndarray]:
+    """The columns of several records (runs) stacked, each with its own load-torque splines (block diagonal)."""
+    parts = [design(d, nominal, delay) for d in pieces]
+    if len(parts) == 1:
+        return parts[0]
+    out = {k: np.concatenate([c[k] for c in parts]) for k in parts[0] if k != "nuisance"}
+    widths = [c["nuisance"].shape[1] for c in parts]
+    nb = np.zeros((sum(c["nuisance"].shape[0] for c in parts), sum(widths)))
+    row = col = 0
+    for c, w in zip(parts, widths, strict=True):
+        nb[row:row + c["nuisance"].shape[0], col:col + w] = c["nuisance"]
+        row, col = row + c["nuisance"].shape[0], col + w
+    out["nuisance"] = nb
+    return out
+
+
 def _d2(x: np.ndarray, fs: float) -> np.ndarray:
     return np.concatenate([[0.0], (x[2:] - 2.0 * x[1:-1] + x[:-2]) * fs * fs, [0.0]])
 
@@ -157,11 +173,13 @@ def _solve(c: dict[str, np.ndarray], rows: np.ndarray) -> tuple[np.ndarray, floa
                                       float(np.sqrt(np.mean((u - a_m @ theta2) ** 2))))
 
 
-def least_squares(data: Data, nominal: PlantParams) -> Estimate:
-    """The estimate with its jackknife standard deviations; the torque delay chosen by the motor residual."""
+def least_squares(data: Data | list[Data], nominal: PlantParams) -> Estimate:
+    """The estimate from one record or several (the runs of one identification), with its jackknife standard
+    deviations; the torque delay chosen by the motor residual."""
+    pieces = data if isinstance(data, list) else [data]
     best: tuple[float, int, dict, tuple] | None = None
     for delay in DELAYS:
-        c = design(data, nominal, delay)
+        c = design_pieces(pieces, nominal, delay)
         out = _solve(c, c["keep"])
         if best is None or out[2][1] < best[0]:
             best = (out[2][1], delay, c, out)
