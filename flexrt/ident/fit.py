@@ -12,9 +12,12 @@ its coefficients fitted with theta and dropped. Every column and the torque go t
 Butterworth low-pass (the equations stay exact under a linear filter); the accelerations are central second
 differences of the filtered angles, the friction columns use the motor rate of the zero-phase-smoothed angle. The
 torque acting over a period is the command of ``delay`` periods before (the drive latches it on the next SYNC):
-the delay in whole periods that leaves the smallest residual is taken. The two equations are stacked, each weighted
-by its residual's rms (two passes). Standard deviations: delete-one-block jackknife over :data:`BLOCKS` contiguous
-blocks, which holds for the correlated residuals of filtered data where the textbook formula would flatter.
+the delay in whole periods that leaves the smallest residual is taken. The fit goes in two stages (:func:`_solve`):
+the link equation alone gives I/K and MgL/K, then the motor equation and the rigid-body sum of both, stacked and
+each weighted by its residual's rms, give K, J and the friction. Several runs stack their rows, each with its own
+load-torque splines. Standard deviations: delete-one-block jackknife over :data:`BLOCKS` contiguous blocks, which
+holds for the correlated residuals of filtered data where the textbook formula would flatter. It measured within
+0.3 % of the truth offline; on the bench the noise of the drive's sampling instants dominates (README).
 """
 
 from __future__ import annotations

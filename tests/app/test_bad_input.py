@@ -104,7 +104,7 @@ def test_a_bad_config_is_one_line_on_sim_check_and_hil(root: Path, tmp_path: Pat
     assert edited != text, "the edit no longer applies to config/default.yaml"
     (tmp_path / "bad.yaml").write_text(edited)
     for command, *args in (("check",), ("sim", "--no-plots"), ("sim", "--out", "out"), ("hil", "--out", "out"),
-                           ("hil",), ("run", "--out", "out"), ("probe",)):
+                           ("hil",), ("run", "--out", "out"), ("probe",), ("identify", "--out", "out")):
         if command not in NOT_CHECKED_BY.get(name, ()):
             _refused(tmp_path, message, command, "bad.yaml", *args)
 

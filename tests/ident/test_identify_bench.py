@@ -52,6 +52,11 @@ def _identify(cfg, path: Path, out: Path) -> dict:
     return res.summary
 
 
+def _longest(tmp: Path, name: str) -> Path:
+    """The ``name`` of the run folder (any attempt, any run of it) with the most records: a stalled run is short."""
+    return max(tmp.glob(f"attempt*/bench*/{name}"), key=lambda p: (p.parent / "records.npz").stat().st_size)
+
+
 @pytest.fixture(scope="module")
 def soft(root: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple:
     tmp = tmp_path_factory.mktemp("soft")
@@ -84,7 +89,7 @@ def test_the_fit_never_reads_the_perturbation(soft: tuple) -> None:
     """The same records fitted with the config as the controller sees it, and with the true plant's perturbation
     (the emulator's secret) replaced by another: the same numbers, bit for bit."""
     cfg, summary, tmp = soft
-    records = next(tmp.glob("attempt*/bench/records.npz"))
+    records = _longest(tmp, "records.npz")
     run_cfg = identification_config(cfg)
     a = fit_run(controller_view(run_cfg), records, tmp / "a")
     other = dataclasses.replace(run_cfg, plant=dataclasses.replace(run_cfg.plant, perturbation={"I": -0.5, "K": 2.0}))
@@ -96,7 +101,7 @@ def test_the_fit_never_reads_the_perturbation(soft: tuple) -> None:
 
 def test_both_encoders_are_recorded_over_the_standard_layout(soft: tuple) -> None:
     _, _, tmp = soft
-    bench = next(tmp.glob("attempt*/bench"))
+    bench = _longest(tmp, "config.yaml").parent
     used = yaml.safe_load((bench / "config.yaml").read_text())
     assert used["drive"]["pdo_layout"] == "standard"
     with np.load(bench / "records.npz") as r:
