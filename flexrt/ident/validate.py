@@ -2,10 +2,10 @@
 
 Two predictions, each free of the unknown load torque where it can be:
 
-* **joint deflection** q1 - q2: the link's equation simulated (RK4) from the measured motor angle over the whole
-  held-out window, from the link angle and rate at its start that fit best (two numbers; the smoothed measurement's
-  are off by the filter's error, and the link's oscillation is undamped). No unknown input acts on the link, so this
-  is a pure simulation of I, K and MgL;
+* **joint deflection** q1 - q2: the link's equation simulated (RK4) from the measured motor angle over the
+  held-out window in 1 s pieces, each from the link angle and rate at its start that fit it best (two numbers a
+  piece; the link's oscillation is undamped, so one disturbed sample would otherwise ring to the window's end).
+  No unknown input acts on the link, so this is a pure simulation of I, K and MgL;
 * **motor torque**: the torque the motor equation needs for the measured motion, J q2'' + K (q2 - q1) + friction,
   against the torque applied (both through the fit's filter). The slow load torque, unknown on new data, is fitted
   on the window itself (its splines alone; everything else is held at the estimate).
@@ -39,20 +39,35 @@ def fit_percent(measured: np.ndarray, predicted: np.ndarray) -> float:
     return 100.0 * (1.0 - float(np.linalg.norm(measured - predicted)) / spread) if spread > 0 else float("nan")
 
 
+SEGMENT = 1.0  # [s] the deflection is simulated in pieces this long, each from its own fitted initial state
+
+
 def simulate_link(est: Estimate, data: Data) -> np.ndarray:
-    """The link angle [rad] the estimate predicts from the measured motor angle (linear between samples), from
-    the initial link angle and rate that fit the window best (one Gauss-Newton step from the smoothed measurement:
-    the response is linear in them to within the sine's curvature)."""
+    """The link angle [rad] the estimate predicts from the measured motor angle (linear between samples), in
+    :data:`SEGMENT` s pieces, each from the initial link angle and rate that fit it best (one Gauss-Newton step from
+    the smoothed measurement: the response is linear in them to within the sine's curvature). The link's
+    oscillation is undamped: one long simulation would carry a single disturbed sample's error to its end."""
     fs = data.rate_hz
     b, a = signal.butter(2, CUTOFF_HZ, fs=fs)
     ys = signal.filtfilt(b, a, data.y) if data.y.size > 12 else data.y
+    n = max(2, round(SEGMENT * fs))
+    out = np.empty(data.y.size)
+    for s0 in range(0, data.y.size, n):
+        sl = slice(s0, min(data.y.size, s0 + n))
+        out[sl] = _fitted_piece(est, data.y[sl], ys[sl], data.qm[sl], fs)
+    return out
+
+
+def _fitted_piece(est: Estimate, y: np.ndarray, ys: np.ndarray, qm: np.ndarray, fs: float) -> np.ndarray:
     x0 = np.array([float(ys[0]), float((ys[1] - ys[0]) * fs) if ys.size > 1 else 0.0])
-    base = _link(est, data.qm, fs, x0[0], x0[1])
+    base = _link(est, qm, fs, x0[0], x0[1])
+    if y.size < 3:
+        return base
     steps = (1e-4, 1e-2)  # [rad], [rad/s]
-    jac = np.column_stack([(_link(est, data.qm, fs, x0[0] + steps[0], x0[1]) - base) / steps[0],
-                           (_link(est, data.qm, fs, x0[0], x0[1] + steps[1]) - base) / steps[1]])
-    dx = np.linalg.lstsq(jac, data.y - base, rcond=None)[0]
-    return _link(est, data.qm, fs, *(x0 + dx))
+    jac = np.column_stack([(_link(est, qm, fs, x0[0] + steps[0], x0[1]) - base) / steps[0],
+                           (_link(est, qm, fs, x0[0], x0[1] + steps[1]) - base) / steps[1]])
+    dx = np.linalg.lstsq(jac, y - base, rcond=None)[0]
+    return _link(est, qm, fs, *(x0 + dx))
 
 
 def _link(est: Estimate, qm: np.ndarray, fs: float, q: float, w: float) -> np.ndarray:
