@@ -19,9 +19,9 @@ import numpy as np
 from flexrt.config import RunConfig
 from flexrt.control.divergence import beyond_bounds
 from flexrt.control.runtime import ControlStep
-from flexrt.model.build import make_plant, nominal_params, true_params
+from flexrt.model.build import make_plant, nominal_params
 from flexrt.model.plant import Plant, PlantParams, friction
-from flexrt.ops import ARRAY, SCALAR
+from flexrt.ops import SCALAR
 
 TRACE_FIELDS = ("t", "r", "y", "q1", "dq1", "q2", "dq2", "xh1", "xh2", "xh3", "xh4", "u", "u_law",
                 "d_lumped", "d_lumped_hat")
@@ -125,70 +125,61 @@ class BatchResult:
     diverged_at: np.ndarray  # (N,) [s], nan when stable
 
 
+def initial_control_step(cfg: RunConfig, name: str, ops: Any = SCALAR) -> ControlStep:
+    """The control step of a batch run, reset for a start at the configured initial link angle (as on the bus)."""
+    step = ControlStep(cfg, name, quantise=cfg.sensing.quantise_torque, ops=ops)
+    reset_batch_step(step, cfg)
+    return step
+
+
+def reset_batch_step(step: ControlStep, cfg: RunConfig) -> None:
+    """Reset ``step`` for a start at the configured initial link angle, as :func:`simulate` does."""
+    q0 = float(cfg.plant.initial_state[0])  # every plant starts there: one y0, one shifted reference for all
+    step.reset(step.scaling.quantise_link(q0) if cfg.sensing.quantise_link else q0)
+
+
+def batch_period(step: ControlStep, plant: Plant, cfg: RunConfig, k: Any, x: tuple[Any, ...], u_prev: Any,
+                 ops: Any) -> tuple[tuple[Any, ...], Any, Any, Any]:
+    """One period k of the batch closed loop: sample, control, check, integrate.
+
+    Returns (the plant state at t_{k+1}, the command u computed at t_k, e1 = q1 - r at t_k, diverged at t_k).
+    :mod:`flexrt.sim.compiled` traces it (``ops`` = TRACE) and compiles the trace; the same steps as
+    :func:`simulate`'s loop, without its diagnostics.
+    """
+    T = cfg.period
+    t = k * T
+    y = step.scaling.quantise_link(x[0], ops) if cfg.sensing.quantise_link else x[0]
+    u = step(k, y)
+    applied = u if cfg.sensing.delay_periods == 0 else u_prev
+    e1 = x[0] - step.reference(t)[0]
+    bad = _diverged(x, step.xhat, step.u_law, cfg, ops)
+    return plant.advance(x, t, applied, T), u, e1, bad
+
+
+def batch_params(cfg: RunConfig, factors: np.ndarray) -> np.ndarray:
+    """(N, 4) true I, J, K, MgL [SI] of the plants whose relative deviations from nominal are ``factors``: row i
+    is ``nominal_params(cfg).perturbed(*factors[i])``'s, to the bit (M g L from the perturbed mass)."""
+    p = nominal_params(cfg)
+    f = np.asarray(factors, dtype=float).reshape(-1, 4)
+    return np.stack([p.I * (1 + f[:, 0]), p.J * (1 + f[:, 1]), p.K * (1 + f[:, 2]),
+                     p.M * (1 + f[:, 3]) * p.g * p.L], axis=1)
+
+
 def simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: float | None = None,
                    progress: Callable[[int], None] | None = None) -> BatchResult:
     """N true plants at once: ``factors`` (N, 4) are relative deviations of I, J, K, MgL from nominal.
 
-    ``progress(steps)`` is called every 500 samples with the number of samples done since the last call.
-    Diverging plants overflow before they are caught and parked; numpy's warnings for that are silenced.
+    Compiled (:mod:`flexrt.sim.compiled`): the plants run in parallel threads. A diverged plant stops at the
+    sample it diverged at; its e1 column is NaN throughout, its u column NaN after that sample. ``progress(steps)``
+    is called once, with the samples of the run, when it is done.
     """
-    with np.errstate(over="ignore", invalid="ignore"):
-        return _simulate_batch(cfg, name, factors, duration, progress)
+    from flexrt.sim.compiled import run  # imports this module
 
-
-def _simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: float | None,
-                    progress: Callable[[int], None] | None) -> BatchResult:
-    nominal = nominal_params(cfg)
-    N = factors.shape[0]
-    I = nominal.I * (1 + factors[:, 0])
-    J = nominal.J * (1 + factors[:, 1])
-    K = nominal.K * (1 + factors[:, 2])
-    mgl = nominal.mgl * (1 + factors[:, 3])
-    base = true_params(cfg)
-    plant = Plant(base, cfg.period / cfg.plant.substeps, make_plant(cfg).disturbance, ARRAY, I=I, J=J, K=K, mgl=mgl)
-    step = ControlStep(cfg, name, quantise=cfg.sensing.quantise_torque, ops=ARRAY)
-    zeros = np.zeros(N)
-    q0 = float(cfg.plant.initial_state[0])  # every plant starts there: one y0, one shifted reference for all
-    step.reset(step.scaling.quantise_link(q0) if cfg.sensing.quantise_link else q0)
-    step.observer.reset(tuple(zeros + v for v in step.observer.xh))
-    step.u_prev = zeros.copy()
-    step.u_f = zeros.copy()
-    scaling = step.scaling
-    T = cfg.period
     n = int(round((duration if duration is not None else cfg.duration) * cfg.rate_hz))
-    e1 = np.full((n, N), np.nan)
-    uu = np.full((n, N), np.nan)
-    x = tuple(zeros + v for v in cfg.plant.initial_state)
-    diverged = np.zeros(N, dtype=bool)
-    diverged_at = np.full(N, np.nan)
-    u_prev = zeros
-    delay = cfg.sensing.delay_periods
-    ref = step.reference
-    for k in range(n):
-        t = k * T
-        y = scaling.quantise_link(x[0], ARRAY) if cfg.sensing.quantise_link else x[0]
-        u = step(k, y)
-        applied = u if delay == 0 else u_prev
-        e1[k] = x[0] - ref(t)[0]
-        uu[k] = u
-        bad = _diverged(x, step.xhat, step.u_law, cfg, ARRAY) & ~diverged
-        if bad.any():
-            diverged_at[bad] = t
-            diverged |= bad
-            # park diverged samples at rest so they cannot overflow; their metrics are discarded
-            x = tuple(np.where(diverged, 0.0, v) for v in x)
-            step.observer.xh = tuple(np.where(diverged, 0.0, v) for v in step.observer.xh)
-            step.observer.gamma = tuple(np.where(diverged, 0.0, v) for v in step.observer.gamma)
-            step.law.load_state_vector([np.where(diverged, 0.0, v) for v in step.law.state_vector()])
-            u = np.where(diverged, 0.0, u)
-            step.u_prev = u
-            step.u_f = np.where(diverged, 0.0, step.u_f)
-            applied = np.where(diverged, 0.0, applied)
-        x = plant.advance(x, t, applied, T)
-        u_prev = u
-        if progress is not None and (k + 1) % 500 == 0:
-            progress(500)
-    if progress is not None and n % 500:
-        progress(n % 500)
+    e1, uu, div_k = run(cfg, name, batch_params(cfg, factors), n)
+    diverged = div_k >= 0
+    diverged_at = np.where(diverged, div_k * cfg.period, np.nan)
     e1[:, diverged] = np.nan
+    if progress is not None:
+        progress(n)
     return BatchResult(name, e1, uu, diverged, diverged_at)

@@ -1,16 +1,14 @@
 """Monte Carlo over true plants: uniform in +/- spread on I, J, K, MgL, all plants of a controller at once.
 
-Each controller's N plants run as one vectorised simulation (the same ControlStep and Plant code with the
-array backend); controllers run in parallel worker processes, one per core.
+Each controller's N plants run as one compiled batch (:func:`~flexrt.sim.closed_loop.simulate_batch`: the
+same ControlStep and Plant code, traced and compiled), the plants spread over the cores in threads; the
+controllers run one after the other.
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
-import queue as queue_module
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import Manager
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -25,39 +23,22 @@ def draw_factors(n: int, spread: float, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).uniform(-spread, spread, size=(n, 4))
 
 
-def _job(cfg: RunConfig, name: str, factors: np.ndarray, queue: Any) -> BatchResult:
-    def progress(steps: int) -> None:
-        if queue is not None:
-            queue.put(steps)
-
-    return simulate_batch(cfg, name, factors, progress=progress)
-
-
 def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progress: bool = True,
                     workers: int | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray]:
     """Returns (summary, RMS e1 [rad] per plant per controller, the drawn factors).
 
     ``summary["controllers"][name]`` holds ``fraction_stable``, ``diverged`` (count) and ``rms_e1`` percentiles
     p5 / p50 / p95 and max [rad] over the stable plants. The same n, spread and seed draw the same plants.
+    ``workers``: the threads the plants are spread over (default: numba's, one per core).
     """
     factors = draw_factors(n, spread, seed)
     names = list(cfg.controllers)
     steps = int(round(cfg.duration * cfg.rate_hz))
-    workers = workers or max(1, min(len(names), os.cpu_count() or 1))
     results: dict[str, BatchResult] = {}
     bar = _progress_bar(len(names) * steps, f"monte carlo {n} plants x {len(names)} controllers", show_progress)
-    if workers == 1:
+    with _threads(workers):
         for name in names:
             results[name] = simulate_batch(cfg, name, factors, progress=bar.update)
-    else:
-        with Manager() as manager, ProcessPoolExecutor(max_workers=workers) as pool:
-            queue = manager.Queue()
-            futures = {name: pool.submit(_job, cfg, name, factors, queue) for name in names}
-            while not all(f.done() for f in futures.values()):
-                with contextlib.suppress(queue_module.Empty):
-                    bar.update(queue.get(timeout=0.2))
-            for name, fut in futures.items():
-                results[name] = fut.result()
     bar.close()
     t = np.arange(steps) / cfg.rate_hz
     summary: dict[str, Any] = {"n": n, "spread": spread, "seed": seed, "duration": cfg.duration, "controllers": {}}
@@ -75,6 +56,22 @@ def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progr
                        "max": _f(np.max(ok)) if ok.size else None},
         }
     return summary, rms, factors
+
+
+@contextlib.contextmanager
+def _threads(n: int | None) -> Iterator[None]:
+    """numba's thread count set to n (at most its maximum) for the block, restored after it."""
+    if n is None:
+        yield
+        return
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 def _f(v: float) -> float | None:

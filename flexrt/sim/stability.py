@@ -9,7 +9,6 @@ is left out (it has no linearisation). Radius < 1 means locally stable.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import replace
 from typing import Any
 
@@ -20,6 +19,7 @@ from flexrt.control.observer import spectral_radius
 from flexrt.control.runtime import ControlStep, observer_gains
 from flexrt.model.build import nominal_params
 from flexrt.model.plant import Plant, PlantParams
+from flexrt.sim.trial import corner_factors
 
 CORNER_SPREAD = 0.15
 
@@ -76,8 +76,8 @@ def check_controller(cfg: RunConfig, name: str) -> dict[str, Any]:
     obs = spectral_radius(nominal.coefficients(), cfg.period, gains)
     cl_nom = _radius(closed_loop_matrix(cfg, name, nominal))
     worst, worst_corner = -1.0, None
-    for signs in itertools.product((-1.0, 1.0), repeat=4):
-        d = [s * CORNER_SPREAD for s in signs]
+    for corner in corner_factors(CORNER_SPREAD):
+        d = [float(v) for v in corner]
         r = _radius(closed_loop_matrix(cfg, name, nominal.perturbed(*d)))
         if r > worst or not np.isfinite(r):
             worst, worst_corner = r, d

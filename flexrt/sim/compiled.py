@@ -1,0 +1,209 @@
+"""The batch closed loop, compiled: :func:`flexrt.sim.closed_loop.batch_period` traced once, then run by numba.
+
+The period of the batch simulation (sensing, the :class:`~flexrt.control.runtime.ControlStep`, the divergence
+check, the :class:`~flexrt.model.plant.Plant`'s RK4) is run on symbols with :data:`flexrt.trace.TRACE`; the
+straight-line source it records is compiled with numba and looped over the samples of each plant, the plants in
+parallel threads. No law, observer or plant is written again: what runs is their trace, operation for operation,
+so plant i's columns are :func:`flexrt.sim.closed_loop.simulate`'s on that plant to the bit (tests/sim).
+
+Sample 0 is run by the scalar code itself (the laws' first call initialises their command filters: a branch the
+later samples do not take); from sample 1 on, a branch of the control step on the sample index alone (the enable
+ramp) is decided per sample by the trace's guards: each distinct case is one traced function, and a per-sample
+index picks it. Gains and model values are constants passed at run time (not written into the source), so another
+controller of the same structure reuses the compiled code: in this process (a dict) and across processes (the
+generated module is written under the user's cache directory, ``~/.cache/flexrt/kernels``, where numba caches its
+machine code; ``FLEXRT_KERNEL_CACHE`` overrides the place). A new structure costs numba about 6 s of CPU to
+compile (a ~1700-line straight-line function); a cached one loads in well under a second.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexrt.config import RunConfig
+from flexrt.model.build import make_plant, true_params
+from flexrt.model.plant import Plant
+from flexrt.ops import SCALAR
+from flexrt.sim.closed_loop import batch_period, initial_control_step, reset_batch_step
+from flexrt.trace import TRACE, Program, Trace
+
+N_OUT = 3  # e1, u, diverged (1.0 / 0.0)
+_TABLE_CACHE: dict[Any, np.ndarray] = {}  # time tables (reference, disturbance) by function, times and length
+_KERNELS: dict[str, Any] = {}  # compiled runners by source
+
+
+@dataclass
+class Kernel:
+    """The traced variants of one controller on the configured sensing, ready to run."""
+
+    program: Program
+    traces: list[Trace]
+    vidx: np.ndarray  # (n,) variant per sample (sample 0 is run by the scalar code)
+    n_state: int  # the state vector: plant x (4), the previous command, then ControlStep.state_vector()
+    source: str
+
+
+def _plant(cfg: RunConfig, ops: Any, params: tuple[Any, ...], disturbance: Any) -> Plant:
+    return Plant(true_params(cfg), cfg.period / cfg.plant.substeps, disturbance, ops,
+                 I=params[0], J=params[1], K=params[2], mgl=params[3])
+
+
+def _trace(program: Program, cfg: RunConfig, name: str, n_state: int, k: int) -> Trace:
+    """Trace one period at sample k >= 1 (the laws past their first call) on a symbolic state ``z``."""
+    tr = Trace(program, k)
+    step = initial_control_step(cfg, name, TRACE)
+    step.reference = program.time_function(step.reference, 5)
+    params = tuple(tr.load(f"P[{j}]") for j in range(4))
+    plant = _plant(cfg, TRACE, params, program.time_function(make_plant(cfg).disturbance, 1))
+    z = [tr.load(f"z[{j}]") for j in range(n_state)]
+    step.load_state_vector(z[5:])
+    x_next, u, e1, bad = batch_period(step, plant, cfg, tr.index(), tuple(z[:4]), z[4], TRACE)
+    zn = [*x_next, u, *step.state_vector()]
+    if len(zn) != n_state:
+        raise AssertionError("the control step's state vector changed size")
+    for j, v in enumerate(zn):
+        tr.lines.append(f"zn[{j}] = {tr.operand(v)}")
+    tr.lines.append(f"o[0] = {tr.operand(e1)}")
+    tr.lines.append(f"o[1] = {tr.operand(u)}")
+    tr.lines.append(f"o[2] = 1.0 if {tr.operand(bad)} else 0.0")
+    return tr
+
+
+def first_period(cfg: RunConfig, name: str, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sample 0 of each plant, run by the scalar code itself (the laws' first call initialises their filters,
+    a branch the steady trace does not take): (N, state) states at sample 1 and (N, 3) outputs."""
+    rows, outs = [], []
+    disturbance = make_plant(cfg).disturbance
+    step = initial_control_step(cfg, name)
+    for p in params:
+        reset_batch_step(step, cfg)
+        plant = _plant(cfg, SCALAR, tuple(float(v) for v in p), disturbance)
+        x0 = tuple(float(v) for v in cfg.plant.initial_state)
+        x_next, u, e1, bad = batch_period(step, plant, cfg, 0, x0, 0.0, SCALAR)
+        rows.append([*x_next, u, *step.state_vector()])
+        outs.append([e1, u, 1.0 if bad else 0.0])
+    return np.array(rows, dtype=float).reshape(len(params), -1), np.array(outs, dtype=float).reshape(-1, N_OUT)
+
+
+def build(cfg: RunConfig, name: str, n: int) -> Kernel:
+    """Trace the variants samples 1 .. n-1 need (one, unless a branch on k splits them), generate the runner."""
+    program = Program()
+    traces: list[Trace] = []
+    vidx = np.zeros(n, dtype=np.int64)
+    n_state = 5 + len(initial_control_step(cfg, name).state_vector())
+    checks: list[list[tuple[Any, bool]]] = []
+    for k in range(1, n):
+        for j, guards in enumerate(checks):
+            if all(bool(g(k)) == want for g, want in guards):
+                vidx[k] = j
+                break
+        else:
+            tr = _trace(program, cfg, name, n_state, k)
+            traces.append(tr)
+            checks.append([(eval(f"lambda k: {g}", {"math": math, "np": np}), want)  # noqa: S307 - from the trace
+                           for g, want in tr.guards])
+            vidx[k] = len(traces) - 1
+    return Kernel(program, traces, vidx, n_state, _source(traces))
+
+
+def _source(traces: list[Trace]) -> str:
+    """The generated module: one function per variant, and ``run``, the loop over plants and samples."""
+    head = ["import math", "import numpy as np", "from numba import njit, prange", ""]
+    body: list[str] = []
+    for i, tr in enumerate(traces):
+        body.append('@njit(cache=True, error_model="numpy", nogil=True)')
+        body.append(f"def _v{i}(k, z, P, tab, c, zn, o):")
+        body.extend("    " + line for line in tr.lines)
+        body.append("")
+    calls = []
+    for i in range(len(traces)):
+        kw = "if" if i == 0 else "elif"
+        calls.append(f"            {kw} v == {i}:\n                _v{i}(k, z, Pp, tab, c, zn, o)")
+    body += [
+        '@njit(cache=True, error_model="numpy", parallel=True)',
+        "def run(P, z1, vidx, tab, c, e1, uu, div_k):",
+        "    n = vidx.shape[0]",
+        "    for p in prange(P.shape[0]):",
+        "        if div_k[p] >= 0:",
+        "            continue",
+        "        z = z1[p].copy()",
+        "        zn = np.empty_like(z)",
+        f"        o = np.empty({N_OUT})",
+        "        Pp = P[p]",
+        "        for k in range(1, n):",
+        "            v = vidx[k]",
+        *calls,
+        "            e1[k, p] = o[0]",
+        "            uu[k, p] = o[1]",
+        "            if o[2] != 0.0:",
+        "                div_k[p] = k",
+        "                break",
+        "            z, zn = zn, z",
+        "",
+    ]
+    return "\n".join(head + body)
+
+
+def _cache_dir() -> Path:
+    env = os.environ.get("FLEXRT_KERNEL_CACHE")
+    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flexrt" / "kernels"
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        probe = base / f".probe-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+        return base
+    except OSError:
+        tmp = Path(tempfile.gettempdir()) / f"flexrt-kernels-{os.getuid()}"
+        tmp.mkdir(parents=True, exist_ok=True)
+        return tmp
+
+
+def runner(source: str) -> Any:
+    """The compiled ``run`` of a generated source (compiled once per process; machine code cached on disk)."""
+    fn = _KERNELS.get(source)
+    if fn is None:
+        digest = hashlib.sha256(source.encode()).hexdigest()[:20]
+        path = _cache_dir() / f"flexrt_kernel_{digest}.py"
+        if not path.exists() or path.read_text() != source:
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(source)
+            tmp.replace(path)  # atomic: parallel workers never import a half-written module
+        spec = importlib.util.spec_from_file_location(path.stem, path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[path.stem] = module  # numba's cache finds the module of its functions by name
+        spec.loader.exec_module(module)
+        fn = _KERNELS[source] = module.run
+    return fn
+
+
+def run(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plants ``params`` (N, 4: I, J, K, MgL) for n samples -> e1 (n, N) [rad], u (n, N) [N m] and the sample
+    each plant diverged at (-1: stable). A diverged plant's rows after that sample are NaN."""
+    params = np.ascontiguousarray(params, dtype=float).reshape(-1, 4)
+    N = params.shape[0]
+    e1 = np.full((n, N), np.nan)
+    uu = np.full((n, N), np.nan)
+    div_k = np.full(N, -1, dtype=np.int64)
+    if n == 0:
+        return e1, uu, div_k
+    z1, o0 = first_period(cfg, name, params)
+    e1[0], uu[0] = o0[:, 0], o0[:, 1]
+    div_k[o0[:, 2] != 0.0] = 0
+    if n > 1:
+        kernel = build(cfg, name, n)
+        tab = kernel.program.table_values(n, _TABLE_CACHE)
+        c = np.array(kernel.program.consts or [0.0], dtype=float)
+        runner(kernel.source)(params, np.ascontiguousarray(z1), kernel.vidx, tab, c, e1, uu, div_k)
+    return e1, uu, div_k
