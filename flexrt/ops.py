@@ -2,8 +2,9 @@
 
 Every model, observer and control law in flexrt is written once, against an ``ops`` namespace.
 With :data:`SCALAR` the values are Python floats (the real-time loop); with :data:`ARRAY` they are numpy arrays
-holding one value per Monte Carlo sample (vectorised across plants). Only ``+ - * /`` and the functions below
-are used, so the same source serves both.
+holding one value per sample (vectorised across plants); with :data:`flexrt.sim.trace_ops.TRACE` they are
+symbols that record each operation (the batch simulation compiles that record). Only ``+ - * /``, comparisons
+and the functions below are used, so the same source serves all three.
 
 Contract: every function is elementwise and both backends evaluate the same formulas, so a batch run agrees
 with the scalar runs of its plants to rounding: numpy's vectorised ``tanh``/``sin`` may differ from ``math``'s

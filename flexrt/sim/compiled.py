@@ -1,7 +1,7 @@
 """The batch closed loop, compiled: :func:`flexrt.sim.closed_loop.batch_period` traced once, then run by numba.
 
 The period of the batch simulation (sensing, the :class:`~flexrt.control.runtime.ControlStep`, the divergence
-check, the :class:`~flexrt.model.plant.Plant`'s RK4) is run on symbols with :data:`flexrt.trace.TRACE`; the
+check, the :class:`~flexrt.model.plant.Plant`'s RK4) is run on symbols with :data:`flexrt.sim.trace_ops.TRACE`; the
 straight-line source it records is compiled with numba and looped over the samples of each plant, the plants in
 parallel threads. No law, observer or plant is written again: what runs is their trace, operation for operation,
 so plant i's columns are :func:`flexrt.sim.closed_loop.simulate`'s on that plant to the bit (tests/sim).
@@ -35,7 +35,8 @@ from flexrt.model.build import make_plant, true_params
 from flexrt.model.plant import Plant
 from flexrt.ops import SCALAR
 from flexrt.sim.closed_loop import batch_period, initial_control_step, reset_batch_step
-from flexrt.trace import TRACE, Program, Trace
+from flexrt.sim.trace_ops import TRACE
+from flexrt.sim.tracing import Program, Trace
 
 N_OUT = 3  # e1, u, diverged (1.0 / 0.0)
 _TABLE_CACHE: dict[Any, np.ndarray] = {}  # time tables (reference, disturbance) by function, times and length

@@ -1,0 +1,101 @@
+"""Tuning-trial figures: one trial (true plant + 16 corners, 10 s each), Monte Carlo 200, per-step cost, check.
+
+    python benchmarks/bench_trial.py [--config config/default.yaml] [--controller design_a] [--mc 200] [--repeat 3]
+
+A trial is :func:`flexrt.sim.trial.run_trial` (the compiled batch of 17 plants at the config's rate and CAN
+timing). The first call in a process pays for loading (or, for a new structure, compiling) the kernel; that
+figure is printed apart, and the trial time is the median of ``--repeat`` warm runs. The per-step cost is CPU
+time per plant and sample on one thread. The host's load average is printed with the figures: on a shared
+machine the wall times follow it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numba  # noqa: E402
+
+from flexrt.config import load_config  # noqa: E402
+from flexrt.sim.closed_loop import simulate_batch  # noqa: E402
+from flexrt.sim.montecarlo import draw_factors, run_monte_carlo  # noqa: E402
+from flexrt.sim.stability import check_controller  # noqa: E402
+from flexrt.sim.trial import run_trial  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load() -> str:
+    return "load average " + " ".join(f"{v:.1f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--config", default=str(ROOT / "config" / "default.yaml"))
+    ap.add_argument("--controller", default="design_a")
+    ap.add_argument("--mc", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    cfg = load_config(args.config)
+    name = args.controller
+    steps = int(round(cfg.duration * cfg.rate_hz))
+    print(f"== {cfg.name}: {name}, {cfg.duration:g} s at {cfg.rate_hz:g} Hz, delay {cfg.sensing.delay_periods}, "
+          f"quantised link {cfg.sensing.quantise_link}, torque {cfg.sensing.quantise_torque}; {_load()}")
+
+    t0 = time.perf_counter()
+    simulate_batch(cfg, name, draw_factors(1, 0.0, 0), duration=2 / cfg.rate_hz)
+    print(f"  kernel load or compile (first call in this process): {time.perf_counter() - t0:.2f} s")
+
+    walls, res = [], None
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        res = run_trial(cfg, name)
+        walls.append(time.perf_counter() - t0)
+    assert res is not None
+    print(f"== one trial (true plant + 16 corners of +/-15 %, {len(res.factors)} x {cfg.duration:g} s, "
+          f"{numba.get_num_threads()} threads)")
+    print(f"  wall median {statistics.median(walls):.3f} s  (runs: {', '.join(f'{w:.3f}' for w in walls)})")
+    print(f"  true plant   RMS e1 {1e3 * res.rms_e1[0]:.3f} mrad  TV {res.tv[0]:.3f} N m/s  "
+          f"diverged {bool(res.diverged[0])}")
+    worst_e = int(max(range(1, 17), key=lambda i: res.rms_e1[i]))
+    worst_t = int(max(range(1, 17), key=lambda i: res.tv[i]))
+    print(f"  worst corner RMS e1 {1e3 * res.rms_e1[worst_e]:.3f} mrad at {res.factors[worst_e].tolist()}")
+    print(f"  worst corner TV {res.tv[worst_t]:.3f} N m/s at {res.factors[worst_t].tolist()}")
+    print(f"  stable on all 17: {res.all_stable}")
+
+    t0 = time.perf_counter()
+    check_controller(cfg, name)
+    print(f"== flexrt check of {name} (16 corners, numerical linearisation): {time.perf_counter() - t0:.3f} s")
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    factors = draw_factors(8, 0.15, 1)
+    c0 = time.process_time()
+    simulate_batch(cfg, name, factors, duration=2.0)
+    cpu = time.process_time() - c0
+    numba.set_num_threads(before)
+    print(f"== per step, one thread: {1e6 * cpu / (8 * 2.0 * cfg.rate_hz):.2f} us CPU per plant and sample "
+          f"(plant RK4 x {cfg.plant.substeps} + control step + checks)")
+
+    if args.mc:
+        t0 = time.perf_counter()
+        summary, _, _ = run_monte_carlo(cfg, args.mc, 0.15, 1, show_progress=False)
+        dt = time.perf_counter() - t0
+        print(f"== Monte Carlo {args.mc} x {cfg.duration:g} s x {len(cfg.controllers)} controllers "
+              f"(flexrt sim --monte-carlo {args.mc}'s simulation)")
+        print(f"  wall {dt:.2f} s  ({args.mc * len(cfg.controllers) * steps / dt / 1e6:.2f} M plant-samples/s); "
+              f"{_load()}")
+        for cname, s in summary["controllers"].items():
+            print(f"  {cname:<12} stable {100 * s['fraction_stable']:.1f} %  RMS e1 p50 {1e3 * s['rms_e1']['p50']:.3f} "
+                  f"max {1e3 * s['rms_e1']['max']:.3f} mrad")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
