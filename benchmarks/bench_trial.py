@@ -18,12 +18,14 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numba  # noqa: E402
-
 from flexrt.config import load_config  # noqa: E402
-from flexrt.sim.closed_loop import simulate_batch  # noqa: E402
+from flexrt.sim import compiled  # noqa: E402
+from flexrt.sim.closed_loop import batch_params, simulate_batch  # noqa: E402
+from flexrt.sim.compiled import default_threads  # noqa: E402
 from flexrt.sim.montecarlo import draw_factors, run_monte_carlo  # noqa: E402
 from flexrt.sim.stability import check_controller  # noqa: E402
 from flexrt.sim.trial import run_trial  # noqa: E402
@@ -33,6 +35,20 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _load() -> str:
     return "load average " + " ".join(f"{v:.1f}" for v in os.getloadavg()) + f" on {os.cpu_count()} cores"
+
+
+def _kernel_cpu(cfg, name: str, plants: int, steps: int) -> float:
+    """CPU seconds of the compiled loop alone (samples 1..steps-1 of ``plants`` plants, one thread)."""
+    params = batch_params(cfg, draw_factors(plants, 0.15, 1))
+    z1, _ = compiled.first_period(cfg, name, params)
+    kernel = compiled.build(cfg, name, steps)
+    tab = kernel.program.table_values(steps, compiled._TABLE_CACHE)
+    c = np.array(kernel.program.consts, dtype=float)
+    fn = compiled.runner(kernel.source)
+    e1, uu, div_k = np.full((steps, plants), np.nan), np.full((steps, plants), np.nan), np.full(plants, -1)
+    c0 = time.process_time()
+    fn(params, z1, kernel.vidx, tab, c, e1, uu, div_k, 0, plants)
+    return time.process_time() - c0
 
 
 def main() -> int:
@@ -59,7 +75,7 @@ def main() -> int:
         walls.append(time.perf_counter() - t0)
     assert res is not None
     print(f"== one trial (true plant + 16 corners of +/-15 %, {len(res.factors)} x {cfg.duration:g} s, "
-          f"{numba.get_num_threads()} threads)")
+          f"{default_threads()} threads)")
     print(f"  wall median {statistics.median(walls):.3f} s  (runs: {', '.join(f'{w:.3f}' for w in walls)})")
     print(f"  true plant   RMS e1 {1e3 * res.rms_e1[0]:.3f} mrad  TV {res.tv[0]:.3f} N m/s  "
           f"diverged {bool(res.diverged[0])}")
@@ -73,15 +89,9 @@ def main() -> int:
     check_controller(cfg, name)
     print(f"== flexrt check of {name} (16 corners, numerical linearisation): {time.perf_counter() - t0:.3f} s")
 
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    factors = draw_factors(8, 0.15, 1)
-    c0 = time.process_time()
-    simulate_batch(cfg, name, factors, duration=2.0)
-    cpu = time.process_time() - c0
-    numba.set_num_threads(before)
-    print(f"== per step, one thread: {1e6 * cpu / (8 * 2.0 * cfg.rate_hz):.2f} us CPU per plant and sample "
-          f"(plant RK4 x {cfg.plant.substeps} + control step + checks)")
+    cpu = _kernel_cpu(cfg, name, 8, steps)
+    print(f"== per step, one thread: {1e6 * cpu / (8 * (steps - 1)):.2f} us CPU per plant and sample in the compiled "
+          f"loop (plant RK4 x {cfg.plant.substeps} + control step + checks)")
 
     if args.mc:
         t0 = time.perf_counter()

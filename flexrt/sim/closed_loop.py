@@ -166,17 +166,18 @@ def batch_params(cfg: RunConfig, factors: np.ndarray) -> np.ndarray:
 
 
 def simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: float | None = None,
-                   progress: Callable[[int], None] | None = None) -> BatchResult:
+                   progress: Callable[[int], None] | None = None, threads: int | None = None) -> BatchResult:
     """N true plants at once: ``factors`` (N, 4) are relative deviations of I, J, K, MgL from nominal.
 
-    Compiled (:mod:`flexrt.sim.compiled`): the plants run in parallel threads. A diverged plant stops at the
+    Compiled (:mod:`flexrt.sim.compiled`): the plants run in ``threads`` parallel threads (default: one per CPU
+    this process may use). A diverged plant stops at the
     sample it diverged at; its e1 column is NaN throughout, its u column NaN after that sample. ``progress(steps)``
     is called once, with the samples of the run, when it is done.
     """
     from flexrt.sim.compiled import run  # imports this module
 
     n = int(round((duration if duration is not None else cfg.duration) * cfg.rate_hz))
-    e1, uu, div_k = run(cfg, name, batch_params(cfg, factors), n)
+    e1, uu, div_k = run(cfg, name, batch_params(cfg, factors), n, threads)
     diverged = div_k >= 0
     diverged_at = np.where(diverged, div_k * cfg.period, np.nan)
     e1[:, diverged] = np.nan

@@ -3,8 +3,9 @@
 The period of the batch simulation (sensing, the :class:`~flexrt.control.runtime.ControlStep`, the divergence
 check, the :class:`~flexrt.model.plant.Plant`'s RK4) is run on symbols with :data:`flexrt.sim.trace_ops.TRACE`; the
 straight-line source it records is compiled with numba and looped over the samples of each plant, the plants in
-parallel threads. No law, observer or plant is written again: what runs is their trace, operation for operation,
-so plant i's columns are :func:`flexrt.sim.closed_loop.simulate`'s on that plant to the bit (tests/sim).
+parallel threads (the compiled loop releases the GIL). No law, observer or plant is written again: what runs is
+their trace, operation for operation, so plant i's columns are :func:`flexrt.sim.closed_loop.simulate`'s on
+that plant to the bit (tests/sim).
 
 Sample 0 is run by the scalar code itself (the laws' first call initialises their command filters: a branch the
 later samples do not take); from sample 1 on, a branch of the control step on the sample index alone (the enable
@@ -24,6 +25,7 @@ import math
 import os
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -96,12 +98,14 @@ def first_period(cfg: RunConfig, name: str, params: np.ndarray) -> tuple[np.ndar
     return np.array(rows, dtype=float).reshape(len(params), -1), np.array(outs, dtype=float).reshape(-1, N_OUT)
 
 
-def build(cfg: RunConfig, name: str, n: int) -> Kernel:
-    """Trace the variants samples 1 .. n-1 need (one, unless a branch on k splits them), generate the runner."""
+def build(cfg: RunConfig, name: str, n: int, n_state: int | None = None) -> Kernel:
+    """Trace the variants samples 1 .. n-1 need (one, unless a branch on k splits them), generate the runner.
+    ``n_state``: the state vector's length, when the caller knows it (else a control step is built for it)."""
     program = Program()
     traces: list[Trace] = []
     vidx = np.zeros(n, dtype=np.int64)
-    n_state = 5 + len(initial_control_step(cfg, name).state_vector())
+    if n_state is None:
+        n_state = 5 + len(initial_control_step(cfg, name).state_vector())
     checks: list[list[tuple[Any, bool]]] = []
     for k in range(1, n):
         for j, guards in enumerate(checks):
@@ -118,8 +122,9 @@ def build(cfg: RunConfig, name: str, n: int) -> Kernel:
 
 
 def _source(traces: list[Trace]) -> str:
-    """The generated module: one function per variant, and ``run``, the loop over plants and samples."""
-    head = ["import math", "import numpy as np", "from numba import njit, prange", ""]
+    """The generated module: one function per variant, and ``run``, the loop over plants lo..hi-1 and samples (it
+releases the GIL: threads run slices of the plants in parallel)."""
+    head = ["import math", "import numpy as np", "from numba import njit", ""]
     body: list[str] = []
     for i, tr in enumerate(traces):
         body.append('@njit(cache=True, error_model="numpy", nogil=True)')
@@ -131,10 +136,10 @@ def _source(traces: list[Trace]) -> str:
         kw = "if" if i == 0 else "elif"
         calls.append(f"            {kw} v == {i}:\n                _v{i}(k, z, Pp, tab, c, zn, o)")
     body += [
-        '@njit(cache=True, error_model="numpy", parallel=True)',
-        "def run(P, z1, vidx, tab, c, e1, uu, div_k):",
+        '@njit(cache=True, error_model="numpy", nogil=True)',
+        "def run(P, z1, vidx, tab, c, e1, uu, div_k, lo, hi):",
         "    n = vidx.shape[0]",
-        "    for p in prange(P.shape[0]):",
+        "    for p in range(lo, hi):",
         "        if div_k[p] >= 0:",
         "            continue",
         "        z = z1[p].copy()",
@@ -189,22 +194,41 @@ def runner(source: str) -> Any:
     return fn
 
 
-def run(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def default_threads() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def run(cfg: RunConfig, name: str, params: np.ndarray, n: int,
+        threads: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Plants ``params`` (N, 4: I, J, K, MgL) for n samples -> e1 (n, N) [rad], u (n, N) [N m] and the sample
-    each plant diverged at (-1: stable). A diverged plant's rows after that sample are NaN."""
+    each plant diverged at (-1: stable). A diverged plant's rows after that sample are NaN. The plants are split
+    over ``threads`` threads (default: one per CPU this process may use)."""
     params = np.ascontiguousarray(params, dtype=float).reshape(-1, 4)
     N = params.shape[0]
     e1 = np.full((n, N), np.nan)
     uu = np.full((n, N), np.nan)
     div_k = np.full(N, -1, dtype=np.int64)
-    if n == 0:
+    if n == 0 or N == 0:
         return e1, uu, div_k
     z1, o0 = first_period(cfg, name, params)
     e1[0], uu[0] = o0[:, 0], o0[:, 1]
     div_k[o0[:, 2] != 0.0] = 0
     if n > 1:
-        kernel = build(cfg, name, n)
+        kernel = build(cfg, name, n, z1.shape[1])
         tab = kernel.program.table_values(n, _TABLE_CACHE)
         c = np.array(kernel.program.consts or [0.0], dtype=float)
-        runner(kernel.source)(params, np.ascontiguousarray(z1), kernel.vidx, tab, c, e1, uu, div_k)
+        fn = runner(kernel.source)
+        z1 = np.ascontiguousarray(z1)
+        args = (params, z1, kernel.vidx, tab, c, e1, uu, div_k)
+        cuts = np.linspace(0, N, min(N, threads or default_threads()) + 1).astype(int)
+        if len(cuts) == 2:
+            fn(*args, 0, N)
+        else:
+            with ThreadPoolExecutor(len(cuts) - 1) as pool:
+                for f in [pool.submit(fn, *args, int(lo), int(hi)) for lo, hi in zip(cuts[:-1], cuts[1:], strict=True)]:
+                    f.result()
     return e1, uu, div_k

@@ -7,8 +7,6 @@ controllers run one after the other.
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -29,16 +27,15 @@ def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progr
 
     ``summary["controllers"][name]`` holds ``fraction_stable``, ``diverged`` (count) and ``rms_e1`` percentiles
     p5 / p50 / p95 and max [rad] over the stable plants. The same n, spread and seed draw the same plants.
-    ``workers``: the threads the plants are spread over (default: numba's, one per core).
+    ``workers``: the threads the plants are spread over (default: one per CPU).
     """
     factors = draw_factors(n, spread, seed)
     names = list(cfg.controllers)
     steps = int(round(cfg.duration * cfg.rate_hz))
     results: dict[str, BatchResult] = {}
     bar = _progress_bar(len(names) * steps, f"monte carlo {n} plants x {len(names)} controllers", show_progress)
-    with _threads(workers):
-        for name in names:
-            results[name] = simulate_batch(cfg, name, factors, progress=bar.update)
+    for name in names:
+        results[name] = simulate_batch(cfg, name, factors, progress=bar.update, threads=workers)
     bar.close()
     t = np.arange(steps) / cfg.rate_hz
     summary: dict[str, Any] = {"n": n, "spread": spread, "seed": seed, "duration": cfg.duration, "controllers": {}}
@@ -56,22 +53,6 @@ def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progr
                        "max": _f(np.max(ok)) if ok.size else None},
         }
     return summary, rms, factors
-
-
-@contextlib.contextmanager
-def _threads(n: int | None) -> Iterator[None]:
-    """numba's thread count set to n (at most its maximum) for the block, restored after it."""
-    if n is None:
-        yield
-        return
-    import numba
-
-    before = numba.get_num_threads()
-    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
-    try:
-        yield
-    finally:
-        numba.set_num_threads(before)
 
 
 def _f(v: float) -> float | None:
