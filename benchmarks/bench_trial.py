@@ -68,15 +68,17 @@ def main() -> int:
     simulate_batch(cfg, name, draw_factors(1, 0.0, 0), duration=2 / cfg.rate_hz)
     print(f"  kernel load or compile (first call in this process): {time.perf_counter() - t0:.2f} s")
 
-    walls, res = [], None
+    walls, cpus, res = [], [], None
     for _ in range(args.repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = run_trial(cfg, name)
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     assert res is not None
     print(f"== one trial (true plant + 16 corners of +/-15 %, {len(res.factors)} x {cfg.duration:g} s, "
           f"{default_threads()} threads)")
-    print(f"  wall median {statistics.median(walls):.3f} s  (runs: {', '.join(f'{w:.3f}' for w in walls)})")
+    print(f"  wall median {statistics.median(walls):.3f} s  (runs: {', '.join(f'{w:.3f}' for w in walls)}); "
+          f"CPU median {statistics.median(cpus):.3f} s (all threads)")
     print(f"  true plant   RMS e1 {1e3 * res.rms_e1[0]:.3f} mrad  TV {res.tv[0]:.3f} N m/s  "
           f"diverged {bool(res.diverged[0])}")
     worst_e = int(max(range(1, 17), key=lambda i: res.rms_e1[i]))
@@ -85,22 +87,25 @@ def main() -> int:
     print(f"  worst corner TV {res.tv[worst_t]:.3f} N m/s at {res.factors[worst_t].tolist()}")
     print(f"  stable on all 17: {res.all_stable}")
 
-    t0 = time.perf_counter()
-    check_controller(cfg, name)
-    print(f"== flexrt check of {name} (16 corners, numerical linearisation): {time.perf_counter() - t0:.3f} s")
+    check_controller(cfg, name, compiled=True)  # load (or compile) its kernel
+    for use_compiled in (False, True):
+        t0, c0 = time.perf_counter(), time.process_time()
+        check_controller(cfg, name, compiled=use_compiled)
+        print(f"== check_controller({name}, compiled={use_compiled}) (17 plants, numerical linearisation): "
+              f"wall {time.perf_counter() - t0:.3f} s, CPU {time.process_time() - c0:.3f} s")
 
     cpu = _kernel_cpu(cfg, name, 8, steps)
     print(f"== per step, one thread: {1e6 * cpu / (8 * (steps - 1)):.2f} us CPU per plant and sample in the compiled "
           f"loop (plant RK4 x {cfg.plant.substeps} + control step + checks)")
 
     if args.mc:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         summary, _, _ = run_monte_carlo(cfg, args.mc, 0.15, 1, show_progress=False)
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
         print(f"== Monte Carlo {args.mc} x {cfg.duration:g} s x {len(cfg.controllers)} controllers "
               f"(flexrt sim --monte-carlo {args.mc}'s simulation)")
-        print(f"  wall {dt:.2f} s  ({args.mc * len(cfg.controllers) * steps / dt / 1e6:.2f} M plant-samples/s); "
-              f"{_load()}")
+        print(f"  wall {dt:.2f} s  ({args.mc * len(cfg.controllers) * steps / dt / 1e6:.2f} M plant-samples/s), "
+              f"CPU {cpu:.2f} s (all threads); {_load()}")
         for cname, s in summary["controllers"].items():
             print(f"  {cname:<12} stable {100 * s['fraction_stable']:.1f} %  RMS e1 p50 {1e3 * s['rms_e1']['p50']:.3f} "
                   f"max {1e3 * s['rms_e1']['max']:.3f} mrad")

@@ -19,9 +19,9 @@ import numpy as np
 from flexrt.config import RunConfig
 from flexrt.control.divergence import beyond_bounds
 from flexrt.control.runtime import ControlStep
-from flexrt.model.build import make_plant, nominal_params
+from flexrt.model.build import make_plant, nominal_params, true_params
 from flexrt.model.plant import Plant, PlantParams, friction
-from flexrt.ops import SCALAR
+from flexrt.ops import ARRAY, SCALAR
 
 TRACE_FIELDS = ("t", "r", "y", "q1", "dq1", "q2", "dq2", "xh1", "xh2", "xh3", "xh4", "u", "u_law",
                 "d_lumped", "d_lumped_hat")
@@ -175,12 +175,50 @@ def simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: flo
     is called once, with the samples of the run, when it is done.
     """
     from flexrt.sim.compiled import run  # imports this module
+    from flexrt.sim.tracing import TraceTooLong
 
     n = int(round((duration if duration is not None else cfg.duration) * cfg.rate_hz))
-    e1, uu, div_k = run(cfg, name, batch_params(cfg, factors), n, threads)
+    params = batch_params(cfg, factors)
+    try:
+        e1, uu, div_k = run(cfg, name, params, n, threads)
+    except TraceTooLong:  # compiling would cost more than it saves (many RK4 substeps): the numpy loop
+        with np.errstate(over="ignore", invalid="ignore"):
+            e1, uu, div_k = _batch_numpy(cfg, name, params, n)
     diverged = div_k >= 0
     diverged_at = np.where(diverged, div_k * cfg.period, np.nan)
     e1[:, diverged] = np.nan
     if progress is not None:
         progress(n)
     return BatchResult(name, e1, uu, diverged, diverged_at)
+
+
+def _batch_numpy(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """:func:`batch_period` on numpy arrays (one entry per plant), for a period too long to compile. The same
+    code; numpy's vectorised sin/tanh may differ from the C library's in the last bit, so columns agree with
+    :func:`simulate` to rounding. Diverged plants are parked at rest; their columns are NaN from then on."""
+    N = params.shape[0]
+    zeros = np.zeros(N)
+    step = initial_control_step(cfg, name, ARRAY)
+    step.observer.reset(tuple(zeros + v for v in step.observer.xh))
+    step.u_prev, step.u_f = zeros.copy(), zeros.copy()
+    plant = Plant(true_params(cfg), cfg.period / cfg.plant.substeps, make_plant(cfg).disturbance, ARRAY,
+                  I=params[:, 0], J=params[:, 1], K=params[:, 2], mgl=params[:, 3])
+    x: tuple[Any, ...] = tuple(zeros + v for v in cfg.plant.initial_state)
+    u_prev: Any = zeros
+    e1, uu = np.full((n, N), np.nan), np.full((n, N), np.nan)
+    div_k = np.full(N, -1, dtype=np.int64)
+    alive = np.ones(N, dtype=bool)
+    for k in range(n):
+        x, u, e, bad = batch_period(step, plant, cfg, k, x, u_prev, ARRAY)
+        e1[k, alive], uu[k, alive] = e[alive], u[alive]
+        new = bad & alive
+        if new.any():
+            div_k[new] = k
+            alive &= ~new
+            dead = ~alive  # park at rest so they cannot overflow
+            x = tuple(np.where(dead, 0.0, v) for v in x)
+            step.load_state_vector([np.where(dead, 0.0, v) for v in step.state_vector()])
+            u = np.where(dead, 0.0, u)
+            step.u_prev = u
+        u_prev = u
+    return e1, uu, div_k

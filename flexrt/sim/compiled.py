@@ -38,9 +38,13 @@ from flexrt.model.plant import Plant
 from flexrt.ops import SCALAR
 from flexrt.sim.closed_loop import batch_period, initial_control_step, reset_batch_step
 from flexrt.sim.trace_ops import TRACE
-from flexrt.sim.tracing import Program, Trace
+from flexrt.sim.tracing import Program, Trace, TraceTooLong
 
 N_OUT = 3  # e1, u, diverged (1.0 / 0.0)
+MAX_LINES = 2600  # numba's compile time grows faster than linearly: ~6 s CPU at 1700 lines (RK4 x 10), far more
+# at 3000 (x 20); past this the caller runs the numpy loop instead
+MAX_VARIANTS = 4  # each is compiled on its own (the enable ramp makes 2)
+
 _TABLE_CACHE: dict[Any, np.ndarray] = {}  # time tables (reference, disturbance) by function, times and length
 _KERNELS: dict[str, Any] = {}  # compiled runners by source
 
@@ -64,6 +68,7 @@ def _plant(cfg: RunConfig, ops: Any, params: tuple[Any, ...], disturbance: Any) 
 def _trace(program: Program, cfg: RunConfig, name: str, n_state: int, k: int) -> Trace:
     """Trace one period at sample k >= 1 (the laws past their first call) on a symbolic state ``z``."""
     tr = Trace(program, k)
+    tr.max_lines = MAX_LINES
     step = initial_control_step(cfg, name, TRACE)
     step.reference = program.time_function(step.reference, 5)
     params = tuple(tr.load(f"P[{j}]") for j in range(4))
@@ -118,6 +123,8 @@ def build(cfg: RunConfig, name: str, n: int, n_state: int | None = None) -> Kern
             checks.append([(eval(f"lambda k: {g}", {"math": math, "np": np}), want)  # noqa: S307 - from the trace
                            for g, want in tr.guards])
             vidx[k] = len(traces) - 1
+    if len(traces) > MAX_VARIANTS:
+        raise TraceTooLong(f"{len(traces)} variants")
     return Kernel(program, traces, vidx, n_state, _source(traces))
 
 
@@ -158,6 +165,25 @@ releases the GIL: threads run slices of the plants in parallel)."""
         "",
     ]
     return "\n".join(head + body)
+
+
+def map_source(tr: Trace) -> str:
+    """A generated module whose ``run(P, Z, c, out)`` evaluates a traced map ``z -> zn`` (its lines write ``zn``)
+    at each row of Z with the parameters of the same row of P, into that row of ``out``."""
+    return "\n".join([
+        "import math", "import numpy as np", "from numba import njit", "",
+        '@njit(cache=True, error_model="numpy", nogil=True)',
+        "def _f(k, z, P, tab, c, zn, o):",
+        *("    " + line for line in tr.lines),
+        "",
+        '@njit(cache=True, error_model="numpy", nogil=True)',
+        "def run(P, Z, c, out):",
+        "    tab = np.zeros((1, 1))",
+        "    o = np.empty(1)",
+        "    for m in range(Z.shape[0]):",
+        "        _f(0, Z[m], P[m], tab, c, out[m], o)",
+        "",
+    ])
 
 
 def _cache_dir() -> Path:

@@ -19,9 +19,14 @@ from flexrt.control.observer import spectral_radius
 from flexrt.control.runtime import ControlStep, observer_gains
 from flexrt.model.build import nominal_params
 from flexrt.model.plant import Plant, PlantParams
+from flexrt.ops import SCALAR
+from flexrt.sim.compiled import MAX_LINES, map_source, runner
+from flexrt.sim.trace_ops import TRACE
+from flexrt.sim.tracing import Program, Trace, TraceTooLong
 from flexrt.sim.trial import corner_factors
 
 CORNER_SPREAD = 0.15
+K_FAR = 10**6  # the sample the map is taken at: the law has passed its start-up (filters initialised)
 
 
 def _linearisation_config(cfg: RunConfig) -> RunConfig:
@@ -32,53 +37,104 @@ def _linearisation_config(cfg: RunConfig) -> RunConfig:
                    if isinstance(cfg.sensing, SensingConfig) else cfg.sensing)
 
 
-def closed_loop_matrix(cfg: RunConfig, name: str, true: PlantParams) -> np.ndarray:
-    """Jacobian of the one-period closed-loop map at the origin (plant state first, then the controller's)."""
+def _one_period(step: ControlStep, plant: Plant, z: list[Any], delay: int, T: float) -> list[Any]:
+    """The closed-loop map over one period: (plant state, controller state) at t_k -> at t_{k+1}."""
+    x = tuple(z[:4])
+    step.load_state_vector(list(z[4:]))
+    u_prev = step.u_prev
+    u = step(K_FAR, x[0])
+    applied = u if delay == 0 else u_prev
+    xn = plant.advance(x, 0.0, applied, T)
+    return [*xn, *step.state_vector()]
+
+
+def _linearised_step(cfg: RunConfig, name: str, ops: Any) -> tuple[RunConfig, ControlStep]:
     lin = _linearisation_config(cfg)
-    step = ControlStep(lin, name, quantise=False)
+    step = ControlStep(lin, name, quantise=False, ops=ops)
     if hasattr(step.law, "switching"):
         step.law.switching = False
-    true = replace(true, a1=0.0, a2=0.0)
-    plant = Plant(true, lin.period / lin.plant.substeps, lambda t: 0.0)
-    T = lin.period
-    delay = lin.sensing.delay_periods
-    k_far = 10**6  # the law has passed its start-up (filters initialised)
-
-    def f(z: np.ndarray) -> np.ndarray:
-        x = tuple(float(v) for v in z[:4])
-        step.load_state_vector([float(v) for v in z[4:]])
-        u_prev = step.u_prev
-        u = step(k_far, x[0])
-        applied = u if delay == 0 else u_prev
-        xn = plant.advance(x, 0.0, applied, T)
-        return np.array([*xn, *step.state_vector()], dtype=float)
-
     step.law.load_state_vector([0.0] * len(step.law.state_vector()))
-    n = 4 + len(step.state_vector())
-    z0 = np.zeros(n)
-    Jm = np.zeros((n, n))
+    return lin, step
+
+
+def _points(n: int) -> tuple[np.ndarray, float]:
+    """The 2n points of the central differences about the origin: +h e_i then -h e_i, for each i."""
     h = 1e-7
+    z0 = np.zeros(n)
+    rows = []
     for i in range(n):
         dz = np.zeros(n)
         dz[i] = h
-        Jm[:, i] = (f(z0 + dz) - f(z0 - dz)) / (2 * h)
+        rows += [z0 + dz, z0 - dz]
+    return np.array(rows), h
+
+
+def _jacobian(images: np.ndarray, h: float) -> np.ndarray:
+    """Central differences from the images of :func:`_points` (rows +h e_i, -h e_i, ...)."""
+    n = images.shape[1]
+    Jm = np.zeros((n, n))
+    for i in range(n):
+        Jm[:, i] = (images[2 * i] - images[2 * i + 1]) / (2 * h)
     return Jm
+
+
+def closed_loop_matrix(cfg: RunConfig, name: str, true: PlantParams) -> np.ndarray:
+    """Jacobian of the one-period closed-loop map at the origin (plant state first, then the controller's), by
+    the scalar code (:func:`closed_loop_matrices` computes the same bits compiled)."""
+    lin, step = _linearised_step(cfg, name, SCALAR)
+    plant = Plant(replace(true, a1=0.0, a2=0.0), lin.period / lin.plant.substeps, lambda t: 0.0)
+    Z, h = _points(4 + len(step.state_vector()))
+    images = np.array([_one_period(step, plant, [float(v) for v in z], lin.sensing.delay_periods, lin.period)
+                       for z in Z], dtype=float)
+    return _jacobian(images, h)
+
+
+def closed_loop_matrices(cfg: RunConfig, name: str, trues: list[PlantParams]) -> list[np.ndarray]:
+    """:func:`closed_loop_matrix` for each true plant, the one-period map traced once and compiled
+    (:mod:`flexrt.sim.compiled`): the same bits, at a fraction of the cost."""
+    lin, step = _linearised_step(cfg, name, TRACE)
+    program = Program()
+    tr = Trace(program, 0)
+    tr.max_lines = MAX_LINES
+    P = [tr.load(f"P[{j}]") for j in range(4)]
+    plant = Plant(replace(trues[0], a1=0.0, a2=0.0), lin.period / lin.plant.substeps, lambda t: 0.0, TRACE,
+                  I=P[0], J=P[1], K=P[2], mgl=P[3])  # friction shape (c1..c3) is every plant's: perturbed keeps it
+    n = 4 + len(step.state_vector())
+    zn = _one_period(step, plant, [tr.load(f"z[{j}]") for j in range(n)], lin.sensing.delay_periods, lin.period)
+    tr.lines.extend(f"zn[{j}] = {tr.operand(v)}" for j, v in enumerate(zn))
+    Z, h = _points(n)
+    params = np.repeat(np.array([[t.I, t.J, t.K, t.mgl] for t in trues], dtype=float), len(Z), axis=0)
+    points = np.ascontiguousarray(np.tile(Z, (len(trues), 1)))
+    out = np.empty_like(points)
+    runner(map_source(tr))(params, points, np.array(program.consts or [0.0]), out)
+    return [_jacobian(out[i * len(Z):(i + 1) * len(Z)], h) for i in range(len(trues))]
 
 
 def _radius(M: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
-def check_controller(cfg: RunConfig, name: str) -> dict[str, Any]:
-    """Observer radius, closed-loop radius at the nominal plant and at the worst +/-15 % corner, stable."""
+def check_controller(cfg: RunConfig, name: str, compiled: bool = False) -> dict[str, Any]:
+    """Observer radius, closed-loop radius at the nominal plant and at the worst +/-15 % corner, stable.
+
+    ``compiled``: the 17 Jacobians by :func:`closed_loop_matrices` (the same bits, ~15x less CPU once the structure
+    is compiled; a first compile of a structure costs seconds, so a one-off check stays scalar). A tuner's trials
+    share one structure and want it."""
     nominal = nominal_params(cfg)
     gains = observer_gains(cfg.controllers[name], nominal, cfg.period)
     obs = spectral_radius(nominal.coefficients(), cfg.period, gains)
-    cl_nom = _radius(closed_loop_matrix(cfg, name, nominal))
+    corners = [[float(v) for v in corner] for corner in corner_factors(CORNER_SPREAD)]
+    trues = [nominal, *(nominal.perturbed(*d) for d in corners)]
+    try:
+        mats = closed_loop_matrices(cfg, name, trues) if compiled else None
+    except TraceTooLong:  # too long to be worth compiling (many RK4 substeps)
+        mats = None
+    if mats is None:
+        mats = [closed_loop_matrix(cfg, name, t) for t in trues]
+    cl_nom = _radius(mats[0])
     worst, worst_corner = -1.0, None
-    for corner in corner_factors(CORNER_SPREAD):
-        d = [float(v) for v in corner]
-        r = _radius(closed_loop_matrix(cfg, name, nominal.perturbed(*d)))
+    for d, M in zip(corners, mats[1:], strict=True):
+        r = _radius(M)
         if r > worst or not np.isfinite(r):
             worst, worst_corner = r, d
     return {

@@ -37,6 +37,10 @@ class NotTraceable(TypeError):
     """The traced code branched on a symbol's value, or used an operation the tracer does not know."""
 
 
+class TraceTooLong(RuntimeError):
+    """The trace passed its line budget (``Trace.max_lines``): too long to be worth compiling."""
+
+
 Operand = Any  # a Sym or a Python number
 
 
@@ -114,8 +118,11 @@ class Trace:
         self._memo: dict[tuple[Any, ...], Sym] = {}
         self._n = 0
         self._loaded: dict[str, Sym] = {}
+        self.max_lines: int | None = None
 
     def _new(self, expr: str, kexpr: str | None = None) -> Sym:
+        if self.max_lines is not None and self._n >= self.max_lines:
+            raise TraceTooLong(f"more than {self.max_lines} lines")
         name = f"v{self._n}"
         self._n += 1
         self.lines.append(f"{name} = {expr}")

@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 
 from flexrt.config import RunConfig
+from flexrt.model.build import nominal_params
 from flexrt.sim.closed_loop import simulate, simulate_batch
 from flexrt.sim.compiled import build
 from flexrt.sim.metrics import trace_metrics
-from flexrt.sim.stability import check_controller
+from flexrt.sim.stability import check_controller, closed_loop_matrices, closed_loop_matrix
+from flexrt.sim.tracing import TraceTooLong
 from flexrt.sim.trial import corner_factors, run_trial, true_factors
 
 
@@ -64,7 +66,8 @@ def test_the_enable_ramp_branch_on_k_is_compiled_to_the_bit(default_cfg) -> None
 
 
 def test_a_diverging_design_is_flagged_on_every_plant(paper_cfg) -> None:
-    cfg = _short(paper_cfg, 0.3, controllers={"paper_cfb": paper_cfg.controllers["paper_cfb"]})
+    plant = dataclasses.replace(paper_cfg.plant, substeps=10)  # paper.yaml's 20 RK4 substeps take the numpy loop
+    cfg = _short(paper_cfg, 0.3, plant=plant, controllers={"paper_cfb": paper_cfg.controllers["paper_cfb"]})
     res = run_trial(cfg, "paper_cfb")
     tr = simulate(cfg, "paper_cfb")
     assert tr.diverged and res.diverged[0] and res.diverged_at[0] == tr.diverged_at
@@ -75,6 +78,27 @@ def test_a_diverging_design_is_flagged_on_every_plant(paper_cfg) -> None:
     assert np.all(np.isnan(res.batch.u[k + 1:, 0]))
 
 
+def test_a_period_too_long_to_compile_runs_the_numpy_loop(default_cfg) -> None:
+    """RK4 x 40: the trace passes its line budget; the numpy loop runs the same batch_period, to rounding."""
+    cfg = _short(default_cfg, 0.1, plant=dataclasses.replace(default_cfg.plant, substeps=40))
+    with pytest.raises(TraceTooLong):
+        build(cfg, "design_a", 100)
+    b = simulate_batch(cfg, "design_a", true_factors(cfg).reshape(1, 4))
+    tr = simulate(cfg, "design_a")
+    np.testing.assert_allclose(b.u[:, 0], tr["u"], rtol=0, atol=1e-12)
+    assert not b.diverged[0]
+
+
 def test_the_stability_check_visits_the_trial_corners(default_cfg) -> None:
     worst = check_controller(default_cfg, "design_a")["worst_corner"]
     assert [worst[k] for k in ("I", "J", "K", "MgL")] in corner_factors(0.15).tolist()
+
+
+def test_the_compiled_check_matrices_are_the_scalar_ones_to_the_bit(default_cfg) -> None:
+    nominal = nominal_params(default_cfg)
+    trues = [nominal, nominal.perturbed(0.15, -0.15, 0.15, -0.15)]
+    compiled = closed_loop_matrices(default_cfg, "design_a", trues)
+    for true, M in zip(trues, compiled, strict=True):
+        np.testing.assert_array_equal(M, closed_loop_matrix(default_cfg, "design_a", true))
+    fast = check_controller(default_cfg, "design_a", compiled=True)
+    assert fast == check_controller(default_cfg, "design_a")
