@@ -63,11 +63,13 @@ class TrialResult:
         return float(np.max(self.tv)) if self.all_stable else float("inf")
 
 
-def run_trial(cfg: RunConfig, name: str, duration: float | None = None, spread: float = 0.15) -> TrialResult:
+def run_trial(cfg: RunConfig, name: str, duration: float | None = None, spread: float = 0.15,
+              threads: int | None = None) -> TrialResult:
     """Controller ``name`` on the true plant and the 16 +/- ``spread`` corners for ``duration`` [s] (default
-    ``cfg.duration``); metrics over ``cfg.metrics.window``."""
+    ``cfg.duration``); metrics over ``cfg.metrics.window``. ``threads``: the plants' threads (default one per CPU;
+    1 when several worker processes share the CPUs)."""
     factors = np.vstack([true_factors(cfg), corner_factors(spread)])
-    b = simulate_batch(cfg, name, factors, duration)
+    b = simulate_batch(cfg, name, factors, duration, threads=threads)
     n = b.e1.shape[0]
     t = np.arange(n) / cfg.rate_hz
     lo, hi = cfg.metrics.window

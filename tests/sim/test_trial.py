@@ -51,6 +51,8 @@ def test_trial_columns_equal_single_plant_simulations_to_the_bit(default_cfg) ->
     assert res.rms_e1[0] == pytest.approx(m["rms_e1"], rel=1e-12)
     assert res.tv[0] == pytest.approx(m["tv_tau"], rel=1e-12)
     assert res.worst_rms_e1 == np.max(res.rms_e1) and res.worst_tv == np.max(res.tv)
+    one_thread = run_trial(cfg, "design_a", threads=1)  # how the plants are split over threads changes nothing
+    np.testing.assert_array_equal(one_thread.batch.u, res.batch.u)
 
 
 def test_the_enable_ramp_branch_on_k_is_compiled_to_the_bit(default_cfg) -> None:
