@@ -129,70 +129,100 @@ class BatchResult:
     diverged_at: np.ndarray  # (N,) [s], nan when stable
 
 
-def simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: float | None = None,
-                   progress: Callable[[int], None] | None = None) -> BatchResult:
-    """N true plants at once: ``factors`` (N, 4) are relative deviations of I, J, K, MgL from nominal.
-
-    ``progress(steps)`` is called every 500 samples with the number of samples done since the last call.
-    Diverging plants overflow before they are caught and parked; numpy's warnings for that are silenced.
-    """
-    with np.errstate(over="ignore", invalid="ignore"):
-        return _simulate_batch(cfg, name, factors, duration, progress)
+def initial_control_step(cfg: RunConfig, name: str, ops: Any = SCALAR) -> ControlStep:
+    """The control step of a batch run, reset for a start at the configured initial link angle (as on the bus)."""
+    step = ControlStep(cfg, name, quantise=cfg.sensing.quantise_torque, ops=ops)
+    reset_batch_step(step, cfg)
+    return step
 
 
-def _simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: float | None,
-                    progress: Callable[[int], None] | None) -> BatchResult:
-    nominal = nominal_params(cfg)
-    N = factors.shape[0]
-    I = nominal.I * (1 + factors[:, 0])
-    J = nominal.J * (1 + factors[:, 1])
-    K = nominal.K * (1 + factors[:, 2])
-    mgl = nominal.mgl * (1 + factors[:, 3])
-    base = true_params(cfg)
-    plant = Plant(base, cfg.period / cfg.plant.substeps, make_plant(cfg).disturbance, ARRAY, I=I, J=J, K=K, mgl=mgl)
-    step = ControlStep(cfg, name, quantise=cfg.sensing.quantise_torque, ops=ARRAY)
-    zeros = np.zeros(N)
+def reset_batch_step(step: ControlStep, cfg: RunConfig) -> None:
+    """Reset ``step`` for a start at the configured initial link angle, as :func:`simulate` does."""
     q0 = float(cfg.plant.initial_state[0])  # every plant starts there: one y0, one shifted reference for all
     step.reset(step.scaling.quantise_link(q0) if cfg.sensing.quantise_link else q0)
-    step.observer.reset(tuple(zeros + v for v in step.observer.xh))
-    step.u_prev = zeros.copy()
-    step.u_f = zeros.copy()
-    scaling = step.scaling
+
+
+def batch_period(step: ControlStep, plant: Plant, cfg: RunConfig, k: Any, x: tuple[Any, ...], u_prev: Any,
+                 ops: Any) -> tuple[tuple[Any, ...], Any, Any, Any]:
+    """One period k of the batch closed loop: sample, control, check, integrate.
+
+    Returns (the plant state at t_{k+1}, the command u computed at t_k, e1 = q1 - r at t_k, diverged at t_k).
+    :mod:`flexrt.sim.compiled` traces it (``ops`` = TRACE) and compiles the trace; the same steps as
+    :func:`simulate`'s loop, without its diagnostics.
+    """
     T = cfg.period
+    t = k * T
+    y = step.scaling.quantise_link(x[0], ops) if cfg.sensing.quantise_link else x[0]
+    u = step(k, y)
+    applied = u if cfg.sensing.delay_periods == 0 else u_prev
+    e1 = x[0] - step.reference(t)[0]
+    bad = _diverged(x, step.xhat, step.u_law, cfg, ops)
+    return plant.advance(x, t, applied, T), u, e1, bad
+
+
+def batch_params(cfg: RunConfig, factors: np.ndarray) -> np.ndarray:
+    """(N, 4) true I, J, K, MgL [SI] of the plants whose relative deviations from nominal are ``factors``: row i
+    is ``nominal_params(cfg).perturbed(*factors[i])``'s, to the bit (M g L from the perturbed mass)."""
+    p = nominal_params(cfg)
+    f = np.asarray(factors, dtype=float).reshape(-1, 4)
+    return np.stack([p.I * (1 + f[:, 0]), p.J * (1 + f[:, 1]), p.K * (1 + f[:, 2]),
+                     p.M * (1 + f[:, 3]) * p.g * p.L], axis=1)
+
+
+def simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: float | None = None,
+                   progress: Callable[[int], None] | None = None, threads: int | None = None) -> BatchResult:
+    """N true plants at once: ``factors`` (N, 4) are relative deviations of I, J, K, MgL from nominal.
+
+    Compiled (:mod:`flexrt.sim.compiled`): the plants run in ``threads`` parallel threads (default: one per CPU
+    this process may use). A diverged plant stops at the
+    sample it diverged at; its e1 column is NaN throughout, its u column NaN after that sample. ``progress(steps)``
+    is called once, with the samples of the run, when it is done.
+    """
+    from flexrt.sim.compiled import run  # imports this module
+    from flexrt.sim.tracing import TraceTooLong
+
     n = int(round((duration if duration is not None else cfg.duration) * cfg.rate_hz))
-    e1 = np.full((n, N), np.nan)
-    uu = np.full((n, N), np.nan)
-    x = tuple(zeros + v for v in cfg.plant.initial_state)
-    diverged = np.zeros(N, dtype=bool)
-    diverged_at = np.full(N, np.nan)
-    u_prev = zeros
-    delay = cfg.sensing.delay_periods
-    ref = step.reference
-    for k in range(n):
-        t = k * T
-        y = scaling.quantise_link(x[0], ARRAY) if cfg.sensing.quantise_link else x[0]
-        u = step(k, y)
-        applied = u if delay == 0 else u_prev
-        e1[k] = x[0] - ref(t)[0]
-        uu[k] = u
-        bad = _diverged(x, step.xhat, step.u_law, cfg, ARRAY) & ~diverged
-        if bad.any():
-            diverged_at[bad] = t
-            diverged |= bad
-            # park diverged samples at rest so they cannot overflow; their metrics are discarded
-            x = tuple(np.where(diverged, 0.0, v) for v in x)
-            step.observer.xh = tuple(np.where(diverged, 0.0, v) for v in step.observer.xh)
-            step.observer.gamma = tuple(np.where(diverged, 0.0, v) for v in step.observer.gamma)
-            step.law.load_state_vector([np.where(diverged, 0.0, v) for v in step.law.state_vector()])
-            u = np.where(diverged, 0.0, u)
-            step.u_prev = u
-            step.u_f = np.where(diverged, 0.0, step.u_f)
-            applied = np.where(diverged, 0.0, applied)
-        x = plant.advance(x, t, applied, T)
-        u_prev = u
-        if progress is not None and (k + 1) % 500 == 0:
-            progress(500)
-    if progress is not None and n % 500:
-        progress(n % 500)
+    params = batch_params(cfg, factors)
+    try:
+        e1, uu, div_k = run(cfg, name, params, n, threads)
+    except TraceTooLong:  # compiling would cost more than it saves (many RK4 substeps): the numpy loop
+        with np.errstate(over="ignore", invalid="ignore"):
+            e1, uu, div_k = _batch_numpy(cfg, name, params, n)
+    diverged = div_k >= 0
+    diverged_at = np.where(diverged, div_k * cfg.period, np.nan)
     e1[:, diverged] = np.nan
+    if progress is not None:
+        progress(n)
     return BatchResult(name, e1, uu, diverged, diverged_at)
+
+
+def _batch_numpy(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """:func:`batch_period` on numpy arrays (one entry per plant), for a period too long to compile. The same
+    code; numpy's vectorised sin/tanh may differ from the C library's in the last bit, so columns agree with
+    :func:`simulate` to rounding. Diverged plants are parked at rest; their columns are NaN from then on."""
+    N = params.shape[0]
+    zeros = np.zeros(N)
+    step = initial_control_step(cfg, name, ARRAY)
+    step.observer.reset(tuple(zeros + v for v in step.observer.xh))
+    step.u_prev, step.u_f = zeros.copy(), zeros.copy()
+    plant = Plant(true_params(cfg), cfg.period / cfg.plant.substeps, make_plant(cfg).disturbance, ARRAY,
+                  I=params[:, 0], J=params[:, 1], K=params[:, 2], mgl=params[:, 3])
+    x: tuple[Any, ...] = tuple(zeros + v for v in cfg.plant.initial_state)
+    u_prev: Any = zeros
+    e1, uu = np.full((n, N), np.nan), np.full((n, N), np.nan)
+    div_k = np.full(N, -1, dtype=np.int64)
+    alive = np.ones(N, dtype=bool)
+    for k in range(n):
+        x, u, e, bad = batch_period(step, plant, cfg, k, x, u_prev, ARRAY)
+        e1[k, alive], uu[k, alive] = e[alive], u[alive]
+        new = bad & alive
+        if new.any():
+            div_k[new] = k
+            alive &= ~new
+            dead = ~alive  # park at rest so they cannot overflow
+            x = tuple(np.where(dead, 0.0, v) for v in x)
+            step.load_state_vector([np.where(dead, 0.0, v) for v in step.state_vector()])
+            u = np.where(dead, 0.0, u)
+            step.u_prev = u
+        u_prev = u
+    return e1, uu, div_k
