@@ -2,7 +2,7 @@
 real CAN frames between them on the embedded loopback bus, and the fit on the controller's records alone.
 
 Two true plants other than config/default.yaml's P15, inside +/-25 % (P15 itself, 24 s: the README's figures):
-``soft`` (I +25 %, J -10 %, K -25 %, MgL +25 %) and ``heavy`` (I +20 %, J +20 %, K -10 %, MgL -25 %), 12 s of
+``soft`` (I +25 %, J -10 %, K -25 %, MgL +25 %) and ``heavy`` (I +20 %, J +20 %, K -20 %, MgL -25 %), 12 s of
 excitation each at the real rate (hil.time_scale 1: the wall clock, as flexrt hil runs; a stiffer joint, I/K half
 of P15's, needs more than 12 s on this shared VM: the README), and a weak excitation
 (3 mN m) that must come out as low confidence, never a confident wrong answer. A run a host stall stops early is
@@ -27,7 +27,7 @@ from flexrt.ident.step import controller_view, identification_config
 from tests.ident.test_fit import errors
 
 PLANTS = {"soft": {"I": 0.25, "J": -0.10, "K": -0.25, "MgL": 0.25},
-          "heavy": {"I": 0.20, "J": 0.20, "K": -0.10, "MgL": -0.25}}
+          "heavy": {"I": 0.20, "J": 0.20, "K": -0.20, "MgL": -0.25}}
 TOLERANCE = {"I": 0.03, "J": 0.03, "K": 0.03, "MgL": 0.03, "a1": 0.25, "a2": 0.25}
 ATTEMPTS = 3
 MIN_FITTED = 4.0  # [s] a run stopped by a host stall before this much data is run again
