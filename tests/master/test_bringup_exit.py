@@ -114,10 +114,15 @@ def test_without_the_exit_disarm_the_second_run_fails(drive: Drive, tmp_path: Pa
 def test_a_watchdog_stop_leaves_the_drive_disarmed(drive: Drive, tmp_path: Path) -> None:
     """The drive faults during the run (EMCY 0x2220): the loop's fault watchdog stops it; the exit path disarms."""
     node, tick = drive.node, drive.node.tick
+    enabled_at: list[int] = []
 
-    def faulting_tick(now: float) -> None:  # in the drive's own thread, at its 20th SYNC
-        if node.counters.syncs == 20 and node.state is c.DriveState.OPERATION_ENABLED:
-            node.raise_fault(cia301.EMCY_OVERCURRENT)
+    def faulting_tick(now: float) -> None:  # in the drive's own thread, 10 SYNCs into operation enabled (in
+        # control for the loop, whose enabler sees the state one cycle later, however long enabling took)
+        if node.state is c.DriveState.OPERATION_ENABLED:
+            if not enabled_at:
+                enabled_at.append(node.counters.syncs)
+            if node.counters.syncs == enabled_at[0] + 10:
+                node.raise_fault(cia301.EMCY_OVERCURRENT)
         tick(now)
 
     node.tick = faulting_tick  # type: ignore[method-assign]
