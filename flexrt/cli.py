@@ -11,7 +11,7 @@ from typing import NoReturn
 from flexrt.errors import FlexrtError
 
 # Subcommand modules under flexrt.commands, each with register(subparsers)
-COMMANDS = ("sim", "check", "run", "hil", "vcan", "probe", "recover", "faults")
+COMMANDS = ("sim", "check", "tune", "run", "hil", "vcan", "probe", "recover", "faults")
 
 
 class OneLineParser(argparse.ArgumentParser):

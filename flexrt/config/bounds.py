@@ -22,6 +22,7 @@ from typing import Any
 
 from flexrt.config.faults import FAULT_BOUNDS
 from flexrt.config.sections import ObjectRef, RunConfig
+from flexrt.config.tune import TUNE_BOUNDS
 from flexrt.errors import ConfigError
 
 U32 = "4294967295"
@@ -120,6 +121,7 @@ BOUNDS: dict[str, str] = {
     "hil.sdo_timeout": "(0, 60] s",
     "hil.bootup_timeout": "(0, 600] s",
     **FAULT_BOUNDS,  # the faults: section's ranges, beside its schema (flexrt.config.faults)
+    **TUNE_BOUNDS,  # the tune: section's (flexrt.config.tune)
 }
 FALLBACK = "[-1e9, 1e9]"  # a numeric field without its line in BOUNDS
 

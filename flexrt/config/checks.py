@@ -8,6 +8,7 @@ from pathlib import Path
 
 from flexrt.config.bounds import check_bounds
 from flexrt.config.sections import ControllerConfig, RunConfig
+from flexrt.config.tune import check_tune
 from flexrt.errors import ConfigError
 
 
@@ -60,6 +61,7 @@ def validate(cfg: RunConfig) -> RunConfig:
            "slowing the bench down needs emulator.clock: sync (the plant advances by whole SYNC periods)")
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",
            f"names no controller (have: {', '.join(cfg.controllers)})")
+    check_tune(cfg.tune, tuple(cfg.controllers))
     return cfg
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from flexrt.config.faults import FaultsConfig
+from flexrt.config.tune import TuneConfig
 
 
 @dataclass(frozen=True)
@@ -264,6 +265,7 @@ class RunConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     hil: HilConfig = field(default_factory=HilConfig)
     faults: FaultsConfig = field(default_factory=FaultsConfig)  # flexrt.config.faults
+    tune: TuneConfig = field(default_factory=TuneConfig)  # flexrt tune's search (flexrt.config.tune)
 
     @property
     def period(self) -> float:

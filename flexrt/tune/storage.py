@@ -1,0 +1,84 @@
+"""Where a study lives: an Optuna storage from a ``--storage`` URL, every failure one line.
+
+- a plain path (the default: ``study.log`` inside ``--out``): Optuna's JournalStorage on a file, appended under a
+  file lock, so that local processes (``--workers N``) and machines sharing a network file system with working
+  locks (NFSv4) can share it;
+- ``sqlite:///PATH``: Optuna's RDBStorage on SQLite (one machine);
+- ``postgresql://USER:PASSWORD@HOST:PORT/DB`` (or ``mysql+pymysql://...``): RDBStorage on a database server, the
+  cluster setup; workers record a heartbeat, so a trial of a killed worker is failed after the grace period;
+- ``grpc://HOST:PORT``: Optuna's gRPC storage proxy (``optuna.storages.run_grpc_proxy_server`` in front of one of
+  the above), for many workers without a database connection each (needs ``grpcio``).
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+from typing import Any
+
+from flexrt.errors import FlexrtError
+
+HEARTBEAT_S = 30  # RDB workers' heartbeat period [s]
+GRACE_S = 120  # a RUNNING trial without a heartbeat for this long is failed (its worker died)
+
+
+class StorageError(FlexrtError):
+    """The study's storage could not be opened; the message names the URL (without its password)."""
+
+    exit_code = 2
+
+
+def redact(url: str) -> str:
+    """``url`` with the password of ``scheme://user:password@host`` replaced by ``***``."""
+    return re.sub(r"^([a-z0-9+]+://[^:/@]*:)[^@]*@", r"\1***@", url)
+
+
+def open_storage(url: str) -> Any:
+    """The Optuna storage for ``url`` (see the module docstring); StorageError ``--storage ...: why`` otherwise."""
+    import optuna
+
+    label = f"--storage {redact(url)}"
+    scheme = re.match(r"^([A-Za-z][A-Za-z0-9+.-]*)://", url)
+    try:
+        if scheme is None:
+            from optuna.storages.journal import JournalFileBackend
+
+            path = Path(url)
+            if path.is_dir():
+                raise StorageError(f"{label}: is a folder (give a file, e.g. {path / 'study.log'})")
+            if not path.parent.is_dir():
+                raise StorageError(f"{label}: no folder {path.parent}")
+            return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+        name = scheme.group(1).lower()
+        if name == "grpc":
+            return _grpc(url, label)
+        if name.split("+")[0] not in ("sqlite", "postgresql", "mysql"):
+            raise StorageError(f"{label}: unknown scheme {name!r} (a file path, sqlite:///, postgresql://, "
+                               "mysql:// or grpc://)")
+        heartbeat = {} if name.startswith("sqlite") else {"heartbeat_interval": HEARTBEAT_S, "grace_period": GRACE_S}
+        with warnings.catch_warnings():  # the heartbeat is "experimental" (since Optuna 2.9)
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.storages.RDBStorage(url, engine_kwargs={"pool_pre_ping": True}, **heartbeat)
+    except StorageError:
+        raise
+    except ImportError as e:
+        cause = e.__cause__ if isinstance(e.__cause__, ImportError) else e
+        module = f"the Python module {cause.name!r}" if cause.name else "its database driver"
+        raise StorageError(f"{label}: needs {module} (pip install it)") from None
+    except Exception as e:  # noqa: BLE001 - SQLAlchemy's and the drivers' errors have no common base to name
+        raise StorageError(f"{label}: cannot open ({_first_line(e)})") from None
+
+
+def _grpc(url: str, label: str) -> Any:
+    m = re.fullmatch(r"grpc://([^:/]+):(\d{1,5})/?", url)
+    if m is None:
+        raise StorageError(f"{label}: expected grpc://HOST:PORT")
+    from optuna.storages import GrpcStorageProxy
+
+    return GrpcStorageProxy(host=m.group(1), port=int(m.group(2)))
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip().splitlines()
+    return (text[0] if text else type(e).__name__)[:300]

@@ -1,0 +1,206 @@
+"""The study: one Optuna study in a shared storage, filled by any number of worker processes on any machines.
+
+Every worker runs the same loop (:func:`work`): sample a design, evaluate it (:mod:`flexrt.tune.objective`),
+record its objectives and constraints (``Trial.set_constraint``: an infeasible trial is kept and marked, and the
+samplers prefer feasible ones), until the study holds ``target`` trials that are complete or running. A
+worker stopped by SIGINT or SIGTERM marks its running trial failed, so that re-running the same command resumes at
+the same count (a failed trial is not counted). The study remembers which controller and search space it was made
+for, and refuses to be resumed with another.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing
+import os
+import signal
+import socket
+import time
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+
+from flexrt.config import RunConfig, to_mapping
+from flexrt.errors import FlexrtError
+from flexrt.tune import space
+from flexrt.tune.objective import evaluate
+from flexrt.tune.storage import open_storage
+
+COUNTED = ("COMPLETE", "RUNNING")  # trial states that count towards --trials (a queued one is run first)
+CONSTRAINTS = ("observer_radius", "radius_nominal", "radius_worst", "diverged")
+
+
+class StudyError(FlexrtError):
+    """The study cannot be used as asked (made for another controller or search space)."""
+
+    exit_code = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """What a worker needs: the config, the controller tuned, the study's name and storage URL, the total trial
+    count, the base seed (None: random) and this worker's index (seeds differ between workers)."""
+
+    cfg: RunConfig
+    controller: str
+    study: str
+    storage: str
+    target: int
+    seed: int | None
+    worker: int = 0
+    quiet: bool = False
+
+
+def fingerprint(cfg: RunConfig, name: str) -> str:
+    """What a study is bound to: the tuned controller's kind, the search space and the judgement (the tune
+    section without its seed and reference config), as JSON."""
+    tune = dataclasses.replace(cfg.tune, seed=None, compare=None, controller=None)
+    return json.dumps({"controller": name, "kind": cfg.controllers[name].kind, "tune": to_mapping(tune)},
+                      sort_keys=True)
+
+
+def _sampler(cfg: RunConfig, seed: int | None) -> Any:
+    import optuna
+
+    if cfg.tune.sampler == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed)
+    with warnings.catch_warnings():  # multivariate TPE with grouping: "experimental" since Optuna 2.2, the
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)  # way for a conditional space
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True, group=True)
+
+
+def _worker_seed(base: int | None, worker: int, existing: int) -> int | None:
+    """A seed for this worker and this resume point: the same command gives the same designs, and a resumed or a
+    second worker does not replay the first's random start."""
+    if base is None:
+        return None
+    return int(np.random.SeedSequence([base, worker, existing]).generate_state(1)[0])
+
+
+def counted(study: Any) -> int:
+    from optuna.trial import TrialState
+
+    return len(study.get_trials(deepcopy=False, states=tuple(TrialState[s] for s in COUNTED)))
+
+
+def open_study(job: Job, create: bool) -> Any:
+    """The job's study, created if ``create`` and missing (then its first trials are the configured controller's
+    own design, and its gains under the other structures: :func:`~flexrt.tune.space.start_points`), else loaded;
+    StudyError if it was made for another controller or space."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)  # flexrt prints its own line per trial; an interrupted
+    storage = open_storage(job.storage)  # trial's warning would carry a traceback
+    mark = fingerprint(job.cfg, job.controller)
+    names = [s.study_name for s in optuna.get_all_study_summaries(storage, include_best_trial=False)]
+    if job.study not in names:
+        if not create:
+            raise StudyError(f"--study {job.study}: no such study in the storage")
+        try:
+            study = optuna.create_study(study_name=job.study, storage=storage, directions=["minimize", "minimize"])
+        except optuna.exceptions.DuplicatedStudyError:  # another worker created it just now
+            return open_study(job, create=False)
+        study.set_user_attr("fingerprint", mark)
+        cc = job.cfg.controllers[job.controller]
+        for params in space.start_points(job.cfg.tune, cc, job.cfg.sensing.delay_periods):
+            study.enqueue_trial(params)
+    else:
+        study = optuna.load_study(study_name=job.study, storage=storage)
+        for _ in range(50):  # its creator sets the fingerprint right after creating it
+            if "fingerprint" in study.user_attrs:
+                break
+            time.sleep(0.1)
+    if study.user_attrs.get("fingerprint") != mark:
+        was = json.loads(study.user_attrs.get("fingerprint", "{}") or "{}")
+        raise StudyError(f"--study {job.study}: made for controller {was.get('controller')!r} "
+                         f"({was.get('kind')}) with another tune: section; give another --study or the same config")
+    seed = _worker_seed(job.seed, job.worker, len(study.trials))
+    return optuna.load_study(study_name=job.study, storage=storage, sampler=_sampler(job.cfg, seed))
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt, so that Optuna marks the running trial failed as on Ctrl-C."""
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def work(job: Job, create: bool = True) -> int:
+    """Run trials until the study holds ``job.target`` counted trials; returns how many this worker ran."""
+    study = open_study(job, create)
+    cfg, name, tune = job.cfg, job.controller, job.cfg.tune
+    cc = cfg.controllers[name]
+    label = f"{socket.gethostname()}:{os.getpid()}"
+    ran = 0
+
+    def objective(trial: Any) -> tuple[float, float]:
+        nonlocal ran
+        params = space.suggest(trial, tune, cc, cfg.sensing.delay_periods)
+        t0 = time.perf_counter()
+        ev = evaluate(space.apply(cfg, name, params), name, tune.spread, tune.max_radius, tune.duration)
+        for key, value in zip(CONSTRAINTS, ev.constraints(), strict=True):
+            trial.set_constraint(key, value)
+        trial.set_user_attr("eval", ev.as_dict())
+        trial.set_user_attr("worker", label)
+        trial.set_user_attr("wall_s", time.perf_counter() - t0)
+        ran += 1
+        if not job.quiet:
+            verdict = "feasible" if ev.feasible else "infeasible"
+            print(f"trial {trial.number}: RMS e1 {1e3 * ev.rms_e1:.3f} mrad, TV {ev.tv:.3f} N m/s, worst radius "
+                  f"{ev.radius_worst:.4f}, {verdict} ({time.perf_counter() - t0:.1f} s, {label})", flush=True)
+        return ev.rms_e1, ev.tv
+
+    def enough(study: Any, _trial: Any) -> None:
+        if counted(study) >= job.target:
+            study.stop()
+
+    with _sigterm_as_interrupt():
+        if counted(study) < job.target:
+            study.optimize(objective, callbacks=[enough], catch=())
+    return ran
+
+
+def _child(job: Job, out: Any) -> None:
+    try:
+        out.put(("ok", work(job, create=False)))
+    except KeyboardInterrupt:
+        out.put(("interrupted", 0))
+    except FlexrtError as e:
+        out.put(("error", str(e)))
+
+
+def run_workers(job: Job, workers: int) -> list[int]:
+    """``workers`` local processes sharing the job's study (this process creates it and is worker 0); the
+    trials each ran. Ctrl-C stops them all, each marking its running trial failed."""
+    if workers == 1:
+        return [work(job)]
+    open_study(job, create=True)
+    ctx = multiprocessing.get_context("spawn")  # no storage connection inherited across a fork
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_child, args=(dataclasses.replace(job, worker=i), queue), daemon=True)
+             for i in range(1, workers)]
+    for p in procs:
+        p.start()
+    try:
+        ran = [work(job, create=False)]
+        results = [queue.get() for _ in procs]
+    finally:
+        for p in procs:
+            p.join(timeout=60)
+    errors = [r[1] for r in results if r[0] == "error"]
+    if errors:
+        raise StudyError(f"a worker failed: {errors[0]}")
+    if any(r[0] == "interrupted" for r in results):
+        raise KeyboardInterrupt
+    return ran + [int(r[1]) for r in results]
+
