@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import re
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from flexrt.errors import FlexrtError
 
 HEARTBEAT_S = 30  # RDB workers' heartbeat period [s]
 GRACE_S = 120  # a RUNNING trial without a heartbeat for this long is failed (its worker died)
+CREATE_RETRIES = 5
 
 
 class StorageError(FlexrtError):
@@ -56,10 +58,7 @@ def open_storage(url: str) -> Any:
         if name.split("+")[0] not in ("sqlite", "postgresql", "mysql"):
             raise StorageError(f"{label}: unknown scheme {name!r} (a file path, sqlite:///, postgresql://, "
                                "mysql:// or grpc://)")
-        heartbeat = {} if name.startswith("sqlite") else {"heartbeat_interval": HEARTBEAT_S, "grace_period": GRACE_S}
-        with warnings.catch_warnings():  # the heartbeat is "experimental" (since Optuna 2.9)
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            return optuna.storages.RDBStorage(url, engine_kwargs={"pool_pre_ping": True}, **heartbeat)
+        return _rdb(url, name)
     except StorageError:
         raise
     except ImportError as e:
@@ -68,6 +67,26 @@ def open_storage(url: str) -> Any:
         raise StorageError(f"{label}: needs {module} (pip install it)") from None
     except Exception as e:  # noqa: BLE001 - SQLAlchemy's and the drivers' errors have no common base to name
         raise StorageError(f"{label}: cannot open ({_first_line(e)})") from None
+
+
+def _rdb(url: str, scheme: str) -> Any:
+    """RDBStorage; when two workers start on a new database at once, the second's table creation collides with
+    the first's (a unique or "already exists" error): it opens the tables the first made, on a retry."""
+    import optuna
+    import sqlalchemy.exc
+
+    heartbeat = {} if scheme.startswith("sqlite") else {"heartbeat_interval": HEARTBEAT_S, "grace_period": GRACE_S}
+    for attempt in range(CREATE_RETRIES):
+        try:
+            with warnings.catch_warnings():  # the heartbeat is "experimental" (since Optuna 2.9)
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return optuna.storages.RDBStorage(url, engine_kwargs={"pool_pre_ping": True}, **heartbeat)
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError, sqlalchemy.exc.OperationalError) as e:
+            collided = isinstance(e, sqlalchemy.exc.IntegrityError) or "already exists" in str(e)
+            if not collided or attempt == CREATE_RETRIES - 1:
+                raise
+            time.sleep(0.2 * (attempt + 1))
+    raise AssertionError("unreachable")
 
 
 def _grpc(url: str, label: str) -> Any:

@@ -16,14 +16,16 @@ from typing import Any
 import pytest
 import yaml
 
-from flexrt.config import RunConfig, from_mapping
+from flexrt.config import RunConfig, from_mapping, to_mapping
 from flexrt.config.bounds import BOUNDS, FALLBACK, numeric_fields, range_of
 from flexrt.config.sections import ObjectRef
+from flexrt.config.tune import TuneConfig
 from flexrt.errors import ConfigError
 
 SHORT = {"duration": 0.02, "metrics": {"window": [0.0, 0.02]}}
 NOT_SIMULATED = ("duration", "hil.", "metrics.", "emulator.", "drive.sdo", "drive.vendor_id", "drive.product_code",
-                 "drive.node_id", "drive.heartbeat", "drive.torque_slope", "drive.quick_stop", "drive.abort_conn")
+                 "drive.node_id", "drive.heartbeat", "drive.torque_slope", "drive.quick_stop", "drive.abort_conn",
+                 "tune.")
 
 
 def _patterns(tp: Any, pattern: str = "") -> set[str]:
@@ -63,7 +65,9 @@ def test_every_line_of_the_table_names_a_field() -> None:
 
 
 def _default(root: Path) -> dict[str, Any]:
-    return {**yaml.safe_load((root / "config" / "default.yaml").read_text()), **SHORT}
+    # the tune: section, which default.yaml leaves at its defaults, written out so that _set reaches its list items
+    return {"tune": to_mapping(TuneConfig()), **yaml.safe_load((root / "config" / "default.yaml").read_text()),
+            **SHORT}
 
 
 def _set(data: dict[str, Any], path: str, value: Any) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""A tiny tuning problem: design A's plant and timing, 0.3 s per trial (17 plants), so that a study of a few
+"""A tiny tuning problem: design A's plant and timing, 0.15 s per trial (17 plants), so that a study of a few
 trials runs in seconds; and helpers that run ``flexrt tune`` as a real process."""
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ from typing import Any
 import pytest
 import yaml
 
-TINY = {"duration": 0.3, "metrics": {"window": [0.1, 0.3]},
+TINY = {"duration": 0.15, "metrics": {"window": [0.05, 0.15]},
         "tune": {"controller": "design_a", "seed": 7, "structure": False}}
 
 
 @pytest.fixture
 def tiny_config(root: Path, tmp_path: Path) -> Path:
-    """config/default.yaml cut to 0.3 s, tuning design_a (gains only)."""
+    """config/default.yaml cut to 0.15 s, tuning design_a (gains only)."""
     data: dict[str, Any] = yaml.safe_load((root / "config" / "default.yaml").read_text())
     data.update(TINY)
     path = tmp_path / "tiny.yaml"

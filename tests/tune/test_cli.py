@@ -1,5 +1,5 @@
 """``flexrt tune`` as a user runs it: outputs, reproducible with --seed, resumed after a stop, picks, and one-line
-errors. Each study is a few trials of 0.3 s (tiny_config) in a real process."""
+errors. Each study is a few trials of 0.15 s (tiny_config) in a real process."""
 
 from __future__ import annotations
 

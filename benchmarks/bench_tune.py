@@ -1,0 +1,60 @@
+"""Figures of one ``flexrt tune`` trial: the linearised check, and the whole evaluation (the check plus the true
+plant and the 16 corner plants, 10 s each at 1 kHz with CAN timing, one vectorised simulation), for design A;
+and the trials per minute of a short study in one process. Medians of ``--repeat`` runs (the host may be shared:
+say so with the figures).
+
+    python benchmarks/bench_tune.py [--repeat 3] [--trials 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from flexrt.cli import main  # noqa: E402
+from flexrt.config import load_config  # noqa: E402
+from flexrt.sim.stability import check_controller  # noqa: E402
+from flexrt.tune.objective import evaluate  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _timed(fn, repeat: int) -> list[float]:
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def main_bench() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--trials", type=int, default=6, help="trials of the short study (0: skip it)")
+    args = ap.parse_args()
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    check = _timed(lambda: check_controller(cfg, "design_a"), args.repeat)
+    print(f"linearised check (17 Jacobians' radii): median {statistics.median(check):.3f} s of {args.repeat}")
+    trial = _timed(lambda: evaluate(cfg, "design_a", 0.15, 0.995), args.repeat)
+    print(f"one trial, design A (check + 17 plants x 10 s at 1 kHz): median {statistics.median(trial):.2f} s, "
+          f"min {min(trial):.2f} s of {args.repeat}")
+    if args.trials:
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            main(["tune", str(ROOT / "config" / "tune-from-paper.yaml"), "--trials", str(args.trials), "--out", d,
+                  "--seed", "1", "--quiet"])
+            wall = time.perf_counter() - t0
+        print(f"study of {args.trials} trials from config/tune-from-paper.yaml, one worker, with the report: "
+              f"{wall:.1f} s ({60 * args.trials / wall:.1f} trials/min, infeasible ones not simulated)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main_bench())
