@@ -74,9 +74,10 @@ def full_duration_front(cfg: RunConfig, name: str, front: list[Point]) -> list[P
 
 
 def tuned_config(cfg: RunConfig, name: str, point: Point, compare: Path | None) -> dict[str, Any]:
-    """The plain-data config with ``name`` set to ``point`` (``tune.compare`` made absolute, so that the file
-    loads from anywhere)."""
+    """The plain-data config with ``name`` set to ``point`` and made the bench's controller (``hil.controller``:
+    ``flexrt hil tuned.yaml`` runs it), ``tune.compare`` made absolute, so that the file loads from anywhere."""
     tuned = space.apply(cfg, name, point.params)
+    tuned = dataclasses.replace(tuned, hil=dataclasses.replace(tuned.hil, controller=name))
     data = to_mapping(tuned)
     data["tune"]["compare"] = str(compare) if compare is not None else None
     return data

@@ -10,6 +10,7 @@ that the observer is one number whatever the configured controller had (the pape
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Protocol
 
 from flexrt.config import ObserverDesignConfig, RunConfig, validate
@@ -46,20 +47,26 @@ def suggest(trial: Suggests, tune: TuneConfig, cc: ControllerConfig, delay_perio
 
 
 def start_point(tune: TuneConfig, cc: ControllerConfig) -> dict[str, Any]:
-    """The configured controller's own values of the searched fields that lie inside their ranges: the study's
-    first trial, so that the search starts from the user's design (a value outside a range is left to the
-    sampler)."""
+    """The configured controller's own values of the searched fields: the study's first trial, so that the search
+    starts from the user's design. A field the design has no value for in the space (raw observer gains, no
+    torque low-pass) or whose value lies outside its range starts at the range's geometric centre: a fixed point
+    rather than a random one, so that the structures :func:`start_points` adds are compared on equal terms."""
     values: dict[str, Any] = {f"k{i + 1}": v for i, v in enumerate(cc.k)}
     spans: dict[str, tuple[float, float] | None] = {f"k{i + 1}": tune.k[i] for i in range(4)}
     if cc.kind == "cfb_delta":
         values["kappa"], spans["kappa"] = cc.kappa, tune.kappa
     if cc.kind != "smc_backstepping":
         values["filter.wn"], spans["filter.wn"] = cc.filter.wn, tune.wn
-    if cc.torque_lowpass is not None:
-        values["torque_lowpass"], spans["torque_lowpass"] = cc.torque_lowpass, tune.torque_lowpass
-    if cc.observer.design is not None and cc.observer.design.pattern == "butterworth":
-        values["observer.radius"], spans["observer.radius"] = cc.observer.design.radius, tune.observer_radius
-    out = {k: v for k, v in values.items() if spans[k] is not None and spans[k][0] <= v <= spans[k][1]}
+    values["torque_lowpass"], spans["torque_lowpass"] = cc.torque_lowpass, tune.torque_lowpass
+    design = cc.observer.design
+    own_radius = design.radius if design is not None and design.pattern == "butterworth" else None
+    values["observer.radius"], spans["observer.radius"] = own_radius, tune.observer_radius
+    out: dict[str, Any] = {}
+    for key, span in spans.items():
+        if span is None:
+            continue
+        v = values[key]
+        out[key] = v if v is not None and span[0] <= v <= span[1] else math.sqrt(span[0] * span[1])
     if tune.structure:
         out["observer.delay_aware"] = cc.observer.delay_aware
         out["observer.friction_in_model"] = cc.observer.friction_in_model

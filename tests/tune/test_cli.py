@@ -39,6 +39,7 @@ def test_a_study_writes_its_front_and_a_tuned_config_and_the_same_seed_gives_the
     picked = summary["picked"]["params"]
     cc = tuned.controllers["design_a"]
     assert cc.k == tuple(picked[f"k{i}"] for i in range(1, 5)) and cc.filter.wn == picked["filter.wn"]
+    assert tuned.hil_controller() == "design_a"
     rows = list(csv.DictReader((out / "pareto.csv").read_text().splitlines()))
     assert summary["picked"]["trial"] in [int(r["trial"]) for r in rows]
     for name, seed in (("b", "11"), ("c", "12")):
@@ -68,7 +69,7 @@ def test_an_interrupted_study_resumes_where_it_stopped(tiny_config: Path, tmp_pa
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (log.is_file() and len(_complete(log)) >= 2):
         time.sleep(0.3)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGTERM)  # as Ctrl-C (SIGINT), which a background shell's children ignore
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and err.strip().splitlines() == ["flexrt tune: interrupted"], err
     trials = trials_of(str(log), STUDY)

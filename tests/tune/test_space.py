@@ -33,10 +33,23 @@ def test_the_start_point_is_the_configured_design_where_it_lies_in_the_ranges(ro
     start = space.start_point(cfg.tune, cc)
     assert start["k1"] == 53.1 and start["filter.wn"] == 800.0 and start["observer.radius"] == 400.0
     assert start["predictor"] is True
-    narrow = TuneConfig(wn=(100.0, 500.0))
-    assert "filter.wn" not in space.start_point(narrow, cc)  # outside its range: left to the sampler
+    narrow = TuneConfig(wn=(100.0, 400.0))
+    assert space.start_point(narrow, cc)["filter.wn"] == pytest.approx(200.0)  # outside: the range's centre
     # the start point reproduces the controller exactly
     assert space.apply(cfg, "design_a", start).controllers["design_a"] == cc
+
+
+def test_what_the_paper_design_lacks_starts_at_the_ranges_centre(root: Path) -> None:
+    cfg = load_config(root / "config" / "tune-from-paper.yaml")
+    cc = cfg.controllers["paper_delta"]
+    start = space.start_point(cfg.tune, cc)
+    assert start["observer.radius"] == pytest.approx((50.0 * 2000.0) ** 0.5)  # raw gains: no radius of its own
+    assert start["torque_lowpass"] == pytest.approx((100.0 * 3000.0) ** 0.5)  # no low-pass configured
+    assert start["filter.wn"] == 600.0 and start["observer.friction_in_model"] is False
+    points = space.start_points(cfg.tune, cc, cfg.sensing.delay_periods)
+    structures = {(p["observer.delay_aware"], p["observer.friction_in_model"], p.get("predictor")) for p in points}
+    assert len(points) == len(structures) == 6 and points[0] == start
+    assert all(p["observer.radius"] == start["observer.radius"] for p in points)
 
 
 def test_smc_searches_no_filter_and_no_kappa(root: Path) -> None:
