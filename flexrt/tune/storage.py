@@ -1,8 +1,8 @@
 """Where a study lives: an Optuna storage from a ``--storage`` URL, every failure one line.
 
-- a plain path (the default: ``study.log`` inside ``--out``): Optuna's JournalStorage on a file, appended under a
-  file lock, so that local processes (``--workers N``) and machines sharing a network file system with working
-  locks (NFSv4) can share it;
+- a plain path (the default: ``study.log`` inside ``--out``): Optuna's JournalStorage on a file, appended under its
+  lock (an atomic symlink), so that local processes (``--workers N``) and machines sharing a network file system
+  can share it;
 - ``sqlite:///PATH``: Optuna's RDBStorage on SQLite (one machine);
 - ``postgresql://USER:PASSWORD@HOST:PORT/DB`` (or ``mysql+pymysql://...``): RDBStorage on a database server, the
   cluster setup; workers record a heartbeat, so a trial of a killed worker is failed after the grace period;
