@@ -1,7 +1,7 @@
 """Figures of one ``flexrt tune`` trial: the linearised check, and the whole evaluation (the check plus the true
 plant and the 16 corner plants, 10 s each at 1 kHz with CAN timing, one vectorised simulation), for design A;
-and the trials per minute of a short study in one process. Medians of ``--repeat`` runs (the host may be shared:
-say so with the figures).
+and the trials per minute of a short study in one process (without the report). Medians of ``--repeat`` runs
+(the host may be shared: say so with the figures).
 
     python benchmarks/bench_tune.py [--repeat 3] [--trials 6]
 """
@@ -17,10 +17,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from flexrt.cli import main  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
 from flexrt.sim.stability import check_controller  # noqa: E402
 from flexrt.tune.objective import evaluate  # noqa: E402
+from flexrt.tune.study import Job, work  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,13 +46,14 @@ def main_bench() -> int:
     print(f"one trial, design A (check + 17 plants x 10 s at 1 kHz): median {statistics.median(trial):.2f} s, "
           f"min {min(trial):.2f} s of {args.repeat}")
     if args.trials:
+        paper = load_config(ROOT / "config" / "tune-from-paper.yaml")
         with tempfile.TemporaryDirectory() as d:
+            job = Job(paper, "paper_delta", "bench", str(Path(d) / "study.log"), args.trials, 1, quiet=True)
             t0 = time.perf_counter()
-            main(["tune", str(ROOT / "config" / "tune-from-paper.yaml"), "--trials", str(args.trials), "--out", d,
-                  "--seed", "1", "--quiet"])
+            ran = work(job)
             wall = time.perf_counter() - t0
-        print(f"study of {args.trials} trials from config/tune-from-paper.yaml, one worker, with the report: "
-              f"{wall:.1f} s ({60 * args.trials / wall:.1f} trials/min, infeasible ones not simulated)")
+        print(f"study of {ran} trials from config/tune-from-paper.yaml (its 6 start designs first), one worker, "
+              f"no report: {wall:.1f} s ({60 * ran / wall:.1f} trials/min)")
     return 0
 
 
