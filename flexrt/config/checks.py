@@ -3,6 +3,7 @@ of :mod:`flexrt.config.bounds`), then what ties fields together (counts, pattern
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -61,7 +62,7 @@ def validate(cfg: RunConfig) -> RunConfig:
            "slowing the bench down needs emulator.clock: sync (the plant advances by whole SYNC periods)")
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",
            f"names no controller (have: {', '.join(cfg.controllers)})")
-    check_tune(cfg.tune, tuple(cfg.controllers))
+    check_tune(cfg.tune, tuple(cfg.controllers), math.pi * cfg.rate_hz)
     return cfg
 
 

@@ -43,9 +43,11 @@ class TuneConfig:
 TUNE_BOUNDS: dict[str, str] = {
     "tune.k[*][*]": "(0, 1e5)",
     "tune.kappa[*]": "(0, 1e6] 1/s^2",
-    "tune.wn[*]": "(0, nyquist] rad/s",
-    "tune.torque_lowpass[*]": "(0, nyquist] rad/s",
-    "tune.observer_radius[*]": "(0, nyquist] rad/s",
+    # a frequency range's high end may lie above the Nyquist frequency pi x rate_hz (the defaults do at a low
+    # rate): it is searched up to it (flexrt.tune.space); its low end must lie below it (check_tune)
+    "tune.wn[*]": "(0, 1e6] rad/s",
+    "tune.torque_lowpass[*]": "(0, 1e6] rad/s",
+    "tune.observer_radius[*]": "(0, 1e6] rad/s",
     "tune.spread": "[0, 0.9)",
     "tune.max_radius": "(0, 1)",
     "tune.duration": "(0, 3600] s",
@@ -53,13 +55,18 @@ TUNE_BOUNDS: dict[str, str] = {
 }
 
 
-def check_tune(t: TuneConfig, controllers: tuple[str, ...]) -> None:
-    """Each range low < high; ``controller`` names one of ``controllers``. Raises ConfigError ``tune...: ...``."""
+def check_tune(t: TuneConfig, controllers: tuple[str, ...], nyquist: float) -> None:
+    """Each range low < high, a frequency range's low end below ``nyquist`` [rad/s]; ``controller`` names one of
+    ``controllers``. Raises ConfigError ``tune...: ...``."""
     spans: list[tuple[str, Span | None]] = [(f"tune.k[{i}]", s) for i, s in enumerate(t.k)]
     spans += [("tune.kappa", t.kappa), ("tune.wn", t.wn), ("tune.torque_lowpass", t.torque_lowpass),
               ("tune.observer_radius", t.observer_radius)]
     for path, span in spans:
         if span is not None and not span[0] < span[1]:
             raise ConfigError(f"{path}: needs low < high, got [{span[0]:g}, {span[1]:g}]")
+    for path, span in spans[5:]:
+        if span is not None and span[0] >= nyquist:
+            raise ConfigError(f"{path}: low end {span[0]:g} rad/s is not below the Nyquist frequency pi x rate_hz "
+                              f"= {nyquist:g} rad/s")
     if t.controller is not None and t.controller not in controllers:
         raise ConfigError(f"tune.controller: names no controller (have: {', '.join(controllers)})")

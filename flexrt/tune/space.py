@@ -26,24 +26,30 @@ class Suggests(Protocol):
     def suggest_categorical(self, name: str, choices: Any) -> Any: ...
 
 
-def suggest(trial: Suggests, tune: TuneConfig, cc: ControllerConfig, delay_periods: int) -> dict[str, Any]:
+def suggest(trial: Suggests, tune: TuneConfig, cc: ControllerConfig, delay_periods: int,
+            nyquist: float = math.inf) -> dict[str, Any]:
     """One point of the space, sampled by ``trial`` (conditional: ``predictor`` only with a delay-aware observer
-    and a one-period delay, as the config's checks require)."""
+    and a one-period delay, as the config's checks require); frequencies up to ``nyquist`` [rad/s] at most."""
     p: dict[str, Any] = {f"k{i + 1}": trial.suggest_float(f"k{i + 1}", *tune.k[i], log=True) for i in range(4)}
     if cc.kind == "cfb_delta":
         p["kappa"] = trial.suggest_float("kappa", *tune.kappa, log=True)
     if cc.kind != "smc_backstepping":
-        p["filter.wn"] = trial.suggest_float("filter.wn", *tune.wn, log=True)
+        p["filter.wn"] = trial.suggest_float("filter.wn", *_below(tune.wn, nyquist), log=True)
     if tune.torque_lowpass is not None:
-        p["torque_lowpass"] = trial.suggest_float("torque_lowpass", *tune.torque_lowpass, log=True)
+        p["torque_lowpass"] = trial.suggest_float("torque_lowpass", *_below(tune.torque_lowpass, nyquist), log=True)
     if tune.observer_radius is not None:
-        p["observer.radius"] = trial.suggest_float("observer.radius", *tune.observer_radius, log=True)
+        p["observer.radius"] = trial.suggest_float("observer.radius", *_below(tune.observer_radius, nyquist),
+                                                   log=True)
     if tune.structure:
         p["observer.delay_aware"] = trial.suggest_categorical("observer.delay_aware", [True, False])
         p["observer.friction_in_model"] = trial.suggest_categorical("observer.friction_in_model", [True, False])
         if cc.kind == "cfb_delta" and delay_periods == 1 and p["observer.delay_aware"]:
             p["predictor"] = trial.suggest_categorical("predictor", [True, False])
     return p
+
+
+def _below(span: tuple[float, float], nyquist: float) -> tuple[float, float]:
+    return span[0], min(span[1], nyquist)
 
 
 def start_point(tune: TuneConfig, cc: ControllerConfig) -> dict[str, Any]:

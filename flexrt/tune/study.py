@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import multiprocessing
 import os
 import signal
@@ -145,7 +146,7 @@ def work(job: Job, create: bool = True) -> int:
 
     def objective(trial: Any) -> tuple[float, float]:
         nonlocal ran
-        params = space.suggest(trial, tune, cc, cfg.sensing.delay_periods)
+        params = space.suggest(trial, tune, cc, cfg.sensing.delay_periods, math.pi * cfg.rate_hz)
         t0 = time.perf_counter()
         ev = evaluate(space.apply(cfg, name, params), name, tune.spread, tune.max_radius, tune.duration)
         for key, value in zip(CONSTRAINTS, ev.constraints(), strict=True):

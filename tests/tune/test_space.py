@@ -67,6 +67,13 @@ def test_a_range_with_low_not_below_high_is_refused_at_load(root: Path, tmp_path
     (tmp_path / "c.yaml").write_text(text)
     with pytest.raises(ConfigError, match=r"^tune\.wn: needs low < high, got \[900, 800\]$"):
         load_config(tmp_path / "c.yaml")
-    (tmp_path / "d.yaml").write_text((root / "config" / "default.yaml").read_text() + "tune: {wn: [100, 4000]}\n")
-    with pytest.raises(ConfigError, match=r"^tune\.wn\[1\]: must be in \(0, 3141\.59\] rad/s"):
+    (tmp_path / "d.yaml").write_text((root / "config" / "default.yaml").read_text() + "tune: {wn: [3200, 4000]}\n")
+    with pytest.raises(ConfigError, match=r"^tune\.wn: low end 3200 rad/s is not below the Nyquist frequency"):
         load_config(tmp_path / "d.yaml")
+    (tmp_path / "e.yaml").write_text((root / "config" / "default.yaml").read_text() + "tune: {wn: [100, 4000]}\n")
+    cfg = load_config(tmp_path / "e.yaml")  # a high end above Nyquist is searched up to it
+    trial = optuna.trial.FixedTrial({"k1": 50.0, "k2": 50.0, "k3": 50.0, "k4": 50.0, "kappa": 0.01,
+                                     "filter.wn": 3141.0, "torque_lowpass": 500.0, "observer.radius": 300.0,
+                                     "observer.delay_aware": True, "observer.friction_in_model": True,
+                                     "predictor": True})
+    assert space.suggest(trial, cfg.tune, cfg.controllers["design_a"], 1, 3141.59)["filter.wn"] == 3141.0
