@@ -22,6 +22,7 @@ from typing import Any
 
 from flexrt.config.faults import FAULT_BOUNDS
 from flexrt.config.sections import ObjectRef, RunConfig
+from flexrt.config.tune import TUNE_BOUNDS
 from flexrt.errors import ConfigError
 
 U32 = "4294967295"
@@ -142,6 +143,7 @@ BOUNDS: dict[str, str] = {
     "identify.seed": "[0, 4294967295]",
     "identify.holdout": "[0.05, 0.5]",
     **FAULT_BOUNDS,  # the faults: section's ranges, beside its schema (flexrt.config.faults)
+    **TUNE_BOUNDS,  # the tune: section's (flexrt.config.tune)
 }
 FALLBACK = "[-1e9, 1e9]"  # a numeric field without its line in BOUNDS
 

@@ -3,11 +3,13 @@ of :mod:`flexrt.config.bounds`), then what ties fields together (counts, pattern
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
 from flexrt.config.bounds import check_bounds
 from flexrt.config.sections import ControllerConfig, RunConfig
+from flexrt.config.tune import check_tune
 from flexrt.errors import ConfigError
 
 
@@ -71,6 +73,7 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",
            f"names no controller (have: {', '.join(cfg.controllers)})")
     _validate_identify(cfg)
+    check_tune(cfg.tune, tuple(cfg.controllers), math.pi * cfg.rate_hz)
     return cfg
 
 

@@ -13,6 +13,7 @@ from typing import Any, Literal
 from flexrt.config.faults import FaultsConfig
 from flexrt.config.identify import IdentifyConfig
 from flexrt.config.jitter import JitterConfig
+from flexrt.config.tune import TuneConfig
 
 
 @dataclass(frozen=True)
@@ -278,6 +279,7 @@ class RunConfig:
     hil: HilConfig = field(default_factory=HilConfig)
     faults: FaultsConfig = field(default_factory=FaultsConfig)  # flexrt.config.faults
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)  # flexrt.config.identify
+    tune: TuneConfig = field(default_factory=TuneConfig)  # flexrt tune's search (flexrt.config.tune)
 
     @property
     def period(self) -> float:
