@@ -10,25 +10,21 @@ reports them. Constraints (feasible when every value is <= 0, Optuna's conventio
   without diverging, counted.
 
 A design that fails the linearised check is not simulated (it is infeasible whatever the simulation says; the
-check takes ~0.1 s, a simulation seconds): its objectives are +inf, which Optuna keeps, with the trial marked
-infeasible. The plants run in one vectorised :func:`~flexrt.sim.closed_loop.simulate_batch` (plant 0 is the true
-plant, bit for bit what ``flexrt sim`` runs).
+compiled check takes ~0.05 s, the 17 plants' simulation ~0.4 s): its objectives are +inf, which Optuna keeps, with
+the trial marked infeasible. The plants are one :func:`~flexrt.sim.trial.run_trial` (plant 0 is the true plant,
+bit for bit what ``flexrt sim`` runs; the batch is compiled from the one control step, :mod:`flexrt.sim.compiled`).
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from flexrt.config import RunConfig
-from flexrt.sim.closed_loop import simulate_batch
-from flexrt.sim.metrics import batch_rms_e1, total_variation_rate
 from flexrt.sim.stability import check_controller
-
-AXES = ("I", "J", "K", "MgL")
+from flexrt.sim.trial import run_trial
 
 
 @dataclass(frozen=True)
@@ -59,38 +55,22 @@ class Evaluation:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
-def corner_factors(spread: float = 0.15) -> np.ndarray:
-    """(16, 4): every corner of the box I, J, K, MgL at nominal x (1 +/- spread)."""
-    return np.array([[s * spread for s in signs] for signs in itertools.product((-1.0, 1.0), repeat=4)])
-
-
-def true_factors(cfg: RunConfig) -> np.ndarray:
-    """(1, 4): the configured true plant's deviations of I, J, K, MgL."""
-    return np.array([[cfg.plant.perturbation.get(a, 0.0) for a in AXES]])
-
-
-def evaluate(cfg: RunConfig, name: str, spread: float, max_radius: float, duration: float | None = None) -> Evaluation:
+def evaluate(cfg: RunConfig, name: str, spread: float, max_radius: float, duration: float | None = None,
+             threads: int | None = None) -> Evaluation:
     """Controller ``name`` of ``cfg`` judged as described in the module docstring; ``duration`` [s] of
-    simulation (default ``cfg.duration``; the metrics window is clipped to it)."""
-    report = check_controller(cfg, name)
+    simulation (default ``cfg.duration``; the metrics window is clipped to it); ``threads``: the plants' threads
+    (1 when several worker processes share the CPUs)."""
+    report = check_controller(cfg, name, compiled=True)
     obs = float(report["observer_radius"])
     nom = float(report["closed_loop_radius"]["nominal"])
     worst = float(report["closed_loop_radius"]["worst_corner"])
     radii = np.array([obs, nom, worst])
     if not (np.all(np.isfinite(radii)) and np.all(radii <= max_radius)):
         return Evaluation(math.inf, math.inf, obs, nom, worst, -1, math.nan, max_radius)
-    factors = np.vstack([true_factors(cfg), corner_factors(spread)])
-    res = simulate_batch(cfg, name, factors, duration)
-    steps = res.e1.shape[0]
-    t = np.arange(steps) * cfg.period
-    window = cfg.metrics.window
-    rms = batch_rms_e1(res.e1, t, window)
-    m = (t >= window[0]) & (t <= window[1])
-    if res.diverged[0] or m.sum() < 2:
+    trial = run_trial(cfg, name, duration, spread, threads)
+    rms_true, tv = float(trial.rms_e1[0]), float(trial.tv[0])
+    if not (math.isfinite(rms_true) and math.isfinite(tv)):  # diverged, or no sample in the window
         rms_true, tv = math.inf, math.inf
-    else:
-        rms_true = float(rms[0])
-        tv = total_variation_rate(res.u[m, 0], float(t[m][-1] - t[m][0]))
-    corners = rms[1:][~res.diverged[1:]]
+    corners = trial.rms_e1[1:][~trial.diverged[1:]]
     worst_rms = float(np.max(corners)) if corners.size else math.nan
-    return Evaluation(rms_true, tv, obs, nom, worst, int(res.diverged.sum()), worst_rms, max_radius)
+    return Evaluation(rms_true, tv, obs, nom, worst, int(trial.diverged.sum()), worst_rms, max_radius)

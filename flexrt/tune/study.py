@@ -44,7 +44,8 @@ class StudyError(FlexrtError):
 @dataclasses.dataclass(frozen=True)
 class Job:
     """What a worker needs: the config, the controller tuned, the study's name and storage URL, the total trial
-    count, the base seed (None: random) and this worker's index (seeds differ between workers)."""
+    count, the base seed (None: random), this worker's index (seeds differ between workers) and the threads a
+    trial's plants run on (None: one per CPU; 1 when several local workers share the CPUs)."""
 
     cfg: RunConfig
     controller: str
@@ -54,6 +55,7 @@ class Job:
     seed: int | None
     worker: int = 0
     quiet: bool = False
+    threads: int | None = None
 
 
 def fingerprint(cfg: RunConfig, name: str) -> str:
@@ -148,7 +150,8 @@ def work(job: Job, create: bool = True) -> int:
         nonlocal ran
         params = space.suggest(trial, tune, cc, cfg.sensing.delay_periods, math.pi * cfg.rate_hz)
         t0 = time.perf_counter()
-        ev = evaluate(space.apply(cfg, name, params), name, tune.spread, tune.max_radius, tune.duration)
+        ev = evaluate(space.apply(cfg, name, params), name, tune.spread, tune.max_radius, tune.duration,
+                      job.threads)
         for key, value in zip(CONSTRAINTS, ev.constraints(), strict=True):
             trial.set_constraint(key, value)
         trial.set_user_attr("eval", ev.as_dict())
@@ -185,6 +188,7 @@ def run_workers(job: Job, workers: int) -> list[int]:
     trials each ran. Ctrl-C stops them all, each marking its running trial failed."""
     if workers == 1:
         return [work(job)]
+    job = dataclasses.replace(job, threads=1)  # the workers are the parallelism
     open_study(job, create=True)
     ctx = multiprocessing.get_context("spawn")  # no storage connection inherited across a fork
     queue = ctx.Queue()

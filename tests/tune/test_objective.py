@@ -13,7 +13,8 @@ import pytest
 from flexrt.config import load_config
 from flexrt.sim.closed_loop import simulate
 from flexrt.sim.metrics import trace_metrics
-from flexrt.tune.objective import corner_factors, evaluate
+from flexrt.sim.trial import corner_factors
+from flexrt.tune.objective import evaluate
 
 
 def test_the_objectives_are_flexrt_sims_figures_on_the_true_plant(tiny_config: Path) -> None:
