@@ -91,7 +91,7 @@ def test_the_data_path_layers() -> None:
         "flexrt.model": {"flexrt.ops", "flexrt.config", "flexrt.errors"},
         "flexrt.control": {"flexrt.model", "flexrt.ops", "flexrt.config", "flexrt.errors"},
         "flexrt.sim": {"flexrt.control", "flexrt.model", "flexrt.ops", "flexrt.config", "flexrt.errors"},
-        "flexrt.tune": {"flexrt.sim", "flexrt.config", "flexrt.errors"},
+        "flexrt.tune": {"flexrt.sim", "flexrt.config", "flexrt.errors", "flexrt.rt"},
         "flexrt.bus": {"flexrt.config", "flexrt.errors", "flexrt.rt"},
         "flexrt.recording": {"flexrt.protocol", "flexrt.errors"},
         "flexrt.master": {"flexrt.protocol", "flexrt.model", "flexrt.rt", "flexrt.bus", "flexrt.config",

@@ -27,6 +27,7 @@ import numpy as np
 
 from flexrt.config import RunConfig, to_mapping
 from flexrt.errors import FlexrtError
+from flexrt.rt.signals import handling
 from flexrt.tune import space
 from flexrt.tune.objective import evaluate
 from flexrt.tune.storage import open_storage
@@ -125,17 +126,32 @@ def open_study(job: Job, create: bool) -> Any:
     return optuna.load_study(study_name=job.study, storage=storage, sampler=_sampler(job.cfg, seed))
 
 
+class _Interruption:
+    """Whether SIGINT or SIGTERM came (see :func:`_interruptible`)."""
+
+    requested = False
+
+    def check(self) -> None:
+        """Raise the interruption now if it came and its own raise was lost."""
+        if self.requested:
+            raise KeyboardInterrupt
+
+
 @contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM raises KeyboardInterrupt, so that Optuna marks the running trial failed as on Ctrl-C."""
+def _interruptible() -> Iterator[_Interruption]:
+    """SIGINT and SIGTERM raise KeyboardInterrupt, so that Optuna marks the running trial failed as on Ctrl-C.
+
+    A raise from a signal handler is lost when it lands in a ``__del__`` (Python only prints "Exception ignored"):
+    numba's compiler frees its LLVM objects that way, and a study interrupted while it compiled ran on (seen in
+    CI). So the interruption is also remembered, and checked after each trial."""
+    flag = _Interruption()
+
     def handler(signum: int, frame: Any) -> None:
+        flag.requested = True
         raise KeyboardInterrupt
 
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
+    with handling(handler, (signal.SIGINT, signal.SIGTERM)):
+        yield flag
 
 
 def work(job: Job, create: bool = True) -> int:
@@ -162,13 +178,14 @@ def work(job: Job, create: bool = True) -> int:
             verdict = "feasible" if ev.feasible else "infeasible"
             print(f"trial {trial.number}: RMS e1 {1e3 * ev.rms_e1:.3f} mrad, TV {ev.tv:.3f} N m/s, worst radius "
                   f"{ev.radius_worst:.4f}, {verdict} ({time.perf_counter() - t0:.1f} s, {label})", flush=True)
+        interruption.check()  # one whose raise was lost during the trial: this trial ends as interrupted
         return ev.rms_e1, ev.tv
 
     def enough(study: Any, _trial: Any) -> None:
         if counted(study) >= job.target:
             study.stop()
 
-    with _sigterm_as_interrupt():
+    with _interruptible() as interruption:
         if counted(study) < job.target:
             study.optimize(objective, callbacks=[enough], catch=())
     return ran
