@@ -179,7 +179,7 @@ def test_no_answer_is_one_line(tmp_path, capsys) -> None:
     """Nobody on the channel: one line on stderr, non-zero, no traceback."""
     code, out, err = _probe(tmp_path, f"probe-{uuid.uuid4().hex[:10]}", _mapping("maxon-epos4.eds"), capsys)
     assert code != 0 and out == ""
-    assert err.splitlines() == ["flexrt probe: no SDO answer from node 1 within 0.2 s: nothing at all on the bus: "
+    assert err.splitlines() == ["flexrt probe: no SDO answer from node 1 within 0.5 s: nothing at all on the bus: "
                                 "drive powered and connected, the bus up at the drive's bitrate? (a wrong bitrate "
                                 "shows as error frames on a real controller; a bus-off one stays silent without "
                                 "restart-ms)"]
@@ -227,7 +227,7 @@ def test_a_silent_drive_is_one_line_with_the_likely_cause(tmp_path, capsys, msg:
     with Beating(channel, msg):
         code, out, err = _probe(tmp_path, channel, _mapping("maxon-epos4.eds"), capsys)
     assert code == 3 and out == "" and len(err.splitlines()) == 1
-    assert re.match(r"^flexrt probe: no SDO answer from node 1 within 0.2 s: " + cause, err), err
+    assert re.match(r"^flexrt probe: no SDO answer from node 1 within 0.5 s: " + cause, err), err
 
 
 def test_a_stopped_drive_is_named_so(play, tmp_path, capsys) -> None:
@@ -237,7 +237,7 @@ def test_a_stopped_drive_is_named_so(play, tmp_path, capsys) -> None:
     master.shutdown()
     code, _, err = _probe(tmp_path, p.channel, _mapping("maxon-epos4.eds"), capsys)
     assert code == 3 and err.splitlines() == [
-        "flexrt probe: no SDO answer from node 1 within 0.2 s: node 1's heartbeat says NMT stopped, where no SDO is "
+        "flexrt probe: no SDO answer from node 1 within 0.5 s: node 1's heartbeat says NMT stopped, where no SDO is "
         "served: NMT pre-operational (or a power cycle) first"]
 
 

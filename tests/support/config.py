@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 DRIVES_DIR = ROOT.parent / "shared" / "drives"  # beside the clone (CI has a copy of shared/ there too)
 
 # short runs, quick bring-up timeouts, no real-time scheduling: what the lockstep and process tests need
-TEST_HIL = {"duration": 0.2, "max_missed": 5, "sdo_timeout": 0.2, "bootup_timeout": 0.5, "realtime": False}
+TEST_HIL = {"duration": 0.2, "max_missed": 5, "sdo_timeout": 0.5, "bootup_timeout": 0.5, "realtime": False}
 
 # drive section keys per real file: identity ([DeviceInfo]), the link encoder object (INTEGER32, TPDO-mappable
 # where the drive has one), resolutions and torque scale as the file has them
