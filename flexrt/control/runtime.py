@@ -123,6 +123,8 @@ class ControlStep:
         self.gap = 0  # samples coasted in the last gap
         self.step_peak = 0.0  # [N m] the largest recent step of the command (decaying by STEP_PEAK_DECAY a sample)
         self.gap_step = self.recovery_step  # [N m] the bound of the present gap
+        self.gap_in_recovery = False  # the present gap began while a recovery was under way
+        self.after_gap = False  # this measurement is the first after a gap (its step is no measure of the law's)
 
     def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None,
                  d_true: tuple[Any, Any] | None = None) -> Any:
@@ -150,15 +152,18 @@ class ControlStep:
         prior = obs.xh
         if y is None or not command:
             if not self.coasting:  # the gap begins: the bound is the larger of recovery_step and the law's recent
-                self.gap = 0  # steps (a start-up transient must not be throttled by a gap inside it)
-                self.gap_step = max(self.recovery_step, self.step_peak)
+                self.gap = 0  # steps (a start-up transient must not be throttled by a gap inside it); a gap inside
+                self.gap_in_recovery = self.recovering > 0  # a recovery keeps that recovery's bound
+                if not self.gap_in_recovery:
+                    self.gap_step = max(self.recovery_step, self.step_peak)
             self.coasting = True
             self.gap += 1
             self.recovering = self.recovery_samples
             self.recovery_budget = 2 * self.recovery_samples
         elif self.coasting:  # the first measurement after a gap: the bounded rate goes on for recovery_samples,
             self.coasting = False  # unless the gap was too short to drift (its first correction makes no kick)
-            if self.gap < self.recovery_gap:
+            self.after_gap = True  # and never ends a recovery a longer gap before it started
+            if self.gap < self.recovery_gap and not self.gap_in_recovery:
                 self.recovering = 0
         offset = self.sample_offset if y is not None and command else 0.0  # a coasted period has no instant
         if y is None:
@@ -200,8 +205,12 @@ class ControlStep:
             obs.update(y, acting, offset)
             self.u_acting = acting
         if command:
-            if self.track_steps and not self.coasting:  # the law's recent largest step, decaying (scalar runs)
-                self.step_peak = max(abs(u - self.u_prev), STEP_PEAK_DECAY * self.step_peak)
+            if self.track_steps and not self.coasting:  # the law's recent largest step, decaying (scalar runs),
+                # undisturbed steps only: not a correction after a gap nor a bounded recovery (a kick counted here
+                # widened the next gap's bound, and a few short gaps walked the torque to its limit on a busy host)
+                undisturbed = not (self.recovering or self.after_gap)
+                self.step_peak = max(abs(u - self.u_prev) if undisturbed else 0.0, STEP_PEAK_DECAY * self.step_peak)
+            self.after_gap = False
             self.xhat = prior if offset == 0.0 else obs.moved(prior, offset, self.u_acting)  # x at the sample's instant
             self.u_prev = u
             self.dhat = obs.lumped_hat()

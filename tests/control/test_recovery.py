@@ -89,3 +89,20 @@ def test_with_a_fixed_bound_the_same_gap_stops_the_run() -> None:
             rig.loop.run(rig.timer)
     finally:
         rig.close()
+
+
+def test_a_one_sample_gap_inside_a_recovery_does_not_end_it() -> None:
+    """A 12-sample gap, then 3 samples later one more missed sample: the recovery the long gap began goes on with
+    its bound (a 1-sample gap alone needs none, but this one must not cancel the longer gap's; on a busy host such
+    gap sequences walked the torque to its limit)."""
+    cfg = config(0.01)
+    rig = Rig(cfg, duration=2.0, step=build_control_step(cfg, cfg.hil_controller()))
+    rig.lost_syncs = set(range(GAP_AT, GAP_AT + GAP)) | {GAP_AT + GAP + 3}
+    try:
+        rig.loop.run(rig.timer)
+        rec = rig.loop.records
+        k, u = rec.k[: rec.n].copy(), rec.u[: rec.n].copy()
+    finally:
+        rig.close()
+    steps = steps_after_gap(k, u)
+    assert steps.max() <= 0.01 + 1e-3 + 1e-12, steps.max()
