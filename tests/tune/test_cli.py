@@ -66,11 +66,16 @@ def test_an_interrupted_study_resumes_where_it_stopped(tiny_config: Path, tmp_pa
     proc = subprocess.Popen([*tune_cmd(tiny_config, "--trials", "1000", "--out", str(out))], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     log = out / "study.log"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (log.is_file() and len(_complete(log)) >= 2):
-        time.sleep(0.3)
-    proc.send_signal(signal.SIGTERM)  # as Ctrl-C (SIGINT), which a background shell's children ignore
-    _, err = proc.communicate(timeout=60)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (log.is_file() and len(_complete(log)) >= 2):
+            time.sleep(0.3)
+        proc.send_signal(signal.SIGTERM)  # as Ctrl-C (SIGINT), which a background shell's children ignore
+        _, err = proc.communicate(timeout=60)
+    finally:  # never a worker left behind, whatever failed
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     assert proc.returncode == 130 and err.strip().splitlines() == ["flexrt tune: interrupted"], err
     trials = trials_of(str(log), STUDY)
     assert not [t for t in trials if t.state.name == "RUNNING"]  # the interrupted trial is marked failed
