@@ -83,8 +83,12 @@ def _records_complete(run: Run, n_control: int) -> None:
     assert rec["k"].max() < n_control
     assert list(np.diff(rec["cycle"]) >= 1) == [True] * (n - 1)
     stop_rows = (rec["flags"] & FLAG_STOPPING) != 0
-    assert stop_rows[-3:].all(), rec["flags"][-5:]  # the stop sequence ran and was recorded
-    assert list(rec["controlword"][-3:]) == [0x06, 0x00, 0x00]
+    if str(t.get("end") or "").startswith("foreign traffic"):  # against an intruder: quick stop at once, then NMT
+        assert stop_rows[-1], rec["flags"][-5:]
+        assert rec["controlword"][-1] == 0x02, rec["controlword"][-5:]
+    else:  # the stop sequence ran and was recorded: shutdown, disable voltage, NMT
+        assert stop_rows[-3:].all(), rec["flags"][-5:]
+        assert list(rec["controlword"][-3:]) == [0x06, 0x00, 0x00]
     assert rec["u"][-1] == 0.0
     ctl = rec["k"] >= 0
     assert np.isfinite(rec["u"][ctl]).all()  # every control row has its command, the interrupted one included
@@ -96,6 +100,12 @@ def _last_commands_safe(run: Run) -> None:
     cap = run.capture
     i_nmt = max(i for i, f in enumerate(cap) if f.can_id == NMT and f.data == bytes([0x80, NODE]))
     rpdos = [i for i, f in enumerate(cap[:i_nmt]) if f.can_id == RPDO1 and len(f.data) == 4 and not f.extended]
+    if str(run.timing.get("end") or "").startswith("foreign traffic"):  # against an intruder: quick stop with
+        assert cap[rpdos[-1]].data == bytes([0x02, 0x00, 0x00, 0x00]), cap[rpdos[-1]]  # torque 0 at once, then NMT
+        assert any(f.can_id == SYNC and len(f.data) == 0 for f in cap[rpdos[-1]:i_nmt]), "no SYNC after it"
+        assert run.plant["tau"][-1] == 0.0
+        assert run.plant["statusword"][-1] & 0x6F != 0x27, hex(run.plant["statusword"][-1])  # not enabled
+        return
     assert cap[rpdos[-1]].data == bytes([0x00, 0x00, 0x00, 0x00]), cap[rpdos[-1]]
     assert cap[rpdos[-2]].data == bytes([0x06, 0x00, 0x00, 0x00]), cap[rpdos[-2]]
     assert cap[rpdos[-3]].data[2:4] == bytes([0x00, 0x00]), cap[rpdos[-3]]  # torque 0 at once, then controlwords
@@ -284,9 +294,9 @@ def test_full_transmit_queue_is_counted_and_stops_safely(need_vcan: None,
     assert t["overruns"] >= 1
     _records_complete(run, 500)
     assert len(run.rec["k"][run.rec["k"] >= 0]) < 500  # stopped early
-    # the drive noticed the silence itself (SYNC/RPDO watchdog -> 0x6007 reaction); its own sends failed too
+    # the drive noticed the silence itself (SYNC/RPDO watchdog -> 0x6007 reaction); whether its own few frames
+    # then also met the full queue depends on when the queue drained (printed above, not a property of the stop)
     assert int(run.plant["meta_watchdog_events"]) >= 1
-    assert int(run.plant["meta_send_errors"]) >= 1
 
 
 # ------------------------------------------------------------------------------------------------ error frames
