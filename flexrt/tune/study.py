@@ -127,28 +127,46 @@ def open_study(job: Job, create: bool) -> Any:
 
 
 class _Interruption:
-    """Whether SIGINT or SIGTERM came (see :func:`_interruptible`)."""
+    """Whether SIGINT or SIGTERM came, and whether it may raise where it lands (see :func:`_interruptible`)."""
 
     requested = False
+    armed = False
 
     def check(self) -> None:
-        """Raise the interruption now if it came and its own raise was lost."""
+        """Raise the interruption now if it came and was not raised (or its raise was lost)."""
         if self.requested:
             raise KeyboardInterrupt
+
+    @contextmanager
+    def raising(self) -> Iterator[None]:
+        """Inside: the signal raises KeyboardInterrupt at once (our own trial code, which Optuna wraps)."""
+        self.check()
+        self.armed = True
+        try:
+            yield
+        finally:
+            self.armed = False
+        self.check()
 
 
 @contextmanager
 def _interruptible() -> Iterator[_Interruption]:
-    """SIGINT and SIGTERM raise KeyboardInterrupt, so that Optuna marks the running trial failed as on Ctrl-C.
+    """SIGINT and SIGTERM end the study as Ctrl-C does, with the running trial marked failed.
 
-    A raise from a signal handler is lost when it lands in a ``__del__`` (Python only prints "Exception ignored"):
-    numba's compiler frees its LLVM objects that way, and a study interrupted while it compiled ran on (seen in
-    CI). So the interruption is also remembered, and checked after each trial."""
+    The signal raises KeyboardInterrupt only inside :meth:`_Interruption.raising`, which covers the objective's
+    own work: Optuna catches a raise from the objective and marks the trial failed. Landing anywhere else in
+    Optuna's bookkeeping, a raise breaks it (CI once had ``UnboundLocalError: updated_state`` in ``_run_trial``
+    from a SIGTERM during the journal's fsync), so there the signal is only remembered: the study stops after
+    that trial and the interruption is raised then. A raise is also lost when it lands in a ``__del__`` (Python
+    only prints "Exception ignored"; numba's compiler frees its LLVM objects that way), and that case too is
+    caught by the remembered flag, checked when the objective's work ends."""
     flag = _Interruption()
 
     def handler(signum: int, frame: Any) -> None:
         flag.requested = True
-        raise KeyboardInterrupt
+        if flag.armed:
+            flag.armed = False  # one raise; a repeat signal during the unwinding only stays remembered
+            raise KeyboardInterrupt
 
     with handling(handler, (signal.SIGINT, signal.SIGTERM)):
         yield flag
@@ -166,8 +184,9 @@ def work(job: Job, create: bool = True) -> int:
         nonlocal ran
         params = space.suggest(trial, tune, cc, cfg.sensing.delay_periods, math.pi * cfg.rate_hz)
         t0 = time.perf_counter()
-        ev = evaluate(space.apply(cfg, name, params), name, tune.spread, tune.max_radius, tune.duration,
-                      job.threads)
+        with interruption.raising():  # the trial's work; Optuna's storage writes around it are never cut
+            ev = evaluate(space.apply(cfg, name, params), name, tune.spread, tune.max_radius, tune.duration,
+                          job.threads)
         for key, value in zip(CONSTRAINTS, ev.constraints(), strict=True):
             trial.set_constraint(key, value)
         trial.set_user_attr("eval", ev.as_dict())
@@ -178,16 +197,17 @@ def work(job: Job, create: bool = True) -> int:
             verdict = "feasible" if ev.feasible else "infeasible"
             print(f"trial {trial.number}: RMS e1 {1e3 * ev.rms_e1:.3f} mrad, TV {ev.tv:.3f} N m/s, worst radius "
                   f"{ev.radius_worst:.4f}, {verdict} ({time.perf_counter() - t0:.1f} s, {label})", flush=True)
-        interruption.check()  # one whose raise was lost during the trial: this trial ends as interrupted
+        interruption.check()  # one that came during the storage writes above: this trial ends as interrupted
         return ev.rms_e1, ev.tv
 
     def enough(study: Any, _trial: Any) -> None:
-        if counted(study) >= job.target:
+        if interruption.requested or counted(study) >= job.target:
             study.stop()
 
     with _interruptible() as interruption:
         if counted(study) < job.target:
             study.optimize(objective, callbacks=[enough], catch=())
+        interruption.check()  # one that came inside Optuna's own bookkeeping: that trial completed, now stop
     return ran
 
 
