@@ -114,8 +114,10 @@ def _radius(M: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
-def check_controller(cfg: RunConfig, name: str, compiled: bool = False) -> dict[str, Any]:
-    """Observer radius, closed-loop radius at the nominal plant and at the worst +/-15 % corner, stable.
+def check_controller(cfg: RunConfig, name: str, compiled: bool = False,
+                     spread: float = CORNER_SPREAD) -> dict[str, Any]:
+    """Observer radius, closed-loop radius at the nominal plant and at the worst +/-``spread`` corner (``flexrt
+    check``: 15 %; a tuner judges at its own ``tune.spread``), stable.
 
     ``compiled``: the 17 Jacobians by :func:`closed_loop_matrices` (the same bits, ~15x less CPU once the structure
     is compiled; a first compile of a structure costs seconds, so a one-off check stays scalar). A tuner's trials
@@ -123,7 +125,7 @@ def check_controller(cfg: RunConfig, name: str, compiled: bool = False) -> dict[
     nominal = nominal_params(cfg)
     gains = observer_gains(cfg.controllers[name], nominal, cfg.period)
     obs = spectral_radius(nominal.coefficients(), cfg.period, gains)
-    corners = [[float(v) for v in corner] for corner in corner_factors(CORNER_SPREAD)]
+    corners = [[float(v) for v in corner] for corner in corner_factors(spread)]
     trues = [nominal, *(nominal.perturbed(*d) for d in corners)]
     try:
         mats = closed_loop_matrices(cfg, name, trues) if compiled else None

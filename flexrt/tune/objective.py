@@ -5,7 +5,8 @@ window, on the configured true plant (``plant.perturbation``) with the config's 
 reports them. Constraints (feasible when every value is <= 0, Optuna's convention):
 
 - the linearised check (:func:`flexrt.sim.stability.check_controller`): observer radius and the sampled closed
-  loop's radius at the nominal plant and at the worst corner, each at most ``tune.max_radius``;
+  loop's radius at the nominal plant and at the worst of the same +/- spread corners, each at most
+  ``tune.max_radius``;
 - the simulation: the true plant and each of the 16 corner plants (I, J, K, MgL at nominal x (1 +/- spread)) run
   without diverging, counted.
 
@@ -60,7 +61,7 @@ def evaluate(cfg: RunConfig, name: str, spread: float, max_radius: float, durati
     """Controller ``name`` of ``cfg`` judged as described in the module docstring; ``duration`` [s] of
     simulation (default ``cfg.duration``; the metrics window is clipped to it); ``threads``: the plants' threads
     (1 when several worker processes share the CPUs)."""
-    report = check_controller(cfg, name, compiled=True)
+    report = check_controller(cfg, name, compiled=True, spread=spread)
     obs = float(report["observer_radius"])
     nom = float(report["closed_loop_radius"]["nominal"])
     worst = float(report["closed_loop_radius"]["worst_corner"])

@@ -96,6 +96,18 @@ def test_the_stability_check_visits_the_trial_corners(default_cfg) -> None:
     assert [worst[k] for k in ("I", "J", "K", "MgL")] in corner_factors(0.15).tolist()
 
 
+def test_the_stability_check_judges_at_the_spread_it_is_given(default_cfg) -> None:
+    """The tuner's constraint uses tune.spread, not flexrt check's fixed 15 %: at spread 0 every corner is the
+    nominal plant, and a wider spread has a worse worst corner."""
+    none = check_controller(default_cfg, "design_a", spread=0.0)
+    assert none["closed_loop_radius"]["worst_corner"] == none["closed_loop_radius"]["nominal"]
+    assert [none["worst_corner"][k] for k in ("I", "J", "K", "MgL")] == [0.0, 0.0, 0.0, 0.0]
+    wide = check_controller(default_cfg, "design_a", spread=0.25)
+    worst15 = check_controller(default_cfg, "design_a")["closed_loop_radius"]["worst_corner"]
+    assert wide["closed_loop_radius"]["worst_corner"] > worst15
+    assert [wide["worst_corner"][k] for k in ("I", "J", "K", "MgL")] in corner_factors(0.25).tolist()
+
+
 def test_the_compiled_check_matrices_are_the_scalar_ones_to_the_bit(default_cfg) -> None:
     nominal = nominal_params(default_cfg)
     trues = [nominal, nominal.perturbed(0.15, -0.15, 0.15, -0.15)]
