@@ -68,8 +68,6 @@ def validate(cfg: RunConfig) -> RunConfig:
            "needs emulator.clock: wall (the sync clock's plant moves by whole periods)")
     _check(cfg.sensing.timestamps != "drive" or cfg.drive.pdo_layout == "compact_stamped", "sensing.timestamps",
            "drive needs drive.pdo_layout: compact_stamped (the TPDO with the drive's time stamp 0x1013)")
-    _check(cfg.sensing.timestamps == "none" or cfg.emulator.clock == "wall", "sensing.timestamps",
-           "needs emulator.clock: wall (the sync clock latches on the k T grid, whatever the SYNC's instant)")
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",
            f"names no controller (have: {', '.join(cfg.controllers)})")
     _validate_identify(cfg)

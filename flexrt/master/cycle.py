@@ -40,7 +40,7 @@ from flexrt.master.records import (
     CycleRecords,
     records_capacity,
 )
-from flexrt.master.stamps import SampleStamps
+from flexrt.master.stamps import SampleStamps, stamp_mode
 from flexrt.master.status import StatusLine
 from flexrt.master.step import ControlStep
 from flexrt.master.watchdogs import Stop
@@ -96,7 +96,7 @@ class ControlCycle:
         self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock, own=own, echo=echo)
         self.outbox = Outbox(bus, d.node_id, master_heartbeat, own, clock)
         self.guards = ControlGuards(cfg, scaling, self.status)  # the checks of each sample, torque actual too
-        self.stamps = SampleStamps(cfg.sensing.timestamps, cfg.period, cfg.hil.time_scale)  # each sample's instant
+        self.stamps = SampleStamps(stamp_mode(cfg), cfg.period, cfg.hil.time_scale)  # each sample's instant
         self.intruded = False  # the stop was for another node on the loop's COB-IDs
         self.phase = Phase.ENABLING
         self.cycle = -1  # cycle index since the first SYNC

@@ -24,6 +24,7 @@ import math
 
 from flexrt.config import RunConfig
 from flexrt.master import limits, watchdogs
+from flexrt.master.stamps import stamp_mode
 from flexrt.master.status import StatusLine
 from flexrt.master.torquewatch import TorqueWatch
 from flexrt.master.watchdogs import Stop
@@ -56,7 +57,7 @@ class ControlGuards:
         # [s of plant time]; none for the emulator on its sync clock, whose plant moves by whole periods of the
         # master's grid: it latches on the grid however late the SYNC (a real drive latches at reception)
         # nor with time-stamped samples (sensing.timestamps): the step refers each sample to its grid instant
-        stamped = cfg.sensing.timestamps != "none"
+        stamped = stamp_mode(cfg) != "none"
         self.max_off_grid = math.inf if cfg.emulator.clock == "sync" or stamped else cfg.hil.max_sync_lateness
         self.time_scale = cfg.hil.time_scale
         self.off_grid = 0.0  # [s of plant time] how late after its deadline this cycle's SYNC went out

@@ -37,6 +37,13 @@ MIN_FIT = 500  # samples before the drive clock's fitted rate is used (its error
 WRAP = 1 << 32  # 0x1013 wraps here [us]
 MAX_PERIODS = 1.0  # an offset beyond +-this many periods is no sampling instant (a bogus stamp): 0 is used instead
 
+def stamp_mode(cfg: Any) -> str:
+    """The stamps a run's controller uses: ``sensing.timestamps``, but none against the emulator on its sync clock
+    (``emulator.clock: sync``), whose plant moves by whole periods of the master's grid: it latches on the k T grid
+    however late the SYNC, so a stamp's offset would correct an error the samples do not have."""
+    return "none" if cfg.emulator.clock == "sync" else str(cfg.sensing.timestamps)
+
+
 class SampleStamps:
     """The offsets delta_k [s] of ``mode``'s stamps (``none``: always 0) for control period ``period`` [s] on a
     wall clock slowed by ``time_scale``."""

@@ -126,10 +126,14 @@ class LateTimer(FakeTimer):
         return n
 
 
-def test_a_sample_latched_off_the_grid_is_not_used() -> None:
+@pytest.mark.parametrize("timestamps", ["none", "sync_send"])
+def test_a_sample_latched_off_the_grid_is_not_used_unless_stamped(timestamps: str) -> None:
     """SYNCs sent 0.5 ms after their deadline (hil.max_sync_lateness 0.2 ms) at 6 rad/s: the drive latches them
-    3 mrad off where the observer expects; those samples are not used (coasted, flagged), the others are."""
-    cfg = config()
+    3 mrad off where the observer expects. Without stamps those samples are not used (coasted, flagged), the
+    others are; with stamps (the default config's sync_echo falls back to the send stamp on a bus without echo,
+    as here) the step refers each to its real instant, and none is refused."""
+    base = config()
+    cfg = dataclasses.replace(base, sensing=dataclasses.replace(base.sensing, timestamps=timestamps))
     rig = Rig(cfg, duration=7.0, step=build_control_step(cfg, cfg.hil_controller()))
     late = {STUCK_AT + 10 * j for j in range(5)}  # waits ~ SYNC numbers, where the arm moves at ~2 pi rad/s
     rig.timer = LateTimer(cfg.period, rig.clock, 0.0005, late)
@@ -137,7 +141,12 @@ def test_a_sample_latched_off_the_grid_is_not_used() -> None:
         assert rig.loop.run(rig.timer).completed
         rec = rig.loop.records
         refused = {int(c) + 1 for c in rec.cycle[: rec.n][(rec.flags[: rec.n] & FLAG_IMPLAUSIBLE) != 0]}
-        assert refused == late  # exactly those (row cycle + 1 = the wait that started it)
-        assert rig.loop.guards.refused_off_grid == len(late)
+        if timestamps == "none":
+            assert refused == late  # exactly those (row cycle + 1 = the wait that started it)
+            assert rig.loop.guards.refused_off_grid == len(late)
+        else:
+            assert not refused and rig.loop.guards.refused_off_grid == 0
+            told = rec.sample_offset_us[: rec.n][np.isin(rec.cycle[: rec.n] + 1, list(late))]
+            assert told.size == len(late) and np.all(np.abs(told - 500.0) < 50.0), told  # each told its lateness
     finally:
         rig.close()

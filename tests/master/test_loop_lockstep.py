@@ -8,6 +8,7 @@ EMCY, a wrong-DLC or stale TPDO, an error frame, another master's NMT command).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import uuid
 from collections.abc import Callable
@@ -66,7 +67,12 @@ class Rig:
 
     def __init__(self, cfg: RunConfig | None = None, *, duration: float = 0.1, step: ControlStep | None = None,
                  can_filters: list[dict] | None = None, marks_own: bool = True, **loop_kw: object) -> None:
-        self.cfg = cfg = cfg or make_config()
+        cfg = cfg or make_config()
+        if cfg.sensing.timestamps == "sync_echo":  # in lockstep the echo is on the bus the instant the SYNC is sent,
+            # but the virtual bus stamps it on the real clock, which the fake one knows nothing of (sync_echo read the
+            # test's own overhead, up to -1 ms, as sampling offsets): the send stamp is the same instant here
+            cfg = dataclasses.replace(cfg, sensing=dataclasses.replace(cfg.sensing, timestamps="sync_send"))
+        self.cfg = cfg
         channel = f"lockstep-{uuid.uuid4().hex[:8]}"
         self.clock = FakeClock()
         self.drive_bus = can.Bus(interface="virtual", channel=channel)

@@ -37,7 +37,7 @@ def test_stamps_recover_what_the_jitter_costs(default_cfg: RunConfig, clean: dic
     """U(0, 100 us) latch jitter multiplies the torque TV and the estimate errors several times over; perfect stamps
     bring them back to within a few % of the jitter-free run (measured: 1.01-1.02x), a stamp error of 10 us std
     only part of the way (measured ~3.5x)."""
-    jittered = _metrics(_sensing(default_cfg, latch_jitter=U100))
+    jittered = _metrics(_sensing(default_cfg, latch_jitter=U100, timestamps="none"))
     stamped = _metrics(_sensing(default_cfg, latch_jitter=U100, timestamps="sync_echo"))
     noisy = _metrics(_sensing(default_cfg, latch_jitter=U100, timestamps="sync_echo", stamp_error_us=10.0))
     for key in KEYS:
@@ -50,7 +50,7 @@ def test_stamps_recover_what_the_jitter_costs(default_cfg: RunConfig, clean: dic
 def test_zero_offsets_are_bit_exact(default_cfg: RunConfig) -> None:
     """Stamps on without any jitter or stamp error tell the step offsets of exactly 0: the very same bits as
     without stamps (the lockstep and bench-equals-sim tests pin the path without them)."""
-    a = simulate(default_cfg, "design_a", duration=0.5)
+    a = simulate(_sensing(default_cfg, timestamps="none"), "design_a", duration=0.5)
     b = simulate(_sensing(default_cfg, timestamps="sync_echo"), "design_a", duration=0.5)
     for f in ("y", "u", "xh1", "xh2", "xh3", "xh4", "d_lumped_hat", "t"):
         assert np.array_equal(a[f], b[f]), f
@@ -63,5 +63,5 @@ def test_offsets_start_at_the_first_sample_and_follow_the_distribution(default_c
     assert np.ptp(true) <= 100e-6
     assert np.std(true) == pytest.approx(100e-6 / np.sqrt(12), rel=0.05)
     assert np.std(given - true) == pytest.approx(5e-6, rel=0.05)  # each stamp's error (the origin's: a constant)
-    none_true, none_given = sample_offsets(_sensing(default_cfg, latch_jitter=U100), 100)
+    none_true, none_given = sample_offsets(_sensing(default_cfg, latch_jitter=U100, timestamps="none"), 100)
     assert np.array_equal(none_true, true[:100]) and not none_given.any()  # no stamps: the step is told nothing
