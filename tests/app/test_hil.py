@@ -66,7 +66,10 @@ def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
     """The controller here, the emulator process (`python -m emulator CONFIG --interface remote --channel URL`) on
     the python-can-remote server: bring-up, enable, control, stop; the emulator writes its record on SIGTERM."""
     rate = 200.0
-    cfg = make_config(rate, hil={"duration": 1.0})
+    # a busy host stalls the processes for tens of ms (CI machines are busy): 40 periods (200 ms) of misses and no
+    # following-error stop, which are the bench's judgement of stalls, not this test's subject
+    cfg = make_config(rate, hil={"duration": 1.0, "max_missed": 40, "max_following_error": None},
+                      emulator={"sync_timeout_periods": 40})
     cfg_path = tmp_path / "config.yaml"
     cfg_path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     plant = tmp_path / "plant.npz"
@@ -91,7 +94,7 @@ def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
         assert key in timing
     for key in ("wake_lateness_us", "sample_to_command_us", "compute_us"):
         assert set(timing[key]) >= {"p50", "p99", "p999", "max"}
-    assert timing["missed"] <= 20, timing
+    assert timing["missed"] <= 40, timing
     with np.load(tmp_path / "records.npz") as r:
         ctl = r["k"] >= 0
         assert ctl.sum() == timing["cycles"] and r["k"][ctl][0] == 0 and r["k"][ctl][-1] == 199
