@@ -1,0 +1,191 @@
+"""The shipped drive profiles on the bench: probe, then two 10 s benches in a row, each against the emulator playing
+that drive's published file (issue 8's "Done when").
+
+    PYTHONPATH=. python benchmarks/profile_bench.py [--profiles maxon-epos4 elmo-gold nanotec-c5e technosoft-ipos]
+        [--duration 10] [--runs 2] [--out runs/profile-bench] [--set drive.KEY=VALUE ...]
+
+Per profile: a config from ``config/default.yaml`` with ``drive.profile: <config/drives/NAME.yaml>`` plus what only
+the profile's user can supply (:data:`USER_KEYS`: the Nanotec's motor torque constant), then
+
+1. ``flexrt probe CONFIG`` against ``flexrt-emulator CONFIG`` on an embedded loopback bus of its own;
+2. ``flexrt hil CONFIG --duration D`` ``--runs`` times in a row (the second right after the first: a drive left
+   armed or mid-state by the first run fails the second at bring-up).
+
+Prints per profile: probe exit, each run's exit and how it ended, RMS e1 of the bench vs the offline simulation
+(the run folder's ``metrics.json``: ``comparison``) and missed samples, and the machine's load. The Technosoft iPOS
+(no cyclic synchronous torque, no profile) is probed with its file named in ``drive.eds``: it must refuse in one
+line, exit 2. Exit 0 when every profile met its target (probe 0, every run completed, |RMS e1 bench / offline - 1|
+<= ``--tolerance``), 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from flexrt.app.hil import EMULATOR_READY, READY_TIMEOUT  # noqa: E402
+from flexrt.app.processes import Child, child_env  # noqa: E402
+from flexrt.bus.loopback import LoopbackServer  # noqa: E402
+
+DRIVES = ROOT.parent / "shared" / "drives"
+PROFILES = ("maxon-epos4", "elmo-gold", "nanotec-c5e", "technosoft-ipos")
+# what the profile cannot know: the motor's, per drive (the default arm: a 1 N m rated motor)
+USER_KEYS: dict[str, dict[str, Any]] = {"nanotec-c5e": {"torque_constant": 0.1}}
+# a drive without a profile (no CST): the file and its identity, link encoder object
+NO_PROFILE: dict[str, dict[str, Any]] = {
+    "technosoft-ipos": {"eds": str(DRIVES / "technosoft-ipos.eds"), "vendor_id": 0x1A3, "product_code": 0,
+                        "link_position": "0x208D:0", "link_resolution": None, "motor_resolution": None}}
+
+
+@dataclass
+class Row:
+    profile: str
+    probe: int | None = None
+    probe_line: str = ""
+    runs: list[dict[str, Any]] = field(default_factory=list)
+
+
+def make_config(name: str, out: Path, sets: list[str]) -> Path:
+    """``config/default.yaml`` with the drive profile ``name`` (and its user's keys), written to ``out/NAME.yaml``."""
+    data = yaml.safe_load((ROOT / "config" / "default.yaml").read_text())
+    data["name"] = f"profile-{name}"
+    drive = data.setdefault("drive", {})
+    if name in NO_PROFILE:
+        drive.update(NO_PROFILE[name])
+    else:
+        drive["profile"] = os.path.relpath(ROOT / "config" / "drives" / f"{name}.yaml", out)
+        drive.update(USER_KEYS.get(name, {}))
+    for item in sets:
+        key, _, value = item.partition("=")
+        *parents, leaf = key.split(".")
+        node = data
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = yaml.safe_load(value)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def probe(config: Path, out: Path) -> tuple[int | None, str]:
+    """``flexrt probe`` against ``flexrt-emulator`` playing the config's drive on a loopback bus of its own."""
+    env = child_env()
+    with LoopbackServer(log=out / "probe-bus-server.log") as server:
+        emu = Child("emulator", [sys.executable, "-m", "emulator", str(config), "--interface", "remote",
+                                 "--channel", server.url], out / "probe-emulator.log")
+        emu.ready_line = EMULATOR_READY
+        emu.start(env)
+        try:
+            try:
+                emu.wait_ready(READY_TIMEOUT)
+            except Exception as e:  # the emulator refused the config (e.g. a file without CST objects it needs)
+                return None, f"emulator: {e}"
+            res = subprocess.run([sys.executable, "-m", "flexrt", "probe", str(config), "--interface", "remote",
+                                  "--channel", server.url], capture_output=True, text=True, env=env, timeout=120)
+        finally:
+            emu.stop()
+    (out / "probe.out").write_text(res.stdout + res.stderr)
+    lines = [s for s in (res.stderr.strip().splitlines() or res.stdout.strip().splitlines()) if s.strip()]
+    return res.returncode, lines[-1] if lines else ""
+
+
+def hil(config: Path, out: Path, duration: float) -> dict[str, Any]:
+    """One ``flexrt hil`` run; its exit, end, RMS e1 bench / offline and missed samples from the run folder."""
+    t0 = time.monotonic()
+    res = subprocess.run([sys.executable, "-m", "flexrt", "hil", str(config), "--duration", repr(duration),
+                          "--out", str(out)], capture_output=True, text=True, env=child_env(),
+                         timeout=duration * 4 + 180)
+    (out.parent / f"{out.name}.out").write_text(res.stdout + res.stderr)
+    row: dict[str, Any] = {"exit": res.returncode, "wall": time.monotonic() - t0}
+    timing = _json(out / "timing.json")
+    metrics = _json(out / "metrics.json")
+    if timing is not None:
+        row["end"] = "completed" if timing.get("completed") else str(timing.get("end") or timing.get("error"))
+        row["missed"] = timing.get("missed")
+        row["cycles"] = timing.get("cycles")
+    else:
+        lines = (res.stderr or res.stdout).strip().splitlines()
+        row["end"] = lines[-1] if lines else "no timing.json"
+    cmp = (metrics or {}).get("comparison") or {}
+    row["rms_bench"] = cmp.get("rms_e1_bench")
+    row["rms_offline"] = cmp.get("rms_e1_offline")
+    row["rel"] = cmp.get("rms_e1_relative_difference")
+    return row
+
+
+def _json(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _mrad(x: float | None) -> str:
+    return "-" if x is None else f"{x * 1e3:.3f}"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{x * 100:+.1f} %"
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--profiles", nargs="+", default=list(PROFILES), choices=PROFILES)
+    p.add_argument("--duration", type=float, default=10.0, help="seconds of control per run")
+    p.add_argument("--runs", type=int, default=2, help="benches in a row per profile")
+    p.add_argument("--tolerance", type=float, default=0.10, help="|RMS e1 bench / offline - 1| allowed")
+    p.add_argument("--out", type=Path, default=ROOT / "runs" / "profile-bench")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config entry of every profile's config (YAML value); repeatable")
+    args = p.parse_args()
+    out = args.out.resolve()
+    rows: list[Row] = []
+    ok = True
+    for name in args.profiles:
+        folder = out / name
+        config = make_config(name, folder, args.set)
+        row = Row(name)
+        row.probe, row.probe_line = probe(config, folder)
+        print(f"== {name}: probe exit {row.probe}: {row.probe_line}", flush=True)
+        refuse = name in NO_PROFILE
+        if refuse:
+            ok &= row.probe == 2 and "cyclic synchronous torque not supported" in row.probe_line
+        else:
+            ok &= row.probe == 0
+            for i in range(args.runs):
+                r = hil(config, folder / f"run{i + 1}", args.duration)
+                row.runs.append(r)
+                print(f"   run {i + 1}: exit {r['exit']}, {r['end']}; RMS e1 bench {_mrad(r['rms_bench'])} / "
+                      f"offline {_mrad(r['rms_offline'])} mrad ({_pct(r['rel'])}), missed {r.get('missed')} "
+                      f"({r['wall']:.0f} s wall)", flush=True)
+                ok &= (r["exit"] == 0 and r["end"] == "completed" and r["rel"] is not None
+                       and abs(r["rel"]) <= args.tolerance)
+        rows.append(row)
+    load = os.getloadavg()
+    print(f"\nload average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {args.duration:g} s at 1 kHz per run, "
+          f"tolerance {args.tolerance:.0%}")
+    print("| profile | probe | run | exit / end | RMS e1 bench | offline | difference | missed |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        if not row.runs:
+            print(f"| {row.profile} | {row.probe}: {row.probe_line} | - | - | - | - | - | - |")
+        for i, r in enumerate(row.runs):
+            print(f"| {row.profile} | {row.probe if i == 0 else ''} | {i + 1} | {r['exit']} / {r['end']} | "
+                  f"{_mrad(r['rms_bench'])} mrad | {_mrad(r['rms_offline'])} mrad | {_pct(r['rel'])} | "
+                  f"{r.get('missed')} |")
+    (out / "summary.json").write_text(json.dumps([row.__dict__ for row in rows], indent=1))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
