@@ -12,20 +12,22 @@ the profile's user can supply (:data:`USER_KEYS`: the Nanotec's motor torque con
    armed or mid-state by the first run fails the second at bring-up).
 
 Prints per profile: probe exit, each run's exit and how it ended, RMS e1 of the bench vs the offline simulation
-(the run folder's ``metrics.json``: ``comparison``) and missed samples, and the machine's load. The Technosoft iPOS
-(no cyclic synchronous torque, no profile) is probed with its file named in ``drive.eds``: it must refuse in one
-line, exit 2. Exit 0 when every profile met its target (probe 0, every run completed, |RMS e1 bench / offline - 1|
-<= ``--tolerance``), 1 otherwise.
+(the run folder's ``metrics.json``: ``comparison``) and missed samples, and the machine's load. The Technosoft
+iPOS (no cyclic synchronous torque, no profile) is probed and run (``flexrt run``) with its file named in
+``drive.eds``: both must exit 2 naming the missing CST, ``run`` in one line. Exit 0 when every profile met its
+target (probe 0, every run completed, |RMS e1 bench / offline - 1| <= ``--tolerance``), 1 otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +42,7 @@ from flexrt.app.processes import Child, child_env  # noqa: E402
 from flexrt.bus.loopback import LoopbackServer  # noqa: E402
 
 DRIVES = ROOT.parent / "shared" / "drives"
+CST = "cyclic synchronous torque not supported"
 PROFILES = ("maxon-epos4", "elmo-gold", "nanotec-c5e", "technosoft-ipos")
 # what the profile cannot know: the motor's, per drive (the default arm: a 1 N m rated motor)
 USER_KEYS: dict[str, dict[str, Any]] = {"nanotec-c5e": {"torque_constant": 0.1}}
@@ -80,26 +83,42 @@ def make_config(name: str, out: Path, sets: list[str]) -> Path:
     return path
 
 
-def probe(config: Path, out: Path) -> tuple[int | None, str]:
-    """``flexrt probe`` against ``flexrt-emulator`` playing the config's drive on a loopback bus of its own."""
-    env = child_env()
+@contextlib.contextmanager
+def played(config: Path, out: Path) -> Iterator[str]:
+    """``flexrt-emulator CONFIG`` (the config's drive file) on a loopback bus of its own; yields the bus URL."""
     with LoopbackServer(log=out / "probe-bus-server.log") as server:
         emu = Child("emulator", [sys.executable, "-m", "emulator", str(config), "--interface", "remote",
                                  "--channel", server.url], out / "probe-emulator.log")
         emu.ready_line = EMULATOR_READY
-        emu.start(env)
+        emu.start(child_env())
         try:
-            try:
-                emu.wait_ready(READY_TIMEOUT)
-            except Exception as e:  # the emulator refused the config (e.g. a file without CST objects it needs)
-                return None, f"emulator: {e}"
-            res = subprocess.run([sys.executable, "-m", "flexrt", "probe", str(config), "--interface", "remote",
-                                  "--channel", server.url], capture_output=True, text=True, env=env, timeout=120)
+            emu.wait_ready(READY_TIMEOUT)
+            yield server.url
         finally:
             emu.stop()
-    (out / "probe.out").write_text(res.stdout + res.stderr)
-    lines = [s for s in (res.stderr.strip().splitlines() or res.stdout.strip().splitlines()) if s.strip()]
-    return res.returncode, lines[-1] if lines else ""
+
+
+def command(args: list[str], url: str, out: Path, name: str) -> tuple[int, list[str]]:
+    """``flexrt ARGS --interface remote --channel URL``: exit code and its stderr lines (stdout: ``out/NAME``)."""
+    res = subprocess.run([sys.executable, "-m", "flexrt", *args, "--interface", "remote", "--channel", url],
+                         capture_output=True, text=True, env=child_env(), timeout=120)
+    (out / name).write_text(res.stdout + res.stderr)
+    return res.returncode, [s for s in res.stderr.splitlines() if s.strip()]
+
+
+def probe(config: Path, out: Path, refused: bool) -> tuple[int | None, str]:
+    """``flexrt probe`` against the emulator playing the config's drive: exit code and its verdict line. A drive
+    that must be refused (``refused``) is also run (``flexrt run``): both must exit 2 naming the missing CST."""
+    with played(config, out) as url:
+        code, lines = command(["probe", str(config)], url, out, "probe.out")
+        if not refused:
+            return code, lines[-1] if lines else ""
+        cst = [s for s in lines if "cyclic synchronous torque not supported" in s]
+        run_code, run_lines = command(["run", str(config), "--duration", "1", "--out", str(out / "run")], url,
+                                      out, "run.out")
+    ok = code == 2 and bool(cst) and run_code == 2 and len(run_lines) == 1 and CST in run_lines[0]
+    line = cst[0] if cst else (lines[-1] if lines else "")
+    return (code if ok else None), f"{line}; flexrt run: exit {run_code}: {run_lines[-1] if run_lines else ''}"
 
 
 def hil(config: Path, out: Path, duration: float) -> dict[str, Any]:
@@ -155,11 +174,11 @@ def main() -> int:
         folder = out / name
         config = make_config(name, folder, args.set)
         row = Row(name)
-        row.probe, row.probe_line = probe(config, folder)
-        print(f"== {name}: probe exit {row.probe}: {row.probe_line}", flush=True)
         refuse = name in NO_PROFILE
+        row.probe, row.probe_line = probe(config, folder, refuse)
+        print(f"== {name}: probe exit {row.probe}: {row.probe_line}", flush=True)
         if refuse:
-            ok &= row.probe == 2 and "cyclic synchronous torque not supported" in row.probe_line
+            ok &= row.probe == 2
         else:
             ok &= row.probe == 0
             for i in range(args.runs):
