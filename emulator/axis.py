@@ -94,14 +94,16 @@ class TorqueStage:
     def __init__(self, scaling: Scaling, max_permille: int, slope_permille_s: int) -> None:
         self.scaling = scaling
         self.max_permille = max_permille  # 0x6072
+        self.peak_permille: int | None = None  # the cap of the drive's peak current, where it has one (Nanotec 0x2031)
         self.slope_permille_s = slope_permille_s  # 0x6087
         self.applied = 0.0
         self.applied_raw = 0
         self.limited = False  # the last target was clamped by 0x6072
 
     def follow(self, target_raw: int) -> None:
-        """Apply a target torque 0x6071 [per-mille], clamped to +-0x6072 and quantised to one LSB."""
-        lim = self.max_permille
+        """Apply a target torque 0x6071 [per-mille], clamped to +-0x6072 (and the peak current's cap) and quantised to
+        one LSB."""
+        lim = self.max_permille if self.peak_permille is None else min(self.max_permille, self.peak_permille)
         raw = -lim if target_raw < -lim else (lim if target_raw > lim else target_raw)
         self.limited = raw != target_raw
         self.applied_raw = raw

@@ -220,10 +220,8 @@ class DriveNode:
 
     def rebuild_dispatch(self) -> None:
         """The COB-IDs received in the present NMT state and configuration, and their handlers."""
-        handlers: dict[int, Callable[[can.Message, float], None]] = {
-            cia301.NMT_ID: self.nmt_effects.on_command,
-            cia301.SYNC_ID: self._on_sync,
-        }
+        handlers: dict[int, Callable[[can.Message, float], None]] = {cia301.NMT_ID: self.nmt_effects.on_command,
+                                                                     cia301.SYNC_ID: self._on_sync}
         if self.serves_sdo:
             handlers[cia301.SDO_RX_BASE + self.node_id] = self.sdo_effects.on_request
         if self.consumer.cob_id is not None:
@@ -242,6 +240,7 @@ class DriveNode:
     def load_parameters(self) -> None:
         """Drive parameters from the object store; the process values seeded (power-on, NMT resets)."""
         self.device.load(self.objs.param, startup.supported_modes(self.objs))
+        self.torque.peak_permille = startup.peak_permille(self.cfg.drive, self.objs)
         link, motor, vel = self.axis.encoders()
         self.pv.update({od.K_POSITION: motor, od.K_VELOCITY: vel, self.link_key: link})
 

@@ -22,7 +22,7 @@ import can
 from canopen.objectdictionary import ODVariable
 from canopen.sdo import SdoAbortedError
 
-from emulator import pdo_rules
+from emulator import pdo_rules, startup
 from emulator.nmt import NmtState
 from emulator.od import (
     K_CONSUMER_HEARTBEAT,
@@ -73,6 +73,10 @@ class SdoEffects:
             K_MAX_TORQUE: self._max_torque,
             K_CONSUMER_HEARTBEAT: self._consumer_heartbeat,
         }
+        d = node.cfg.drive
+        if d.peak_current is not None and d.torque_scale == "rated_current":  # both set the peak current's cap
+            for ref in (d.peak_current, d.rated_current):
+                self._by_key[(ref.index, ref.sub)] = self._torque_cap
         self._by_index: dict[int, Handler] = {
             cia402.OD_TORQUE_SLOPE: self._torque_slope,
             cia402.OD_ABORT_CONNECTION: self._abort_connection,
@@ -145,6 +149,11 @@ class SdoEffects:
         if value > codec.INT16_MAX:
             raise SdoAbortedError(cia301.ABORT_VALUE_HIGH)
         self._node.pv[K_MAX_TORQUE] = self._node.torque.max_permille = value
+
+    def _torque_cap(self, index: int, subindex: int, value: int) -> None:
+        """The peak current or the rated current [mA]: the torque cap is peak / rated from now on."""
+        node = self._node
+        node.torque.peak_permille = startup.peak_permille(node.cfg.drive, node.objs, {(index, subindex): value})
 
     def _torque_slope(self, index: int, subindex: int, value: int) -> None:
         """0x6087 [per-mille/s]: the quick-stop / fault-reaction ramp."""

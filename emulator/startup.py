@@ -10,7 +10,9 @@ drive, but only through objects the file has (a drive without 0x6072 has none to
   0x60EB:0n = 1 revolution) = ``link_counts_per_rev``;
 - the torque scale: ``torque_scale: rated_torque`` puts ``rated_torque_mNm`` into 0x6076 [mN m];
   ``rated_current`` puts round(``rated_torque_mNm`` / ``torque_constant``) [mA] into the object ``rated_current``
-  names (0x6071 / 0x6077 are then per-mille of that current, and rated current x kt is the rated torque).
+  names (0x6071 / 0x6077 are then per-mille of that current, and rated current x kt is the rated torque), and
+  ``peak_current`` (where configured) the least current that allows ``max_torque_permille`` of it: the drive as
+  commissioned for the config (``overrides`` play one that is not; the file's own value is Nanotec's 1000 mA).
 
 The link encoder's counts go into ``drive.link_position``, which the file must have as an INTEGER32 that no
 other process value uses (:func:`link_object`; ``ConfigError`` naming the key and the object otherwise).
@@ -77,6 +79,27 @@ def torque_scale(drive: DriveConfig) -> tuple[Key, int]:
     return (cia402.OD_RATED_TORQUE, 0), drive.rated_torque_mNm
 
 
+def _peak_current(drive: DriveConfig, rated_mA: int) -> dict[Key, int]:
+    """The peak current object [mA] at the least value that allows ``max_torque_permille`` of ``rated_mA``."""
+    ref = drive.peak_current
+    if ref is None or drive.torque_scale != "rated_current":
+        return {}
+    return {(ref.index, ref.sub): -(-drive.max_torque_permille * rated_mA // 1000)}
+
+
+def peak_permille(drive: DriveConfig, objs: DriveObjects, values: Mapping[Key, int] | None = None) -> int | None:
+    """The torque cap [per-mille of rated] that the drive's peak current sets: peak / rated current (stored values,
+    ``values`` first: a write being made); None without ``drive.peak_current`` or either object."""
+    ref = drive.peak_current
+    if ref is None or drive.torque_scale != "rated_current":
+        return None
+    keys = (ref.index, ref.sub), (drive.rated_current.index, drive.rated_current.sub)
+    if not all(objs.has(*key) for key in keys):
+        return None
+    peak, rated = ((values or {}).get(key, objs.stored(*key)) for key in keys)
+    return peak * 1000 // rated if rated > 0 else 0
+
+
 def startup_values(drive: DriveConfig, objs: DriveObjects) -> dict[Key, int]:
     """Raw start-up values of the ``drive`` section, for the objects of ``objs`` that exist."""
     scale_key, scale = torque_scale(drive)
@@ -87,6 +110,7 @@ def startup_values(drive: DriveConfig, objs: DriveObjects) -> dict[Key, int]:
         (cia402.OD_MAX_TORQUE, 0): drive.max_torque_permille,
         (cia402.OD_TORQUE_SLOPE, 0): drive.torque_slope_permille_s,
         scale_key: scale,
+        **_peak_current(drive, scale),
         **_resolution(drive.motor_resolution, drive.motor_counts_per_rev, objs),
         **_resolution(drive.link_resolution, drive.link_counts_per_rev, objs),
     }

@@ -145,8 +145,10 @@ def _torque_scale(sdo: DriveSdo, cfg: RunConfig) -> dict[str, Any]:
                 "found_mNm": found, "configured_mNm": d.rated_torque_mNm}
     current = _value(sdo, d.rated_current.index, d.rated_current.sub)
     torque = round(current * d.torque_constant) if current is not None and d.torque_constant else None
+    peak = _value(sdo, d.peak_current.index, d.peak_current.sub) if d.peak_current else None
     return {"kind": d.torque_scale, "object": str(d.rated_current), "raw": current, "rated_current_mA": current,
-            "torque_constant": d.torque_constant, "found_mNm": torque, "configured_mNm": d.rated_torque_mNm}
+            "torque_constant": d.torque_constant, "found_mNm": torque, "configured_mNm": d.rated_torque_mNm,
+            "peak_current_mA": peak}
 
 
 def _counts(sdo: DriveSdo, ref: ObjectRef | None) -> float | None:
@@ -251,6 +253,8 @@ def drive_yaml(cfg: RunConfig, report: dict[str, Any]) -> str:
     if d.torque_scale == "rated_current":
         lines += [f"  rated_current: '{d.rated_current}'  # found {torque['rated_current_mA']} mA",
                   f"  torque_constant: {d.torque_constant}"]
+        if d.peak_current:
+            lines.append(f"  peak_current: '{d.peak_current}'  # found {torque['peak_current_mA']} mA")
     found = torque["found_mNm"]
     lines.append(f"  rated_torque_mNm: {found}" if found else "  # rated_torque_mNm: not found on the drive")
     for which in ("motor", "link"):

@@ -62,6 +62,7 @@ def print_report(r: dict[str, Any]) -> None:
           f"{_hex(i['product_code'])}, revision {_hex(i['revision'])}, serial {_hex(i['serial'])}")
     print(f"  modes         0x6502 {_hex(m['supported'])}: CST {'yes' if m['cst'] else 'NO'}")
     extra = f" ({t['rated_current_mA']} mA x {t['torque_constant']} N m/A)" if t["kind"] == "rated_current" else ""
+    extra += f", peak current {t['peak_current_mA']} mA" if t.get("peak_current_mA") is not None else ""
     print(f"  torque scale  {t['kind']} {t['object']}: {t['found_mNm']} mN m{extra}, configured "
           f"{t['configured_mNm']}")
     for which, res in r["resolutions"].items():

@@ -41,6 +41,8 @@ def validate(cfg: RunConfig) -> RunConfig:
     if d.torque_scale == "rated_current":
         _check(d.torque_constant is not None, "drive.torque_constant",
                "torque_scale: rated_current needs the motor's torque constant [N m/A], in (0, 1000]")
+    _check(d.peak_current is None or d.torque_scale == "rated_current", "drive.peak_current",
+           "a peak current object caps the torque only with torque_scale: rated_current (set it to null)")
     for i, w in enumerate(d.sdo):
         _check(w.size in (None, 1, 2, 4), f"drive.sdo[{i}].size", f"must be 1, 2 or 4 bytes, got {w.size}")
         bits = 8 * (w.size or 4)

@@ -110,6 +110,10 @@ class DriveConfig:
     torque_scale: Literal["rated_torque", "rated_current"] = "rated_torque"
     rated_current: ObjectRef = ObjectRef(0x6075, 0)  # [mA] (0x6075 motor rated current; Nanotec: 0x203B:1)
     torque_constant: float | None = None  # [N m/A], with torque_scale: rated_current
+    # with torque_scale: rated_current, the drive's peak current object [mA] where its power stage caps the torque by
+    # it (Nanotec: 0x2031 max motor current, 1000 mA in its file); bring-up checks that it allows
+    # max_torque_permille (peak current / rated current >= max_torque_permille / 1000). None: no such cap
+    peak_current: ObjectRef | None = None
     quick_stop_option: int = 2  # 0x605A: 2 = quick stop ramp (0x6087 in torque mode), then switch on disabled
     abort_connection_option: int = 3  # 0x6007: 3 = quick stop on a communication loss
     fault_reset: bool = False  # bring-up resets a drive found in Fault (0x603F / 0x1003 reported either way)

@@ -5,7 +5,9 @@ Each function reads its objects in a named step and fails in one line naming the
 
 - torque scale (``drive.torque_scale``): ``rated_torque``: 0x6076 [mN m] must equal ``rated_torque_mNm``;
   ``rated_current``: the object ``drive.rated_current`` [mA] x ``drive.torque_constant`` [N m/A] must equal it to
-  the nearest mN m (0x6071 / 0x6077 are then per-mille of the rated current, as on Nanotec's drives);
+  the nearest mN m (0x6071 / 0x6077 are then per-mille of the rated current, as on Nanotec's drives), and the
+  peak current ``drive.peak_current`` [mA], where configured, must allow ``max_torque_permille`` of it (the drive
+  applies at most peak current x kt, whatever 0x6071 asks: Nanotec's 0x2031);
 - encoder resolutions, where configured and present: ``drive.motor_resolution`` (0x608F:1 increments per 0x608F:2
   revolutions) against ``motor_counts_per_rev``, ``drive.link_resolution`` (0x60E6:n increments per 0x60EB:n
   revolutions) against ``link_counts_per_rev``; another object is counts per revolution itself.
@@ -89,7 +91,28 @@ def check_torque_scale(sdo: DriveSdo, d: DriveConfig) -> int | None:
         raise sdo.fail(name, f"rated current {current} mA x drive.torque_constant {kt:g} N m/A = {torque:.1f} mN m, "
                        f"configured drive.rated_torque_mNm = {d.rated_torque_mNm} (0x6071 / 0x6077 are per-mille of "
                        f"the rated current)")
+    if d.peak_current is not None:
+        check_peak_current(sdo, d, current)
     return current
+
+
+def check_peak_current(sdo: DriveSdo, d: DriveConfig, rated_mA: int) -> None:
+    """The drive's peak current (``drive.peak_current`` [mA]) must allow ``drive.max_torque_permille`` of the rated
+    current ``rated_mA``: the drive applies no more torque than peak current x kt, whatever 0x6071 asks."""
+    ref = d.peak_current
+    assert ref is not None
+    name = f"read {ref} peak current"
+    peak = sdo.read(name, ref.index, ref.sub, "peak current",
+                    "set drive.peak_current to the drive's peak (max motor) current object [mA] (Nanotec: 0x2031), "
+                    "or null where the drive has none")
+    need = -(-d.max_torque_permille * rated_mA // 1000)  # [mA], rounded up
+    if peak < need:
+        kt = d.torque_constant or 0.0
+        raise sdo.fail(name, f"peak current {peak} mA x drive.torque_constant {kt:g} N m/A caps the torque at "
+                       f"{peak * kt:.0f} mN m ({peak * 1000 // rated_mA} per-mille of the rated current {rated_mA} "
+                       f"mA), below drive.max_torque_permille = {d.max_torque_permille}: set the motor's peak current, "
+                       f"at least {need} mA (drive.sdo: [{{object: '{ref}', value: <mA>}}]), or lower "
+                       f"drive.max_torque_permille")
 
 
 def check_resolution(sdo: DriveSdo, ref: ObjectRef | None, counts: int, which: str) -> int | None:

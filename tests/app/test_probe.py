@@ -122,6 +122,21 @@ def test_ipos_is_refused_for_cst(play, tmp_path, capsys) -> None:
     assert "CST NO" in out and "vendor 0x000001A3" in out
 
 
+def test_a_nanotec_whose_peak_current_caps_the_torque_is_refused(play, tmp_path, capsys) -> None:
+    """The file's 0x2031 = 1000 mA (nobody set the motor's) against a 10 A rated current: the drive would apply at
+    most 0.1 N m; the probe says so in one line, and reports the current it found."""
+    p = play("nanotec-c5e.eds")
+    code, out, _ = _probe(tmp_path, p.channel, _mapping("nanotec-c5e.eds", peak_current="0x2031:0"), capsys,
+                          "--json")
+    report = json.loads(out)
+    assert code == 2 and report["torque_scale"]["peak_current_mA"] == 1000
+    assert report["reasons"] == [
+        "bring-up step 'read 0x2031:0 peak current': peak current 1000 mA x drive.torque_constant 0.1 N m/A caps "
+        "the torque at 100 mN m (100 per-mille of the rated current 10000 mA), below drive.max_torque_permille = "
+        "1000: set the motor's peak current, at least 10000 mA (drive.sdo: [{object: '0x2031:0', value: <mA>}]), "
+        "or lower drive.max_torque_permille"]
+
+
 @pytest.mark.parametrize("drive, message", [
     ({"vendor_id": 0x1234}, "vendor/product 0x000000FB/0x61500000, configured drive.vendor_id/product_code "
                             "0x00001234/0x61500000"),

@@ -209,6 +209,33 @@ def test_compact_remap_then_sync_answers_that_tpdo_and_follows_torque(name: str)
         assert codec.TPDO_COMPACT.unpack([m for m in frames if m.arbitration_id == tpdo1][0].data)[2] == -150
 
 
+def test_the_nanotec_caps_the_torque_at_its_peak_current() -> None:
+    """Nanotec's manual: the target torque may not exceed the peak torque, 0x2031 (max motor current [mA]) x kt.
+    Preset as commissioned for the config (the least current allowing max_torque_permille of the rated 10000 mA);
+    written lower in pre-operational, the drive applies no more than peak / rated of its rated torque."""
+    with Bench(config("nanotec-c5e.eds", peak_current="0x2031:0")) as b:
+        b.start()
+        assert b.drive.torque.peak_permille == 1000
+        with b.serving():
+            assert read(b.node, 0x2031) == 10000 and read(b.node, 0x203B, 1) == 10000
+            compact_layout(b.node, b.drive.link_key)
+            write(b.node, 0x2031, 0, 1000)  # the file's own value: 1 A of a kt = 0.1 N m/A motor
+            write(b.node, cia402.OD_MODES, 0, cia402.MODE_CST)
+        assert b.drive.torque.peak_permille == 100
+        b.master.step()
+        b.master.nmt(cia301.NMT_START)
+        for cw in (0, cia402.CW_SHUTDOWN, cia402.CW_SWITCH_ON, cia402.CW_ENABLE_OPERATION, cia402.CW_ENABLE_OPERATION):
+            frames = b.master.cycle(cw, 500)
+        (msg,) = [m for m in frames if m.arbitration_id == 0x180 + NODE]
+        assert codec.TPDO_COMPACT.unpack(msg.data)[2] == 100 == b.drive.torque.applied_raw  # 0.1 N m, not 0.5
+        assert b.drive.torque.limited
+    with Bench(config("nanotec-c5e.eds")) as b:  # without drive.peak_current: no cap (and 0x2031 as the file has it)
+        b.start()
+        assert b.drive.torque.peak_permille is None
+        with b.serving():
+            assert read(b.node, 0x2031) == 1000
+
+
 def test_a_drive_without_cst_refuses_mode_10_and_bring_up_refuses_it() -> None:
     cfg = config("technosoft-ipos.eds")
     with Bench(cfg) as b:

@@ -145,6 +145,11 @@ def test_nanotec_without_a_file_on_the_master_is_learnt_over_sdo(make) -> None:
     ("nanotec-c5e.eds", {}, {"overrides": {(0x203B, 1): 0}},
      r"^bring-up step 'read 0x203B:1 rated current': 0x203B:1 rated current is 0 on the drive: set the motor's "
      r"rated current \(drive.sdo: \[\{object: '0x203B:1', value: <mA>\}\]\) or set it with the drive's tool$"),
+    ("nanotec-c5e.eds", {"peak_current": "0x2031:0"}, {"overrides": {(0x2031, 0): 1000}},
+     r"^bring-up step 'read 0x2031:0 peak current': peak current 1000 mA x drive.torque_constant 0.1 N m/A caps the "
+     r"torque at 100 mN m \(100 per-mille of the rated current 10000 mA\), below drive.max_torque_permille = 1000: "
+     r"set the motor's peak current, at least 10000 mA \(drive.sdo: \[\{object: '0x2031:0', value: <mA>\}\]\), "
+     r"or lower drive.max_torque_permille$"),
     ("technosoft-ipos.eds", {}, {},
      r"^bring-up step 'read 0x6502 supported modes': cyclic synchronous torque not supported \(0x6502 = "
      r"0x001F0065, bit 9 clear\)$"),
@@ -163,6 +168,16 @@ def test_epos4_rated_torque_set_by_an_sdo_entry(make) -> None:
              overrides={(0x6076, 0): 0})
     assert p.session.bring_up().rated_torque_mNm == 1000
     assert p.downloads.data[(c.OD_RATED_TORQUE, 0)] == (1000).to_bytes(4, "little")
+
+
+def test_nanotec_peak_current_set_by_an_sdo_entry(make) -> None:
+    """The Nanotec's file ships 0x2031 = 1000 mA: an ``sdo:`` entry with the motor's peak current passes the check
+    (which comes after the extra writes), and the drive then allows the whole 0x6072."""
+    p = make(drive_config("nanotec-c5e.eds", drive={"peak_current": "0x2031:0",
+                                                    "sdo": [{"object": "0x2031", "value": 12000}]}),
+             drive_config("nanotec-c5e.eds", drive={"peak_current": "0x2031:0"}), overrides={(0x2031, 0): 1000})
+    assert p.session.bring_up().rated_current_mA == 10000
+    assert p.drive.torque.peak_permille == 1200 and p.drive.torque.max_permille == 1000
 
 
 def test_epos4_with_the_default_resolution_objects_notes_them_absent(make) -> None:
