@@ -134,6 +134,7 @@ def hil(config: Path, out: Path, duration: float) -> dict[str, Any]:
     if timing is not None:
         row["end"] = "completed" if timing.get("completed") else str(timing.get("end") or timing.get("error"))
         row["missed"] = timing.get("missed")
+        row["skipped"] = timing.get("skipped_periods")
         row["cycles"] = timing.get("cycles")
     else:
         lines = (res.stderr or res.stdout).strip().splitlines()
@@ -151,6 +152,13 @@ def _json(path: Path) -> dict[str, Any] | None:
 
 def _mrad(x: float | None) -> str:
     return "-" if x is None else f"{x * 1e3:.3f}"
+
+
+def _missed(r: dict[str, Any]) -> str:
+    if r.get("missed") is None:
+        return "-"
+    share = f" = {100 * r['missed'] / r['cycles']:.2f} %" if r.get("cycles") else ""
+    return f"{r['missed']}{share} ({r.get('skipped')})"
 
 
 def _pct(x: float | None) -> str:
@@ -185,7 +193,7 @@ def main() -> int:
                 r = hil(config, folder / f"run{i + 1}", args.duration)
                 row.runs.append(r)
                 print(f"   run {i + 1}: exit {r['exit']}, {r['end']}; RMS e1 bench {_mrad(r['rms_bench'])} / "
-                      f"offline {_mrad(r['rms_offline'])} mrad ({_pct(r['rel'])}), missed {r.get('missed')} "
+                      f"offline {_mrad(r['rms_offline'])} mrad ({_pct(r['rel'])}), missed {_missed(r)} "
                       f"({r['wall']:.0f} s wall)", flush=True)
                 ok &= (r["exit"] == 0 and r["end"] == "completed" and r["rel"] is not None
                        and abs(r["rel"]) <= args.tolerance)
@@ -193,7 +201,7 @@ def main() -> int:
     load = os.getloadavg()
     print(f"\nload average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {args.duration:g} s at 1 kHz per run, "
           f"tolerance {args.tolerance:.0%}")
-    print("| profile | probe | run | exit / end | RMS e1 bench | offline | difference | missed |")
+    print("| profile | probe | run | exit / end | RMS e1 bench | offline | difference | missed (skipped periods) |")
     print("|---|---|---|---|---|---|---|---|")
     for row in rows:
         if not row.runs:
@@ -201,7 +209,7 @@ def main() -> int:
         for i, r in enumerate(row.runs):
             print(f"| {row.profile} | {row.probe if i == 0 else ''} | {i + 1} | {r['exit']} / {r['end']} | "
                   f"{_mrad(r['rms_bench'])} mrad | {_mrad(r['rms_offline'])} mrad | {_pct(r['rel'])} | "
-                  f"{r.get('missed')} |")
+                  f"{_missed(r)} |")
     (out / "summary.json").write_text(json.dumps([row.__dict__ for row in rows], indent=1))
     return 0 if ok else 1
 
