@@ -14,7 +14,7 @@ the profile's user can supply (:data:`USER_KEYS`: the Nanotec's motor torque con
 Prints per profile: probe exit, each run's exit and how it ended, RMS e1 of the bench vs the offline simulation
 (the run folder's ``metrics.json``: ``comparison``) and missed samples, and the machine's load. The Technosoft
 iPOS (no cyclic synchronous torque, no profile) is probed and run (``flexrt run``) with its file named in
-``drive.eds``: both must exit 2 naming the missing CST, ``run`` in one line. Exit 0 when every profile met its
+``drive.eds``: both must exit 2 naming the missing CST in one line. Exit 0 when every profile met its
 target (probe 0, every run completed, |RMS e1 bench / offline - 1| <= ``--tolerance``), 1 otherwise.
 """
 
@@ -108,7 +108,8 @@ def command(args: list[str], url: str, out: Path, name: str) -> tuple[int, list[
 
 def probe(config: Path, out: Path, refused: bool) -> tuple[int | None, str]:
     """``flexrt probe`` against the emulator playing the config's drive: exit code and its verdict line. A drive
-    that must be refused (``refused``) is also run (``flexrt run``): both must exit 2 naming the missing CST."""
+    that must be refused (``refused``) is also run (``flexrt run``): both must exit 2 naming the missing CST in one
+    line."""
     with played(config, out) as url:
         code, lines = command(["probe", str(config)], url, out, "probe.out")
         if not refused:
@@ -116,7 +117,7 @@ def probe(config: Path, out: Path, refused: bool) -> tuple[int | None, str]:
         cst = [s for s in lines if "cyclic synchronous torque not supported" in s]
         run_code, run_lines = command(["run", str(config), "--duration", "1", "--out", str(out / "run")], url,
                                       out, "run.out")
-    ok = code == 2 and bool(cst) and run_code == 2 and len(run_lines) == 1 and CST in run_lines[0]
+    ok = code == 2 and len(lines) == len(cst) == 1 and run_code == 2 and len(run_lines) == 1 and CST in run_lines[0]
     line = cst[0] if cst else (lines[-1] if lines else "")
     return (code if ok else None), f"{line}; flexrt run: exit {run_code}: {run_lines[-1] if run_lines else ''}"
 

@@ -5,7 +5,8 @@ command, no SDO download, no SYNC, no PDO, no heartbeat - so the drive's NMT sta
 It reuses the bring-up's checks (:mod:`flexrt.master.drivechecks`, :mod:`flexrt.master.faults`,
 :func:`flexrt.master.pdoconfig.check_objects`) on a :class:`~flexrt.master.bringup.DriveSession` that never runs
 its bring-up: each :class:`~flexrt.errors.BringUpError` a check raises becomes one line of ``reasons`` and the
-other checks go on. ``reasons`` empty: this config would bring this drive up.
+other checks go on. ``reasons`` empty: this config would bring this drive up. A drive without cyclic synchronous
+torque (:class:`~flexrt.master.drivechecks.UnsupportedDriveError`) has that one reason only: no setting helps.
 
 A drive that does not answer at all (dead bus, wrong node id) is one :class:`BringUpError` raised by :func:`probe`.
 """
@@ -72,6 +73,7 @@ def _alive(session: DriveSession) -> None:
 def _report(cfg: RunConfig, sdo: DriveSdo, bitrate: float) -> dict[str, Any]:
     d = cfg.drive
     reasons: list[str] = []
+    unsupported = ""
 
     def check(fn: Callable[..., object], *args: Any) -> bool:
         return _collect(reasons, fn, *args)
@@ -80,7 +82,12 @@ def _report(cfg: RunConfig, sdo: DriveSdo, bitrate: float) -> dict[str, Any]:
                 ((1, "vendor_id"), (2, "product_code"), (3, "revision"), (4, "serial"))}
     check(drivechecks.check_identity, sdo, d)
     modes = _value(sdo, c.OD_SUPPORTED_MODES)
-    check(drivechecks.check_modes, sdo)
+    try:
+        drivechecks.check_modes(sdo)
+    except drivechecks.UnsupportedDriveError as e:  # no setting helps: the one reason (the report is still made)
+        unsupported = str(e)
+    except BringUpError as e:
+        reasons.append(str(e))
     check(sdo.require, "check 0x1017 producer heartbeat", cia301.OD_PRODUCER_HEARTBEAT, 0,
           "the master watches the drive's heartbeat", "producer heartbeat time")
     torque = _torque_scale(sdo, cfg)
@@ -104,6 +111,8 @@ def _report(cfg: RunConfig, sdo: DriveSdo, bitrate: float) -> dict[str, Any]:
                        f"{cfg.rate_hz:g} Hz: lower rate_hz or use pdo_layout: compact")
     elif load["load_worst_case"] >= 1.0:
         sdo.note(f"bus load up to {100 * load['load_worst_case']:.0f} % with worst-case bit stuffing")
+    if unsupported:
+        reasons[:] = [unsupported]
     report: dict[str, Any] = {
         "node_id": d.node_id, "eds": d.eds,
         "identity": {"device_type": _value(sdo, cia301.OD_DEVICE_TYPE), **identity,

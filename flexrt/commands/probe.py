@@ -84,4 +84,5 @@ def print_report(r: dict[str, Any]) -> None:
         print(f"  note: {note}")
     print("  " + r["yaml"].rstrip("\n").replace("\n", "\n  "))
     print("flexrt probe: " + ("this config would bring the drive up" if r["ok"] else
-                              f"this config would not bring the drive up ({len(r['reasons'])} reasons)"))
+                              f"this config would not bring the drive up ({len(r['reasons'])} reason"
+                              f"{'' if len(r['reasons']) == 1 else 's'})"))

@@ -115,10 +115,9 @@ def test_ipos_is_refused_for_cst(play, tmp_path, capsys) -> None:
     p = play("technosoft-ipos.eds")
     code, out, err = _probe(tmp_path, p.channel, _mapping("technosoft-ipos.eds"), capsys)
     assert code == 2
-    lines = err.splitlines()
-    assert any("cyclic synchronous torque not supported (0x6502 = 0x001F0065, bit 9 clear)" in line
-               for line in lines)
-    assert all(line.startswith("flexrt probe: bring-up step '") for line in lines)
+    # one line: no other setting would help (its missing 0x6076 is no reason of its own)
+    assert err.splitlines() == ["flexrt probe: bring-up step 'read 0x6502 supported modes': cyclic synchronous "
+                                "torque not supported (0x6502 = 0x001F0065, bit 9 clear)"]
     assert "CST NO" in out and "vendor 0x000001A3" in out
 
 
