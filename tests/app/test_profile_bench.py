@@ -1,8 +1,8 @@
 """Each shipped CST drive profile on the bench: ``default.yaml`` with ``drive.profile`` (the config that
-``benchmarks/profile_bench.py`` builds), two short ``flexrt hil`` runs in a row against the emulator playing the
-drive's published file, the plant on the SYNC grid. Both complete, and each tracks like the offline simulation of
-the same config, loosely (the 10 s wall-clock figures are the benchmark's). The probe of the same files is
-``tests/app/test_probe.py``'s.
+``benchmarks/profile_bench.py`` builds). In lockstep, without a host, each profile's bench equals the offline
+simulation sample for sample; and two short ``flexrt hil`` runs in a row against the emulator playing the drive's
+published file both complete and track like the offline simulation, loosely (the 10 s figures are the
+benchmark's). The probe of the same files is ``tests/app/test_probe.py``'s.
 """
 
 from __future__ import annotations
@@ -22,9 +22,6 @@ from tests.app.test_bench_equals_sim import run_lockstep
 CST_PROFILES = [name for name in PROFILES if name not in NO_PROFILE]
 LOCKSTEP = 1.0  # [s] of control in lockstep (the start-up transient, the torque's peak)
 ATTEMPTS = 3
-# slow motion, 2 ms of wall clock per period (the plant on the SYNC grid): a millisecond's stall of a loaded host
-# is no missed sample. The real-time 10 s figures are profile_bench.py's
-TIME_SCALE = 2.0
 DURATION = 4.0  # [s] of control: the comparison's window is metrics.window [2, 10] cut to it, ~[2, 4]
 
 
@@ -64,9 +61,9 @@ def test_each_profile_in_lockstep_equals_the_offline_simulation(tmp_path: Path, 
 
 def _check(res: hil.HilResult, rate_hz: float) -> str | None:
     """Why this run fails the test, or None: both processes exit 0, the run completed, and it tracked like offline.
-    On the SYNC grid the bench is the simulation but for missed samples (coasted; the lockstep test above has none:
-    equal); a handful of them on a loaded host left the arm 5-25 mrad off for seconds (+100-200 % in [2, 4] s), so
-    the bound is test_hil_real_time_run's, generous: a wrong torque scale or a torque cap is far outside it (or a
+    The bench is the simulation but for the host's timing (the lockstep test above, without a host: equal); missed
+    samples on a loaded host cost up to +40 % over 10 s (profile_bench.py) and more over this 2 s window, so the bound
+    is test_hil_real_time_run's, generous: a wrong torque scale or a torque cap is far outside it (or a
     following-error stop)."""
     t, cmp = res.timing or {}, res.summary or {}
     if res.exit_codes != {"emulator": 0, "controller": 0} or not t.get("completed"):
@@ -86,8 +83,8 @@ def _run(cfg: RunConfig, path: Path, out: Path) -> str | None:
     other benches running, stalls of 30-280 ms came every few seconds."""
     why = None
     for attempt in range(ATTEMPTS):
-        res = hil.run_hil(cfg, path, out / f"attempt{attempt + 1}", duration=DURATION, clock="sync",
-                          time_scale=TIME_SCALE, log=lambda s: None, echo_children=False)
+        res = hil.run_hil(cfg, path, out / f"attempt{attempt + 1}", duration=DURATION, log=lambda s: None,
+                          echo_children=False)
         why = _check(res, cfg.rate_hz)
         t = res.timing or {}
         disturbed = "host stall" in (res.controller_error or "") or t.get("missed", 0) + t.get("skipped_periods", 0)
@@ -101,11 +98,10 @@ def _run(cfg: RunConfig, path: Path, out: Path) -> str | None:
 def test_each_profile_runs_twice_in_a_row_and_tracks_like_offline(tmp_path: Path, name: str) -> None:
     path = make_config(name, tmp_path, [])
     base = load_config(path)
-    # as in test_hil_real_time_run: a stall of this shared VM past 20 periods would end a run by the drive's
-    # watchdog (which has its own exact tests), so the drive waits 200; and the plant on the SYNC grid
-    # (emulator.clock: sync), so that a stall of the emulator does not throw the arm off the reference (on the wall
-    # clock, ~0.1 rad for 0.1 s after a 30 ms stall). Tested here: bring-up right after a run, and the profile's
-    # scales on the bench
+    # real time on the wall clock, as flexrt hil runs it (and test_hil_real_time_run: a stall of this shared VM past
+    # 20 periods would end a run by the drive's watchdog, which has its own exact tests, so the drive waits 200).
+    # Not slow motion on the SYNC grid: there a handful of missed samples left the arm 10-40 mrad off for seconds.
+    # Tested here: bring-up right after a run, and the profile's scales on the bench
     cfg = dataclasses.replace(base, drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=1000),
                               emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200))
     for run in ("run1", "run2"):  # the second right after the first: the drive as the first run left it
