@@ -62,6 +62,7 @@ def print_report(r: dict[str, Any]) -> None:
           f"{_hex(i['product_code'])}, revision {_hex(i['revision'])}, serial {_hex(i['serial'])}")
     print(f"  modes         0x6502 {_hex(m['supported'])}: CST {'yes' if m['cst'] else 'NO'}")
     extra = f" ({t['rated_current_mA']} mA x {t['torque_constant']} N m/A)" if t["kind"] == "rated_current" else ""
+    extra += f", peak current {t['peak_current_mA']} mA" if t.get("peak_current_mA") is not None else ""
     print(f"  torque scale  {t['kind']} {t['object']}: {t['found_mNm']} mN m{extra}, configured "
           f"{t['configured_mNm']}")
     for which, res in r["resolutions"].items():
@@ -83,4 +84,5 @@ def print_report(r: dict[str, Any]) -> None:
         print(f"  note: {note}")
     print("  " + r["yaml"].rstrip("\n").replace("\n", "\n  "))
     print("flexrt probe: " + ("this config would bring the drive up" if r["ok"] else
-                              f"this config would not bring the drive up ({len(r['reasons'])} reasons)"))
+                              f"this config would not bring the drive up ({len(r['reasons'])} reason"
+                              f"{'' if len(r['reasons']) == 1 else 's'})"))

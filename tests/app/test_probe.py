@@ -115,11 +115,25 @@ def test_ipos_is_refused_for_cst(play, tmp_path, capsys) -> None:
     p = play("technosoft-ipos.eds")
     code, out, err = _probe(tmp_path, p.channel, _mapping("technosoft-ipos.eds"), capsys)
     assert code == 2
-    lines = err.splitlines()
-    assert any("cyclic synchronous torque not supported (0x6502 = 0x001F0065, bit 9 clear)" in line
-               for line in lines)
-    assert all(line.startswith("flexrt probe: bring-up step '") for line in lines)
+    # one line: no other setting would help (its missing 0x6076 is no reason of its own)
+    assert err.splitlines() == ["flexrt probe: bring-up step 'read 0x6502 supported modes': cyclic synchronous "
+                                "torque not supported (0x6502 = 0x001F0065, bit 9 clear)"]
     assert "CST NO" in out and "vendor 0x000001A3" in out
+
+
+def test_a_nanotec_whose_peak_current_caps_the_torque_is_refused(play, tmp_path, capsys) -> None:
+    """The file's 0x2031 = 1000 mA (nobody set the motor's) against a 10 A rated current: the drive would apply at
+    most 0.1 N m; the probe says so in one line, and reports the current it found."""
+    p = play("nanotec-c5e.eds")
+    code, out, _ = _probe(tmp_path, p.channel, _mapping("nanotec-c5e.eds", peak_current="0x2031:0"), capsys,
+                          "--json")
+    report = json.loads(out)
+    assert code == 2 and report["torque_scale"]["peak_current_mA"] == 1000
+    assert report["reasons"] == [
+        "bring-up step 'read 0x2031:0 peak current': peak current 1000 mA x drive.torque_constant 0.1 N m/A caps "
+        "the torque at 100 mN m (100 per-mille of the rated current 10000 mA), below drive.max_torque_permille = "
+        "1000: set the motor's peak current, at least 10000 mA (drive.sdo: [{object: '0x2031:0', value: <mA>}]), "
+        "or lower drive.max_torque_permille"]
 
 
 @pytest.mark.parametrize("drive, message", [
