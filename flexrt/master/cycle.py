@@ -33,7 +33,6 @@ from flexrt.master.outbox import Outbox
 from flexrt.master.ownframes import OwnFrames
 from flexrt.master.records import (
     FLAG_ENABLING,
-    FLAG_IMPLAUSIBLE,
     FLAG_MISSED,
     FLAG_OVERRUN,
     FLAG_STOPPING,
@@ -182,10 +181,11 @@ class ControlCycle:
         sw, y = values[pdomap.SW], self.scaling.link_rad(values[pdomap.Q2])
         if i >= 0:
             self.records.put_raw_sample(i, values, self.scaling, sample.has_motor)
-        if self.phase is Phase.CONTROL and not self.guards.plausible(
-                y, self.step.predicted_link(), self.consecutive_missed, self.implausible_run):
+        refused = self.phase is Phase.CONTROL and self.guards.refusal(
+            y, self.step.predicted_link(), self.consecutive_missed, self.implausible_run, self.inbox.suspect, values)
+        if refused:  # off the prediction, or an earlier SYNC's late answer (master/guards.py)
             self.implausible, self.implausible_run = self.implausible + 1, self.implausible_run + 1
-            self._flags |= FLAG_IMPLAUSIBLE
+            self._flags |= refused
             return self._coast(i)  # not used: the step coasts, as for a missed sample
         self.consecutive_missed = self.implausible_run = 0
         if self.phase is Phase.ENABLING:

@@ -23,7 +23,8 @@ from __future__ import annotations
 import math
 
 from flexrt.config import RunConfig
-from flexrt.master import limits, watchdogs
+from flexrt.master import limits, pdomap, watchdogs
+from flexrt.master.records import FLAG_IMPLAUSIBLE, FLAG_LATE_FRAME
 from flexrt.master.stamps import stamp_mode
 from flexrt.master.status import StatusLine
 from flexrt.master.torquewatch import TorqueWatch
@@ -62,12 +63,25 @@ class ControlGuards:
         self.time_scale = cfg.hil.time_scale
         self.off_grid = 0.0  # [s of plant time] how late after its deadline this cycle's SYNC went out
         self.refused_off_grid = 0
+        self.refused_stale = 0  # samples refused as an earlier SYNC's late answer (:meth:`refusal`)
 
     def sync_sent(self, torque_raw: int, now: float, deadline: float | None) -> None:
         """This cycle's SYNC went out at ``now`` [s, loop clock], its period's ``deadline`` [s] (None: unknown), with
         ``torque_raw`` the last RPDO1's torque [per-mille]."""
         self.torque.sync_sent(torque_raw)
         self.off_grid = (now - deadline) / self.time_scale if deadline is not None else 0.0
+
+    def refusal(self, y: float, predicted: float, coasted: int, refused: int, suspect: bool,
+                values: list[int]) -> int:
+        """0 if the control sample (link angle ``y`` [rad], the TPDO ``values``) is used, else the record flag it
+        is refused with: ``FLAG_LATE_FRAME`` after a cycle whose sample never came (``suspect``) when its torque
+        actual is exactly an earlier SYNC's torque and not this one's (:meth:`TorqueWatch.answers_older_sync`:
+        a lagging drive's answer to an earlier SYNC, landed after this SYNC's echo); ``FLAG_IMPLAUSIBLE`` off the
+        prediction (:meth:`plausible`). Both count as refusals in a row, so neither can refuse for ever."""
+        if suspect and refused < GATE_RUN and self.torque.answers_older_sync(values[pdomap.TQ]):
+            self.refused_stale += 1
+            return FLAG_LATE_FRAME
+        return 0 if self.plausible(y, predicted, coasted, refused) else FLAG_IMPLAUSIBLE
 
     def plausible(self, y: float, predicted: float, coasted: int, refused: int) -> bool:
         """The link angle ``y`` [rad] against the step's prediction ``predicted`` [rad] (NaN: not gated) after

@@ -14,6 +14,8 @@ from flexrt.master import watchdogs
 from flexrt.master.watchdogs import Stop
 from flexrt.model.scaling import Scaling
 
+OLDER = 4  # earlier SYNCs' torques kept: a late answer older than this is not told (the innovation gate sees it)
+
 
 class TorqueWatch:
     """Per cycle: :meth:`sync_sent` with the torque of the last RPDO1 before this SYNC [per-mille], then
@@ -26,10 +28,26 @@ class TorqueWatch:
         self.max_raw = abs(cfg.drive.max_torque_permille)  # the drive clamps its target torque to +-0x6072
         self.mismatches = 0
         self._followed = 0  # [per-mille] what the drive takes on at this SYNC
+        self._older = [0] * OLDER  # [per-mille] what it took on at the OLDER SYNCs before, newest first
 
     def sync_sent(self, torque_raw: int) -> None:
         """This cycle's SYNC goes out with ``torque_raw`` [per-mille] the last RPDO1's torque."""
+        older, lim = self._older, self.max_raw
+        for j in range(OLDER - 1, 0, -1):  # fixed size: no allocation in the cycle
+            older[j] = older[j - 1]
+        older[0] = min(max(self._followed, -lim), lim)  # as the drive took it on (clamped to 0x6072)
         self._followed = torque_raw
+
+    def answers_older_sync(self, actual_raw: int) -> bool:
+        """The torque actual [per-mille] is not this SYNC's torque but exactly one an earlier SYNC took on: the
+        sample answers an earlier SYNC (a drive or bus that lagged, its answer landing after this SYNC's echo).
+
+        Asked only after a cycle whose sample never came (:attr:`~flexrt.master.inbox.Inbox.suspect`), where such
+        a late answer can pass for this SYNC's: measured, 2 such samples in five loaded 20 s benches, 1 and 3
+        periods old, each with its SYNC's exact older torque. A drive whose 0x6077 is a measured torque matches an
+        older command exactly by chance only, and then costs one coasted sample."""
+        lim = self.max_raw
+        return actual_raw != min(max(self._followed, -lim), lim) and actual_raw in self._older
 
     def check(self, actual_raw: int) -> Stop | None:
         """The sample's torque actual ``actual_raw`` [per-mille] against what the drive took on at this SYNC."""

@@ -8,18 +8,21 @@ embedded hub), where the echoes are told from foreign frames by count.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import can
 import numpy as np
 import pytest
 
+from flexrt.config import load_config
+from flexrt.control.runtime import build_control_step
 from flexrt.errors import SafetyStop
 from flexrt.master.records import FLAG_LATE_FRAME, FLAG_MISSED, FLAG_STOPPING
 from flexrt.protocol import cia301, cia402, codec
 from tests.master.test_loop_lockstep import Rig, at
-from tests.support.config import make_config
-from tests.support.lockstep import rpdos
+from tests.support.config import ROOT, make_config
+from tests.support.lockstep import drain, rpdos
 
 TPDO1 = cia301.TPDO1_BASE + 1
 RPDO1 = cia301.RPDO1_BASE + 1
@@ -170,3 +173,39 @@ def test_a_late_echo_and_answer_are_the_last_cycles_not_the_next(rig_factory) ->
     control = np.flatnonzero((rec.k[: rec.n] >= 0) & ~(rec.flags[: rec.n] & FLAG_STOPPING).astype(bool))
     assert rig.loop.missed == len(stalls)  # one miss per stall, not a cycle late for good
     assert np.all(np.isfinite(rec.sample_to_command_us[control][~(rec.flags[control] & FLAG_MISSED).astype(bool)]))
+
+
+@pytest.mark.parametrize("age", [2, 4])
+def test_a_lagging_drives_answer_to_an_earlier_sync_is_refused_by_its_torque_actual(age: int) -> None:
+    """A drive lags: it answers neither SYNC n nor n + 1 in time, and its answer to the earlier SYNC n + 1 - age
+    lands after SYNC n + 1's echo, where bus order alone takes it for this cycle's (seen on a loaded bench: 2 such
+    samples, 1 and 3 periods old, in five 20 s runs). After the missed cycle the sample is suspect, and its torque
+    actual is exactly that earlier SYNC's torque, not this one's: it is refused (late, missed) and never used."""
+    cfg = load_config(ROOT / "config" / "default.yaml")  # design A: the torque changes from one SYNC to the next
+    cfg = dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, max_missed=1000, max_following_error=None))
+    rig = Rig(cfg, duration=2.2, step=build_control_step(cfg, cfg.hil_controller()))
+    lags = (800, 1400, 2000)
+    answers: dict[int, bytes] = {}
+
+    def keep(n: int) -> None:  # the drive's own answer to SYNC n, as the bus carried it
+        for m in drain(rig.sniffer):
+            if m.arbitration_id == TPDO1:
+                answers[n] = bytes(m.data)
+
+    def late(n: int) -> None:
+        if n - 1 in lags:
+            rig.send(TPDO1, answers[n - age])
+
+    rig.after.extend([keep, late])
+    rig.lost_syncs = {m for n in lags for m in (n, n + 1)}
+    try:
+        rig.loop.run(rig.timer)
+        rec = rig.loop.records
+        for n in lags:
+            row = n  # the cycle of SYNC n + 1 (row = SYNC number - 1)
+            stale_y = rig.loop.scaling.link_rad(codec.TPDO_COMPACT.unpack(answers[n - age])[1])
+            assert rec.flags[row] & FLAG_LATE_FRAME and rec.flags[row] & FLAG_MISSED, (n, rec.flags[row])
+            assert not np.isclose(rec.y[row], stale_y) or not np.isfinite(rec.y[row])
+        assert rig.loop.guards.refused_stale == len(lags)  # those, and no other sample of the run
+    finally:
+        rig.close()
