@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flexrt.commands.outdir import run_folder, writing_to
 from flexrt.config import RunConfig, load_config
 from flexrt.config.overrides import check_flag
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def register(sub: Any) -> None:
@@ -36,24 +40,28 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace, cfg: RunConfig, out: Path) -> int:
-    from flexrt.sim import plots, runfolder
+    from flexrt.sim import runfolder
     from flexrt.sim.closed_loop import simulate
     from flexrt.sim.metrics import trace_metrics
-    from flexrt.sim.montecarlo import run_monte_carlo
 
     runfolder.prepare(out, cfg)
+    # the Monte Carlo's compiled plants run in threads of their own (GIL released) from the start, while this
+    # thread runs the nominal simulations and writes their traces and plots: the cores stay busy throughout
+    mc = _MonteCarlo(cfg, args) if args.monte_carlo else None
     t0 = time.perf_counter()
     traces = [simulate(cfg, name) for name in cfg.controllers]
     metrics: dict[str, Any] = {"config": str(args.config), "window": list(cfg.metrics.window),
                                "controllers": {tr.name: trace_metrics(tr, cfg.metrics.window) for tr in traces}}
     print(f"flexrt sim: {cfg.name}, {len(traces)} controllers, {cfg.duration:g} s at {cfg.rate_hz:g} Hz "
           f"({time.perf_counter() - t0:.1f} s)")
-    print(runfolder.comparison_table(metrics["controllers"]))
+    print(runfolder.comparison_table(metrics["controllers"]), flush=True)
     runfolder.write_traces(out, traces)
-    if args.monte_carlo:
-        t1 = time.perf_counter()
-        summary, rms, _ = run_monte_carlo(cfg, args.monte_carlo, args.spread, args.seed)
-        summary["wall_time_s"] = time.perf_counter() - t1
+    if not args.no_plots:
+        from flexrt.sim import plots
+
+        plots.plot_all(traces, out)
+    if mc is not None:
+        summary, rms = mc.result()
         metrics["monte_carlo"] = summary
         print(f"monte carlo: {args.monte_carlo} plants, +/-{100 * args.spread:g} %, seed {args.seed} "
               f"({summary['wall_time_s']:.1f} s)")
@@ -62,9 +70,54 @@ def _simulate(args: argparse.Namespace, cfg: RunConfig, out: Path) -> int:
             pr = " ".join(f"{k} {1e3 * v:.3f}" if v is not None else f"{k} -" for k, v in r.items())
             print(f"  {name:<14} stable {100 * s['fraction_stable']:.1f} %  RMS e1 [mrad]: {pr}")
         if not args.no_plots:
+            from flexrt.sim import plots
+
             plots.plot_monte_carlo(rms, out / "monte_carlo.png")
-    if not args.no_plots:
-        plots.plot_all(traces, out)
     runfolder.write_json(out / "metrics.json", metrics)
     print(f"run folder: {out}")
     return 0
+
+
+class _MonteCarlo:
+    """``run_monte_carlo`` in a thread of its own, started at once; :meth:`result` waits for it, with a progress
+    bar (drawn by the waiting thread, so that it never cuts into the nominal run's output) for what is left."""
+
+    def __init__(self, cfg: RunConfig, args: argparse.Namespace) -> None:
+        from flexrt.sim.montecarlo import run_monte_carlo
+
+        self.total = args.monte_carlo * len(cfg.controllers)
+        self.desc = f"monte carlo {args.monte_carlo} plants x {len(cfg.controllers)} controllers"
+        self.done = 0
+        self._lock = threading.Lock()
+        self._outcome: tuple[dict[str, Any], dict[str, np.ndarray]] | BaseException | None = None
+        self._t0 = time.perf_counter()
+
+        def work() -> None:
+            try:
+                summary, rms, _ = run_monte_carlo(cfg, args.monte_carlo, args.spread, args.seed, progress=self._add)
+                summary["wall_time_s"] = time.perf_counter() - self._t0
+                self._outcome = (summary, rms)
+            except BaseException as e:  # re-raised by result(), in the main thread
+                self._outcome = e
+
+        self._thread = threading.Thread(target=work, name="monte-carlo", daemon=True)
+        self._thread.start()
+
+    def _add(self, plants: int) -> None:
+        with self._lock:
+            self.done += plants
+
+    def result(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        if self._thread.is_alive():
+            from tqdm import tqdm
+
+            with tqdm(total=self.total, desc=self.desc, unit="plant", leave=False) as bar:
+                while self._thread.is_alive():
+                    self._thread.join(0.1)
+                    bar.update(self.done - bar.n)
+        self._thread.join()
+        outcome = self._outcome
+        if isinstance(outcome, BaseException):
+            raise outcome
+        assert outcome is not None
+        return outcome

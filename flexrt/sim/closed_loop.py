@@ -188,11 +188,17 @@ def simulate_batch(cfg: RunConfig, name: str, factors: np.ndarray, duration: flo
     except TraceTooLong:  # compiling would cost more than it saves (many RK4 substeps): the numpy loop
         with np.errstate(over="ignore", invalid="ignore"):
             e1, uu, div_k = _batch_numpy(cfg, name, params, n)
+    if progress is not None:
+        progress(n)
+    return batch_result(cfg, name, e1, uu, div_k)
+
+
+def batch_result(cfg: RunConfig, name: str, e1: np.ndarray, uu: np.ndarray, div_k: np.ndarray) -> BatchResult:
+    """The :class:`BatchResult` of a batch's arrays (the sample each plant diverged at, -1: stable); a diverged
+    plant's e1 column is set to NaN throughout."""
     diverged = div_k >= 0
     diverged_at = np.where(diverged, div_k * cfg.period, np.nan)
     e1[:, diverged] = np.nan
-    if progress is not None:
-        progress(n)
     return BatchResult(name, e1, uu, diverged, diverged_at)
 
 

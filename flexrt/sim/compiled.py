@@ -25,7 +25,8 @@ import math
 import os
 import sys
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -228,33 +229,81 @@ def default_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def run(cfg: RunConfig, name: str, params: np.ndarray, n: int,
-        threads: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Plants ``params`` (N, 4: I, J, K, MgL) for n samples -> e1 (n, N) [rad], u (n, N) [N m] and the sample
-    each plant diverged at (-1: stable). A diverged plant's rows after that sample are NaN. The plants are split
-    over ``threads`` threads (default: one per CPU this process may use)."""
+@dataclass
+class Batch:
+    """One controller's plants, prepared to run: sample 0 done, the compiled loop loaded, the output arrays.
+
+    ``run_slice(lo, hi)`` runs plants lo..hi-1 from sample 1 on (it releases the GIL, so slices of one batch, or
+    of several, run in parallel threads); each plant's columns depend on that plant alone, so any split over
+    slices gives the same bits."""
+
+    e1: np.ndarray  # (n, N) [rad]
+    uu: np.ndarray  # (n, N) [N m]
+    div_k: np.ndarray  # (N,) the sample each plant diverged at, -1: stable
+    fn: Any = None  # the compiled ``run`` (None: nothing left to run)
+    args: tuple[Any, ...] = ()
+
+    @property
+    def plants(self) -> int:
+        return int(self.div_k.shape[0])
+
+    def run_slice(self, lo: int, hi: int) -> None:
+        if self.fn is not None and hi > lo:
+            self.fn(*self.args, lo, hi)
+
+
+def prepare(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> Batch:
+    """Plants ``params`` (N, 4: I, J, K, MgL) for n samples, ready to run: sample 0 run by the scalar code, the
+    kernel traced and loaded (compiled once per structure). Raises :class:`TraceTooLong` for a trace too long
+    to compile."""
     params = np.ascontiguousarray(params, dtype=float).reshape(-1, 4)
     N = params.shape[0]
     e1 = np.full((n, N), np.nan)
     uu = np.full((n, N), np.nan)
     div_k = np.full(N, -1, dtype=np.int64)
     if n == 0 or N == 0:
-        return e1, uu, div_k
+        return Batch(e1, uu, div_k)
     z1, o0 = first_period(cfg, name, params)
     e1[0], uu[0] = o0[:, 0], o0[:, 1]
     div_k[o0[:, 2] != 0.0] = 0
-    if n > 1:
-        kernel = build(cfg, name, n, z1.shape[1])
-        tab = kernel.program.table_values(n, _TABLE_CACHE)
-        c = np.array(kernel.program.consts or [0.0], dtype=float)
-        fn = runner(kernel.source)
-        z1 = np.ascontiguousarray(z1)
-        args = (params, z1, kernel.vidx, tab, c, e1, uu, div_k)
-        cuts = np.linspace(0, N, min(N, threads or default_threads()) + 1).astype(int)
-        if len(cuts) == 2:
-            fn(*args, 0, N)
-        else:
-            with ThreadPoolExecutor(len(cuts) - 1) as pool:
-                for f in [pool.submit(fn, *args, int(lo), int(hi)) for lo, hi in zip(cuts[:-1], cuts[1:], strict=True)]:
-                    f.result()
-    return e1, uu, div_k
+    if n == 1:
+        return Batch(e1, uu, div_k)
+    kernel = build(cfg, name, n, z1.shape[1])
+    tab = kernel.program.table_values(n, _TABLE_CACHE)
+    c = np.array(kernel.program.consts or [0.0], dtype=float)
+    fn = runner(kernel.source)
+    return Batch(e1, uu, div_k, fn, (params, np.ascontiguousarray(z1), kernel.vidx, tab, c, e1, uu, div_k))
+
+
+def run_batches(batches: list[Batch], threads: int | None = None,
+                progress: Callable[[int], None] | None = None) -> None:
+    """Run prepared batches to their end, their plants in slices over ``threads`` threads (default: one per CPU
+    this process may use) from one shared queue, so that no thread idles while another still has plants, of
+    this batch or the next. ``progress(plants)`` is called as slices finish (from the calling thread)."""
+    nthreads = threads or default_threads()
+    total = sum(b.plants for b in batches if b.fn is not None)
+    # slices small enough to balance the threads' ends (plants differ little in cost; a shared host's load does)
+    size = max(1, -(-total // (6 * nthreads))) if nthreads > 1 else max(1, total)
+    slices = [(b, lo, min(lo + size, b.plants)) for b in batches if b.fn is not None for lo in range(0, b.plants, size)]
+    if nthreads == 1 or len(slices) == 1:
+        for b, lo, hi in slices:
+            b.run_slice(lo, hi)
+            if progress is not None:
+                progress(hi - lo)
+        return
+    with ThreadPoolExecutor(min(nthreads, len(slices))) as pool:
+        futures = {pool.submit(b.run_slice, lo, hi): hi - lo for b, lo, hi in slices}
+        for f in as_completed(futures):
+            f.result()
+            if progress is not None:
+                progress(futures[f])
+
+
+def run(cfg: RunConfig, name: str, params: np.ndarray, n: int,
+        threads: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plants ``params`` (N, 4: I, J, K, MgL) for n samples -> e1 (n, N) [rad], u (n, N) [N m] and the sample
+    each plant diverged at (-1: stable). A diverged plant's rows after that sample are NaN. The plants are split
+    over ``threads`` threads (default: one per CPU this process may use)."""
+    b = prepare(cfg, name, params, n)
+    run_batches([b], threads)
+    return b.e1, b.uu, b.div_k

@@ -1,19 +1,22 @@
 """Monte Carlo over true plants: uniform in +/- spread on I, J, K, MgL, all plants of a controller at once.
 
-Each controller's N plants run as one compiled batch (:func:`~flexrt.sim.closed_loop.simulate_batch`: the
-same ControlStep and Plant code, traced and compiled), the plants spread over the cores in threads; the
-controllers run one after the other.
+Each controller's N plants run as one compiled batch (:mod:`flexrt.sim.compiled`, as
+:func:`~flexrt.sim.closed_loop.simulate_batch` runs them: the same ControlStep and Plant code, traced and
+compiled); the plants of all controllers are spread over the cores in slices from one queue of threads.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from flexrt.config import RunConfig
-from flexrt.sim.closed_loop import BatchResult, simulate_batch
+from flexrt.sim.closed_loop import BatchResult, batch_params, batch_result, simulate_batch
+from flexrt.sim.compiled import Batch, prepare, run_batches
 from flexrt.sim.metrics import batch_rms_e1
+from flexrt.sim.tracing import TraceTooLong
 
 
 def draw_factors(n: int, spread: float, seed: int) -> np.ndarray:
@@ -22,21 +25,37 @@ def draw_factors(n: int, spread: float, seed: int) -> np.ndarray:
 
 
 def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progress: bool = True,
-                    workers: int | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray]:
+                    workers: int | None = None, progress: Callable[[int], None] | None = None,
+                    ) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray]:
     """Returns (summary, RMS e1 [rad] per plant per controller, the drawn factors).
 
     ``summary["controllers"][name]`` holds ``fraction_stable``, ``diverged`` (count) and ``rms_e1`` percentiles
     p5 / p50 / p95 and max [rad] over the stable plants. The same n, spread and seed draw the same plants.
-    ``workers``: the threads the plants are spread over (default: one per CPU).
+    ``workers``: the threads the plants are spread over (default: one per CPU); every controller's plants are
+    in one queue, so the threads stay busy to the end. ``progress(plant_runs)`` is called as plants finish (from
+    the calling thread; n per controller in all); ``show_progress`` draws a bar instead when it is not given.
     """
     factors = draw_factors(n, spread, seed)
     names = list(cfg.controllers)
     steps = int(round(cfg.duration * cfg.rate_hz))
+    params = batch_params(cfg, factors)
+    bar = None
+    if progress is None:
+        bar = _progress_bar(len(names) * n, f"monte carlo {n} plants x {len(names)} controllers", show_progress)
+        progress = bar.update
     results: dict[str, BatchResult] = {}
-    bar = _progress_bar(len(names) * steps, f"monte carlo {n} plants x {len(names)} controllers", show_progress)
+    batches: dict[str, Batch] = {}
     for name in names:
-        results[name] = simulate_batch(cfg, name, factors, progress=bar.update, threads=workers)
-    bar.close()
+        try:
+            batches[name] = prepare(cfg, name, params, steps)
+        except TraceTooLong:  # too long to compile: the numpy loop (simulate_batch's fallback)
+            results[name] = simulate_batch(cfg, name, factors, progress=lambda _: progress(n))
+    run_batches(list(batches.values()), workers, progress)
+    if bar is not None:
+        bar.close()
+    for name, b in batches.items():
+        results[name] = batch_result(cfg, name, b.e1, b.uu, b.div_k)
+    results = {name: results[name] for name in names}
     t = np.arange(steps) / cfg.rate_hz
     summary: dict[str, Any] = {"n": n, "spread": spread, "seed": seed, "duration": cfg.duration, "controllers": {}}
     rms: dict[str, np.ndarray] = {}
