@@ -2,10 +2,11 @@
 
 - a plain path (the default: ``study.log`` inside ``--out``): Optuna's JournalStorage on a file, appended under its
   lock (an atomic symlink), so that local processes (``--workers N``) and machines sharing a network file system
-  can share it;
+  can share it; with a heartbeat (:mod:`flexrt.tune.heartbeat`), so that a killed worker's trial is failed: at
+  once when it ran on this machine, otherwise after the grace period;
 - ``sqlite:///PATH``: Optuna's RDBStorage on SQLite (one machine);
 - ``postgresql://USER:PASSWORD@HOST:PORT/DB`` (or ``mysql+pymysql://...``): RDBStorage on a database server, the
-  cluster setup; workers record a heartbeat, so a trial of a killed worker is failed after the grace period;
+  cluster setup; workers record Optuna's heartbeat, so a trial of a killed worker is failed after the grace period;
 - ``grpc://HOST:PORT``: Optuna's gRPC storage proxy (``optuna.storages.run_grpc_proxy_server`` in front of one of
   the above), for many workers without a database connection each (needs ``grpcio``).
 """
@@ -20,8 +21,10 @@ from typing import Any
 
 from flexrt.errors import FlexrtError
 
-HEARTBEAT_S = 30  # RDB workers' heartbeat period [s]
+HEARTBEAT_S = 30  # workers' heartbeat period [s] (journal and database servers)
 GRACE_S = 120  # a RUNNING trial without a heartbeat for this long is failed (its worker died)
+RETRIES = 2  # a trial failed so (its worker died) is queued again with the same design, at most this often: a
+# design that kills its worker each time is not tried forever
 CREATE_RETRIES = 5
 
 
@@ -38,7 +41,6 @@ def redact(url: str) -> str:
 
 def open_storage(url: str) -> Any:
     """The Optuna storage for ``url`` (see the module docstring); StorageError ``--storage ...: why`` otherwise."""
-    import optuna
 
     label = f"--storage {redact(url)}"
     scheme = re.match(r"^([A-Za-z][A-Za-z0-9+.-]*)://", url)
@@ -51,7 +53,9 @@ def open_storage(url: str) -> Any:
                 raise StorageError(f"{label}: is a folder (give a file, e.g. {path / 'study.log'})")
             if not path.parent.is_dir():
                 raise StorageError(f"{label}: no folder {path.parent}")
-            return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+            from flexrt.tune.heartbeat import HeartbeatJournalStorage
+
+            return HeartbeatJournalStorage(JournalFileBackend(str(path)), HEARTBEAT_S, GRACE_S, _retry())
         name = scheme.group(1).lower()
         if name == "grpc":
             return _grpc(url, label)
@@ -75,7 +79,8 @@ def _rdb(url: str, scheme: str) -> Any:
     import optuna
     import sqlalchemy.exc
 
-    heartbeat = {} if scheme.startswith("sqlite") else {"heartbeat_interval": HEARTBEAT_S, "grace_period": GRACE_S}
+    heartbeat = {} if scheme.startswith("sqlite") else {"heartbeat_interval": HEARTBEAT_S, "grace_period": GRACE_S,
+                                                        "heartbeat_stale_trial_callback": _retry()}
     for attempt in range(CREATE_RETRIES):
         try:
             with warnings.catch_warnings():  # the heartbeat is "experimental" (since Optuna 2.9)
@@ -87,6 +92,14 @@ def _rdb(url: str, scheme: str) -> Any:
                 raise
             time.sleep(0.2 * (attempt + 1))
     raise AssertionError("unreachable")
+
+
+def _retry() -> Any:
+    """The stale-trial callback: a dead worker's trial is queued again (WAITING, the same parameters; its system
+    attribute ``failed_trial`` names the first try), so that a resumed study runs the design it lost."""
+    from flexrt.tune.heartbeat import RetryStale
+
+    return RetryStale(RETRIES)
 
 
 def _grpc(url: str, label: str) -> Any:

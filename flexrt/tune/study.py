@@ -6,6 +6,9 @@ samplers prefer feasible ones), until the study holds ``target`` trials that are
 worker stopped by SIGINT or SIGTERM marks its running trial failed, so that re-running the same command resumes at
 the same count (a failed trial is not counted). The study remembers which controller and search space it was made
 for, and refuses to be resumed with another.
+
+The trial of a worker that died without a word (SIGKILL, a lost machine) is failed by the storage's heartbeat
+(:mod:`flexrt.tune.storage`, :func:`fail_stale_trials`) and queued again with the same design.
 """
 
 from __future__ import annotations
@@ -122,8 +125,21 @@ def open_study(job: Job, create: bool) -> Any:
         was = json.loads(study.user_attrs.get("fingerprint", "{}") or "{}")
         raise StudyError(f"--study {job.study}: made for controller {was.get('controller')!r} "
                          f"({was.get('kind')}) with another tune: section; give another --study or the same config")
+    fail_stale_trials(study)
     seed = _worker_seed(job.seed, job.worker, len(study.trials))
     return optuna.load_study(study_name=job.study, storage=storage, sampler=_sampler(job.cfg, seed))
+
+
+def fail_stale_trials(study: Any) -> None:
+    """Fail the running trials of dead workers now (``optuna.storages.fail_stale_trials``: a heartbeat older than
+    the storage's grace period, or on the journal a process of this machine that is gone), each queued again by
+    the storage's callback, so that :func:`counted` counts live trials only. Optuna does this before each new
+    trial too; a resumed study needs it before its count."""
+    import optuna
+
+    with warnings.catch_warnings():  # "experimental" since Optuna 2.9
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(study)
 
 
 class _Interruption:
