@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import re
 import sys
 from typing import NoReturn
+
+# One BLAS thread (before numpy loads OpenBLAS): flexrt's matrices are small, and OpenBLAS's idle threads spin
+# after each call, taking CPU from the compiled batch's threads and from the bench's real-time processes
+# (flexrt sim --monte-carlo 200: ~0.5 s of CPU; benchmarks/bench_sim_mc.py). Set it to override.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from flexrt.errors import FlexrtError
 

@@ -14,7 +14,10 @@ from flexrt.sim.closed_loop import Trace  # noqa: E402
 
 
 def _finish(fig: plt.Figure, path: Path) -> Path:
-    fig.tight_layout()
+    # fixed margins in inches, not tight_layout: it measured every text for ~0.1 s of CPU a figure, a tenth of the
+    # nominal run's plotting (flexrt sim; benchmarks/bench_sim_mc.py --phases)
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=0.95 / w, right=1 - 0.2 / w, bottom=0.55 / h, top=1 - 0.4 / h, hspace=0.12)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
