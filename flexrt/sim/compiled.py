@@ -25,7 +25,7 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -275,24 +275,31 @@ def prepare(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> Batch:
     return Batch(e1, uu, div_k, fn, (params, np.ascontiguousarray(z1), kernel.vidx, tab, c, e1, uu, div_k))
 
 
-def run_batches(batches: list[Batch], threads: int | None = None,
+def run_batches(batches: Iterable[Batch], threads: int | None = None,
                 progress: Callable[[int], None] | None = None) -> None:
     """Run prepared batches to their end, their plants in slices over ``threads`` threads (default: one per CPU
     this process may use) from one shared queue, so that no thread idles while another still has plants, of
-    this batch or the next. ``progress(plants)`` is called as slices finish (from the calling thread)."""
+    this batch or the next. ``batches`` is consumed lazily: a batch's slices start while the next is still
+    being prepared (traced, tabulated, loaded) in this thread. ``progress(plants)`` is called as slices finish
+    (from the calling thread)."""
     nthreads = threads or default_threads()
-    total = sum(b.plants for b in batches if b.fn is not None)
-    # slices small enough to balance the threads' ends (plants differ little in cost; a shared host's load does)
-    size = max(1, -(-total // (6 * nthreads))) if nthreads > 1 else max(1, total)
-    slices = [(b, lo, min(lo + size, b.plants)) for b in batches if b.fn is not None for lo in range(0, b.plants, size)]
-    if nthreads == 1 or len(slices) == 1:
-        for b, lo, hi in slices:
-            b.run_slice(lo, hi)
-            if progress is not None:
-                progress(hi - lo)
+    if nthreads == 1:
+        for b in batches:
+            b.run_slice(0, b.plants)
+            if progress is not None and b.fn is not None:
+                progress(b.plants)
         return
-    with ThreadPoolExecutor(min(nthreads, len(slices))) as pool:
-        futures = {pool.submit(b.run_slice, lo, hi): hi - lo for b, lo, hi in slices}
+    with ThreadPoolExecutor(nthreads) as pool:
+        futures: dict[Any, int] = {}
+        for b in batches:
+            if b.fn is None:
+                continue
+            # slices small enough to balance the threads' ends (plants differ little in cost; a shared host's
+            # load does)
+            size = max(1, -(-b.plants // (4 * nthreads)))
+            for lo in range(0, b.plants, size):
+                hi = min(lo + size, b.plants)
+                futures[pool.submit(b.run_slice, lo, hi)] = hi - lo
         for f in as_completed(futures):
             f.result()
             if progress is not None:

@@ -7,7 +7,7 @@ compiled); the plants of all controllers are spread over the cores in slices fro
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -45,12 +45,17 @@ def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progr
         progress = bar.update
     results: dict[str, BatchResult] = {}
     batches: dict[str, Batch] = {}
-    for name in names:
-        try:
-            batches[name] = prepare(cfg, name, params, steps)
-        except TraceTooLong:  # too long to compile: the numpy loop (simulate_batch's fallback)
-            results[name] = simulate_batch(cfg, name, factors, progress=lambda _: progress(n))
-    run_batches(list(batches.values()), workers, progress)
+
+    def prepared() -> Iterator[Batch]:  # each controller's plants start running while the next is prepared
+        for name in names:
+            try:
+                batches[name] = prepare(cfg, name, params, steps)
+            except TraceTooLong:  # too long to compile: the numpy loop (simulate_batch's fallback)
+                results[name] = simulate_batch(cfg, name, factors, progress=lambda _: progress(n))
+                continue
+            yield batches[name]
+
+    run_batches(prepared(), workers, progress)
     if bar is not None:
         bar.close()
     for name, b in batches.items():

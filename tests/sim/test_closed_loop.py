@@ -125,6 +125,20 @@ def test_monte_carlo_small(default_cfg) -> None:
     assert summary["controllers"]["smc"]["rms_e1"]["p50"] == pytest.approx(3.501079e-2, rel=PIN)
 
 
+def test_monte_carlo_in_slices_over_threads_gives_the_same_bits(default_cfg) -> None:
+    """The plants of both controllers in one queue of slices over 3 threads, and the progress counted as they end:
+    every plant's RMS e1 the bits of one thread's run."""
+    cfg = dataclasses.replace(default_cfg, duration=0.5, metrics=dataclasses.replace(default_cfg.metrics,
+                                                                                      window=(0.1, 0.5)))
+    _, one, _ = run_monte_carlo(cfg, 13, 0.15, seed=2, show_progress=False, workers=1)
+    done: list[int] = []
+    _, three, _ = run_monte_carlo(cfg, 13, 0.15, seed=2, workers=3, progress=done.append)
+    assert list(three) == list(one) == list(cfg.controllers)
+    for name in one:
+        np.testing.assert_array_equal(three[name], one[name])
+    assert sum(done) == 13 * len(cfg.controllers) and len(done) > len(cfg.controllers)
+
+
 def test_monte_carlo_flags_divergence(root) -> None:
     cfg = load_config(root / "config" / "paper.yaml")
     cfg = dataclasses.replace(cfg, duration=0.2, controllers={"paper_cfb": cfg.controllers["paper_cfb"]},
