@@ -19,16 +19,11 @@ compile (a ~1700-line straight-line function); a cached one loads in well under 
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import math
 import os
-import sys
-import tempfile
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,6 +33,7 @@ from flexrt.model.build import make_plant, true_params
 from flexrt.model.plant import Plant
 from flexrt.ops import SCALAR
 from flexrt.sim.closed_loop import batch_period, initial_control_step, reset_batch_step
+from flexrt.sim.kernels import runner
 from flexrt.sim.trace_ops import TRACE
 from flexrt.sim.tracing import Program, Trace, TraceTooLong
 
@@ -47,7 +43,6 @@ MAX_LINES = 2600  # numba's compile time grows faster than linearly: ~6 s CPU at
 MAX_VARIANTS = 4  # each is compiled on its own (the enable ramp makes 2)
 
 _TABLE_CACHE: dict[Any, np.ndarray] = {}  # time tables (reference, disturbance) by function, times and length
-_KERNELS: dict[str, Any] = {}  # compiled runners by source
 
 
 @dataclass
@@ -185,40 +180,6 @@ def map_source(tr: Trace) -> str:
         "        _f(0, Z[m], P[m], tab, c, out[m], o)",
         "",
     ])
-
-
-def _cache_dir() -> Path:
-    env = os.environ.get("FLEXRT_KERNEL_CACHE")
-    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flexrt" / "kernels"
-    try:
-        base.mkdir(parents=True, exist_ok=True)
-        probe = base / f".probe-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-        return base
-    except OSError:
-        tmp = Path(tempfile.gettempdir()) / f"flexrt-kernels-{os.getuid()}"
-        tmp.mkdir(parents=True, exist_ok=True)
-        return tmp
-
-
-def runner(source: str) -> Any:
-    """The compiled ``run`` of a generated source (compiled once per process; machine code cached on disk)."""
-    fn = _KERNELS.get(source)
-    if fn is None:
-        digest = hashlib.sha256(source.encode()).hexdigest()[:20]
-        path = _cache_dir() / f"flexrt_kernel_{digest}.py"
-        if not path.exists() or path.read_text() != source:
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(source)
-            tmp.replace(path)  # atomic: parallel workers never import a half-written module
-        spec = importlib.util.spec_from_file_location(path.stem, path)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[path.stem] = module  # numba's cache finds the module of its functions by name
-        spec.loader.exec_module(module)
-        fn = _KERNELS[source] = module.run
-    return fn
 
 
 def default_threads() -> int:
