@@ -94,6 +94,18 @@ def counted(study: Any) -> int:
     return len(study.get_trials(deepcopy=False, states=tuple(TrialState[s] for s in COUNTED)))
 
 
+def fail_stale_trials(study: Any) -> None:
+    """Fail the running trials of dead workers now (``optuna.storages.fail_stale_trials``: a heartbeat older than
+    the storage's grace period, or on the journal a process of this machine that is gone), each queued again by
+    the storage's callback, so that :func:`counted` counts live trials only. Optuna does this before each new
+    trial too; a resumed study needs it before its count."""
+    import optuna
+
+    with warnings.catch_warnings():  # "experimental" since Optuna 2.9
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(study)
+
+
 def open_study(job: Job, create: bool) -> Any:
     """The job's study, created if ``create`` and missing (then its first trials are the configured controller's
     own design, and its gains under the other structures: :func:`~flexrt.tune.space.start_points`), else loaded;
@@ -128,18 +140,6 @@ def open_study(job: Job, create: bool) -> Any:
     fail_stale_trials(study)
     seed = _worker_seed(job.seed, job.worker, len(study.trials))
     return optuna.load_study(study_name=job.study, storage=storage, sampler=_sampler(job.cfg, seed))
-
-
-def fail_stale_trials(study: Any) -> None:
-    """Fail the running trials of dead workers now (``optuna.storages.fail_stale_trials``: a heartbeat older than
-    the storage's grace period, or on the journal a process of this machine that is gone), each queued again by
-    the storage's callback, so that :func:`counted` counts live trials only. Optuna does this before each new
-    trial too; a resumed study needs it before its count."""
-    import optuna
-
-    with warnings.catch_warnings():  # "experimental" since Optuna 2.9
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        optuna.storages.fail_stale_trials(study)
 
 
 class _Interruption:
