@@ -42,14 +42,19 @@ def process_space() -> str | None:
 
 
 def alive(pid: int) -> bool:
-    """Whether process ``pid`` exists (of any user)."""
+    """Whether process ``pid`` exists (of any user) and is not a zombie (dead, not yet reaped by its parent: a
+    local worker killed under ``flexrt tune --workers``, until worker 0, its parent, joins it at the end)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:  # exists, another user's
-        return True
-    return True
+        pass
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True  # no /proc (not Linux), or it went just now: the grace period decides
+    return state not in ("Z", "X")
 
 
 class HeartbeatJournalStorage(JournalStorage, BaseHeartbeat):

@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import signal
 import socket
+import sys
 import time
 import warnings
 from collections.abc import Iterator
@@ -89,8 +90,11 @@ def _worker_seed(base: int | None, worker: int, existing: int) -> int | None:
 
 
 def counted(study: Any) -> int:
+    """The trials that count towards the target: complete, or running in a live worker (a dead worker's running
+    trial is failed first, and its design queued again: :func:`fail_stale_trials`)."""
     from optuna.trial import TrialState
 
+    fail_stale_trials(study)
     return len(study.get_trials(deepcopy=False, states=tuple(TrialState[s] for s in COUNTED)))
 
 
@@ -231,14 +235,40 @@ def run_workers(job: Job, workers: int) -> list[int]:
         p.start()
     try:
         ran = [work(job, create=False)]
-        results = [queue.get() for _ in procs]
+        results = _results(queue, procs)
     finally:
         for p in procs:
             p.join(timeout=60)
+    for r in results:
+        if r[0] == "died":  # its trial is failed and run again by the heartbeat (storage.py)
+            print(f"flexrt tune: a worker died ({r[1]}); the others ran on", file=sys.stderr, flush=True)
     errors = [r[1] for r in results if r[0] == "error"]
     if errors:
         raise StudyError(f"a worker failed: {errors[0]}")
     if any(r[0] == "interrupted" for r in results):
         raise KeyboardInterrupt
-    return ran + [int(r[1]) for r in results]
+    return ran + [int(r[1]) if r[0] == "ok" else 0 for r in results]
+
+
+def _results(queue: Any, procs: list[Any]) -> list[tuple[str, Any]]:
+    """Each worker process's ``(outcome, value)``; a process that ended without one (killed: SIGKILL, the OOM
+    killer) gives ``("died", "exit code N" or "signal N")`` instead of leaving this wait hanging."""
+    import queue as queues
+
+    results: list[tuple[str, Any]] = []
+    while len(results) < len(procs):
+        try:
+            results.append(queue.get(timeout=0.5))
+            continue
+        except queues.Empty:
+            pass
+        if all(p.exitcode is not None for p in procs):  # all gone: what they sent is in the pipe by now
+            try:
+                while len(results) < len(procs):
+                    results.append(queue.get(timeout=1.0))
+            except queues.Empty:
+                codes = [p.exitcode for p in procs]
+                dead = [f"signal {-c}" if c < 0 else f"exit code {c}" for c in codes if c != 0]
+                results += [("died", why) for why in (dead or ["no result"])][:len(procs) - len(results)]
+    return results
 

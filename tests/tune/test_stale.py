@@ -25,10 +25,11 @@ def _states(log: Path) -> dict[int, Any]:
     return {t.number: t for t in trials_of(str(log), STUDY)}
 
 
-def _kill_mid_trial(proc: subprocess.Popen[str], log: Path, timeout: float = 90.0) -> Any:
-    """SIGKILL ``proc`` while a trial of it runs (with its first heartbeat written) and after one trial completed:
-    the worker is frozen (SIGSTOP) to look at the study, and killed only if it is in such a trial and not holding
-    the journal's lock; otherwise it runs on and the next look comes. Returns the killed trial."""
+def _kill_mid_trial(proc: Any, log: Path, timeout: float = 90.0, owner: int | None = None) -> Any:
+    """SIGKILL ``proc`` while a trial of it (of process ``owner``, default any) runs, with its first heartbeat
+    written, and after one trial completed: the worker is frozen (SIGSTOP) to look at the study, and killed only
+    if it is in such a trial and not holding the journal's lock; otherwise it runs on and the next look comes.
+    Returns the killed trial."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         time.sleep(0.2)
@@ -37,7 +38,8 @@ def _kill_mid_trial(proc: subprocess.Popen[str], log: Path, timeout: float = 90.
         os.kill(proc.pid, signal.SIGSTOP)
         try:
             trials = _states(log).values()
-            running = [t for t in trials if t.state.name == "RUNNING" and KEY in t.system_attrs]
+            running = [t for t in trials if t.state.name == "RUNNING" and KEY in t.system_attrs
+                       and owner in (None, t.system_attrs[KEY]["pid"])]
             if running and any(t.state.name == "COMPLETE" for t in trials) and not Path(f"{log}.lock").exists():
                 proc.kill()
                 proc.wait(timeout=30)
@@ -120,3 +122,73 @@ def _dead_pid() -> int:
     p.wait()
     assert not heartbeat.alive(p.pid)
     return p.pid
+
+
+def _spawned_worker(parent: int, timeout: float = 60.0) -> int:
+    """The pid of the worker process ``flexrt tune --workers 2`` (pid ``parent``) spawned (not its resource
+    tracker)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for task in Path(f"/proc/{parent}/task").glob("*"):
+            for pid in (task / "children").read_text().split():
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+                if "spawn_main" in cmd and "resource_tracker" not in cmd:
+                    return int(pid)
+        time.sleep(0.2)
+    raise AssertionError("no worker process")
+
+
+def test_a_local_worker_sigkilled_mid_trial_leaves_the_others_to_finish_the_study(
+        tiny_config: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    log = out / "study.log"
+    proc = subprocess.Popen(tune_cmd(tiny_config, "--trials", "14", "--workers", "2", "--out", str(out)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        child = _spawned_worker(proc.pid)
+        killed = _kill_mid_trial(_Pid(child), log, owner=child)
+        _, err = proc.communicate(timeout=120)  # the parent does not wait for the dead worker's result forever
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "flexrt tune: a worker died (signal 9); the others ran on" in err
+    after = _states(log)
+    assert after[killed.number].state.name == "FAIL"
+    assert not [t for t in after.values() if t.state.name == "RUNNING"]
+    assert sum(t.state.name == "COMPLETE" for t in after.values()) >= 14  # the study counted right
+    assert [t.system_attrs.get("failed_trial") for t in after.values()].count(killed.number) == 1  # queued again
+
+
+class _Pid:
+    """A process known by its pid alone (not this process's child), for :func:`_kill_mid_trial`."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self._gone = False
+
+    def poll(self) -> int | None:
+        return 0 if self._gone else None
+
+    def kill(self) -> None:
+        os.kill(self.pid, signal.SIGKILL)
+        self._gone = True
+
+    def wait(self, timeout: float | None = None) -> None:
+        deadline = time.monotonic() + (timeout or 30.0)
+        while heartbeat.alive(self.pid) and time.monotonic() < deadline:  # (a zombie counts as gone)
+            time.sleep(0.05)
+
+
+def test_a_zombie_is_not_alive() -> None:
+    p = subprocess.Popen(["true"])  # noqa: S607
+    deadline = time.monotonic() + 10
+    while Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z":  # exited, not yet reaped
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    try:
+        assert not heartbeat.alive(p.pid)
+        assert heartbeat.alive(os.getpid())
+    finally:
+        p.wait()
