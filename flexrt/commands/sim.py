@@ -41,13 +41,23 @@ def run(args: argparse.Namespace) -> int:
 
 def _simulate(args: argparse.Namespace, cfg: RunConfig, out: Path) -> int:
     from flexrt.sim import runfolder
-    from flexrt.sim.closed_loop import simulate
-    from flexrt.sim.metrics import trace_metrics
 
     runfolder.prepare(out, cfg)
     # the Monte Carlo's compiled plants run in threads of their own (GIL released) from the start, while this
     # thread runs the nominal simulations and writes their traces and plots: the cores stay busy throughout
     mc = _MonteCarlo(cfg, args) if args.monte_carlo else None
+    try:
+        return _outputs(args, cfg, out, mc)
+    finally:
+        if mc is not None:
+            mc.cancel.set()  # an interruption or error: no plants left to wait for (done: no effect)
+
+
+def _outputs(args: argparse.Namespace, cfg: RunConfig, out: Path, mc: _MonteCarlo | None) -> int:
+    from flexrt.sim import runfolder
+    from flexrt.sim.closed_loop import simulate
+    from flexrt.sim.metrics import trace_metrics
+
     t0 = time.perf_counter()
     traces = [simulate(cfg, name) for name in cfg.controllers]
     metrics: dict[str, Any] = {"config": str(args.config), "window": list(cfg.metrics.window),
@@ -91,10 +101,12 @@ class _MonteCarlo:
         self._lock = threading.Lock()
         self._outcome: tuple[dict[str, Any], dict[str, np.ndarray]] | BaseException | None = None
         self._t0 = time.perf_counter()
+        self.cancel = threading.Event()
 
         def work() -> None:
             try:
-                summary, rms, _ = run_monte_carlo(cfg, args.monte_carlo, args.spread, args.seed, progress=self._add)
+                summary, rms, _ = run_monte_carlo(cfg, args.monte_carlo, args.spread, args.seed, progress=self._add,
+                                                 cancel=self.cancel)
                 summary["wall_time_s"] = time.perf_counter() - self._t0
                 self._outcome = (summary, rms)
             except BaseException as e:  # re-raised by result(), in the main thread

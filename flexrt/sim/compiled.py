@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -237,16 +238,23 @@ def prepare(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> Batch:
 
 
 def run_batches(batches: Iterable[Batch], threads: int | None = None,
-                progress: Callable[[int], None] | None = None) -> None:
+                progress: Callable[[int], None] | None = None, cancel: threading.Event | None = None) -> None:
     """Run prepared batches to their end, their plants in slices over ``threads`` threads (default: one per CPU
     this process may use) from one shared queue, so that no thread idles while another still has plants, of
     this batch or the next. ``batches`` is consumed lazily: a batch's slices start while the next is still
     being prepared (traced, tabulated, loaded) in this thread. ``progress(plants)`` is called as slices finish
-    (from the calling thread)."""
+    (from the calling thread). Once ``cancel`` is set, no further slice starts (their plants' rows stay NaN), so an
+    interrupted caller is not kept waiting for the whole batch."""
     nthreads = threads or default_threads()
+    cancel = cancel or threading.Event()
+
+    def run_slice(b: Batch, lo: int, hi: int) -> None:
+        if not cancel.is_set():
+            b.run_slice(lo, hi)
+
     if nthreads == 1:
         for b in batches:
-            b.run_slice(0, b.plants)
+            run_slice(b, 0, b.plants)
             if progress is not None and b.fn is not None:
                 progress(b.plants)
         return
@@ -260,7 +268,7 @@ def run_batches(batches: Iterable[Batch], threads: int | None = None,
             size = max(1, -(-b.plants // (4 * nthreads)))
             for lo in range(0, b.plants, size):
                 hi = min(lo + size, b.plants)
-                futures[pool.submit(b.run_slice, lo, hi)] = hi - lo
+                futures[pool.submit(run_slice, b, lo, hi)] = hi - lo
         for f in as_completed(futures):
             f.result()
             if progress is not None:

@@ -7,6 +7,7 @@ compiled); the plants of all controllers are spread over the cores in slices fro
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -26,7 +27,7 @@ def draw_factors(n: int, spread: float, seed: int) -> np.ndarray:
 
 def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progress: bool = True,
                     workers: int | None = None, progress: Callable[[int], None] | None = None,
-                    ) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray]:
+                    cancel: threading.Event | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray]:
     """Returns (summary, RMS e1 [rad] per plant per controller, the drawn factors).
 
     ``summary["controllers"][name]`` holds ``fraction_stable``, ``diverged`` (count) and ``rms_e1`` percentiles
@@ -34,6 +35,7 @@ def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progr
     ``workers``: the threads the plants are spread over (default: one per CPU); every controller's plants are
     in one queue, so the threads stay busy to the end. ``progress(plant_runs)`` is called as plants finish (from
     the calling thread; n per controller in all); ``show_progress`` draws a bar instead when it is not given.
+    ``cancel`` set: no further slice of plants starts (an interrupted caller; the result is then incomplete).
     """
     factors = draw_factors(n, spread, seed)
     names = list(cfg.controllers)
@@ -55,7 +57,7 @@ def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progr
                 continue
             yield batches[name]
 
-    run_batches(prepared(), workers, progress)
+    run_batches(prepared(), workers, progress, cancel)
     if bar is not None:
         bar.close()
     for name, b in batches.items():

@@ -146,3 +146,19 @@ def test_monte_carlo_flags_divergence(root) -> None:
     summary, rms, _ = run_monte_carlo(cfg, 4, 0.15, seed=1, show_progress=False, workers=1)
     assert summary["controllers"]["paper_cfb"]["fraction_stable"] == 0.0
     assert np.all(np.isnan(rms["paper_cfb"]))
+
+
+def test_a_cancelled_monte_carlo_starts_no_further_plants(default_cfg) -> None:
+    import threading
+
+    from flexrt.sim.closed_loop import batch_params
+    from flexrt.sim.compiled import prepare, run_batches
+
+    cfg = dataclasses.replace(default_cfg, duration=0.05)
+    b = prepare(cfg, "design_a", batch_params(cfg, np.zeros((4, 4))), 50)
+    cancel = threading.Event()
+    cancel.set()
+    run_batches([b], threads=2, cancel=cancel)
+    assert np.all(np.isnan(b.e1[1:])) and np.all(np.isfinite(b.e1[0]))  # sample 0 only (run in prepare)
+    run_batches([b], threads=2)
+    assert np.all(np.isfinite(b.e1))
