@@ -4,7 +4,8 @@
   lock (an atomic symlink), so that local processes (``--workers N``) and machines sharing a network file system
   can share it; with a heartbeat (:mod:`flexrt.tune.heartbeat`), so that a killed worker's trial is failed: at
   once when it ran on this machine, otherwise after the grace period;
-- ``sqlite:///PATH``: Optuna's RDBStorage on SQLite (one machine);
+- ``sqlite:///PATH``: Optuna's RDBStorage on SQLite (one machine; no heartbeat: a killed worker's trial stays
+  RUNNING);
 - ``postgresql://USER:PASSWORD@HOST:PORT/DB`` (or ``mysql+pymysql://...``): RDBStorage on a database server, the
   cluster setup; workers record Optuna's heartbeat, so a trial of a killed worker is failed after the grace period;
 - ``grpc://HOST:PORT``: Optuna's gRPC storage proxy (``optuna.storages.run_grpc_proxy_server`` in front of one of
