@@ -105,6 +105,10 @@ def fail_stale_trials(study: Any) -> None:
     trial too; a resumed study needs it before its count."""
     import optuna
 
+    own = getattr(study._storage, "fail_stale_trials", None)  # the journal's heartbeat (flexrt.tune.heartbeat)
+    if own is not None:
+        own(study)
+        return
     with warnings.catch_warnings():  # "experimental" since Optuna 2.9
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         optuna.storages.fail_stale_trials(study)
