@@ -19,15 +19,12 @@ compile (a ~1700-line straight-line function); a cached one loads in well under 
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import math
 import os
-import sys
-import tempfile
-from concurrent.futures import ThreadPoolExecutor
+import threading
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,6 +34,7 @@ from flexrt.model.build import make_plant, true_params
 from flexrt.model.plant import Plant
 from flexrt.ops import SCALAR
 from flexrt.sim.closed_loop import batch_period, initial_control_step, reset_batch_step
+from flexrt.sim.kernels import runner
 from flexrt.sim.trace_ops import TRACE
 from flexrt.sim.tracing import Program, Trace, TraceTooLong
 
@@ -46,7 +44,6 @@ MAX_LINES = 2600  # numba's compile time grows faster than linearly: ~6 s CPU at
 MAX_VARIANTS = 4  # each is compiled on its own (the enable ramp makes 2)
 
 _TABLE_CACHE: dict[Any, np.ndarray] = {}  # time tables (reference, disturbance) by function, times and length
-_KERNELS: dict[str, Any] = {}  # compiled runners by source
 
 
 @dataclass
@@ -186,40 +183,6 @@ def map_source(tr: Trace) -> str:
     ])
 
 
-def _cache_dir() -> Path:
-    env = os.environ.get("FLEXRT_KERNEL_CACHE")
-    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flexrt" / "kernels"
-    try:
-        base.mkdir(parents=True, exist_ok=True)
-        probe = base / f".probe-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-        return base
-    except OSError:
-        tmp = Path(tempfile.gettempdir()) / f"flexrt-kernels-{os.getuid()}"
-        tmp.mkdir(parents=True, exist_ok=True)
-        return tmp
-
-
-def runner(source: str) -> Any:
-    """The compiled ``run`` of a generated source (compiled once per process; machine code cached on disk)."""
-    fn = _KERNELS.get(source)
-    if fn is None:
-        digest = hashlib.sha256(source.encode()).hexdigest()[:20]
-        path = _cache_dir() / f"flexrt_kernel_{digest}.py"
-        if not path.exists() or path.read_text() != source:
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(source)
-            tmp.replace(path)  # atomic: parallel workers never import a half-written module
-        spec = importlib.util.spec_from_file_location(path.stem, path)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[path.stem] = module  # numba's cache finds the module of its functions by name
-        spec.loader.exec_module(module)
-        fn = _KERNELS[source] = module.run
-    return fn
-
-
 def default_threads() -> int:
     """The CPUs this process may run on."""
     try:
@@ -228,33 +191,95 @@ def default_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def run(cfg: RunConfig, name: str, params: np.ndarray, n: int,
-        threads: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Plants ``params`` (N, 4: I, J, K, MgL) for n samples -> e1 (n, N) [rad], u (n, N) [N m] and the sample
-    each plant diverged at (-1: stable). A diverged plant's rows after that sample are NaN. The plants are split
-    over ``threads`` threads (default: one per CPU this process may use)."""
+@dataclass
+class Batch:
+    """One controller's plants, prepared to run: sample 0 done, the compiled loop loaded, the output arrays.
+
+    ``run_slice(lo, hi)`` runs plants lo..hi-1 from sample 1 on (it releases the GIL, so slices of one batch, or
+    of several, run in parallel threads); each plant's columns depend on that plant alone, so any split over
+    slices gives the same bits."""
+
+    e1: np.ndarray  # (n, N) [rad]
+    uu: np.ndarray  # (n, N) [N m]
+    div_k: np.ndarray  # (N,) the sample each plant diverged at, -1: stable
+    fn: Any = None  # the compiled ``run`` (None: nothing left to run)
+    args: tuple[Any, ...] = ()
+
+    @property
+    def plants(self) -> int:
+        return int(self.div_k.shape[0])
+
+    def run_slice(self, lo: int, hi: int) -> None:
+        if self.fn is not None and hi > lo:
+            self.fn(*self.args, lo, hi)
+
+
+def prepare(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> Batch:
+    """Plants ``params`` (N, 4: I, J, K, MgL) for n samples, ready to run: sample 0 run by the scalar code, the
+    kernel traced and loaded (compiled once per structure). Raises :class:`TraceTooLong` for a trace too long
+    to compile."""
     params = np.ascontiguousarray(params, dtype=float).reshape(-1, 4)
     N = params.shape[0]
     e1 = np.full((n, N), np.nan)
     uu = np.full((n, N), np.nan)
     div_k = np.full(N, -1, dtype=np.int64)
     if n == 0 or N == 0:
-        return e1, uu, div_k
+        return Batch(e1, uu, div_k)
     z1, o0 = first_period(cfg, name, params)
     e1[0], uu[0] = o0[:, 0], o0[:, 1]
     div_k[o0[:, 2] != 0.0] = 0
-    if n > 1:
-        kernel = build(cfg, name, n, z1.shape[1])
-        tab = kernel.program.table_values(n, _TABLE_CACHE)
-        c = np.array(kernel.program.consts or [0.0], dtype=float)
-        fn = runner(kernel.source)
-        z1 = np.ascontiguousarray(z1)
-        args = (params, z1, kernel.vidx, tab, c, e1, uu, div_k)
-        cuts = np.linspace(0, N, min(N, threads or default_threads()) + 1).astype(int)
-        if len(cuts) == 2:
-            fn(*args, 0, N)
-        else:
-            with ThreadPoolExecutor(len(cuts) - 1) as pool:
-                for f in [pool.submit(fn, *args, int(lo), int(hi)) for lo, hi in zip(cuts[:-1], cuts[1:], strict=True)]:
-                    f.result()
-    return e1, uu, div_k
+    if n == 1:
+        return Batch(e1, uu, div_k)
+    kernel = build(cfg, name, n, z1.shape[1])
+    tab = kernel.program.table_values(n, _TABLE_CACHE)
+    c = np.array(kernel.program.consts or [0.0], dtype=float)
+    fn = runner(kernel.source)
+    return Batch(e1, uu, div_k, fn, (params, np.ascontiguousarray(z1), kernel.vidx, tab, c, e1, uu, div_k))
+
+
+def run_batches(batches: Iterable[Batch], threads: int | None = None,
+                progress: Callable[[int], None] | None = None, cancel: threading.Event | None = None) -> None:
+    """Run prepared batches to their end, their plants in slices over ``threads`` threads (default: one per CPU
+    this process may use) from one shared queue, so that no thread idles while another still has plants, of
+    this batch or the next. ``batches`` is consumed lazily: a batch's slices start while the next is still
+    being prepared (traced, tabulated, loaded) in this thread. ``progress(plants)`` is called as slices finish
+    (from the calling thread). Once ``cancel`` is set, no further slice starts (their plants' rows stay NaN), so an
+    interrupted caller is not kept waiting for the whole batch."""
+    nthreads = threads or default_threads()
+    cancel = cancel or threading.Event()
+
+    def run_slice(b: Batch, lo: int, hi: int) -> None:
+        if not cancel.is_set():
+            b.run_slice(lo, hi)
+
+    if nthreads == 1:
+        for b in batches:
+            run_slice(b, 0, b.plants)
+            if progress is not None and b.fn is not None:
+                progress(b.plants)
+        return
+    with ThreadPoolExecutor(nthreads) as pool:
+        futures: dict[Any, int] = {}
+        for b in batches:
+            if b.fn is None:
+                continue
+            # slices small enough to balance the threads' ends (plants differ little in cost; a shared host's
+            # load does)
+            size = max(1, -(-b.plants // (4 * nthreads)))
+            for lo in range(0, b.plants, size):
+                hi = min(lo + size, b.plants)
+                futures[pool.submit(run_slice, b, lo, hi)] = hi - lo
+        for f in as_completed(futures):
+            f.result()
+            if progress is not None:
+                progress(futures[f])
+
+
+def run(cfg: RunConfig, name: str, params: np.ndarray, n: int,
+        threads: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plants ``params`` (N, 4: I, J, K, MgL) for n samples -> e1 (n, N) [rad], u (n, N) [N m] and the sample
+    each plant diverged at (-1: stable). A diverged plant's rows after that sample are NaN. The plants are split
+    over ``threads`` threads (default: one per CPU this process may use)."""
+    b = prepare(cfg, name, params, n)
+    run_batches([b], threads)
+    return b.e1, b.uu, b.div_k
