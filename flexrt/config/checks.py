@@ -66,6 +66,10 @@ def validate(cfg: RunConfig) -> RunConfig:
                f"needs low_us <= high_us, got [{j.low_us:g}, {j.high_us:g}] us")
     _check(cfg.emulator.latch_delay.kind == "none" or cfg.emulator.clock == "wall", "emulator.latch_delay",
            "needs emulator.clock: wall (the sync clock's plant moves by whole periods)")
+    hc = cfg.controllers.get(h.controller) if h.controller is not None else None
+    _check(hc is None or "motor" not in hc.observer.measure or cfg.drive.pdo_layout in ("standard", "compact_dual"),
+           "drive.pdo_layout", f"{cfg.drive.pdo_layout} does not sample the motor encoder 0x6064, which hil.controller "
+           f"{h.controller}'s observer measures (use compact_dual or standard)")
     _check(cfg.sensing.timestamps != "drive" or cfg.drive.pdo_layout == "compact_stamped", "sensing.timestamps",
            "drive needs drive.pdo_layout: compact_stamped (the TPDO with the drive's time stamp 0x1013)")
     _check(cfg.sensing.timestamps == "none" or cfg.emulator.clock == "wall", "sensing.timestamps",
@@ -95,16 +99,23 @@ def _validate_controller(c: ControllerConfig, path: str) -> None:
     o = c.observer
     op = f"{path}.observer"
     _check((o.design is None) != (o.gains is None), op, "give exactly one of 'design' or 'gains'")
+    _check(o.measure in (("link",), ("link", "motor")), f"{op}.measure",
+           f"must be [link] or [link, motor], got [{', '.join(o.measure)}]")
+    two = "motor" in o.measure
+    n_poles = 6 if two else 5
     if o.design is not None:
         d = o.design
         _check(d.channel in (2, 4), f"{op}.design.channel", f"must be 2 or 4, got {d.channel}")
+        _check(not two or d.pattern != "coincident", f"{op}.design.pattern",
+               "coincident poles cannot be placed with two encoders (multiplicity > 2); use butterworth or explicit")
         if d.pattern == "explicit":
-            _check(len(d.poles) == 5, f"{op}.design.poles", f"needs 5 poles, got {len(d.poles)}")
+            _check(len(d.poles) == n_poles, f"{op}.design.poles", f"needs {n_poles} poles, got {len(d.poles)}")
             _check(all(p.real < 0 for p in d.poles), f"{op}.design.poles", "must all have negative real part")
     if o.gains is not None:
         g = o.gains
-        _check(len(g.L) == 4, f"{op}.gains.L", f"needs 4 values, got {len(g.L)}")
-        _check(len(g.mu2) == 4, f"{op}.gains.mu2", f"needs 4 values, got {len(g.mu2)}")
+        n = 8 if two else 4
+        _check(len(g.L) == n, f"{op}.gains.L", f"needs {n} values, got {len(g.L)}")
+        _check(len(g.mu2) == n, f"{op}.gains.mu2", f"needs {n} values, got {len(g.mu2)}")
         _check(len(g.mu1) == 4, f"{op}.gains.mu1", "needs 4 values (diagonal) or 4 rows of 4")
         for i, row in enumerate(g.mu1):
             ok = isinstance(row, int | float) or (isinstance(row, list) and len(row) == 4

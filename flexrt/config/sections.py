@@ -98,7 +98,7 @@ class DriveConfig:
     vendor_id: int = 0x00000F1E  # 0x1018:01, checked at bring-up (a drive's EDS: [DeviceInfo] VendorNumber)
     product_code: int = 0x00402001  # 0x1018:02 (EDS: ProductNumber)
     # cyclic TPDOs the master maps (flexrt.master.pdomap)
-    pdo_layout: Literal["standard", "compact", "compact_stamped"] = "compact"
+    pdo_layout: Literal["standard", "compact", "compact_stamped", "compact_dual"] = "compact"
     # What differs between drives (a profile in config/drives/ sets these; docs/design.md, "Drive profiles"):
     profile: str | None = None  # a drive profile (YAML mapping of these keys): its values are this section's defaults
     eds: str | None = None  # the drive's EDS/DCF; None: the emulated drive's own (emulator/flexrt_drive.eds)
@@ -156,7 +156,7 @@ class ObserverDesignConfig:
     channel: int = 4  # learning channel (state index 1..4 carrying the lumped disturbance)
     pattern: Literal["coincident", "butterworth", "explicit"] = "butterworth"
     radius: float = 400.0  # [rad/s] (coincident: all poles at s = -radius)
-    poles: tuple[complex, ...] = ()  # explicit continuous-time poles [rad/s], 5 of them
+    poles: tuple[complex, ...] = ()  # explicit continuous-time poles [rad/s], 5 of them (6 with two encoders)
 
 
 @dataclass(frozen=True)
@@ -174,6 +174,9 @@ class ObserverConfig:
     delay_aware: bool = True  # fed the torque actually acting (u_{k-1} with a one-period delay)
     design: ObserverDesignConfig | None = None
     gains: ObserverGainsConfig | None = None
+    # the angles the observer corrects on: [link] (the paper's y = q1) or [link, motor] (both encoders, 0x6064 too:
+    # 6 design poles, learning on the link side and the matched channel; docs/design.md "Two encoders")
+    measure: tuple[Literal["link", "motor"], ...] = ("link",)
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from typing import Any
 from flexrt.config import ControllerConfig, RunConfig
 from flexrt.control.divergence import beyond_bounds
 from flexrt.control.laws import CommandFilteredBackstepping, SlidingModeBackstepping
-from flexrt.control.observer import Ilo, IloGains, design_ilo, design_poles
+from flexrt.control.observer import Ilo, IloGains, design_ilo, design_ilo2, design_poles
 from flexrt.errors import ConfigError
 from flexrt.model.build import Reference, drive_scaling, make_reference, max_disturbance, nominal_params
 from flexrt.model.plant import PlantParams
@@ -40,6 +40,8 @@ def observer_gains(cc: ControllerConfig, params: PlantParams, T: float) -> IloGa
         return IloGains.of(o.gains.L, o.gains.mu1, o.gains.mu2)
     d = o.design
     assert d is not None
+    if "motor" in o.measure:  # two encoders: 6 poles, learning on the link side and the matched channel
+        return design_ilo2(params.coefficients(), T, design_poles(d.pattern, d.radius, d.poles, 6))
     return design_ilo(params.coefficients(), T, design_poles(d.pattern, d.radius, d.poles), d.channel)
 
 
@@ -79,6 +81,7 @@ class ControlStep:
         self.quantise = quantise
         self.delay = cfg.sensing.delay_periods
         self.observer = Ilo(self.params, T, observer_gains(cc, self.params, T), cc.observer.friction_in_model, ops)
+        self.uses_motor = self.observer.two  # observer.measure: [link, motor]: the step needs the motor angle too
         self.delay_aware = cc.observer.delay_aware
         self.predictor = cc.predictor
         if self.predictor and not (self.delay == 1 and self.delay_aware):
@@ -127,14 +130,15 @@ class ControlStep:
         self.after_gap = False  # this measurement is the first after a gap (its step is no measure of the law's)
 
     def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None,
-                 d_true: tuple[Any, Any] | None = None) -> Any:
+                 d_true: tuple[Any, Any] | None = None, motor: Any = None) -> Any:
         """Sample k (t_k = k T) with link angle y [rad] -> torque command [N m].
 
         ``y`` None: no sample arrived this period; the observer coasts on its own prediction (no correction) and
         the law runs on it. ``x_true``/``d_true`` (offline diagnostic only): the law gets the true states and
-        disturbances.
+        disturbances. ``motor``: the motor angle of the same sample [rad], used when the observer measures both
+        encoders (``uses_motor``; None there: the observer's own prediction, no correction from it).
         """
-        return self._advance(k, y, x_true, d_true, True)
+        return self._advance(k, y, x_true, d_true, True, motor)
 
     def coast(self, k: int) -> None:
         """Period k passed with no SYNC at all (the loop overran and skipped it): nothing is sent.
@@ -147,7 +151,7 @@ class ControlStep:
         self._advance(k, None, None, None, False)
 
     def _advance(self, k: int, y: Any, x_true: tuple[Any, ...] | None, d_true: tuple[Any, Any] | None,
-                 command: bool) -> Any:
+                 command: bool, motor: Any = None) -> Any:
         obs = self.observer
         prior = obs.xh
         if y is None or not command:
@@ -168,6 +172,9 @@ class ControlStep:
         offset = self.sample_offset if y is not None and command else 0.0  # a coasted period has no instant
         if y is None:
             y = prior[0]
+            motor = None
+        if self.uses_motor:  # a coasted period or a missing motor angle: its prediction (zero innovation)
+            obs.y_motor = prior[2] if motor is None or not command else motor
         t = k * self.T
         updated = self.delay == 1 and self.delay_aware
         if updated:  # the torque acting over [t_k, t_{k+1}): applied at this SYNC, or still held (no SYNC)

@@ -25,6 +25,7 @@ from enum import Enum
 import can
 
 from flexrt.config import RunConfig
+from flexrt.errors import ConfigError
 from flexrt.master import pdomap, watchdogs
 from flexrt.master.enabler import Enabler
 from flexrt.master.guards import ControlGuards
@@ -94,6 +95,11 @@ class ControlCycle:
         self.status = StatusLine(cfg.hil.status_period, status)  # the live status line (``status``: print)
         own = OwnFrames(d.node_id)
         self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock, own=own, echo=echo)
+        # a step whose observer measures both encoders (ControlStep.uses_motor) is given the motor angle too
+        self._motor = bool(getattr(step, "uses_motor", False))
+        if self._motor and not self.inbox.sample.has_motor:
+            raise ConfigError(f"drive.pdo_layout: {d.pdo_layout} does not sample the motor encoder 0x6064, which "
+                              f"the two-encoder observer needs (use {' or '.join(pdomap.MOTOR_LAYOUTS)})")
         self.outbox = Outbox(bus, d.node_id, master_heartbeat, own, clock)
         self.guards = ControlGuards(cfg, scaling, self.status)  # the checks of each sample, torque actual too
         self.stamps = SampleStamps(cfg.sensing.timestamps, cfg.period, cfg.hil.time_scale)  # each sample's instant
@@ -181,7 +187,7 @@ class ControlCycle:
         values = sample.values
         sw, y = values[pdomap.SW], self.scaling.link_rad(values[pdomap.Q2])
         if i >= 0:
-            self.records.put_raw_sample(i, values, self.scaling, sample.has_motor)
+            self.records.put_raw_sample(i, values, self.scaling, sample.has_motor, sample.has_motor_velocity)
         if self.phase is Phase.CONTROL and not self.guards.plausible(
                 y, self.step.predicted_link(), self.consecutive_missed, self.implausible_run):
             self.implausible, self.implausible_run = self.implausible + 1, self.implausible_run + 1
@@ -223,7 +229,10 @@ class ControlCycle:
         offset = self.step.sample_offset = self.stamps.of_cycle(k, self.outbox, self.inbox)  # [s] off k T
         clock = self.clock
         t0 = clock()
-        u = self.step(k, y)
+        if self._motor:  # the two-encoder observer: this sample's motor angle too (0x6064, same SYNC latch)
+            u = self.step(k, y, motor=self.scaling.motor_rad(self.inbox.sample.values[pdomap.Q1]))
+        else:
+            u = self.step(k, y)
         t1 = clock()
         if self.step.diverged():
             return self._diverged(k)

@@ -1,6 +1,6 @@
 """The cyclic process-data layouts the master maps at bring-up, and how the loop reads them.
 
-Two layouts (``drive.pdo_layout``):
+Four layouts (``drive.pdo_layout``):
 
 ``standard``
     TPDO1 statusword, torque actual, mode display (5 bytes); TPDO2 motor position and velocity (8); TPDO3 link
@@ -15,7 +15,12 @@ Two layouts (``drive.pdo_layout``):
     latch (CiA 301), so the master knows when each sample was taken (``sensing.timestamps: drive``,
     :mod:`flexrt.master.stamps`). One frame more per cycle (~0.1 ms of a 1 Mbit/s bus).
 
-RPDO1 (controlword, target torque) is the same in both. The mapping entries are CiA 301's
+``compact_dual``
+    ``compact``'s TPDO1, then a 4-byte TPDO2: the motor encoder, position actual 0x6064 [counts], latched on the same
+    SYNC. Both encoders for the two-encoder observer (``observer.measure: [link, motor]``) in 4 frames a cycle (the
+    standard layout's 5 carry them too, with the motor velocity and mode display the step does not use).
+
+RPDO1 (controlword, target torque) is the same in all. The mapping entries are CiA 301's
 ``index << 16 | subindex << 8 | bits``; each TPDO's fields name slots of the sample (:data:`SAMPLE_FIELDS`,
 :mod:`flexrt.master.sample`).
 
@@ -37,7 +42,8 @@ from flexrt.protocol import cia402 as c
 SW, TQ, MODE, Q1, DQ1, Q2, STAMP = range(7)
 SAMPLE_FIELDS = ("statusword", "torque_actual", "mode_display", "motor_position", "motor_velocity", "link_position",
                  "time_stamp")
-LAYOUTS = ("standard", "compact", "compact_stamped")
+LAYOUTS = ("standard", "compact", "compact_stamped", "compact_dual")
+MOTOR_LAYOUTS = ("standard", "compact_dual")  # the layouts that sample the motor encoder 0x6064
 
 
 @dataclass(frozen=True)
@@ -103,15 +109,16 @@ def tpdos(node_id: int, layout: str = "standard", link: ObjectLike | None = None
             Pdo("TPDO2", comm[1], maps[1], ids[1], (POSITION, VELOCITY), codec.TPDO2, (Q1, DQ1)),
             Pdo("TPDO3", comm[2], maps[2], ids[2], (link_position,), codec.TPDO3, (Q2,)),
         )
-    if layout in ("compact", "compact_stamped"):
-        stamped = layout == "compact_stamped"
-        return (
-            Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, link_position, TORQUE_ACTUAL), codec.TPDO_COMPACT,
-                (SW, Q2, TQ)),
-            Pdo("TPDO2", comm[1], maps[1], ids[1], (TIME_STAMP,) if stamped else None,
-                codec.TPDO_STAMP if stamped else None, (STAMP,) if stamped else ()),
-            Pdo("TPDO3", comm[2], maps[2], ids[2], None),
-        )
+    if layout in ("compact", "compact_stamped", "compact_dual"):
+        tpdo1 = Pdo("TPDO1", comm[0], maps[0], ids[0], (STATUSWORD, link_position, TORQUE_ACTUAL), codec.TPDO_COMPACT,
+                    (SW, Q2, TQ))
+        if layout == "compact_stamped":
+            tpdo2 = Pdo("TPDO2", comm[1], maps[1], ids[1], (TIME_STAMP,), codec.TPDO_STAMP, (STAMP,))
+        elif layout == "compact_dual":
+            tpdo2 = Pdo("TPDO2", comm[1], maps[1], ids[1], (POSITION,), codec.TPDO_MOTOR, (Q1,))
+        else:
+            tpdo2 = Pdo("TPDO2", comm[1], maps[1], ids[1], None)
+        return (tpdo1, tpdo2, Pdo("TPDO3", comm[2], maps[2], ids[2], None))
     raise ValueError(f"unknown PDO layout {layout!r} (one of {', '.join(LAYOUTS)})")
 
 

@@ -126,13 +126,16 @@ class CycleRecords:
         self.y[i] = y
         self.tau_actual[i] = tau_actual
 
-    def put_raw_sample(self, i: int, values: list[int], scaling: Scaling, motor: bool) -> None:
+    def put_raw_sample(self, i: int, values: list[int], scaling: Scaling, motor: bool,
+                       motor_velocity: bool | None = None) -> None:
         """Row ``i``'s sample from its raw values (:data:`~flexrt.master.pdomap.SAMPLE_FIELDS` slots), in SI; the
-        motor's angle and velocity too when the layout samples them (``motor``)."""
+        motor's angle too when the layout samples it (``motor``), and its velocity when it samples that
+        (``motor_velocity``; None: as ``motor``). What a layout leaves out stays NaN."""
         self.put_sample(i, values[pdomap.SW], scaling.link_rad(values[pdomap.Q2]),
                         scaling.torque_si(values[pdomap.TQ]))
         if motor:
             self.q1[i] = scaling.motor_rad(values[pdomap.Q1])
+        if motor if motor_velocity is None else motor_velocity:
             self.dq1[i] = scaling.motor_rad(values[pdomap.DQ1])
 
     def put_step(self, i: int, k: int, u: float, xhat: object, dhat: float, offset: float = math.nan) -> None:

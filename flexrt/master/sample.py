@@ -43,6 +43,7 @@ class SampleAssembler:
         self._all = (1 << len(pdos)) - 1
         self._got = 0  # bits of the TPDOs gathered so far (in order)
         self.has_motor = any(pdomap.Q1 in p.fields for p in pdos)  # the layout samples the motor encoder
+        self.has_motor_velocity = any(pdomap.DQ1 in p.fields for p in pdos)  # ... and its velocity (standard)
         self.values = [0] * len(pdomap.SAMPLE_FIELDS)  # raw values of this cycle's TPDOs (pdomap slots)
         self.sync_time = 0.0  # [s, host time.time()] this cycle's SYNC send time
         self.complete = False  # every TPDO of the sample is in (since reset / start): values is this sample

@@ -54,6 +54,10 @@ class Scaling:
     def motor_rad(self, counts: Any) -> Any:
         return counts * (TWO_PI / self.counts_per_rev_motor)
 
+    def quantise_motor(self, q: Any, ops: Ops = SCALAR) -> Any:
+        """What the controller sees of a true motor angle q [rad] (0x6064)."""
+        return self.motor_rad(self.motor_counts(q, ops))
+
     def quantise_link(self, q: Any, ops: Ops = SCALAR) -> Any:
         """What the controller sees of a true link angle q [rad]."""
         return self.link_rad(self.link_counts(q, ops))

@@ -14,6 +14,7 @@ TPDO2 = struct.Struct("<ii")  # motor position 0x6064 [counts], motor velocity 0
 TPDO3 = struct.Struct("<i")  # link position 0x60E4:01 [counts]
 TPDO_COMPACT = struct.Struct("<Hih")  # compact TPDO1: statusword, link position [counts], torque actual (pdomap)
 TPDO_STAMP = struct.Struct("<I")  # high-resolution time stamp 0x1013 [us] (pdomap compact_stamped: TPDO2)
+TPDO_MOTOR = struct.Struct("<i")  # motor position 0x6064 [counts] (pdomap compact_dual: TPDO2)
 RPDO1 = struct.Struct("<Hh")  # controlword 0x6040, target torque 0x6071 (per-mille)
 EMCY = struct.Struct("<HB5s")  # error code, error register 0x1001, vendor bytes
 NMT = struct.Struct("<BB")  # command, node id (0 = all)

@@ -95,10 +95,11 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
         t = k * T + offsets[k]  # the sample's real instant
         step.sample_offset = given[k]
         y = scaling.quantise_link(x[0]) if quantise_link else x[0]
+        ym = (scaling.quantise_motor(x[2]) if quantise_link else x[2]) if step.uses_motor else None
         # d2 depends on the torque acting (its Delta b41 tau_u term): with delay 0 that is the command being
         # computed, so the diagnostic gets the value at the previous command (the trace the exact one)
         d1, d2 = true_disturbances(plant, nominal, x, t, u_prev)
-        u = step(k, y, x if diag else None, (d1, d2) if diag else None)
+        u = step(k, y, x if diag else None, (d1, d2) if diag else None, ym)
         applied = u if delay == 0 else u_prev
         if delay == 0:
             d1, d2 = true_disturbances(plant, nominal, x, t, applied)
@@ -153,7 +154,11 @@ def batch_period(step: ControlStep, plant: Plant, cfg: RunConfig, k: Any, x: tup
     T = cfg.period
     t = k * T
     y = step.scaling.quantise_link(x[0], ops) if cfg.sensing.quantise_link else x[0]
-    u = step(k, y)
+    if step.uses_motor:  # both encoders: the motor angle too (0x6064, the same counts model)
+        ym = step.scaling.quantise_motor(x[2], ops) if cfg.sensing.quantise_link else x[2]
+        u = step(k, y, motor=ym)
+    else:
+        u = step(k, y)
     applied = u if cfg.sensing.delay_periods == 0 else u_prev
     e1 = x[0] - step.reference(t)[0]
     bad = _diverged(x, step.xhat, step.u_law, cfg, ops)

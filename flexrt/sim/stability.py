@@ -42,7 +42,7 @@ def _one_period(step: ControlStep, plant: Plant, z: list[Any], delay: int, T: fl
     x = tuple(z[:4])
     step.load_state_vector(list(z[4:]))
     u_prev = step.u_prev
-    u = step(K_FAR, x[0])
+    u = step(K_FAR, x[0], motor=x[2]) if step.uses_motor else step(K_FAR, x[0])
     applied = u if delay == 0 else u_prev
     xn = plant.advance(x, 0.0, applied, T)
     return [*xn, *step.state_vector()]
