@@ -59,6 +59,21 @@ controllers:
       friction_in_model: true
       delay_aware: true
       design: {channel: 4, pattern: butterworth, radius: 400.0}
+  # design E (docs/design.md "Two encoders"): design A's law and k with both encoders in the observer (link 0x60E4
+  # and motor 0x6064: the bench needs drive.pdo_layout compact_dual or standard, config/two_encoder.yaml), 6
+  # Butterworth poles of radius 380 rad/s, kappa 0.085, torque low-pass 330 rad/s (benchmarks/two_encoder_study.py)
+  design_e:
+    kind: cfb_delta
+    k: [53.1, 42.4, 51.7, 67.7]
+    kappa: 0.085
+    filter: {wn: 800.0, zeta: 0.9, initialise: true}
+    predictor: true
+    torque_lowpass: 330.0       # rad/s
+    observer:
+      friction_in_model: true
+      delay_aware: true
+      measure: [link, motor]
+      design: {pattern: butterworth, radius: 380.0}
   smc:
     kind: smc_backstepping
     k: [53.1, 42.4, 51.7, 67.7]

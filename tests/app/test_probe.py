@@ -271,3 +271,17 @@ def test_the_stamped_layout_needs_the_drives_time_stamp_0x1013(play, tmp_path, c
     assert [(e["present"], e["ok"]) for e in stamp] == [(has, has)]
     assert code == 2 and any("0x1013:0 is not in the drive's dictionary" in r for r in report["reasons"]) != has
     assert report["bus_load"]["frames"] == 4 and report["bus_load"]["load_worst_case"] < 0.5
+
+
+@pytest.mark.parametrize("name", CST_DRIVES)
+def test_every_cst_drive_can_map_both_encoders(play, tmp_path, capsys, name: str) -> None:
+    """``pdo_layout: compact_dual`` adds the motor encoder 0x6064 (INTEGER32, mappable in every real file) as TPDO2
+    beside the link object of the drive's profile: the probe passes each entry, 4 frames a cycle within budget."""
+    p = play(name)
+    code, out, _ = _probe(tmp_path, p.channel, _mapping(name, pdo_layout="compact_dual"), capsys, "--json")
+    report = json.loads(out)
+    assert (code, report["reasons"]) == (0, [])
+    entries = {e["object"]: e for pdo in report["pdos"] for e in pdo["entries"]}
+    assert entries["0x6064:0"]["ok"] and entries["0x6064:0"]["mappable"]
+    assert entries[REAL_DRIVES[name]["link_position"]]["ok"]
+    assert report["bus_load"]["frames"] == 4 and report["bus_load"]["load_worst_case"] < 0.5

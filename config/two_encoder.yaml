@@ -1,0 +1,103 @@
+# config/default.yaml with both encoders on the bus (drive.pdo_layout: compact_dual) and design E, the two-encoder
+# controller, on the bench (hil.controller): `flexrt hil config/two_encoder.yaml`. Kept in step with default.yaml.
+# flexrt reference run: the working design ("design A", docs/design.md) beside the sliding-mode baseline.
+# 1 kHz, one period of transport delay (CANopen SYNC timing), 2^17 counts/rev link encoder, int16 per-mille
+# torque of a 1 N m rated drive, the "P15" true plant (I +15 %, J -15 %, K -15 %, MgL +15 %), tau_d = 0.1 sin t.
+name: two_encoder
+rate_hz: 1000
+duration: 10.0
+
+plant:
+  # nominal model (what observer and controllers know), SI units
+  I: 1.35e-4
+  J: 2.16e-3
+  K: 7.47
+  M: 0.2
+  L: 0.02
+  g: 9.8
+  a1: 0.0163
+  a2: 0.00811
+  c1: 15.0
+  c2: 15.0     # missing in the paper; the Stribeck hump needs c2 > c3
+  c3: 1.5
+  perturbation: {I: 0.15, J: -0.15, K: -0.15, MgL: 0.15}   # the true plant
+  substeps: 10        # RK4 steps per control period (100 us)
+  initial_state: [0.0, 0.0, 0.0, 0.0]
+
+reference: {kind: sine, amplitude: 6.283185307179586, omega: 1.0}   # x1d = 2 pi sin t
+disturbance: {kind: sine, amplitude: 0.1, omega: 1.0}               # tau_d = 0.1 sin t [N m]
+
+drive:
+  node_id: 1
+  link_counts_per_rev: 131072
+  motor_counts_per_rev: 131072
+  rated_torque_mNm: 1000        # 0x6076: one torque LSB = 1 mN m
+  max_torque_permille: 1000     # 0x6072: above the 0.81 N m start-up peak
+  heartbeat_ms: 100
+  heartbeat_timeout_ms: 300
+  # one 8-byte TPDO1 (statusword, link position, torque actual) instead of TPDO1-3: a third less bus time per
+  # cycle and two frames fewer through the loopback bus's hops (flexrt/master/pdomap.py, docs/design.md)
+  pdo_layout: compact_dual      # TPDO1 as compact, TPDO2 the motor encoder 0x6064: both angles each cycle
+
+emulator:                       # the emulated drive only (flexrt hil, flexrt-emulator)
+  clock: wall                   # the plant follows the drive's clock; sync: whole periods of the SYNC grid
+  sync_timeout_periods: 20      # no SYNC / RPDO for 20 periods while enabled: EMCY 0x8250, quick stop
+
+# timestamps: none | sync_send | sync_echo | drive: the observer uses each sample's real instant (README
+# "Time-stamped samples"; on the bench sync_echo brings the estimates and the torque TV back to ~1.1x offline;
+# needs emulator.clock: wall); latch_jitter: {kind: normal, mean_us: 16, std_us: 25} plays the bench's jitter in
+# flexrt sim
+sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true, timestamps: none}
+
+controllers:
+  design_a:
+    kind: cfb_delta
+    k: [53.1, 42.4, 51.7, 67.7]
+    kappa: 0.01
+    filter: {wn: 800.0, zeta: 0.9, initialise: true}
+    predictor: true
+    torque_lowpass: 1000.0      # rad/s
+    observer:
+      friction_in_model: true
+      delay_aware: true
+      design: {channel: 4, pattern: butterworth, radius: 400.0}
+  # design E (docs/design.md "Two encoders"): design A's law and k with both encoders in the observer (link 0x60E4
+  # and motor 0x6064: the bench needs drive.pdo_layout compact_dual or standard, config/two_encoder.yaml), 6
+  # Butterworth poles of radius 380 rad/s, kappa 0.085, torque low-pass 330 rad/s (benchmarks/two_encoder_study.py)
+  design_e:
+    kind: cfb_delta
+    k: [53.1, 42.4, 51.7, 67.7]
+    kappa: 0.085
+    filter: {wn: 800.0, zeta: 0.9, initialise: true}
+    predictor: true
+    torque_lowpass: 330.0       # rad/s
+    observer:
+      friction_in_model: true
+      delay_aware: true
+      measure: [link, motor]
+      design: {pattern: butterworth, radius: 380.0}
+  smc:
+    kind: smc_backstepping
+    k: [53.1, 42.4, 51.7, 67.7]
+    boundary_layer: null        # sign switching; eta = 1.2 max|tau_d| + 0.05 N m
+    observer:
+      friction_in_model: true
+      delay_aware: true
+      design: {channel: 4, pattern: butterworth, radius: 400.0}
+
+# flexrt identify (flexrt/config/identify.py): a multisine torque of 0.3 N m peak, 0.5-12 Hz, for 24 s at 1 kHz on
+# top of a gentle PD hold of the link at 0 rad (its rate low-passed: the joint's resonance is non-collocated); the
+# guard ramps the excitation out 0.05 rad before the limits; the last quarter is held out for validation
+identify: {excitation: multisine, amplitude: 0.3, band: [0.5, 12.0], duration: 24.0, settle: 1.0,
+           operating_point: 0.0, link_limits: [-0.45, 0.45], guard_margin: 0.05, hold_stiffness: 1.5,
+           hold_damping: 0.05, seed: 1, holdout: 0.25}
+
+metrics: {window: [2.0, 10.0]}
+bus: {interface: auto}
+# deadline 0.75 T: the loopback bus's SYNC -> TPDO is ~110 us p50, ~150 us p99 here (benchmarks/hop_latency.py),
+# but a stall of the bus CPU holds it back by up to milliseconds; the RPDO still leaves >= ~100 us before the
+# next SYNC. Placement: bus server + emulator on CPU 0 (server above the drive), the loop alone on CPU 1.
+# poll_cpus: CPU 0, which carries every frame hop, idles by polling during the bench (a halted vCPU's wake-up is a
+# hypervisor round trip); CPU 1 keeps halting, because two never-idle vCPUs draw the host's throttling.
+hil: {controller: design_e, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,
+      cpu: 1, bus_cpu: 0, bus_priority: 70, emulator_cpu: 0, emulator_priority: 60, poll_cpus: [0]}
