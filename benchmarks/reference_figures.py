@@ -163,6 +163,8 @@ CHECK_ROW = rf"{N} \| {N} \| {N} \| (stable|unstable) \|"
 FIGURES: tuple[Figure, ...] = (
     # README.md, "Reference results"
     Figure("readme-design-a", RM, rf"\| design A \(default\) \| {ROW}", lambda s: s.row("default_runs", "design_a")),
+    Figure("readme-design-e", RM, rf"\| design E \(two encoders\) \| {ROW}",
+           lambda s: s.row("default_runs", "design_e")),
     Figure("readme-smc", RM, rf"\| sliding-mode baseline \| {ROW}", lambda s: s.row("default_runs", "smc")),
     Figure("readme-paper", RM, rf"\| paper as printed \| diverges at {N} s \|",
            lambda s: s.row("paper_runs", "paper_cfb", ("diverged_at",))),
@@ -192,7 +194,8 @@ FIGURES: tuple[Figure, ...] = (
     # docs/design.md, "Stability check"
     *(Figure(f"design-check-{cfg}-{ctrl}", DM, rf"\| {cfg} {ctrl} \| {CHECK_ROW}",
              lambda s, which=f"check_{cfg}", ctrl=ctrl: s.radii(which, ctrl))
-      for cfg, ctrl in (("default", "design_a"), ("default", "smc"), ("paper", "paper_cfb"), ("paper", "paper_smc"))),
+      for cfg, ctrl in (("default", "design_a"), ("default", "design_e"), ("default", "smc"), ("paper", "paper_cfb"),
+                        ("paper", "paper_smc"))),
     # docs/design.md, "Reference figures reproduced"
     Figure("design-section5-cfb", DM, rf"\| CFB-delta \+ ESO 1300, ideal sensing, no delay \| {N} mrad, TV {N} \|",
            lambda s: s.row("section5_metrics", "cfb", ("rms_e1", "tv_tau"))),

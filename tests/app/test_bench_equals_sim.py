@@ -145,3 +145,28 @@ def test_paper_design_on_the_bench_stops_as_diverged_with_torque_zero(root: Path
     assert cmp["bench_diverged_at"] == pytest.approx(0.003) and cmp["offline_diverged_at"] == pytest.approx(0.003)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["controllers"][name]["diverged"] is True and metrics["offline"][name]["diverged"] is True
+
+
+def test_two_encoder_bench_equals_offline_simulation(root: Path, tmp_path: Path) -> None:
+    """Design E over ``compact_dual``: the emulated drive serves the motor encoder 0x6064 in TPDO2, the records hold
+    both angles (q1 the motor's, y the link's: the drive's own counts), and the bench equals the simulation bit
+    for bit, the motor angle used by the observer included."""
+    base = load_config(root / "config" / "two_encoder.yaml")
+    cfg = dataclasses.replace(
+        base,
+        drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
+        emulator=dataclasses.replace(base.emulator, clock="sync"),
+        hil=dataclasses.replace(base.hil, duration=1.0, realtime=False),
+        metrics=dataclasses.replace(base.metrics, window=(0.5, 1.0)),
+    )
+    assert cfg.drive.pdo_layout == "compact_dual" and cfg.hil.controller == "design_e"
+    records, plant = run_lockstep(cfg, tmp_path, controller="design_e")
+    rec = np.load(records)
+    ctl = rec["k"] >= 0
+    n = 1000
+    sim = simulate(cfg, "design_e", duration=n * cfg.period)
+    np.testing.assert_array_equal(rec["y"][ctl][:n], sim["y"])
+    np.testing.assert_array_equal(rec["u"][ctl][:n], sim["u"])
+    scaling = drive_scaling(cfg)
+    np.testing.assert_array_equal(rec["q1"][ctl][:n], [scaling.quantise_motor(v) for v in sim["q2"]])
+    assert np.all(np.isnan(rec["dq1"][ctl]))  # the layout carries no motor velocity: NaN, not 0

@@ -104,3 +104,20 @@ def test_the_compiled_check_matrices_are_the_scalar_ones_to_the_bit(default_cfg)
         np.testing.assert_array_equal(M, closed_loop_matrix(default_cfg, "design_a", true))
     fast = check_controller(default_cfg, "design_a", compiled=True)
     assert fast == check_controller(default_cfg, "design_a")
+
+
+def test_the_two_encoder_design_compiles_to_the_bit(default_cfg) -> None:
+    """Design E (observer.measure: [link, motor]) in the compiled batch: each plant's columns equal the scalar
+    simulation's, and the compiled check's Jacobians the scalar ones."""
+    cfg = _short(default_cfg, 0.2)
+    assert default_cfg.controllers["design_e"].observer.measure == ("link", "motor")
+    factors = np.vstack([true_factors(cfg), corner_factors(0.15)[[0, 9]]])
+    b = simulate_batch(cfg, "design_e", factors)
+    for i, f in enumerate(factors):
+        tr = simulate(_with_plant(cfg, f), "design_e")
+        np.testing.assert_array_equal(b.e1[:, i], tr["q1"] - tr["r"], err_msg=f"plant {i}")
+        np.testing.assert_array_equal(b.u[:, i], tr["u"], err_msg=f"plant {i}")
+    nominal = nominal_params(default_cfg)
+    trues = [nominal, nominal.perturbed(-0.15, 0.15, 0.15, -0.15)]
+    for true, M in zip(trues, closed_loop_matrices(default_cfg, "design_e", trues), strict=True):
+        np.testing.assert_array_equal(M, closed_loop_matrix(default_cfg, "design_e", true))
