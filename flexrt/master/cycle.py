@@ -8,11 +8,11 @@
 4. :meth:`~ControlCycle.command` - update (handshake, or ``u = step(k, y)``), write (RPDO1), finish the row, raise.
 
 Reading is :class:`~flexrt.master.inbox.Inbox`'s, writing :class:`~flexrt.master.outbox.Outbox`'s, the handshake
-:class:`~flexrt.master.enabler.Enabler`'s, the checks of each sample :mod:`~flexrt.master.guards`', every stop
-decision a :mod:`~flexrt.master.watchdogs` function's. Bad or late frames, missed samples, overruns are counted. A
-watchdog's :class:`~flexrt.master.watchdogs.Stop` stays pending while the rest of the cycle is skipped (no SYNC, no
-RPDO1 after it; after K consecutive misses the held command still goes out); :meth:`~ControlCycle.command` raises
-it once, after the row is finished. In :attr:`Phase.STOPPING` (the stop sequence) no watchdog stops anything.
+:class:`~flexrt.master.enabler.Enabler`'s, the checks of each sample :mod:`~flexrt.master.guards`', every stop decision
+a :mod:`~flexrt.master.watchdogs` function's. Bad or late frames, missed samples, overruns are counted. A watchdog's
+:class:`~flexrt.master.watchdogs.Stop` stays pending while the rest of the cycle is skipped (no SYNC, no RPDO1 after
+it; after K consecutive misses the held command still goes out); :meth:`~ControlCycle.command` raises it once, after
+the row is finished. In :attr:`Phase.STOPPING` (the stop sequence) no watchdog stops anything.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from enum import Enum
 import can
 
 from flexrt.config import RunConfig
-from flexrt.errors import ConfigError
 from flexrt.master import pdomap, watchdogs
 from flexrt.master.enabler import Enabler
 from flexrt.master.guards import ControlGuards
@@ -84,22 +83,16 @@ class ControlCycle:
         self.window = cfg.hil.deadline_fraction * self.wall_period
         self.duration = cfg.hil.duration if duration is None else duration
         self.n_control = max(1, round(self.duration / self.period))
-        self.max_missed = cfg.hil.max_missed
-        self.enable_timeout = enable_timeout
+        self.max_missed, self.enable_timeout = cfg.hil.max_missed, enable_timeout
         self.enabler = Enabler(d.node_id, max(1, math.ceil(enable_timeout / self.wall_period)), enable_timeout)
         if heartbeat_timeout is not None and heartbeat_timeout < 0:
             heartbeat_timeout = max(3 * cfg.wall_ms(d.heartbeat_ms), cfg.wall_ms(d.heartbeat_timeout_ms)) / 1000.0
-        self.heartbeat_timeout = heartbeat_timeout
-        self.max_send_failures = max_send_failures
+        self.heartbeat_timeout, self.max_send_failures = heartbeat_timeout, max_send_failures
         self.records = records or CycleRecords(records_capacity(cfg, self.duration, enable_timeout), cfg.period)
         self.status = StatusLine(cfg.hil.status_period, status)  # the live status line (``status``: print)
         own = OwnFrames(d.node_id)
         self.inbox = Inbox(bus, d.node_id, d.pdo_layout, clock, own=own, echo=echo)
-        # a step whose observer measures both encoders (ControlStep.uses_motor) is given the motor angle too
-        self._motor = bool(getattr(step, "uses_motor", False))
-        if self._motor and not self.inbox.sample.has_motor:
-            raise ConfigError(f"drive.pdo_layout: {d.pdo_layout} does not sample the motor encoder 0x6064, which "
-                              f"the two-encoder observer needs (use {' or '.join(pdomap.MOTOR_LAYOUTS)})")
+        self._motor = pdomap.uses_motor(step, d.pdo_layout)  # the step is given the motor angle too
         self.outbox = Outbox(bus, d.node_id, master_heartbeat, own, clock)
         self.guards = ControlGuards(cfg, scaling, self.status)  # the checks of each sample, torque actual too
         self.stamps = SampleStamps(cfg.sensing.timestamps, cfg.period, cfg.hil.time_scale)  # each sample's instant
@@ -229,10 +222,8 @@ class ControlCycle:
         offset = self.step.sample_offset = self.stamps.of_cycle(k, self.outbox, self.inbox)  # [s] off k T
         clock = self.clock
         t0 = clock()
-        if self._motor:  # the two-encoder observer: this sample's motor angle too (0x6064, same SYNC latch)
-            u = self.step(k, y, motor=self.scaling.motor_rad(self.inbox.sample.values[pdomap.Q1]))
-        else:
-            u = self.step(k, y)
+        u = (self.step(k, y, motor=self.scaling.motor_rad(self.inbox.sample.values[pdomap.Q1])) if self._motor
+             else self.step(k, y))  # the two-encoder observer: this sample's motor angle too (0x6064, same latch)
         t1 = clock()
         if self.step.diverged():
             return self._diverged(k)

@@ -35,6 +35,7 @@ import struct
 from dataclasses import dataclass
 from typing import Protocol
 
+from flexrt.errors import ConfigError
 from flexrt.protocol import cia301, codec
 from flexrt.protocol import cia402 as c
 
@@ -125,3 +126,13 @@ def tpdos(node_id: int, layout: str = "standard", link: ObjectLike | None = None
 def sample_pdos(node_id: int, layout: str = "standard", link: ObjectLike | None = None) -> tuple[Pdo, ...]:
     """The TPDOs that make up one sample, in order."""
     return tuple(p for p in tpdos(node_id, layout, link) if p.enabled)
+
+
+def uses_motor(step: object, layout: str) -> bool:
+    """Whether ``step`` measures the motor encoder too (``ControlStep.uses_motor``: ``observer.measure: [link,
+    motor]``); such a step on a layout that does not sample 0x6064 is refused (ConfigError, one line)."""
+    wants = bool(getattr(step, "uses_motor", False))
+    if wants and layout not in MOTOR_LAYOUTS:
+        raise ConfigError(f"drive.pdo_layout: {layout} does not sample the motor encoder 0x6064, which the two-encoder "
+                          f"observer needs (use {' or '.join(MOTOR_LAYOUTS)})")
+    return wants

@@ -83,3 +83,4 @@ class SampleAssembler:
         self._got = got = before | bit
         self.complete = got == self._all
         return flags
+
