@@ -139,3 +139,22 @@ def cfg_params(cfg: RunConfig) -> PlantParams:
     from flexrt.model.build import nominal_params
 
     return nominal_params(cfg)
+
+
+def test_a_time_stamped_two_encoder_sample_is_referred_back_to_the_grid() -> None:
+    """Both angles of a sample taken ``offset`` after the grid, showing exactly the estimate moved there, are no
+    innovation: the update equals the on-grid one; offset 0 is the update without it, bit for bit."""
+    T = 1e-3
+    g = design_ilo2(C, T, butterworth_poles(500.0, 6))
+    x0 = (0.3, 6.0, 0.31, 5.5)
+    a, b, c = (Ilo(P, T, g, True) for _ in range(3))
+    for o in (a, b, c):
+        o.reset(x0)
+    a.y_motor = 0.31
+    a.update(0.3, 0.05)
+    b.y_motor = 0.31 + 80e-6 * 5.5
+    b.update(0.3 + 80e-6 * 6.0, 0.05, 80e-6)
+    assert a.xh == pytest.approx(b.xh, abs=1e-12) and a.gamma == pytest.approx(b.gamma, abs=1e-12)
+    c.y_motor = 0.31
+    c.update(0.3, 0.05, 0.0)
+    assert c.xh == a.xh and c.gamma == a.gamma
