@@ -132,9 +132,10 @@ def design_ilo2(c: Coefficients, T: float, poles_s: np.ndarray) -> IloGains:
 
     Measured: link q1 and motor q2; learning states on channels 2 (link side, d1) and 4 (matched, d2), mu1 = 1
     there. The augmented pair (F6, H6) has two outputs, so the gain is not unique: it is scipy's robust pole
-    placement (Kautz-Nichols / Tits-Yang, ``place_poles``) on the dual, which places the poles exactly and picks the
-    best-conditioned eigenvectors. Poles of multiplicity > 2 cannot be placed with two outputs; Butterworth poles
-    are distinct. Returns mu2 = E K_gamma (4x2) and L = Gam^-1 K_x - mu2 (4x2).
+    placement (Kautz-Nichols / Tits-Yang, ``place_poles``) on the dual, which places the poles (to the conditioning of
+    the pair: at absurd model values, e.g. I = 1e-9 kg m^2, not exactly; ``flexrt check`` reports what was reached)
+    and picks well-conditioned eigenvectors. Poles of multiplicity > 2 cannot be placed with two outputs; Butterworth
+    poles are distinct. Returns mu2 = E K_gamma (4x2) and L = Gam^-1 K_x - mu2 (4x2).
     """
     from scipy.signal import place_poles
 
@@ -154,8 +155,6 @@ def design_ilo2(c: Coefficients, T: float, poles_s: np.ndarray) -> IloGains:
     with warnings.catch_warnings():  # YT's eigenvector-conditioning iteration may stop short: the poles are exact
         warnings.simplefilter("ignore", UserWarning)
         K = place_poles(F.T, H.T, z, method="YT", maxiter=100).gain_matrix.T  # eig(F - K H) = z
-    if not np.allclose(np.sort_complex(np.linalg.eigvals(F - K @ H)), np.sort_complex(z), atol=1e-6):
-        raise ValueError("two-encoder ILO: the poles could not be placed")
     kx, kg = K[:4, :], K[4:, :]
     mu2 = E @ kg
     L = np.linalg.solve(Gam, kx) - mu2
