@@ -127,7 +127,27 @@ def design_ilo(c: Coefficients, T: float, poles_s: np.ndarray, channel: int = 4)
 LEARN_TWO = (2, 4)  # two encoders: the link-side and the matched learning channels
 
 
+_DESIGNS: dict[tuple[Any, ...], IloGains] = {}  # design_ilo2's results by their inputs
+DESIGNS_KEPT = 256
+
+
 def design_ilo2(c: Coefficients, T: float, poles_s: np.ndarray) -> IloGains:
+    """:func:`place_ilo2`, remembered for the same model, period and poles: its robust placement iterates (~0.3 s),
+    and a check builds the same nominal observer for each of its 17 plants. Each call gets its own arrays."""
+    key = (c.a21, c.a22, c.a23, c.a41, c.a42, c.b41, T, tuple(complex(p) for p in np.ravel(poles_s)))
+    try:
+        hash(key)
+    except TypeError:  # per-sample coefficient arrays: not remembered
+        return place_ilo2(c, T, poles_s)
+    g = _DESIGNS.get(key)
+    if g is None:
+        if len(_DESIGNS) >= DESIGNS_KEPT:
+            _DESIGNS.clear()
+        g = _DESIGNS[key] = place_ilo2(c, T, poles_s)
+    return IloGains(g.L.copy(), g.mu1.copy(), g.mu2.copy())
+
+
+def place_ilo2(c: Coefficients, T: float, poles_s: np.ndarray) -> IloGains:
     """Place the 6 poles of the two-encoder ILO error system at z = exp(s T).
 
     Measured: link q1 and motor q2; learning states on channels 2 (link side, d1) and 4 (matched, d2), mu1 = 1
