@@ -13,6 +13,7 @@ from typing import Any, Literal
 from flexrt.config.faults import FaultsConfig
 from flexrt.config.identify import IdentifyConfig
 from flexrt.config.jitter import JitterConfig
+from flexrt.config.objects import ObjectRef, SdoWrite
 from flexrt.config.tune import TuneConfig
 
 
@@ -58,29 +59,6 @@ class DisturbanceConfig:
     amplitude: float = 0.1  # [N m]
     omega: float = 1.0  # sine [rad/s]
     time: float = 1.0  # step time [s]
-
-
-@dataclass(frozen=True)
-class ObjectRef:
-    """An object of the drive's dictionary: ``index`` and ``sub``; YAML ``"0x60E4:1"``, ``"0x6064"`` (sub 0) or
-    ``[0x60E4, 1]``."""
-
-    index: int
-    sub: int = 0
-
-    def __str__(self) -> str:
-        return f"0x{self.index:04X}:{self.sub}"
-
-
-@dataclass(frozen=True)
-class SdoWrite:
-    """One extra SDO download at bring-up (ros2_canopen's ``sdo:``): ``value`` (raw integer) into ``object``, typed
-    as the drive's EDS says (without an EDS: ``size`` bytes, ``signed`` or not)."""
-
-    object: ObjectRef
-    value: int
-    size: int | None = None  # [bytes] 1, 2 or 4; None: from the EDS
-    signed: bool = False
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,29 @@
+"""The drive's dictionary objects as the config names them (``drive.link_position``, ``drive.sdo``): their own
+section types, beside :mod:`flexrt.config.sections`, which re-exports them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ObjectRef:
+    """An object of the drive's dictionary: ``index`` and ``sub``; YAML ``"0x60E4:1"``, ``"0x6064"`` (sub 0) or
+    ``[0x60E4, 1]``."""
+
+    index: int
+    sub: int = 0
+
+    def __str__(self) -> str:
+        return f"0x{self.index:04X}:{self.sub}"
+
+
+@dataclass(frozen=True)
+class SdoWrite:
+    """One extra SDO download at bring-up (ros2_canopen's ``sdo:``): ``value`` (raw integer) into ``object``, typed
+    as the drive's EDS says (without an EDS: ``size`` bytes, ``signed`` or not)."""
+
+    object: ObjectRef
+    value: int
+    size: int | None = None  # [bytes] 1, 2 or 4; None: from the EDS
+    signed: bool = False
