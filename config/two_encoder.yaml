@@ -44,10 +44,10 @@ emulator:                       # the emulated drive only (flexrt hil, flexrt-em
   sync_timeout_periods: 20      # no SYNC / RPDO for 20 periods while enabled: EMCY 0x8250, quick stop
 
 # timestamps: none | sync_send | sync_echo | drive: the observer uses each sample's real instant (README
-# "Time-stamped samples"; on the bench sync_echo brings the estimates and the torque TV back to ~1.1x offline;
-# needs emulator.clock: wall); latch_jitter: {kind: normal, mean_us: 16, std_us: 25} plays the bench's jitter in
-# flexrt sim
-sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true, timestamps: none}
+# "Time-stamped samples"; on the bench sync_echo brings the estimates and the torque TV back to ~1.1x offline,
+# against ~8x with none; not used against the emulator's sync clock, which latches on the k T grid);
+# latch_jitter: {kind: normal, mean_us: 16, std_us: 25} plays the bench's jitter in flexrt sim
+sensing: {delay_periods: 1, quantise_link: true, quantise_torque: true, timestamps: sync_echo}
 
 controllers:
   design_a:
