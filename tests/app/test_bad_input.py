@@ -17,8 +17,9 @@ import pytest
 TIMEOUT = 30.0  # [s] per command: a refused input takes ~0.2 s; a hang is a defect
 HIL_REFUSAL = 10.0  # [s] for hil to refuse at load (a bench would need its processes' imports first)
 
-DESIGN = "design: {channel: 4, pattern: butterworth, radius: 400.0}\n  smc"
-GAINS = "gains: {L: [%s, 983.0, 12.36, 1079.0], mu1: [%s, 0.42, 0.38, 0.39], mu2: [0.12, 41.0, 0.39, 293.0]}\n  smc"
+AFTER_A = "\n  # design E"  # what follows design A's observer in config/default.yaml
+DESIGN = "design: {channel: 4, pattern: butterworth, radius: 400.0}" + AFTER_A
+GAINS = "gains: {L: [%s, 983.0, 12.36, 1079.0], mu1: [%s, 0.42, 0.38, 0.39], mu2: [0.12, 41.0, 0.39, 293.0]}" + AFTER_A
 
 
 def _bomb(levels: int = 9) -> str:
@@ -52,13 +53,13 @@ EDITS: dict[str, tuple[Callable[[str], str], str]] = {
     "nan in observer.gains.mu1": (lambda t: t.replace(DESIGN, GAINS % ("0.81", ".nan")),
                                   "controllers.design_a.observer.gains.mu1[0]: must be finite, got nan"),
     "inf in plant.K": (lambda t: t.replace("K: 7.47", "K: .inf"), "plant.K: must be finite, got inf"),
-    "nan pole": (lambda t: t.replace(DESIGN, "design: {pattern: explicit, poles: ['nan+1j', -1, -2, -3, -4]}\n  smc"),
+    "nan pole": (lambda t: t.replace(DESIGN, "design: {pattern: explicit, poles: ['nan+1j', -1, -2, -3, -4]}" + AFTER_A),
                  "controllers.design_a.observer.design.poles[0]: must be finite"),
     "kappa 1e9": (lambda t: t.replace("kappa: 0.01", "kappa: 1.0e9"),
                   "controllers.design_a.kappa: must be in [0, 1e6] 1/s^2, got 1000000000.0"),
     "filter wn 1e9": (lambda t: t.replace("wn: 800.0", "wn: 1.0e9"),
                       "controllers.design_a.filter.wn: must be in (0, 3141.59] rad/s (nyquist = pi x rate_hz)"),
-    "observer radius 1e9": (lambda t: t.replace("radius: 400.0}\n  smc", "radius: 1.0e9}\n  smc"),
+    "observer radius 1e9": (lambda t: t.replace("radius: 400.0}" + AFTER_A, "radius: 1.0e9}" + AFTER_A),
                             "controllers.design_a.observer.design.radius: must be in (0, 3141.59] rad/s"),
     "torque low-pass 1e9": (lambda t: t.replace("torque_lowpass: 1000.0", "torque_lowpass: 1.0e9"),
                             "controllers.design_a.torque_lowpass: must be in (0, 3141.59] rad/s"),
