@@ -53,7 +53,8 @@ EDITS: dict[str, tuple[Callable[[str], str], str]] = {
     "nan in observer.gains.mu1": (lambda t: t.replace(DESIGN, GAINS % ("0.81", ".nan")),
                                   "controllers.design_a.observer.gains.mu1[0]: must be finite, got nan"),
     "inf in plant.K": (lambda t: t.replace("K: 7.47", "K: .inf"), "plant.K: must be finite, got inf"),
-    "nan pole": (lambda t: t.replace(DESIGN, "design: {pattern: explicit, poles: ['nan+1j', -1, -2, -3, -4]}" + AFTER_A),
+    "nan pole": (lambda t: t.replace(DESIGN, "design: {pattern: explicit, poles: ['nan+1j', -1, -2, -3, -4]}"
+                                     + AFTER_A),
                  "controllers.design_a.observer.design.poles[0]: must be finite"),
     "kappa 1e9": (lambda t: t.replace("kappa: 0.01", "kappa: 1.0e9"),
                   "controllers.design_a.kappa: must be in [0, 1e6] 1/s^2, got 1000000000.0"),
