@@ -27,7 +27,7 @@ from flexrt.model.build import drive_scaling
 from flexrt.sim.closed_loop import simulate
 from tests.support.clock import FakeClock
 from tests.support.drive import Serving
-from tests.support.lockstep import FakeTimer, LockstepBus, poller
+from tests.support.lockstep import FakeTimer, LockstepBus, lockstep_config, poller
 
 
 def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls: dict[int, int] | None = None,
@@ -35,6 +35,7 @@ def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls
     """Bring-up and the whole run of ``cfg`` with the real loop, step and emulated drive in lockstep on the virtual
     bus (``stalls``: timer wait number -> periods lost before it); returns the records and plant record paths.
     The run must complete, or with ``stop`` end in a SafetyStop matching that pattern (after its stop sequence)."""
+    cfg = lockstep_config(cfg)
     channel = f"bench-sim-{uuid.uuid4().hex[:8]}"
     clock = FakeClock()
     drive_bus = can.Bus(interface="virtual", channel=channel)

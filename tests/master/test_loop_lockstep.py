@@ -8,7 +8,6 @@ EMCY, a wrong-DLC or stale TPDO, an error frame, another master's NMT command).
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import uuid
 from collections.abc import Callable
@@ -41,7 +40,7 @@ from flexrt.protocol.cia402 import DriveState
 from tests.support.clock import FakeClock
 from tests.support.config import make_config
 from tests.support.drive import Serving
-from tests.support.lockstep import FakeTimer, LockstepBus, assert_safe_end, drain, poller, rpdos
+from tests.support.lockstep import FakeTimer, LockstepBus, assert_safe_end, drain, lockstep_config, poller, rpdos
 from tests.support.pd import PdStep
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -67,12 +66,7 @@ class Rig:
 
     def __init__(self, cfg: RunConfig | None = None, *, duration: float = 0.1, step: ControlStep | None = None,
                  can_filters: list[dict] | None = None, marks_own: bool = True, **loop_kw: object) -> None:
-        cfg = cfg or make_config()
-        if cfg.sensing.timestamps == "sync_echo":  # in lockstep the echo is on the bus the instant the SYNC is sent,
-            # but the virtual bus stamps it on the real clock, which the fake one knows nothing of (sync_echo read the
-            # test's own overhead, up to -1 ms, as sampling offsets): the send stamp is the same instant here
-            cfg = dataclasses.replace(cfg, sensing=dataclasses.replace(cfg.sensing, timestamps="sync_send"))
-        self.cfg = cfg
+        self.cfg = cfg = lockstep_config(cfg or make_config())
         channel = f"lockstep-{uuid.uuid4().hex[:8]}"
         self.clock = FakeClock()
         self.drive_bus = can.Bus(interface="virtual", channel=channel)

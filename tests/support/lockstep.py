@@ -7,6 +7,7 @@ timeout instead of sleeping. :class:`FakeTimer` gives the loop its deadlines on 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -84,6 +85,16 @@ class LockstepBus(can.BusABC):
     def shutdown(self) -> None:
         super().shutdown()
         self._bus.shutdown()
+
+
+def lockstep_config(cfg: Any) -> Any:
+    """``cfg`` as a lockstep run can honour it: ``sensing.timestamps: sync_echo`` (the default config's) becomes
+    ``sync_send``. In lockstep the echo is on the bus the instant the SYNC is sent, but the virtual bus stamps it on
+    the real clock, which the fake one knows nothing of: sync_echo read the test's own overhead, up to -1 ms and
+    different on every run, as sampling offsets. The send stamp is the same instant here, on the fake clock."""
+    if cfg.sensing.timestamps != "sync_echo":
+        return cfg
+    return dataclasses.replace(cfg, sensing=dataclasses.replace(cfg.sensing, timestamps="sync_send"))
 
 
 class FakeTimer:
