@@ -67,16 +67,21 @@ def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls
     return records, plant
 
 
+def sync_bench(base: RunConfig, duration: float = 1.0, **drive: object) -> RunConfig:
+    """``base`` as the lockstep bench runs it: the emulator on its sync clock, a relaxed heartbeat, ``duration`` [s]
+    of control without real-time scheduling; ``drive`` updates the drive section."""
+    return dataclasses.replace(
+        base,
+        drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000, **drive),
+        emulator=dataclasses.replace(base.emulator, clock="sync"),
+        hil=dataclasses.replace(base.hil, duration=duration, realtime=False),
+    )
+
+
 @pytest.mark.parametrize("layout", ["standard", "compact"])
 def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path, layout: str) -> None:
-    base = load_config(root / "config" / "default.yaml")
-    cfg = dataclasses.replace(
-        base,
-        drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000, pdo_layout=layout),
-        emulator=dataclasses.replace(base.emulator, clock="sync"),
-        hil=dataclasses.replace(base.hil, duration=1.5, realtime=False),
-        metrics=dataclasses.replace(base.metrics, window=(0.5, 1.5)),
-    )
+    base = sync_bench(load_config(root / "config" / "default.yaml"), 1.5, pdo_layout=layout)
+    cfg = dataclasses.replace(base, metrics=dataclasses.replace(base.metrics, window=(0.5, 1.5)))
     records, plant = run_lockstep(cfg, tmp_path)
 
     rec = np.load(records)
@@ -102,13 +107,7 @@ def test_sync_mode_bench_with_skipped_periods_stays_on_the_controllers_time(root
     the master's grid, as the controller coasts through them: plant time stays k T for every control sample, and
     tracking stays that of the offline simulation (one lost period used to leave the plant a period behind the
     controller for the rest of the run: +50 % RMS e1)."""
-    base = load_config(root / "config" / "default.yaml")
-    cfg = dataclasses.replace(
-        base,
-        drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
-        emulator=dataclasses.replace(base.emulator, clock="sync"),
-        hil=dataclasses.replace(base.hil, duration=1.0, realtime=False),
-    )
+    cfg = sync_bench(load_config(root / "config" / "default.yaml"))
     records, plant = run_lockstep(cfg, tmp_path, stalls=stalls)
     rec, p = np.load(records), np.load(plant)
     lost = sum(stalls.values())
@@ -126,11 +125,7 @@ def test_sync_mode_bench_with_skipped_periods_stays_on_the_controllers_time(root
 def test_paper_design_on_the_bench_stops_as_diverged_with_torque_zero(root: Path, tmp_path: Path) -> None:
     """config/paper.yaml diverges offline at 0.003 s; on the bench the controller sees its own estimate and law
     output leave the sane bounds, sends no such command and stops safely: torque 0, then 0x06 and 0x00."""
-    base = load_config(root / "config" / "paper.yaml")
-    cfg = dataclasses.replace(
-        base, drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
-        emulator=dataclasses.replace(base.emulator, clock="sync"),
-        hil=dataclasses.replace(base.hil, duration=1.0, realtime=False))
+    cfg = sync_bench(load_config(root / "config" / "paper.yaml"))
     name = cfg.hil_controller()
     records, plant = run_lockstep(cfg, tmp_path, name, stop=r"the controller diverged at t = 0\.00\d s")
     rec = np.load(records)
@@ -152,14 +147,8 @@ def test_two_encoder_bench_equals_offline_simulation(root: Path, tmp_path: Path)
     """Design E over ``compact_dual``: the emulated drive serves the motor encoder 0x6064 in TPDO2, the records hold
     both angles (q1 the motor's, y the link's: the drive's own counts), and the bench equals the simulation bit
     for bit, the motor angle used by the observer included."""
-    base = load_config(root / "config" / "two_encoder.yaml")
-    cfg = dataclasses.replace(
-        base,
-        drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
-        emulator=dataclasses.replace(base.emulator, clock="sync"),
-        hil=dataclasses.replace(base.hil, duration=1.0, realtime=False),
-        metrics=dataclasses.replace(base.metrics, window=(0.5, 1.0)),
-    )
+    base = sync_bench(load_config(root / "config" / "two_encoder.yaml"))
+    cfg = dataclasses.replace(base, metrics=dataclasses.replace(base.metrics, window=(0.5, 1.0)))
     assert cfg.drive.pdo_layout == "compact_dual" and cfg.hil.controller == "design_e"
     records, plant = run_lockstep(cfg, tmp_path, controller="design_e")
     rec = np.load(records)
