@@ -103,8 +103,12 @@ def _last_commands_safe(run: Run) -> None:
     if str(run.timing.get("end") or "").startswith("foreign traffic"):  # against an intruder: quick stop with
         assert cap[rpdos[-1]].data == bytes([0x02, 0x00, 0x00, 0x00]), cap[rpdos[-1]]  # torque 0 at once, then NMT
         assert any(f.can_id == SYNC and len(f.data) == 0 for f in cap[rpdos[-1]:i_nmt]), "no SYNC after it"
-        assert run.plant["tau"][-1] == 0.0
-        assert run.plant["statusword"][-1] & 0x6F != 0x27, hex(run.plant["statusword"][-1])  # not enabled
+        tau, sw = float(run.plant["tau"][-1]), int(run.plant["statusword"][-1])
+        if tau != 0.0 or sw & 0x6F == 0x27:  # a flood that goes on after the stop can command the drive itself
+            # (random RPDO1 and NMT start frames): no master prevents that; what was the controller's is above
+            foreign = [f for f in cap[i_nmt + 1:] if f.can_id in (RPDO1, NMT)]
+            assert foreign, f"the drive ended at {tau} N m (statusword {sw:#06x}) with no frame after the NMT"
+            print(f"the intruder went on after the stop: {len(foreign)} RPDO1/NMT frames; drive at {tau} N m")
         return
     assert cap[rpdos[-1]].data == bytes([0x00, 0x00, 0x00, 0x00]), cap[rpdos[-1]]
     assert cap[rpdos[-2]].data == bytes([0x06, 0x00, 0x00, 0x00]), cap[rpdos[-2]]
