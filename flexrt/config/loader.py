@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from flexrt.config.checks import validate
+from flexrt.config.extends import with_base
 from flexrt.config.freeform import MAX_STRING, check_freeform
 from flexrt.config.sections import ObjectRef, RunConfig
 from flexrt.config.yamlfile import read_yaml
@@ -228,7 +229,7 @@ def _resolve(base: Path, name: str, key: str) -> Path:
 def load_config(path: str | Path) -> RunConfig:
     """Read and validate a YAML run configuration; raises ConfigError with the key path on any mistake."""
     p = Path(path)
-    return from_mapping(read_yaml(p, str(path)), str(path), p.resolve().parent)
+    return from_mapping(with_base(read_yaml(p, str(path)), p), str(path), p.resolve().parent)
 
 
 def to_mapping(cfg: Any) -> Any:
