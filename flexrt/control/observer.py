@@ -17,6 +17,7 @@ and the single matched state with a second measurement row left the P15 loop uns
 
 from __future__ import annotations
 
+import threading
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -108,8 +109,7 @@ def design_ilo(c: Coefficients, T: float, poles_s: np.ndarray, channel: int = 4)
     F[:4, :4] = Phi
     F[:4, 4] = Gam @ ec
     F[4, 4] = 1.0
-    H = np.zeros((1, 5))
-    H[0, 0] = 1.0
+    H = np.eye(1, 5)
     z = np.exp(np.asarray(poles_s, dtype=complex) * T)
     coeffs = np.real(np.poly(z))  # desired characteristic polynomial
     # Ackermann for the observer: K = phi(F) O^-1 e_n
@@ -129,21 +129,23 @@ LEARN_TWO = (2, 4)  # two encoders: the link-side and the matched learning chann
 
 _DESIGNS: dict[tuple[Any, ...], IloGains] = {}  # design_ilo2's results by their inputs
 DESIGNS_KEPT = 256
+_DESIGNS_LOCK = threading.Lock()
 
 
 def design_ilo2(c: Coefficients, T: float, poles_s: np.ndarray) -> IloGains:
     """:func:`place_ilo2`, remembered for the same model, period and poles: its robust placement iterates (~0.3 s),
     and a check builds the same nominal observer for each of its 17 plants. Each call gets its own arrays."""
     key = (c.a21, c.a22, c.a23, c.a41, c.a42, c.b41, T, tuple(complex(p) for p in np.ravel(poles_s)))
-    try:
-        hash(key)
-    except TypeError:  # per-sample coefficient arrays: not remembered
-        return place_ilo2(c, T, poles_s)
-    g = _DESIGNS.get(key)
-    if g is None:
-        if len(_DESIGNS) >= DESIGNS_KEPT:
-            _DESIGNS.clear()
-        g = _DESIGNS[key] = place_ilo2(c, T, poles_s)
+    with _DESIGNS_LOCK:  # the Monte Carlo builds steps in two threads: one placement, no warnings-filter race
+        try:
+            hash(key)
+        except TypeError:  # per-sample coefficient arrays: not remembered
+            return place_ilo2(c, T, poles_s)
+        g = _DESIGNS.get(key)
+        if g is None:
+            if len(_DESIGNS) >= DESIGNS_KEPT:
+                _DESIGNS.clear()
+            g = _DESIGNS[key] = place_ilo2(c, T, poles_s)
     return IloGains(g.L.copy(), g.mu1.copy(), g.mu2.copy())
 
 
