@@ -1,0 +1,133 @@
+"""Design E redesigned at a sample rate by one fixed rule (issue 11's 500 Hz / 1 kHz / 2 kHz rows).
+
+    python benchmarks/rate_redesign.py --rate 500 [--trials 300] [--seed 1] [--config config/default.yaml]
+                                       [--base design_e] [--reference design_a]
+
+Why a rule and not one set of figures: design E's continuous-time figures (kappa, observer radius, torque
+low-pass, command-filter wn) re-discretised at 500 Hz leave its ~52 rad/s tracking mode unstable (check nominal
+1.0006): the 2 ms CAN delay plus the low-pass's lag eat its damping. So each rate gets the same search with the
+same objective and constraints, and nothing in it is chosen per rate by hand:
+
+- searched: kappa, the observer's Butterworth radius, the torque low-pass and the command filter's wn
+  (log-uniform over fixed ranges, capped below Nyquist); the law's k stay design A's, as at 1 kHz;
+- constraints, all at the searched rate:
+  1. ``flexrt check``: observer, nominal loop and every +/-15 % corner stable, the slowest mode settling with a
+     time constant under ``--settle`` (1 s: radius <= exp(-T / 1 s), the same margin in time at every rate);
+  2. the 17 plants of the tuning trial (P15 and the corners, CAN timing, 2^17 counts on both encoders) stable;
+  3. torque TV on P15 no larger than design A's at that rate (the quantisation noise per second grows as the
+     rate falls: design A has 3.3 N m/s at 500 Hz, 2.4 at 1 kHz, 1.6 at 2 kHz);
+- objective: the worst of the 17 plants' RMS e1 (the robust figure the corners target);
+- Optuna's TPE, seeded; the base design's figures are the first trial, so the result is never worse than it.
+
+Prints every feasible trial, then the best with its per-plant figures beside design A's at the same rate, and the
+YAML of the controller. The README's "Two encoders" rate table comes from this script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from two_encoder_study import candidate, with_controller  # noqa: E402
+
+from flexrt.config import RunConfig, load_config  # noqa: E402
+from flexrt.config.sections import ControllerConfig  # noqa: E402
+from flexrt.sim.stability import check_controller  # noqa: E402
+from flexrt.sim.trial import run_trial  # noqa: E402
+
+RANGES = {"kappa": (1e-3, 0.4), "radius": (150.0, 1000.0), "lowpass": (120.0, 1500.0), "wn": (250.0, 2000.0)}
+
+
+def figures(cfg: RunConfig, name: str, cc: ControllerConfig, rate: int, settle: float) -> dict[str, Any]:
+    """The rule's figures of one design at ``rate``; ``feasible`` and, when not, ``fail``."""
+    c = with_controller(cfg, name, cc, rate)
+    chk = check_controller(c, name, compiled=True)
+    radius = max(chk["observer_radius"], chk["closed_loop_radius"]["nominal"],
+                 chk["closed_loop_radius"]["worst_corner"])
+    out: dict[str, Any] = {"radius": radius, "limit": math.exp(-1.0 / (rate * settle)), "feasible": False}
+    if not radius <= out["limit"]:
+        out["fail"] = "check"
+        return out
+    tr = run_trial(c, name, threads=1)
+    if not tr.all_stable:
+        out["fail"] = "a plant diverged"
+        return out
+    out.update(e1=tr.rms_e1 * 1e3, tv=float(tr.tv[0]), worst=float(np.max(tr.rms_e1)) * 1e3)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", default="config/default.yaml")
+    ap.add_argument("--rate", type=int, required=True)
+    ap.add_argument("--base", default="design_e")
+    ap.add_argument("--reference", default="design_a")
+    ap.add_argument("--trials", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--settle", type=float, default=1.0, help="slowest mode's time constant at most [s]")
+    args = ap.parse_args()
+    import optuna
+
+    warnings.simplefilter("ignore", RuntimeWarning)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    cfg = load_config(args.config)
+    ref_cc = cfg.controllers[args.reference]
+    ref = run_trial(with_controller(cfg, args.reference, ref_cc, args.rate), args.reference, threads=1)
+    ref_e1, tv_max = ref.rms_e1 * 1e3, float(ref.tv[0])
+    print(f"{args.reference} at {args.rate} Hz: P15 {ref_e1[0]:.3f} mrad, worst plant {ref_e1.max():.3f}, "
+          f"TV {tv_max:.3f} N m/s (the TV budget)", flush=True)
+    base = cfg.controllers[args.base]
+    assert base.observer.design is not None
+    nyquist = math.pi * args.rate
+
+    def objective(trial: optuna.Trial) -> float:
+        p = {k: trial.suggest_float(k, lo, min(hi, 0.95 * nyquist) if k in ("lowpass", "wn") else hi, log=True)
+             for k, (lo, hi) in RANGES.items()}
+        f = figures(cfg, args.base, candidate(base, p["kappa"], p["radius"], p["lowpass"], p["wn"]), args.rate,
+                    args.settle)
+        if "fail" not in f and f["tv"] > tv_max:
+            f["fail"] = "TV"
+        trial.set_user_attr("figures", {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f.items()})
+        if "fail" in f:  # infeasible: ranked behind every feasible design, by how far off it is
+            return 1e3 + (1e3 * max(f["radius"] - f["limit"], 0.0) if f["fail"] == "check" else
+                          1e2 if f["fail"] == "a plant diverged" else f["tv"] / tv_max)
+        print(f"{trial.number:4d} feasible: " + " ".join(f"{k} {v:.4g}" for k, v in p.items()) +
+              f" -> worst {f['worst']:.3f} P15 {f['e1'][0]:.3f} mrad, TV {f['tv']:.3f}, radius {f['radius']:.4f}",
+              flush=True)
+        return f["worst"]
+
+    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=args.seed, multivariate=True))
+    study.enqueue_trial({"kappa": base.kappa, "radius": base.observer.design.radius,
+                         "lowpass": base.torque_lowpass or 1000.0, "wn": base.filter.wn})
+    study.optimize(objective, n_trials=args.trials)
+    f = study.best_trial.user_attrs["figures"]
+    if "fail" in f:
+        print(f"none of {args.trials} trials met the rule (the base: {study.trials[0].user_attrs['figures']})")
+        return 1
+    p = study.best_params
+    e1 = np.array(f["e1"])
+    print(f"best (trial {study.best_trial.number}): kappa {p['kappa']:.4g}, radius {p['radius']:.1f} rad/s, "
+          f"torque_lowpass {p['lowpass']:.1f} rad/s, wn {p['wn']:.1f} rad/s; radius {f['radius']:.4f} "
+          f"(limit {f['limit']:.4f})")
+    print(f"  RMS e1: P15 {e1[0]:.3f} mrad, corners {e1[1:].min():.3f}-{e1[1:].max():.3f} "
+          f"({args.reference}: {ref_e1[0]:.3f}, {ref_e1[1:].min():.3f}-{ref_e1[1:].max():.3f}); per-plant ratio to "
+          f"{args.reference} {np.min(e1 / ref_e1):.3f}-{np.max(e1 / ref_e1):.3f}; TV {f['tv']:.3f} N m/s "
+          f"({args.reference} {tv_max:.3f})")
+    cc = dataclasses.replace(candidate(base, p["kappa"], p["radius"], p["lowpass"], p["wn"]))
+    print(f"  yaml: kappa: {cc.kappa:.4g}, torque_lowpass: {cc.torque_lowpass:.1f}, filter.wn: {cc.filter.wn:.1f}, "
+          f"observer.design: {{pattern: butterworth, radius: {p['radius']:.1f}}}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
