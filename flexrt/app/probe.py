@@ -5,8 +5,10 @@ command, no SDO download, no SYNC, no PDO, no heartbeat - so the drive's NMT sta
 It reuses the bring-up's checks (:mod:`flexrt.master.drivechecks`, :mod:`flexrt.master.faults`,
 :func:`flexrt.master.pdoconfig.check_objects`) on a :class:`~flexrt.master.bringup.DriveSession` that never runs
 its bring-up: each :class:`~flexrt.errors.BringUpError` a check raises becomes one line of ``reasons`` and the
-other checks go on. ``reasons`` empty: this config would bring this drive up. A drive without cyclic synchronous
-torque (:class:`~flexrt.master.drivechecks.UnsupportedDriveError`) has that one reason only: no setting helps.
+other checks go on. ``reasons`` empty: this config would bring this drive up. An object that ``drive.sdo`` writes
+is judged by the value written there (bring-up writes before it checks), with a note of what the drive holds.
+A drive without cyclic synchronous torque (:class:`~flexrt.master.drivechecks.UnsupportedDriveError`) has that one
+reason only: no setting helps.
 
 A drive that does not answer at all (dead bus, wrong node id) is one :class:`BringUpError` raised by :func:`probe`.
 """
@@ -48,6 +50,7 @@ def probe(cfg: RunConfig, bus: can.BusABC, bitrate: float = DEFAULT_BITRATE) -> 
     """The report (a JSON-able dict, ``reasons`` and ``notes`` lists of one-line strings) of the drive on ``bus``;
     ``bus`` is owned (shut down on return)."""
     session = DriveSession(cfg, bus)
+    session.sdo.planned = {(w.object.index, w.object.sub): w.value for w in cfg.drive.sdo}  # judged as bring-up's
     try:
         _alive(session)
         return _report(cfg, session.sdo, bitrate)

@@ -44,7 +44,9 @@ def fits(var: ODVariable, value: int) -> bool:
 class DriveSdo:
     """SDO access to ``node`` through ``dictionary``; ``timeout`` [s] per SDO response (it is in the messages).
 
-    :attr:`notes` collects what bring-up skipped and why (one line each).
+    :attr:`notes` collects what bring-up skipped and why (one line each). :attr:`planned`: values bring-up will
+    have written by the time it checks them (``drive.sdo``), by (index, sub); a read-only caller (``flexrt probe``)
+    sets it so that it judges the drive as bring-up will, and a read of such an object notes what the drive holds.
     """
 
     def __init__(self, node: canopen.RemoteNode, dictionary: DriveDictionary, timeout: float,
@@ -54,6 +56,7 @@ class DriveSdo:
         self.timeout = timeout
         self.silence = silence  # the likely cause of an SDO timeout (:class:`~flexrt.master.buswatch.BusWatch`)
         self.notes: list[str] = []
+        self.planned: dict[tuple[int, int], int] = {}
 
     # ------------------------------------------------------------------ steps and their failures
 
@@ -116,13 +119,17 @@ class DriveSdo:
 
     def read(self, name: str, index: int, sub: int = 0, what: str = "", hint: str = "") -> int:
         """The object's value (an absent one fails as :meth:`require` does)."""
-        var = self.require(name, index, sub, hint, what)
-        with self.step(name):
-            return int(SdoVariable(self.node.sdo, var).raw)
+        return self.read_var(name, self.require(name, index, sub, hint, what))
 
     def read_var(self, name: str, var: ODVariable) -> int:
         with self.step(name):
-            return int(SdoVariable(self.node.sdo, var).raw)
+            value = int(SdoVariable(self.node.sdo, var).raw)
+        planned = self.planned.get((var.index, var.subindex))
+        if planned is None or planned == value:
+            return value
+        self.note(f"{object_name(var.index, var.subindex)} is {value} on the drive; judged as {planned}, the value "
+                  "drive.sdo writes at bring-up")
+        return planned
 
     def write(self, name: str, index: int, sub: int, value: int, what: str = "", hint: str = "") -> None:
         """Download ``value`` as the dictionary types the object (an absent one fails as :meth:`require` does)."""

@@ -299,3 +299,16 @@ def test_every_cst_drive_can_map_both_encoders(play, tmp_path, capsys, name: str
     assert entries["0x6064:0"]["ok"] and entries["0x6064:0"]["mappable"]
     assert entries[REAL_DRIVES[name]["link_position"]]["ok"]
     assert report["bus_load"]["frames"] == 4 and report["bus_load"]["load_worst_case"] < 0.5
+
+
+def test_a_peak_current_set_through_drive_sdo_is_judged_as_bring_up_will_leave_it(play, tmp_path, capsys) -> None:
+    """Bring-up writes ``drive.sdo`` before it checks the torque scale; the read-only probe judges 0x2031:0 by the
+    value written there, and notes the drive's own (bring-up with the same entry: tests/master/test_drives_eds.py)."""
+    p = play("nanotec-c5e.eds")
+    m = _mapping("nanotec-c5e.eds", peak_current="0x2031:0", sdo=[{"object": "0x2031:0", "value": 10000}])
+    code, out, _ = _probe(tmp_path, p.channel, m, capsys, "--json")
+    report = json.loads(out)
+    assert (code, report["reasons"]) == (0, [])
+    assert ("0x2031:0 is 1000 on the drive; judged as 10000, the value drive.sdo writes at bring-up"
+            in report["notes"])
+    assert p.drive.objs.stored(0x2031, 0) == 1000  # the probe wrote nothing
