@@ -8,8 +8,8 @@ low-pass, command-filter wn) re-discretised at 500 Hz leave its ~52 rad/s tracki
 1.0006): the 2 ms CAN delay plus the low-pass's lag eat its damping. So each rate gets the same search with the
 same objective and constraints, and nothing in it is chosen per rate by hand:
 
-- searched: kappa, the observer's Butterworth radius, the torque low-pass and the command filter's wn
-  (log-uniform over fixed ranges, capped below Nyquist); the law's k stay design A's, as at 1 kHz;
+- searched: the law's k1..k4 (each a factor of 0.5-3 on design A's), kappa, the observer's Butterworth radius,
+  the torque low-pass and the command filter's wn (log-uniform over fixed ranges, capped below Nyquist);
 - constraints, all at the searched rate:
   1. ``flexrt check``: observer, nominal loop and every +/-15 % corner stable, the slowest mode settling with a
      time constant under ``--settle`` (1 s: radius <= exp(-T / 1 s), the same margin in time at every rate);
@@ -46,6 +46,14 @@ from flexrt.sim.stability import check_controller  # noqa: E402
 from flexrt.sim.trial import run_trial  # noqa: E402
 
 RANGES = {"kappa": (1e-3, 0.4), "radius": (150.0, 1000.0), "lowpass": (120.0, 1500.0), "wn": (250.0, 2000.0)}
+K_FACTOR = (0.5, 3.0)  # each of k1..k4 on design A's
+
+
+def design(base: ControllerConfig, k_ref: tuple[float, ...], p: dict[str, float]) -> ControllerConfig:
+    """The base controller with one trial's figures (``p``: kappa, radius, lowpass, wn, k1..k4 factors), rounded
+    as the YAML prints them, so that the config written from it is the design evaluated."""
+    cc = candidate(base, float(f"{p['kappa']:.4g}"), round(p["radius"], 1), round(p["lowpass"], 1), round(p["wn"], 1))
+    return dataclasses.replace(cc, k=tuple(round(v * p[f"k{i + 1}"], 3) for i, v in enumerate(k_ref)))
 
 
 def figures(cfg: RunConfig, name: str, cc: ControllerConfig, rate: int, settle: float) -> dict[str, Any]:
@@ -93,8 +101,8 @@ def main() -> int:
     def objective(trial: optuna.Trial) -> float:
         p = {k: trial.suggest_float(k, lo, min(hi, 0.95 * nyquist) if k in ("lowpass", "wn") else hi, log=True)
              for k, (lo, hi) in RANGES.items()}
-        f = figures(cfg, args.base, candidate(base, p["kappa"], p["radius"], p["lowpass"], p["wn"]), args.rate,
-                    args.settle)
+        p.update({f"k{i}": trial.suggest_float(f"k{i}", *K_FACTOR, log=True) for i in range(1, 5)})
+        f = figures(cfg, args.base, design(base, ref_cc.k, p), args.rate, args.settle)
         if "fail" not in f and f["tv"] > tv_max:
             f["fail"] = "TV"
         trial.set_user_attr("figures", {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f.items()})
@@ -108,7 +116,8 @@ def main() -> int:
 
     study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=args.seed, multivariate=True))
     study.enqueue_trial({"kappa": base.kappa, "radius": base.observer.design.radius,
-                         "lowpass": base.torque_lowpass or 1000.0, "wn": base.filter.wn})
+                         "lowpass": base.torque_lowpass or 1000.0, "wn": base.filter.wn,
+                         **{f"k{i + 1}": v / r for i, (v, r) in enumerate(zip(base.k, ref_cc.k, strict=True))}})
     study.optimize(objective, n_trials=args.trials)
     f = study.best_trial.user_attrs["figures"]
     if "fail" in f:
@@ -116,16 +125,17 @@ def main() -> int:
         return 1
     p = study.best_params
     e1 = np.array(f["e1"])
-    print(f"best (trial {study.best_trial.number}): kappa {p['kappa']:.4g}, radius {p['radius']:.1f} rad/s, "
+    print(f"best (trial {study.best_trial.number}): k factors {[round(p[f'k{i}'], 3) for i in range(1, 5)]}, "
+          f"kappa {p['kappa']:.4g}, radius {p['radius']:.1f} rad/s, "
           f"torque_lowpass {p['lowpass']:.1f} rad/s, wn {p['wn']:.1f} rad/s; radius {f['radius']:.4f} "
           f"(limit {f['limit']:.4f})")
     print(f"  RMS e1: P15 {e1[0]:.3f} mrad, corners {e1[1:].min():.3f}-{e1[1:].max():.3f} "
           f"({args.reference}: {ref_e1[0]:.3f}, {ref_e1[1:].min():.3f}-{ref_e1[1:].max():.3f}); per-plant ratio to "
           f"{args.reference} {np.min(e1 / ref_e1):.3f}-{np.max(e1 / ref_e1):.3f}; TV {f['tv']:.3f} N m/s "
           f"({args.reference} {tv_max:.3f})")
-    cc = dataclasses.replace(candidate(base, p["kappa"], p["radius"], p["lowpass"], p["wn"]))
-    print(f"  yaml: kappa: {cc.kappa:.4g}, torque_lowpass: {cc.torque_lowpass:.1f}, filter.wn: {cc.filter.wn:.1f}, "
-          f"observer.design: {{pattern: butterworth, radius: {p['radius']:.1f}}}")
+    cc = design(base, ref_cc.k, p)
+    print(f"  yaml: k: {list(cc.k)}, kappa: {cc.kappa:.4g}, torque_lowpass: {cc.torque_lowpass:.1f}, "
+          f"filter.wn: {cc.filter.wn:.1f}, observer.design: {{pattern: butterworth, radius: {p['radius']:.1f}}}")
     return 0
 
 
