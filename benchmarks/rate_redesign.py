@@ -8,7 +8,7 @@ low-pass, command-filter wn) re-discretised at 500 Hz leave its ~52 rad/s tracki
 1.0006): the 2 ms CAN delay plus the low-pass's lag eat its damping. So each rate gets the same search with the
 same objective and constraints, and nothing in it is chosen per rate by hand:
 
-- searched: the law's k1..k4 (each a factor of 0.5-3 on design A's), kappa, the observer's Butterworth radius,
+- searched: the law's k1..k4 (each a factor of 0.4-6 on design A's), kappa, the observer's Butterworth radius,
   the torque low-pass and the command filter's wn (log-uniform over fixed ranges, capped below Nyquist);
 - constraints, all at the searched rate:
   1. ``flexrt check``: observer, nominal loop and every +/-15 % corner stable, the slowest mode settling with a
@@ -45,8 +45,8 @@ from flexrt.config.sections import ControllerConfig  # noqa: E402
 from flexrt.sim.stability import check_controller  # noqa: E402
 from flexrt.sim.trial import run_trial  # noqa: E402
 
-RANGES = {"kappa": (1e-3, 0.4), "radius": (150.0, 1000.0), "lowpass": (120.0, 1500.0), "wn": (250.0, 2000.0)}
-K_FACTOR = (0.5, 3.0)  # each of k1..k4 on design A's
+RANGES = {"kappa": (1e-3, 3.0), "radius": (150.0, 1000.0), "lowpass": (120.0, 1500.0), "wn": (250.0, 2000.0)}
+K_FACTOR = (0.4, 6.0)  # each of k1..k4 on design A's
 
 
 def design(base: ControllerConfig, k_ref: tuple[float, ...], p: dict[str, float]) -> ControllerConfig:

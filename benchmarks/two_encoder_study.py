@@ -14,8 +14,9 @@ first failure:
    encoders): stable on all 17, RMS e1 no worse than design A's on each, torque TV on P15 <= 2.5 N m/s.
 
 Prints every candidate's figures and, of those that pass, the one with the lowest RMS e1 on P15. ``--show``:
-only the base controller's figures. The figures of design E in README and docs/design.md come from this script
-and from ``flexrt sim`` / ``flexrt check``.
+only the base controller's figures. The first design E (kappa 0.085, radius 380, low-pass 330, wn 800, design A's
+k) came from this study; the current one, with the law's k searched too and one design per rate, comes from
+``benchmarks/rate_redesign.py``.
 """
 
 from __future__ import annotations

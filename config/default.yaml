@@ -59,21 +59,22 @@ controllers:
       friction_in_model: true
       delay_aware: true
       design: {channel: 4, pattern: butterworth, radius: 400.0}
-  # design E (docs/design.md "Two encoders"): design A's law and k with both encoders in the observer (link 0x60E4
-  # and motor 0x6064: the bench needs drive.pdo_layout compact_dual or standard, config/two_encoder.yaml), 6
-  # Butterworth poles of radius 380 rad/s, kappa 0.085, torque low-pass 330 rad/s (benchmarks/two_encoder_study.py)
+  # design E (docs/design.md "Two encoders"): both encoders in the observer (link 0x60E4 and motor 0x6064: the bench
+  # needs drive.pdo_layout compact_dual or standard, config/two_encoder.yaml), 6 Butterworth poles of radius
+  # 514.6 rad/s, the law's k, kappa, wn and the torque low-pass found by the per-rate rule of
+  # benchmarks/rate_redesign.py (--rate 1000; the 500 Hz and 2 kHz designs: config/two_encoder_*.yaml)
   design_e:
     kind: cfb_delta
-    k: [53.1, 42.4, 51.7, 67.7]
-    kappa: 0.085
-    filter: {wn: 800.0, zeta: 0.9, initialise: true}
+    k: [98.347, 95.925, 164.94, 142.851]
+    kappa: 0.009115
+    filter: {wn: 754.7, zeta: 0.9, initialise: true}
     predictor: true
-    torque_lowpass: 330.0       # rad/s
+    torque_lowpass: 120.7       # rad/s
     observer:
       friction_in_model: true
       delay_aware: true
       measure: [link, motor]
-      design: {pattern: butterworth, radius: 380.0}
+      design: {pattern: butterworth, radius: 514.6}
   smc:
     kind: smc_backstepping
     k: [53.1, 42.4, 51.7, 67.7]

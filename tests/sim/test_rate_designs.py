@@ -33,4 +33,6 @@ def test_the_rule_script_at_1khz_finds_nothing_better_than_design_e_in_3_seeded_
                        capture_output=True, text=True, cwd=root, timeout=600)
     assert r.returncode == 0, r.stderr
     best = next(line for line in r.stdout.splitlines() if line.startswith("best"))
-    assert "kappa 0.085, radius 380.0 rad/s, torque_lowpass 330.0 rad/s, wn 800.0 rad/s" in best, r.stdout
+    assert "k factors [1.852, 2.262, 3.19, 2.11], kappa 0.009115, radius 514.6 rad/s, torque_lowpass 120.7 rad/s, " \
+        "wn 754.7 rad/s" in best, r.stdout  # design E of config/default.yaml: trial 0
+    assert "yaml: k: [98.347, 95.925, 164.94, 142.851]" in r.stdout
