@@ -271,6 +271,8 @@ def run_workers(job: Job, workers: int) -> list[int]:
         raise StudyError(f"a worker failed: {errors[0]}")
     if any(r[0] == "interrupted" for r in results):
         raise KeyboardInterrupt
+    if any(r[0] == "died" for r in results):  # it may have died on the last trials, after the others stopped
+        ran[0] += work(job, create=False)  # counting its running one: what is left runs here
     return ran + [int(r[1]) if r[0] == "ok" else 0 for r in results]
 
 
