@@ -70,7 +70,8 @@ def test_duration_is_honoured(hub: LoopbackServer) -> None:
         tx.send_periodic(_msg(0x130), PERIOD, duration=0.2)
         got = _of(collect(rx, 0.6), 0x130)
         assert 15 <= len(got) <= 20, len(got)  # fewer only if the host stalled (skipped periods)
-        assert got[-1].timestamp - got[0].timestamp < 0.2
+        assert got[-1].timestamp - got[0].timestamp < 0.2 + 0.2  # receive stamps: a host stall delays a frame (CI:
+        # 0.216 s); a task that ignored the duration would still be sending at 0.6 s, and the count holds it
     finally:
         tx.shutdown()
         rx.shutdown()

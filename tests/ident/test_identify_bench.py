@@ -30,7 +30,6 @@ PLANTS = {"soft": {"I": 0.25, "J": -0.10, "K": -0.25, "MgL": 0.25},
           "heavy": {"I": 0.20, "J": 0.20, "K": -0.20, "MgL": -0.25}}
 TOLERANCE = {"I": 0.03, "J": 0.03, "K": 0.03, "MgL": 0.03, "a1": 0.25, "a2": 0.25}
 ATTEMPTS = 3
-MIN_FITTED = 4.0  # [s] a run stopped by a host stall before this much data is run again
 
 
 def _config(root: Path, tmp: Path, perturbation: dict[str, float], **identify_kw: float) -> tuple:
@@ -43,11 +42,12 @@ def _config(root: Path, tmp: Path, perturbation: dict[str, float], **identify_kw
 
 
 def _identify(cfg, path: Path, out: Path) -> dict:
-    """identify(), again after a run a host stall cut short (the reason is in run_error)."""
+    """identify(), again after a run a host stall cut short (the reason is in run_error). However much it fitted:
+    CI saw one stopped after 4 s or more whose fit was honest (I, K, MgL 12-13 % off with 12 % std, so not
+    "identified") but short of the tolerance this test holds a full run to."""
     for attempt in range(ATTEMPTS):
         res = identify(cfg, path, out / f"attempt{attempt}", log=lambda s: None)
-        fitted = res.summary["excitation"]["seconds_fitted"]
-        if res.run_error is None or fitted >= MIN_FITTED or "stall" not in res.run_error:
+        if res.run_error is None or "stall" not in res.run_error:
             return res.summary
     return res.summary
 
