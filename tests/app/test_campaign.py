@@ -41,11 +41,13 @@ def test_campaign_row(row, tmp_path: Path) -> None:  # type: ignore[no-untyped-d
     cfg = load_config(CONFIG)
     out = io.StringIO()
     result = run_row(cfg, CONFIG, row, tmp_path / row.name, LiveStatus(out))
-    if not result["measured"]["injected"] and "host stall" in str(result["reaction"]):
+    for again in range(2):  # CI saw a row stopped before its fault twice in a row (stalls of 24 ms at 0.88 s)
+        if result["measured"]["injected"] or "host stall" not in str(result["reaction"]):
+            break
         # the bench ended before its fault took effect, stopped by the host (a busy CI machine): the row measured
-        # nothing, so it runs once more; any other end before the fault fails below with its reaction named
+        # nothing, so it runs again; any other end before the fault fails below with its reaction named
         print(f"{row.name}: stopped before its fault ({result['reaction']}); running it again")
-        result = run_row(cfg, CONFIG, row, tmp_path / f"{row.name}-again", LiveStatus(out))
+        result = run_row(cfg, CONFIG, row, tmp_path / f"{row.name}-again{again}", LiveStatus(out))
     assert result["measured"]["injected"], (result["reaction"], result)
     assert result["verdict"] == "pass", result["why"]
     assert "RMS e1" in out.getvalue()  # the live status line ran (at most one line a second off a terminal)
