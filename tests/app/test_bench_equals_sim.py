@@ -10,6 +10,7 @@ import dataclasses
 import json
 import uuid
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import can
 import numpy as np
@@ -67,6 +68,33 @@ def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls
     return records, plant
 
 
+class Lockstep(NamedTuple):
+    records: Path  # records.npz
+    plant: Path  # plant.npz
+    rec: Any  # the records, loaded
+    ctl: np.ndarray  # the records' control rows (k >= 0)
+    sim: Any  # the offline simulation compared with
+
+
+def lockstep_equals_sim(cfg: RunConfig, out: Path, periods: int | None = None,
+                        controller: str = "design_a") -> Lockstep:
+    """:func:`run_lockstep`, then its control rows held to the offline simulation bit for bit, link angle and
+    torque: the first ``periods`` of them, or (None) all of them against ``hil.duration`` of simulation."""
+    records, plant = run_lockstep(cfg, out, controller)
+    rec = np.load(records)
+    ctl = rec["k"] >= 0
+    y, u = rec["y"][ctl], rec["u"][ctl]
+    if periods is None:
+        sim = simulate(cfg, controller, duration=cfg.hil.duration)
+    else:
+        assert y.size >= periods
+        y, u = y[:periods], u[:periods]
+        sim = simulate(cfg, controller, duration=periods * cfg.period)
+    np.testing.assert_array_equal(y, sim["y"])
+    np.testing.assert_array_equal(u, sim["u"])
+    return Lockstep(records, plant, rec, ctl, sim)
+
+
 def sync_bench(base: RunConfig, duration: float = 1.0, **drive: object) -> RunConfig:
     """``base`` as the lockstep bench runs it: the emulator on its sync clock, a relaxed heartbeat, ``duration`` [s]
     of control without real-time scheduling; ``drive`` updates the drive section."""
@@ -82,16 +110,8 @@ def sync_bench(base: RunConfig, duration: float = 1.0, **drive: object) -> RunCo
 def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path, layout: str) -> None:
     base = sync_bench(load_config(root / "config" / "default.yaml"), 1.5, pdo_layout=layout)
     cfg = dataclasses.replace(base, metrics=dataclasses.replace(base.metrics, window=(0.5, 1.5)))
-    records, plant = run_lockstep(cfg, tmp_path)
-
-    rec = np.load(records)
-    ctl = rec["k"] >= 0
-    y_bench, u_bench = rec["y"][ctl], rec["u"][ctl]
     n = 1500
-    assert y_bench.size >= n
-    sim = simulate(cfg, "design_a", duration=n * cfg.period)
-    np.testing.assert_array_equal(y_bench[:n], sim["y"])
-    np.testing.assert_array_equal(u_bench[:n], sim["u"])
+    records, plant, _, _, sim = lockstep_equals_sim(cfg, tmp_path, n)
     p = np.load(plant)
     released = np.isfinite(p["t"])
     np.testing.assert_array_equal(p["x"][released][:n, 0], sim["q1"])
@@ -150,13 +170,8 @@ def test_two_encoder_bench_equals_offline_simulation(root: Path, tmp_path: Path)
     base = sync_bench(load_config(root / "config" / "two_encoder.yaml"))
     cfg = dataclasses.replace(base, metrics=dataclasses.replace(base.metrics, window=(0.5, 1.0)))
     assert cfg.drive.pdo_layout == "compact_dual" and cfg.hil.controller == "design_e"
-    records, plant = run_lockstep(cfg, tmp_path, controller="design_e")
-    rec = np.load(records)
-    ctl = rec["k"] >= 0
     n = 1000
-    sim = simulate(cfg, "design_e", duration=n * cfg.period)
-    np.testing.assert_array_equal(rec["y"][ctl][:n], sim["y"])
-    np.testing.assert_array_equal(rec["u"][ctl][:n], sim["u"])
+    _, _, rec, ctl, sim = lockstep_equals_sim(cfg, tmp_path, n, controller="design_e")
     scaling = drive_scaling(cfg)
     np.testing.assert_array_equal(rec["q1"][ctl][:n], [scaling.quantise_motor(v) for v in sim["q2"]])
     assert np.all(np.isnan(rec["dq1"][ctl]))  # the layout carries no motor velocity: NaN, not 0

@@ -16,8 +16,7 @@ import pytest
 import flexrt.app.hil as hil
 from benchmarks.profile_bench import NO_PROFILE, PROFILES, make_config
 from flexrt.config import RunConfig, load_config
-from flexrt.sim.closed_loop import simulate
-from tests.app.test_bench_equals_sim import run_lockstep
+from tests.app.test_bench_equals_sim import lockstep_equals_sim
 
 CST_PROFILES = [name for name in PROFILES if name not in NO_PROFILE]
 LOCKSTEP = 1.0  # [s] of control in lockstep (the start-up transient, the torque's peak)
@@ -50,12 +49,7 @@ def test_each_profile_in_lockstep_equals_the_offline_simulation(tmp_path: Path, 
     cfg = dataclasses.replace(base, drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
                               emulator=dataclasses.replace(base.emulator, clock="sync"),
                               hil=dataclasses.replace(base.hil, duration=LOCKSTEP, realtime=False))
-    records, plant = run_lockstep(cfg, tmp_path)
-    rec = np.load(records)
-    ctl = rec["k"] >= 0
-    sim = simulate(cfg, "design_a", duration=LOCKSTEP)
-    np.testing.assert_array_equal(rec["y"][ctl], sim["y"])
-    np.testing.assert_array_equal(rec["u"][ctl], sim["u"])
+    sim = lockstep_equals_sim(cfg, tmp_path).sim  # all of hil.duration = LOCKSTEP
     assert np.abs(sim["u"]).max() > 0.5  # the start-up peak: well inside the profile's torque limits
 
 

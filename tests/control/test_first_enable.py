@@ -25,7 +25,7 @@ from flexrt.control.runtime import ControlStep, rest_state
 from flexrt.model.build import make_reference, true_params
 from flexrt.model.signals import RampedReference, SineReference
 from flexrt.sim.closed_loop import simulate
-from tests.app.test_bench_equals_sim import run_lockstep
+from tests.app.test_bench_equals_sim import lockstep_equals_sim, run_lockstep
 
 ROOT = Path(__file__).resolve().parents[2]
 STEP_REFERENCE = ReferenceConfig(kind="smooth_step", start=0.0, end=1.0, t0=0.5, rise_time=1.0)
@@ -126,14 +126,8 @@ def test_bench_from_an_arm_off_the_reference_equals_the_offline_simulation(tmp_p
     first sample (bench = simulation, sample for sample) and its following-error watchdog (0.5 rad) watches the same
     shifted reference (against x1d it would stop the run at once)."""
     cfg = _config(torque_ramp=0.1)
-    records, plant = run_lockstep(cfg, tmp_path)
-    rec = np.load(records)
-    ctl = rec["k"] >= 0
-    n = 1000
-    sim = simulate(cfg, "design_a", duration=n * cfg.period)
+    records, plant, _, _, sim = lockstep_equals_sim(cfg, tmp_path, 1000)
     assert sim["y"][0] == pytest.approx(Y0, abs=1e-4)
-    np.testing.assert_array_equal(rec["y"][ctl][:n], sim["y"])
-    np.testing.assert_array_equal(rec["u"][ctl][:n], sim["u"])
     # the run folder's comparison tracks the same shifted reference on both sides
     cmp = finish_bench_folder(cfg, tmp_path, records, plant, cfg.hil.duration, plots_on=False)
     assert cmp["identical"] is True and cmp["rms_e1_relative_difference"] == 0.0

@@ -15,7 +15,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 from emulator.nmt import NmtState
@@ -25,8 +24,7 @@ from flexrt.master import pdomap
 from flexrt.master.bringup import DriveInfo
 from flexrt.protocol import cia301
 from flexrt.protocol import cia402 as c
-from flexrt.sim.closed_loop import simulate
-from tests.app.test_bench_equals_sim import run_lockstep
+from tests.app.test_bench_equals_sim import lockstep_equals_sim
 from tests.master.test_bringup import Parts, parts_factory
 from tests.support.config import CST_DRIVES, drive_config, real_drive
 
@@ -226,13 +224,7 @@ def test_real_drive_bench_equals_the_offline_simulation(tmp_path: Path, name: st
     """Bring-up of the real file, then the loop in lockstep: sample for sample the offline simulation (the link
     encoder through the drive's own object, the torque through its own scale)."""
     cfg = _bench_config(name, layout)
-    records, _ = run_lockstep(cfg, tmp_path)
-    rec = np.load(records)
-    ctl = rec["k"] >= 0
-    n = 500
-    sim = simulate(cfg, "design_a", duration=n * cfg.period)
-    np.testing.assert_array_equal(rec["y"][ctl][:n], sim["y"])
-    np.testing.assert_array_equal(rec["u"][ctl][:n], sim["u"])
+    lockstep_equals_sim(cfg, tmp_path, 500)
 
 
 def test_the_consumer_entry_goes_where_it_does_not_displace_another(make) -> None:
