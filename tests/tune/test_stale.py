@@ -142,7 +142,9 @@ def test_a_local_worker_sigkilled_mid_trial_leaves_the_others_to_finish_the_stud
         tiny_config: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     log = out / "study.log"
-    proc = subprocess.Popen(tune_cmd(tiny_config, "--trials", "14", "--workers", "2", "--out", str(out)),
+    trials = 40  # enough that the worker is still in the study when it is looked at on a busy host (with 14, CI
+    # once saw it finish its share before the first look: no process to kill)
+    proc = subprocess.Popen(tune_cmd(tiny_config, "--trials", str(trials), "--workers", "2", "--out", str(out)),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         child = _spawned_worker(proc.pid)
@@ -157,7 +159,7 @@ def test_a_local_worker_sigkilled_mid_trial_leaves_the_others_to_finish_the_stud
     after = _states(log)
     assert after[killed.number].state.name == "FAIL"
     assert not [t for t in after.values() if t.state.name == "RUNNING"]
-    assert sum(t.state.name == "COMPLETE" for t in after.values()) >= 14  # the study counted right
+    assert sum(t.state.name == "COMPLETE" for t in after.values()) >= trials  # the study counted right
     assert [t.system_attrs.get("failed_trial") for t in after.values()].count(killed.number) == 1  # queued again
 
 
