@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+from flexrt.model.delay import DelayLine
+from flexrt.model.noise import EncoderNoise
 from flexrt.model.plant import Plant, State
 from flexrt.model.scaling import TWO_PI, Scaling
 from flexrt.protocol.codec import INT32_MAX, INT32_MIN
@@ -23,11 +25,16 @@ class Axis:
     Without (``wall`` clock) each :meth:`advance` integrates the given ``dt`` and ``t`` accumulates.
     """
 
-    def __init__(self, plant: Plant, scaling: Scaling, x0: tuple[float, ...], period: float | None = None) -> None:
+    def __init__(self, plant: Plant, scaling: Scaling, x0: tuple[float, ...], period: float | None = None,
+                 extra_delay: float | None = None, noise: EncoderNoise | None = None) -> None:
         self.plant = plant
         self.scaling = scaling
         self.period = period
-        self.x: State = (float(x0[0]), float(x0[1]), float(x0[2]), float(x0[3]))
+        self.x: State = plant.initial(x0)  # q1, dq1, q2, dq2, then the true plant's modes' states, if any
+        # a true transport delay beyond the drive's own one period: the torque applied at a SYNC acts this many
+        # periods later (counted in SYNC intervals on the wall clock); the encoders' noise [counts] at each latch
+        self.delay = None if not extra_delay else DelayLine(extra_delay)
+        self.noise = noise
         self.t = 0.0
         self.steps = 0  # plant steps since the release
         self.released = False
@@ -50,13 +57,18 @@ class Axis:
             return
         if self.period is not None:
             for _ in range(max(1, round(dt / self.period))):
-                self.x = self.plant.advance(self.x, self.steps * self.period, tau, self.period)
+                self.x = self._integrate(self.steps * self.period, tau, self.period)
                 self.steps += 1
             self.t = self.steps * self.period
         elif dt > 0.0:
-            self.x = self.plant.advance(self.x, self.t, tau, dt)
+            self.x = self._integrate(self.t, tau, dt)
             self.steps += 1
             self.t += dt
+
+    def _integrate(self, t: float, tau: float, dt: float) -> State:
+        if self.delay is None:
+            return self.plant.advance(self.x, t, tau, dt)
+        return self.plant.advance_held(self.x, t, self.delay.period(tau, dt))
 
     def encoders(self) -> tuple[int, int, int]:
         """(link counts for ``drive.link_position`` (e.g. 0x60E4:01), motor counts 0x6064, motor velocity 0x606C
@@ -74,8 +86,12 @@ class Axis:
         return self._last_counts
 
     def _counts(self) -> tuple[int, int, int]:
-        q1, _, q2, w2 = self.x
+        q1, q2, w2 = self.x[0], self.x[2], self.x[3]
         s = self.scaling
+        if self.noise is not None:  # the latch's noise, in counts before the floor (flexrt.sim.closed_loop.sensed)
+            n_link, n_motor = self.noise.at(self.steps)
+            q1 = q1 + n_link * s.link_rad(1.0)
+            q2 = q2 + n_motor * s.motor_rad(1.0)
         link = int(s.link_counts(q1))
         motor = int(s.motor_counts(q2))
         vel = int(round(w2 * self._vel_scale))

@@ -48,7 +48,7 @@ from emulator.sdo_effects import SdoEffects
 from emulator.syncclock import SyncClock
 from flexrt.config import RunConfig
 from flexrt.errors import ConfigError
-from flexrt.model.build import drive_scaling, make_plant
+from flexrt.model.build import drive_scaling, emulated_extra_delay, encoder_noise, make_plant
 from flexrt.protocol import cia301, cia402
 
 __all__ = ["DriveCounters", "DriveNode"]
@@ -112,7 +112,8 @@ class DriveNode:
                               stamped=clock is time.monotonic, reply_deadline=cfg.emulator.reply_deadline_fraction,
                               latch_delay=cfg.emulator.latch_delay)
         self.axis = Axis(make_plant(cfg), self.scaling, cfg.plant.initial_state,
-                         self.period if self.clock_mode == "sync" else None)
+                         self.period if self.clock_mode == "sync" else None, emulated_extra_delay(cfg),
+                         encoder_noise(cfg))
         self.torque = TorqueStage(self.scaling, cfg.drive.max_torque_permille, cfg.drive.torque_slope_permille_s)
         self.device = DeviceControl(self.torque, self.nmt, self.axis, self.emcy, self.pv, self._on_enabled)
         self.sm = self.device.sm

@@ -21,7 +21,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from flexrt.config.faults import FAULT_BOUNDS
+from flexrt.config.margins import MARGINS_BOUNDS
 from flexrt.config.sections import ObjectRef, RunConfig
+from flexrt.config.trueplant import TRUE_PLANT_BOUNDS
 from flexrt.config.tune import TUNE_BOUNDS
 from flexrt.errors import ConfigError
 
@@ -144,6 +146,8 @@ BOUNDS: dict[str, str] = {
     "identify.holdout": "[0.05, 0.5]",
     **FAULT_BOUNDS,  # the faults: section's ranges, beside its schema (flexrt.config.faults)
     **TUNE_BOUNDS,  # the tune: section's (flexrt.config.tune)
+    **MARGINS_BOUNDS,  # the margins: section's (flexrt.config.margins)
+    **TRUE_PLANT_BOUNDS,  # the true plant's departures from the model (flexrt.config.trueplant)
 }
 FALLBACK = "[-1e9, 1e9]"  # a numeric field without its line in BOUNDS
 

@@ -8,7 +8,9 @@ import re
 from pathlib import Path
 
 from flexrt.config.bounds import check_bounds
+from flexrt.config.margins import check_margins
 from flexrt.config.sections import ControllerConfig, RunConfig
+from flexrt.config.trueplant import mode_errors
 from flexrt.config.tune import check_tune
 from flexrt.errors import ConfigError
 
@@ -35,6 +37,9 @@ def validate(cfg: RunConfig) -> RunConfig:
     for key in p.perturbation:
         _check(key in ("I", "J", "K", "MgL"), f"plant.perturbation.{key}", "unknown key (use I, J, K, MgL)")
     _check(len(p.initial_state) == 4, "plant.initial_state", "needs 4 values (q1, dq1, q2, dq2)")
+    for err in mode_errors(p.drive_train, "plant.drive_train") + mode_errors(p.link_mode, "plant.link_mode"):
+        raise ConfigError(err)
+    check_margins(cfg.margins)
     d = cfg.drive
     if d.eds is not None:
         _check(Path(d.eds).is_file(), "drive.eds", f"no such file: {d.eds}")

@@ -13,7 +13,9 @@ from typing import Any, Literal
 from flexrt.config.faults import FaultsConfig
 from flexrt.config.identify import IdentifyConfig
 from flexrt.config.jitter import JitterConfig
+from flexrt.config.margins import MarginsConfig
 from flexrt.config.objects import ObjectRef, SdoWrite
+from flexrt.config.trueplant import ModeConfig
 from flexrt.config.tune import TuneConfig
 
 
@@ -36,6 +38,13 @@ class PlantConfig:
     perturbation: dict[str, float] = field(default_factory=lambda: {"I": 0.15, "J": -0.15, "K": -0.15, "MgL": 0.15})
     substeps: int = 10  # RK4 steps per control period
     initial_state: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    # what the true arm and drive do beyond the model (flexrt.config.trueplant; the controllers never see it)
+    torque_gain: float = 1.0  # the plant receives torque_gain x the commanded torque (kt error)
+    delay_periods: float | None = None  # true transport delay [periods, fractional]; null: sensing.delay_periods
+    drive_train: ModeConfig | None = None  # a motor-side mode between the rotor and the joint's spring
+    link_mode: ModeConfig | None = None  # a second link-side mode beyond the link encoder
+    encoder_noise: float = 0.0  # [counts] std of normal noise on each encoder reading, before quantisation
+    noise_seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -179,6 +188,7 @@ class ControllerConfig:
     eta: float | None = None  # smc: switching gain [N m]; None = 1.2 max|tau_d| + 0.05
     boundary_layer: float | None = None  # smc: saturation width on s; None = sign
     true_states: bool = False  # offline diagnostic: the law gets the true states and disturbances
+    require_margins: bool = False  # flexrt check fails this controller if it misses a margin of `margins:`
     observer: ObserverConfig = field(default_factory=ObserverConfig)
 
 
@@ -265,6 +275,7 @@ class RunConfig:
     faults: FaultsConfig = field(default_factory=FaultsConfig)  # flexrt.config.faults
     identify: IdentifyConfig = field(default_factory=IdentifyConfig)  # flexrt.config.identify
     tune: TuneConfig = field(default_factory=TuneConfig)  # flexrt tune's search (flexrt.config.tune)
+    margins: MarginsConfig = field(default_factory=MarginsConfig)  # robustness asked of designs (config.margins)
 
     @property
     def period(self) -> float:

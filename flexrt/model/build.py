@@ -6,10 +6,14 @@ the emulated drive, built from one config, see the same plant, reference, distur
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+from typing import Any
 
 from flexrt.config import RunConfig
-from flexrt.model.plant import Plant, PlantParams
+from flexrt.errors import ConfigError
+from flexrt.model.noise import EncoderNoise
+from flexrt.model.plant import Mode, Plant, PlantParams, joint_frequency
 from flexrt.model.scaling import Scaling
 from flexrt.model.signals import (
     RampedReference,
@@ -69,9 +73,50 @@ def max_disturbance(cfg: RunConfig) -> float:
     return 0.0 if cfg.disturbance.kind == "zero" else abs(cfg.disturbance.amplitude)
 
 
-def make_plant(cfg: RunConfig, params: PlantParams | None = None, ops: Ops = SCALAR) -> Plant:
-    """The true plant (perturbed) integrated at ``plant.substeps`` RK4 steps per control period."""
-    return Plant(params or true_params(cfg), cfg.period / cfg.plant.substeps, make_disturbance(cfg), ops)
+def make_plant(cfg: RunConfig, params: PlantParams | None = None, ops: Ops = SCALAR, **arrays: Any) -> Plant:
+    """The true plant (perturbed, with the torque gain and modes of ``plant``) integrated at ``plant.substeps`` RK4
+    steps per control period. ``arrays``: I, J, K, mgl overriding the parameters' (one entry per plant)."""
+    return Plant(params or true_params(cfg), cfg.period / cfg.plant.substeps, make_disturbance(cfg), ops,
+                 torque_gain=cfg.plant.torque_gain, drive_train=mode(cfg, "drive_train"),
+                 link_mode=mode(cfg, "link_mode"), **arrays)
+
+
+def mode(cfg: RunConfig, which: str) -> Mode | None:
+    """The true plant's ``plant.drive_train`` or ``plant.link_mode`` in SI (None: absent): its frequency from the
+    nominal joint's, its spring and damper from the nominal inertia it splits (J for the drive train, I for the
+    link)."""
+    m = getattr(cfg.plant, which)
+    if m is None:
+        return None
+    nominal = nominal_params(cfg)
+    omega = 2.0 * math.pi * m.frequency_hz if m.frequency_hz is not None else m.frequency_ratio * joint_frequency(
+        nominal)
+    return Mode.of(omega, m.damping, m.inertia_fraction, nominal.J if which == "drive_train" else nominal.I)
+
+
+def true_delay(cfg: RunConfig) -> float | None:
+    """The true transport delay [periods] where it is not the designed one (``plant.delay_periods``), else None."""
+    d = cfg.plant.delay_periods
+    return None if d is None or d == cfg.sensing.delay_periods else float(d)
+
+
+def emulated_extra_delay(cfg: RunConfig) -> float | None:
+    """The delay [periods] an emulated drive adds to its own (it applies a torque at the SYNC after the command,
+    one period after its sample) to play ``plant.delay_periods``; None: none. Raises ConfigError for a true delay
+    shorter than the drive's period, which no drive can play."""
+    d = cfg.plant.delay_periods
+    if d is None:
+        return None
+    if d < 1.0:
+        raise ConfigError(f"plant.delay_periods: the emulated drive applies a torque one period after its sample at "
+                          f"the earliest; {d:g} periods can only be simulated (flexrt sim)")
+    return d - 1.0 if d > 1.0 else None
+
+
+def encoder_noise(cfg: RunConfig) -> EncoderNoise | None:
+    """The encoders' noise of ``plant.encoder_noise`` (None: none)."""
+    p = cfg.plant
+    return EncoderNoise(p.encoder_noise, p.noise_seed, cfg.period) if p.encoder_noise > 0.0 else None
 
 
 def drive_scaling(cfg: RunConfig) -> Scaling:

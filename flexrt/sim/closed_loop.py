@@ -20,7 +20,8 @@ import numpy as np
 from flexrt.config import RunConfig
 from flexrt.control.divergence import beyond_bounds
 from flexrt.control.runtime import ControlStep
-from flexrt.model.build import make_plant, nominal_params, true_params
+from flexrt.model import delay as transport
+from flexrt.model.build import encoder_noise, make_plant, nominal_params, true_delay
 from flexrt.model.plant import Plant, PlantParams, friction
 from flexrt.ops import ARRAY, SCALAR
 from flexrt.sim.sampling import sample_offsets
@@ -54,12 +55,26 @@ class Trace:
 def true_disturbances(plant: Plant, nominal: PlantParams, x: tuple[Any, ...], t: float, u: Any) -> tuple[Any, Any]:
     """True (d1, d2) of eq. 5 [rad/s^2]: the true plant's accelerations minus the nominal model's."""
     c = nominal.coefficients()
-    q1, w1, q2, w2 = x
+    q1, w1, q2, w2 = x[:4]  # the modes' states, if any, follow
     acc1, acc2 = plant.accelerations(x, t, u)
     f = friction(w2, nominal, plant.ops)
     d1 = acc1 - (c.a21 * q1 + c.a22 * plant.ops.sin(q1) + c.a23 * q2)
     d2 = acc2 - (c.a41 * q1 + c.a42 * q2 + c.b41 * (u + f))
     return d1, d2
+
+
+def sensed(scaling: Any, x: tuple[Any, ...], quantise: bool, motor: bool, noise: tuple[Any, Any] | None,
+           ops: Any = SCALAR) -> tuple[Any, Any]:
+    """(link angle, motor angle or None) [rad] that the controller reads of the true state ``x``: the encoders'
+    ``noise`` [counts] added (None: none), floor-quantised when ``quantise``."""
+    q1, q2 = x[0], x[2]
+    if noise is not None:
+        q1 = q1 + noise[0] * scaling.link_rad(1.0)
+        q2 = q2 + noise[1] * scaling.motor_rad(1.0)
+    y = scaling.quantise_link(q1, ops) if quantise else q1
+    if not motor:
+        return y, None
+    return y, (scaling.quantise_motor(q2, ops) if quantise else q2)
 
 
 def _diverged(x: tuple[Any, ...], xh: tuple[Any, ...], u: Any, cfg: RunConfig, ops: Any) -> Any:
@@ -82,9 +97,11 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
     n = int(round((duration if duration is not None else cfg.duration) * cfg.rate_hz))
     data = {f: np.full(n, np.nan) for f in TRACE_FIELDS}
     cols = [data[f] for f in TRACE_FIELDS]
-    x = tuple(float(v) for v in cfg.plant.initial_state)
+    x = plant.initial(cfg.plant.initial_state)
     quantise_link = cfg.sensing.quantise_link
     delay = cfg.sensing.delay_periods
+    line = None if (d_true := true_delay(cfg)) is None else transport.DelayLine(d_true)
+    noise = encoder_noise(cfg)
     u_prev = 0.0
     step.reset(scaling.quantise_link(x[0]) if quantise_link else x[0])  # control starts where the arm is, as on the bus
     ref = step.reference
@@ -94,8 +111,7 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
     for k in range(n):
         t = k * T + offsets[k]  # the sample's real instant
         step.sample_offset = given[k]
-        y = scaling.quantise_link(x[0]) if quantise_link else x[0]
-        ym = (scaling.quantise_motor(x[2]) if quantise_link else x[2]) if step.uses_motor else None
+        y, ym = sensed(scaling, x, quantise_link, step.uses_motor, None if noise is None else noise.at(k))
         # d2 depends on the torque acting (its Delta b41 tau_u term): with delay 0 that is the command being
         # computed, so the diagnostic gets the value at the previous command (the trace the exact one)
         d1, d2 = true_disturbances(plant, nominal, x, t, u_prev)
@@ -110,7 +126,8 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
             col[k] = v
         if _diverged(x, xh, step.u_law, cfg, SCALAR):
             return Trace(name, cc.kind, data, k + 1, True, t)
-        x = plant.advance(x, t, applied, T if k + 1 >= n else T + (offsets[k + 1] - offsets[k]))
+        Tk = T if k + 1 >= n else T + (offsets[k + 1] - offsets[k])
+        x = plant.advance(x, t, applied, Tk) if line is None else plant.advance_held(x, t, line.period(u, Tk))
         u_prev = u
     return Trace(name, cc.kind, data, n)
 
@@ -143,26 +160,35 @@ def reset_batch_step(step: ControlStep, cfg: RunConfig) -> None:
     step.reset(step.scaling.quantise_link(q0) if cfg.sensing.quantise_link else q0)
 
 
-def batch_period(step: ControlStep, plant: Plant, cfg: RunConfig, k: Any, x: tuple[Any, ...], u_prev: Any,
-                 ops: Any) -> tuple[tuple[Any, ...], Any, Any, Any]:
+def history_length(cfg: RunConfig) -> int:
+    """The past commands a batch period carries in its state: the previous one, or those a true delay reads."""
+    d = true_delay(cfg)
+    return 1 if d is None else transport.history_length(d)
+
+
+def batch_period(step: ControlStep, plant: Plant, cfg: RunConfig, k: Any, x: tuple[Any, ...], history: list[Any],
+                 ops: Any, noise: Any = None) -> tuple[tuple[Any, ...], list[Any], Any, Any, Any]:
     """One period k of the batch closed loop: sample, control, check, integrate.
 
-    Returns (the plant state at t_{k+1}, the command u computed at t_k, e1 = q1 - r at t_k, diverged at t_k).
+    ``history``: the past commands (:func:`history_length` of them, oldest first; the designed timing keeps one,
+    u_{k-1}); ``noise``: the encoders' noise as a function of time (None: none). Returns (the plant state at
+    t_{k+1}, the history for period k+1, the command u computed at t_k, e1 = q1 - r at t_k, diverged at t_k).
     :mod:`flexrt.sim.compiled` traces it (``ops`` = TRACE) and compiles the trace; the same steps as
     :func:`simulate`'s loop, without its diagnostics.
     """
     T = cfg.period
     t = k * T
-    y = step.scaling.quantise_link(x[0], ops) if cfg.sensing.quantise_link else x[0]
-    if step.uses_motor:  # both encoders: the motor angle too (0x6064, the same counts model)
-        ym = step.scaling.quantise_motor(x[2], ops) if cfg.sensing.quantise_link else x[2]
-        u = step(k, y, motor=ym)
-    else:
-        u = step(k, y)
-    applied = u if cfg.sensing.delay_periods == 0 else u_prev
+    y, ym = sensed(step.scaling, x, cfg.sensing.quantise_link, step.uses_motor, None if noise is None else noise(t),
+                   ops)
+    u = step(k, y, motor=ym) if step.uses_motor else step(k, y)  # both encoders: the motor angle too (0x6064)
     e1 = x[0] - step.reference(t)[0]
     bad = _diverged(x, step.xhat, step.u_law, cfg, ops)
-    return plant.advance(x, t, applied, T), u, e1, bad
+    d = true_delay(cfg)
+    if d is None:
+        applied = u if cfg.sensing.delay_periods == 0 else history[-1]
+        return plant.advance(x, t, applied, T), [u], u, e1, bad
+    held, history = transport.pieces(d, history, u, T)
+    return plant.advance_held(x, t, held), history, u, e1, bad
 
 
 def batch_params(cfg: RunConfig, factors: np.ndarray) -> np.ndarray:
@@ -216,15 +242,15 @@ def _batch_numpy(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> tuple
     step = initial_control_step(cfg, name, ARRAY)
     step.observer.reset(tuple(zeros + v for v in step.observer.xh))
     step.u_prev, step.u_f = zeros.copy(), zeros.copy()
-    plant = Plant(true_params(cfg), cfg.period / cfg.plant.substeps, make_plant(cfg).disturbance, ARRAY,
-                  I=params[:, 0], J=params[:, 1], K=params[:, 2], mgl=params[:, 3])
-    x: tuple[Any, ...] = tuple(zeros + v for v in cfg.plant.initial_state)
-    u_prev: Any = zeros
+    plant = make_plant(cfg, ops=ARRAY, I=params[:, 0], J=params[:, 1], K=params[:, 2], mgl=params[:, 3])
+    x: tuple[Any, ...] = tuple(zeros + v for v in plant.initial(cfg.plant.initial_state))
+    history: list[Any] = [zeros] * history_length(cfg)
+    noise = encoder_noise(cfg)
     e1, uu = np.full((n, N), np.nan), np.full((n, N), np.nan)
     div_k = np.full(N, -1, dtype=np.int64)
     alive = np.ones(N, dtype=bool)
     for k in range(n):
-        x, u, e, bad = batch_period(step, plant, cfg, k, x, u_prev, ARRAY)
+        x, history, u, e, bad = batch_period(step, plant, cfg, k, x, history, ARRAY, noise)
         e1[k, alive], uu[k, alive] = e[alive], u[alive]
         new = bad & alive
         if new.any():
@@ -233,7 +259,6 @@ def _batch_numpy(cfg: RunConfig, name: str, params: np.ndarray, n: int) -> tuple
             dead = ~alive  # park at rest so they cannot overflow
             x = tuple(np.where(dead, 0.0, v) for v in x)
             step.load_state_vector([np.where(dead, 0.0, v) for v in step.state_vector()])
-            u = np.where(dead, 0.0, u)
-            step.u_prev = u
-        u_prev = u
+            history = [np.where(dead, 0.0, v) for v in history]
+            step.u_prev = np.where(dead, 0.0, step.u_prev)
     return e1, uu, div_k

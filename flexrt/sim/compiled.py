@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 
 from flexrt.config import RunConfig
-from flexrt.model.build import make_plant, true_params
+from flexrt.model.build import encoder_noise, make_plant
 from flexrt.model.plant import Plant
 from flexrt.ops import SCALAR
-from flexrt.sim.closed_loop import batch_period, initial_control_step, reset_batch_step
+from flexrt.sim.closed_loop import batch_period, history_length, initial_control_step, reset_batch_step
 from flexrt.sim.kernels import runner
 from flexrt.sim.trace_ops import TRACE
 from flexrt.sim.tracing import Program, Trace, TraceTooLong
@@ -53,13 +53,19 @@ class Kernel:
     program: Program
     traces: list[Trace]
     vidx: np.ndarray  # (n,) variant per sample (sample 0 is run by the scalar code)
-    n_state: int  # the state vector: plant x (4), the previous command, then ControlStep.state_vector()
+    n_state: int  # the state vector: plant x (4, more with modes), past commands, then ControlStep.state_vector()
     source: str
 
 
 def _plant(cfg: RunConfig, ops: Any, params: tuple[Any, ...], disturbance: Any) -> Plant:
-    return Plant(true_params(cfg), cfg.period / cfg.plant.substeps, disturbance, ops,
-                 I=params[0], J=params[1], K=params[2], mgl=params[3])
+    plant = make_plant(cfg, ops=ops, I=params[0], J=params[1], K=params[2], mgl=params[3])
+    plant.disturbance = disturbance
+    return plant
+
+
+def _layout(cfg: RunConfig) -> tuple[int, int]:
+    """(plant states, past commands) at the head of the state vector; the control step's state follows."""
+    return make_plant(cfg).n_states, history_length(cfg)
 
 
 def _trace(program: Program, cfg: RunConfig, name: str, n_state: int, k: int) -> Trace:
@@ -70,10 +76,13 @@ def _trace(program: Program, cfg: RunConfig, name: str, n_state: int, k: int) ->
     step.reference = program.time_function(step.reference, 5)
     params = tuple(tr.load(f"P[{j}]") for j in range(4))
     plant = _plant(cfg, TRACE, params, program.time_function(make_plant(cfg).disturbance, 1))
+    noise = encoder_noise(cfg)
+    nx, nh = _layout(cfg)
     z = [tr.load(f"z[{j}]") for j in range(n_state)]
-    step.load_state_vector(z[5:])
-    x_next, u, e1, bad = batch_period(step, plant, cfg, tr.index(), tuple(z[:4]), z[4], TRACE)
-    zn = [*x_next, u, *step.state_vector()]
+    step.load_state_vector(z[nx + nh:])
+    x_next, history, u, e1, bad = batch_period(step, plant, cfg, tr.index(), tuple(z[:nx]), z[nx:nx + nh], TRACE,
+                                               None if noise is None else program.time_function(noise, 2))
+    zn = [*x_next, *history, *step.state_vector()]
     if len(zn) != n_state:
         raise AssertionError("the control step's state vector changed size")
     for j, v in enumerate(zn):
@@ -90,12 +99,14 @@ def first_period(cfg: RunConfig, name: str, params: np.ndarray) -> tuple[np.ndar
     rows, outs = [], []
     disturbance = make_plant(cfg).disturbance
     step = initial_control_step(cfg, name)
+    noise = encoder_noise(cfg)
     for p in params:
         reset_batch_step(step, cfg)
         plant = _plant(cfg, SCALAR, tuple(float(v) for v in p), disturbance)
-        x0 = tuple(float(v) for v in cfg.plant.initial_state)
-        x_next, u, e1, bad = batch_period(step, plant, cfg, 0, x0, 0.0, SCALAR)
-        rows.append([*x_next, u, *step.state_vector()])
+        x0 = plant.initial(cfg.plant.initial_state)
+        x_next, history, u, e1, bad = batch_period(step, plant, cfg, 0, x0, [0.0] * history_length(cfg), SCALAR,
+                                                   noise)
+        rows.append([*x_next, *history, *step.state_vector()])
         outs.append([e1, u, 1.0 if bad else 0.0])
     return np.array(rows, dtype=float).reshape(len(params), -1), np.array(outs, dtype=float).reshape(-1, N_OUT)
 
@@ -107,7 +118,7 @@ def build(cfg: RunConfig, name: str, n: int, n_state: int | None = None) -> Kern
     traces: list[Trace] = []
     vidx = np.zeros(n, dtype=np.int64)
     if n_state is None:
-        n_state = 5 + len(initial_control_step(cfg, name).state_vector())
+        n_state = sum(_layout(cfg)) + len(initial_control_step(cfg, name).state_vector())
     checks: list[list[tuple[Any, bool]]] = []
     for k in range(1, n):
         for j, guards in enumerate(checks):

@@ -17,7 +17,8 @@ import numpy as np
 from flexrt.config import DisturbanceConfig, ReferenceConfig, RunConfig, SensingConfig
 from flexrt.control.observer import spectral_radius
 from flexrt.control.runtime import ControlStep, observer_gains
-from flexrt.model.build import nominal_params
+from flexrt.model import delay as transport
+from flexrt.model.build import make_plant, nominal_params, true_delay
 from flexrt.model.plant import Plant, PlantParams
 from flexrt.ops import SCALAR
 from flexrt.sim.compiled import MAX_LINES, map_source, runner
@@ -30,25 +31,36 @@ K_FAR = 10**6  # the sample the map is taken at: the law has passed its start-up
 
 
 def _linearisation_config(cfg: RunConfig) -> RunConfig:
-    plant = replace(cfg.plant, a1=0.0, a2=0.0, initial_state=(0.0, 0.0, 0.0, 0.0))
+    plant = replace(cfg.plant, a1=0.0, a2=0.0, initial_state=(0.0, 0.0, 0.0, 0.0), encoder_noise=0.0)
     return replace(cfg, plant=plant, reference=ReferenceConfig(kind="sine", amplitude=0.0),
                    disturbance=DisturbanceConfig(kind="zero", amplitude=0.0),
                    sensing=replace(cfg.sensing, quantise_link=False, quantise_torque=False)
                    if isinstance(cfg.sensing, SensingConfig) else cfg.sensing)
 
 
-def _one_period(step: ControlStep, plant: Plant, z: list[Any], delay: int, T: float) -> list[Any]:
-    """The closed-loop map over one period: (plant state, controller state) at t_k -> at t_{k+1}."""
-    x = tuple(z[:4])
-    step.load_state_vector(list(z[4:]))
+def _one_period(step: ControlStep, plant: Plant, z: list[Any], cfg: RunConfig) -> list[Any]:
+    """The closed-loop map over one period: (plant state, the past commands a true delay reads, if any, controller
+    state) at t_k -> at t_{k+1}. The plant is the configured true plant (its torque gain and modes), the delay the
+    true one (``plant.delay_periods``; the designed one reads the step's own last command)."""
+    nx, nh = plant.n_states, _history(cfg)
+    x = tuple(z[:nx])
+    step.load_state_vector(list(z[nx + nh:]))
     u_prev = step.u_prev
     u = step(K_FAR, x[0], motor=x[2]) if step.uses_motor else step(K_FAR, x[0])
-    applied = u if delay == 0 else u_prev
-    xn = plant.advance(x, 0.0, applied, T)
-    return [*xn, *step.state_vector()]
+    d = true_delay(cfg)
+    if d is None:
+        xn = plant.advance(x, 0.0, u if cfg.sensing.delay_periods == 0 else u_prev, cfg.period)
+        return [*xn, *step.state_vector()]
+    held, history = transport.pieces(d, list(z[nx:nx + nh]), u, cfg.period)
+    return [*plant.advance_held(x, 0.0, held), *history, *step.state_vector()]
 
 
-def _linearised_step(cfg: RunConfig, name: str, ops: Any) -> tuple[RunConfig, ControlStep]:
+def _history(cfg: RunConfig) -> int:
+    d = true_delay(cfg)
+    return 0 if d is None else transport.history_length(d)
+
+
+def linearised_step(cfg: RunConfig, name: str, ops: Any) -> tuple[RunConfig, ControlStep]:
     lin = _linearisation_config(cfg)
     step = ControlStep(lin, name, quantise=False, ops=ops)
     if hasattr(step.law, "switching"):
@@ -81,26 +93,25 @@ def _jacobian(images: np.ndarray, h: float) -> np.ndarray:
 def closed_loop_matrix(cfg: RunConfig, name: str, true: PlantParams) -> np.ndarray:
     """Jacobian of the one-period closed-loop map at the origin (plant state first, then the controller's), by
     the scalar code (:func:`closed_loop_matrices` computes the same bits compiled)."""
-    lin, step = _linearised_step(cfg, name, SCALAR)
-    plant = Plant(replace(true, a1=0.0, a2=0.0), lin.period / lin.plant.substeps, lambda t: 0.0)
-    Z, h = _points(4 + len(step.state_vector()))
-    images = np.array([_one_period(step, plant, [float(v) for v in z], lin.sensing.delay_periods, lin.period)
-                       for z in Z], dtype=float)
+    lin, step = linearised_step(cfg, name, SCALAR)
+    plant = make_plant(lin, replace(true, a1=0.0, a2=0.0))
+    Z, h = _points(plant.n_states + _history(lin) + len(step.state_vector()))
+    images = np.array([_one_period(step, plant, [float(v) for v in z], lin) for z in Z], dtype=float)
     return _jacobian(images, h)
 
 
 def closed_loop_matrices(cfg: RunConfig, name: str, trues: list[PlantParams]) -> list[np.ndarray]:
     """:func:`closed_loop_matrix` for each true plant, the one-period map traced once and compiled
     (:mod:`flexrt.sim.compiled`): the same bits, at a fraction of the cost."""
-    lin, step = _linearised_step(cfg, name, TRACE)
+    lin, step = linearised_step(cfg, name, TRACE)
     program = Program()
     tr = Trace(program, 0)
     tr.max_lines = MAX_LINES
     P = [tr.load(f"P[{j}]") for j in range(4)]
-    plant = Plant(replace(trues[0], a1=0.0, a2=0.0), lin.period / lin.plant.substeps, lambda t: 0.0, TRACE,
-                  I=P[0], J=P[1], K=P[2], mgl=P[3])  # friction shape (c1..c3) is every plant's: perturbed keeps it
-    n = 4 + len(step.state_vector())
-    zn = _one_period(step, plant, [tr.load(f"z[{j}]") for j in range(n)], lin.sensing.delay_periods, lin.period)
+    plant = make_plant(lin, replace(trues[0], a1=0.0, a2=0.0), TRACE, I=P[0], J=P[1], K=P[2], mgl=P[3])
+    # (the friction shape c1..c3 is every plant's: perturbed keeps it)
+    n = plant.n_states + _history(lin) + len(step.state_vector())
+    zn = _one_period(step, plant, [tr.load(f"z[{j}]") for j in range(n)], lin)
     tr.lines.extend(f"zn[{j}] = {tr.operand(v)}" for j, v in enumerate(zn))
     Z, h = _points(n)
     params = np.repeat(np.array([[t.I, t.J, t.K, t.mgl] for t in trues], dtype=float), len(Z), axis=0)
@@ -148,5 +159,15 @@ def check_controller(cfg: RunConfig, name: str, compiled: bool = False,
     }
 
 
-def check(cfg: RunConfig) -> dict[str, Any]:
-    return {"rate_hz": cfg.rate_hz, "controllers": {n: check_controller(cfg, n) for n in cfg.controllers}}
+def check(cfg: RunConfig, margins: bool = True) -> dict[str, Any]:
+    """``flexrt check``'s report: every controller's radii and, with ``margins``, its margins
+    (:func:`flexrt.sim.margins_report.controller_margins`) and R1-R5 of the config's ``margins:``."""
+    out: dict[str, Any] = {"rate_hz": cfg.rate_hz, "controllers": {}}
+    for name in cfg.controllers:
+        r = check_controller(cfg, name)
+        if margins:
+            from flexrt.sim.margins_report import controller_margins  # imports this module
+
+            r.update(controller_margins(cfg, name))
+        out["controllers"][name] = r
+    return out
