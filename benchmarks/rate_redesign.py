@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -35,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the flexrt command (flexrt/cli.py): small matrices
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -42,6 +44,7 @@ from two_encoder_study import candidate, with_controller  # noqa: E402
 
 from flexrt.config import RunConfig, load_config  # noqa: E402
 from flexrt.config.sections import ControllerConfig  # noqa: E402
+from flexrt.sim.robustness import requirements  # noqa: E402
 from flexrt.sim.stability import check_controller  # noqa: E402
 from flexrt.sim.trial import run_trial  # noqa: E402
 
@@ -56,13 +59,23 @@ def design(base: ControllerConfig, k_ref: tuple[float, ...], p: dict[str, float]
     return dataclasses.replace(cc, k=tuple(round(v * p[f"k{i + 1}"], 3) for i, v in enumerate(k_ref)))
 
 
-def figures(cfg: RunConfig, name: str, cc: ControllerConfig, rate: int, settle: float) -> dict[str, Any]:
-    """The rule's figures of one design at ``rate``; ``feasible`` and, when not, ``fail``."""
+def figures(cfg: RunConfig, name: str, cc: ControllerConfig, rate: int, settle: float,
+            margins: bool = False) -> dict[str, Any]:
+    """The rule's figures of one design at ``rate``; ``feasible`` and, when not, ``fail``. ``margins``: R1-R5 of
+    the config's ``margins:`` section are constraints too (checked first: they cost ~0.4 s, the trial ~1 s)."""
     c = with_controller(cfg, name, cc, rate)
+    out: dict[str, Any] = {"feasible": False, "limit": math.exp(-1.0 / (rate * settle))}
+    if margins:
+        req = requirements(c, name)
+        out["margins"] = {r.name: r.value for r in req}
+        out["violation"] = sum(max(r.value, 0.0) for r in req)
+        if out["violation"] > 0.0:
+            out["fail"] = "margins " + " ".join(r.name for r in req if not r.met)
+            return out
     chk = check_controller(c, name, compiled=True)
     radius = max(chk["observer_radius"], chk["closed_loop_radius"]["nominal"],
                  chk["closed_loop_radius"]["worst_corner"])
-    out: dict[str, Any] = {"radius": radius, "limit": math.exp(-1.0 / (rate * settle)), "feasible": False}
+    out["radius"] = radius
     if not radius <= out["limit"]:
         out["fail"] = "check"
         return out
@@ -83,6 +96,12 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--settle", type=float, default=1.0, help="slowest mode's time constant at most [s]")
+    ap.add_argument("--k-range", type=float, nargs=2, default=K_FACTOR, metavar=("LO", "HI"),
+                    help=f"each of k1..k4 as a factor on the reference's (default {K_FACTOR[0]:g} {K_FACTOR[1]:g})")
+    ap.add_argument("--margins", action="store_true", help="R1-R5 of the config's margins: section as constraints")
+    ap.add_argument("--timeout", type=float, default=None, help="stop the search after this many minutes")
+    ap.add_argument("--storage", default=None, help="an Optuna storage URL: the study resumes there")
+    ap.add_argument("--study", default=None, help="the study's name in --storage")
     args = ap.parse_args()
     import optuna
 
@@ -101,12 +120,14 @@ def main() -> int:
     def objective(trial: optuna.Trial) -> float:
         p = {k: trial.suggest_float(k, lo, min(hi, 0.95 * nyquist) if k in ("lowpass", "wn") else hi, log=True)
              for k, (lo, hi) in RANGES.items()}
-        p.update({f"k{i}": trial.suggest_float(f"k{i}", *K_FACTOR, log=True) for i in range(1, 5)})
-        f = figures(cfg, args.base, design(base, ref_cc.k, p), args.rate, args.settle)
+        p.update({f"k{i}": trial.suggest_float(f"k{i}", *args.k_range, log=True) for i in range(1, 5)})
+        f = figures(cfg, args.base, design(base, ref_cc.k, p), args.rate, args.settle, args.margins)
         if "fail" not in f and f["tv"] > tv_max:
             f["fail"] = "TV"
         trial.set_user_attr("figures", {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f.items()})
         if "fail" in f:  # infeasible: ranked behind every feasible design, by how far off it is
+            if f["fail"].startswith("margins"):
+                return 1e4 + 1e3 * f["violation"]
             return 1e3 + (1e3 * max(f["radius"] - f["limit"], 0.0) if f["fail"] == "check" else
                           1e2 if f["fail"] == "a plant diverged" else f["tv"] / tv_max)
         print(f"{trial.number:4d} feasible: " + " ".join(f"{k} {v:.4g}" for k, v in p.items()) +
@@ -114,14 +135,17 @@ def main() -> int:
               flush=True)
         return f["worst"]
 
-    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=args.seed, multivariate=True))
-    study.enqueue_trial({"kappa": base.kappa, "radius": base.observer.design.radius,
-                         "lowpass": base.torque_lowpass or 1000.0, "wn": base.filter.wn,
-                         **{f"k{i + 1}": v / r for i, (v, r) in enumerate(zip(base.k, ref_cc.k, strict=True))}})
-    study.optimize(objective, n_trials=args.trials)
+    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=args.seed, multivariate=True),
+                                storage=args.storage, study_name=args.study, load_if_exists=args.storage is not None)
+    if not study.trials:
+        study.enqueue_trial({"kappa": base.kappa, "radius": base.observer.design.radius,
+                             "lowpass": base.torque_lowpass or 1000.0, "wn": base.filter.wn,
+                             **{f"k{i + 1}": v / r for i, (v, r) in enumerate(zip(base.k, ref_cc.k, strict=True))}})
+    study.optimize(objective, n_trials=args.trials, timeout=None if args.timeout is None else 60 * args.timeout)
     f = study.best_trial.user_attrs["figures"]
     if "fail" in f:
-        print(f"none of {args.trials} trials met the rule (the base: {study.trials[0].user_attrs['figures']})")
+        print(f"none of {len(study.trials)} trials met the rule (best: {f}; the base: "
+              f"{study.trials[0].user_attrs['figures']})")
         return 1
     p = study.best_params
     e1 = np.array(f["e1"])

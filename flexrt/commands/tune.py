@@ -90,6 +90,7 @@ def _report(args: argparse.Namespace, cfg: Any, job: Any, compare: Path | None, 
 
     from flexrt.tune import front as fr
     from flexrt.tune import report
+    from flexrt.tune.objective import margins_used
     from flexrt.tune.storage import redact
     from flexrt.tune.study import open_study
 
@@ -109,11 +110,13 @@ def _report(args: argparse.Namespace, cfg: Any, job: Any, compare: Path | None, 
         "picked": {"trial": chosen.number, "rms_e1": chosen.rms_e1, "tv": chosen.tv, "params": chosen.params,
                    "figures": chosen.figures},
         "references": {n: e.as_dict() for n, e in refs.items()},
+        "margins": margins_used(cfg),
     }
     report.write(args.out, cfg, job.controller, front, chosen, refs, [(p.rms_e1, p.tv) for p in points], summary,
                  compare)
     done = states["complete"]
     print(f"study {job.study}: {done} complete trials ({len(points)} feasible), front of {len(front)}")
+    print("margins asked: " + ("; ".join(summary["margins"]) or "none (margins: all null)"))
     print(f"picked ({summary['pick']}): trial {chosen.number}, RMS e1 {1e3 * chosen.rms_e1:.3f} mrad, "
           f"TV {chosen.tv:.3f} N m/s, worst-corner radius {chosen.figures['radius_worst']:.4f}")
     for n, e in refs.items():

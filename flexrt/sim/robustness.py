@@ -115,3 +115,23 @@ def _label(c: Any, spread: float | None = None) -> str:
     """``corner I+ J- K- MgL+`` (each parameter above or below nominal), with the spread when it is not R1's."""
     signs = " ".join(f"{p}{'+' if v > 0 else '-'}" for p, v in zip(PARAMS, c, strict=True))
     return f"corner {signs}" + ("" if spread is None else f" of +/-{100 * spread:g} %")
+
+
+def describe(m: MarginsConfig) -> list[str]:
+    """One line per requirement ``m`` turns on (what a report records of the margins it held designs to)."""
+    out = []
+    if m.gain_nominal is not None or m.gain_corners is not None:
+        out.append(f"R1 stable for a torque gain in {_span(m.gain_nominal)} at nominal and {_span(m.gain_corners)} "
+                   f"at every +/-{100 * m.spread:g} % corner")
+    if m.delay_periods is not None:
+        out.append(f"R2 stable for a true delay up to {m.delay_periods:g} periods")
+    if m.min_damping is not None:
+        out.append(f"R3 every closed-loop mode at zeta >= {m.min_damping:g}")
+    if m.wide_spread is not None:
+        out.append(f"R4 stable at every +/-{100 * m.wide_spread:g} % corner")
+    if m.drive_train is not None:
+        dt = m.drive_train
+        at = f"{dt.frequency_ratio:g}x the joint's" if dt.frequency_ratio is not None else f"{dt.frequency_hz:g} Hz"
+        out.append(f"R5 stable with a drive-train mode at {at} frequency, zeta {dt.damping:g}, inertia fraction "
+                   f"{dt.inertia_fraction:g}")
+    return out

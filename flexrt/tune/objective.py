@@ -8,12 +8,15 @@ reports them. Constraints (feasible when every value is <= 0, Optuna's conventio
   loop's radius at the nominal plant and at the worst of the same +/- spread corners, each at most
   ``tune.max_radius``;
 - the simulation: the true plant and each of the 16 corner plants (I, J, K, MgL at nominal x (1 +/- spread)) run
-  without diverging, counted.
+  without diverging, counted;
+- the margins R1-R5 of the config's ``margins:`` section (:mod:`flexrt.sim.robustness`; on by default, each one
+  turned off by null there), each as its value (<= 0 when met).
 
-A design that fails the linearised check is not simulated (it is infeasible whatever the simulation says; the
-compiled check takes ~0.05 s, the 17 plants' simulation ~0.4 s): its objectives are +inf, which Optuna keeps, with
-the trial marked infeasible. The plants are one :func:`~flexrt.sim.trial.run_trial` (plant 0 is the true plant,
-bit for bit what ``flexrt sim`` runs; the batch is compiled from the one control step, :mod:`flexrt.sim.compiled`).
+A design that fails the linearised check or misses a margin is not simulated (it is infeasible whatever the
+simulation says; the compiled check takes ~0.05 s, the margins ~0.4 s, the 17 plants' simulation ~0.4 s): its
+objectives are +inf, which Optuna keeps, with the trial marked infeasible. The plants are one
+:func:`~flexrt.sim.trial.run_trial` (plant 0 is the true plant, bit for bit what ``flexrt sim`` runs; the batch
+is compiled from the one control step, :mod:`flexrt.sim.compiled`).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from flexrt.config import RunConfig
+from flexrt.sim.robustness import requirements
 from flexrt.sim.stability import check_controller
 from flexrt.sim.trial import run_trial
 
@@ -42,25 +46,43 @@ class Evaluation:
     diverged: int
     worst_corner_rms_e1: float
     max_radius: float
+    # R1-R5 of margins: (flexrt.sim.robustness), <= 0 when met; NaN: not asked (or not evaluated: the check failed)
+    R1: float = math.nan
+    R2: float = math.nan
+    R3: float = math.nan
+    R4: float = math.nan
+    R5: float = math.nan
 
-    def constraints(self) -> list[float]:
+    def constraint_items(self, asked: tuple[str, ...] = ()) -> list[tuple[str, float]]:
+        """Optuna's constraints by name, each <= 0 when met: the radii, the divergences and the margins ``asked``
+        (an unevaluated one counts as missed by 1)."""
+        items = [("observer_radius", self.observer_radius - self.max_radius),
+                 ("radius_nominal", self.radius_nominal - self.max_radius),
+                 ("radius_worst", self.radius_worst - self.max_radius), ("diverged", float(self.diverged != 0))]
+        for r in asked:
+            v = getattr(self, r)
+            items.append((r, 1.0 if math.isnan(v) else v))
+        return items
+
+    def constraints(self, asked: tuple[str, ...] = ()) -> list[float]:
         """Optuna's constraint values, each <= 0 when met."""
-        return [self.observer_radius - self.max_radius, self.radius_nominal - self.max_radius,
-                self.radius_worst - self.max_radius, float(self.diverged != 0)]
+        return [v for _, v in self.constraint_items(asked)]
 
     @property
     def feasible(self) -> bool:
-        return all(c <= 0 for c in self.constraints())
+        asked = tuple(r for r in ("R1", "R2", "R3", "R4", "R5") if not math.isnan(getattr(self, r)))
+        return all(c <= 0 for c in self.constraints(asked))
 
     def as_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
 def evaluate(cfg: RunConfig, name: str, spread: float, max_radius: float, duration: float | None = None,
-             threads: int | None = None) -> Evaluation:
+             threads: int | None = None, gate: bool = True) -> Evaluation:
     """Controller ``name`` of ``cfg`` judged as described in the module docstring; ``duration`` [s] of
     simulation (default ``cfg.duration``; the metrics window is clipped to it); ``threads``: the plants' threads
-    (1 when several worker processes share the CPUs)."""
+    (1 when several worker processes share the CPUs). ``gate`` False: simulated whatever its margins (a reference
+    design, whose figures are shown beside the front)."""
     report = check_controller(cfg, name, compiled=True, spread=spread)
     obs = float(report["observer_radius"])
     nom = float(report["closed_loop_radius"]["nominal"])
@@ -68,10 +90,28 @@ def evaluate(cfg: RunConfig, name: str, spread: float, max_radius: float, durati
     radii = np.array([obs, nom, worst])
     if not (np.all(np.isfinite(radii)) and np.all(radii <= max_radius)):
         return Evaluation(math.inf, math.inf, obs, nom, worst, -1, math.nan, max_radius)
+    margins = {r.name: r.value for r in requirements(cfg, name)}
+    if gate and any(v > 0.0 for v in margins.values()):
+        return Evaluation(math.inf, math.inf, obs, nom, worst, -1, math.nan, max_radius, **margins)
     trial = run_trial(cfg, name, duration, spread, threads)
     rms_true, tv = float(trial.rms_e1[0]), float(trial.tv[0])
     if not (math.isfinite(rms_true) and math.isfinite(tv)):  # diverged, or no sample in the window
         rms_true, tv = math.inf, math.inf
     corners = trial.rms_e1[1:][~trial.diverged[1:]]
     worst_rms = float(np.max(corners)) if corners.size else math.nan
-    return Evaluation(rms_true, tv, obs, nom, worst, int(trial.diverged.sum()), worst_rms, max_radius)
+    return Evaluation(rms_true, tv, obs, nom, worst, int(trial.diverged.sum()), worst_rms, max_radius, **margins)
+
+
+def margins_used(cfg: RunConfig) -> list[str]:
+    """What each asked requirement of ``margins:`` holds a design to (the report's record of them)."""
+    from flexrt.sim.robustness import describe
+
+    return describe(cfg.margins)
+
+
+def asked_margins(cfg: RunConfig) -> tuple[str, ...]:
+    """The requirements of R1-R5 the config's ``margins:`` section turns on (the study's constraint names)."""
+    m = cfg.margins
+    on = {"R1": m.gain_nominal is not None or m.gain_corners is not None, "R2": m.delay_periods is not None,
+          "R3": m.min_damping is not None, "R4": m.wide_spread is not None, "R5": m.drive_train is not None}
+    return tuple(k for k, v in on.items() if v)

@@ -50,13 +50,16 @@ def evaluate_references(cfg: RunConfig, compare: Path | None, cache: Path) -> di
         if stored.get("key") == key:
             return {n: Evaluation(**_floats(v)) for n, v in stored["evaluations"].items()}
     tune = cfg.tune
-    out = {n: evaluate(ref, n, tune.spread, tune.max_radius) for n in ref.controllers}
+    out = {n: evaluate(ref, n, tune.spread, tune.max_radius, gate=False) for n in ref.controllers}
     cache.write_text(json.dumps({"key": key, "evaluations": {n: e.as_dict() for n, e in out.items()}}) + "\n")
     return out
 
 
 def _floats(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: (int(v) if k == "diverged" else float(v)) for k, v in d.items()}
+    return {k: (int(v) if k == "diverged" else float(v)) for k, v in d.items() if k in _FIELDS}
+
+
+_FIELDS = {f.name for f in dataclasses.fields(Evaluation)}
 
 
 def full_duration_front(cfg: RunConfig, name: str, front: list[Point]) -> list[Point]:
@@ -113,10 +116,12 @@ def _markdown(table: list[dict[str, Any]], keys: list[str], chosen: Point, refs:
         mark = " (picked)" if r["trial"] == chosen.number else ""
         lines.append("| " + " | ".join(_fmt(r.get(k, "")) + (mark if k == "trial" else "") for k in keys) + " |")
     if refs:
-        lines += ["", "| reference | RMS e1 [mrad] | TV [N m/s] | worst radius | diverged plants |",
-                  "|---|---|---|---|---|"]
+        lines += ["", "| reference | RMS e1 [mrad] | TV [N m/s] | worst radius | diverged plants | margins missed |",
+                  "|---|---|---|---|---|---|"]
         for n, e in refs.items():
-            lines.append(f"| {n} | {1e3 * e.rms_e1:.4g} | {e.tv:.4g} | {e.radius_worst:.4f} | {e.diverged} |")
+            missed = " ".join(r for r in ("R1", "R2", "R3", "R4", "R5") if getattr(e, r) > 0) or "none"
+            lines.append(f"| {n} | {1e3 * e.rms_e1:.4g} | {e.tv:.4g} | {e.radius_worst:.4f} | {e.diverged} | "
+                         f"{missed} |")
     return "\n".join(lines) + "\n"
 
 

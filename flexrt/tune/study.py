@@ -33,7 +33,7 @@ from flexrt.config import RunConfig, to_mapping
 from flexrt.errors import FlexrtError
 from flexrt.rt.signals import handling
 from flexrt.tune import space
-from flexrt.tune.objective import evaluate
+from flexrt.tune.objective import asked_margins, evaluate
 from flexrt.tune.storage import open_storage
 
 COUNTED = ("COMPLETE", "RUNNING")  # trial states that count towards --trials (a queued one is run first)
@@ -211,7 +211,7 @@ def work(job: Job, create: bool = True) -> int:
         with interruption.raising():  # the trial's work; Optuna's storage writes around it are never cut
             ev = evaluate(space.apply(cfg, name, params), name, tune.spread, tune.max_radius, tune.duration,
                           job.threads)
-        for key, value in zip(CONSTRAINTS, ev.constraints(), strict=True):
+        for key, value in ev.constraint_items(asked_margins(cfg)):
             trial.set_constraint(key, value)
         trial.set_user_attr("eval", ev.as_dict())
         trial.set_user_attr("worker", label)

@@ -14,8 +14,12 @@ from typing import Any
 import pytest
 import yaml
 
+# the study's mechanics start from design A, which misses every one of tune's default margins (R1-R5): off here
+# (tests/tune/test_margins.py tunes with them on)
+NO_MARGINS = {"gain_nominal": None, "gain_corners": None, "delay_periods": None, "min_damping": None,
+              "wide_spread": None, "drive_train": None}
 TINY = {"duration": 0.15, "metrics": {"window": [0.05, 0.15]},
-        "tune": {"controller": "design_a", "seed": 7, "structure": False}}
+        "tune": {"controller": "design_a", "seed": 7, "structure": False}, "margins": NO_MARGINS}
 
 
 @pytest.fixture
