@@ -13,7 +13,8 @@ same objective and constraints, and nothing in it is chosen per rate by hand:
 - constraints, all at the searched rate:
   1. ``flexrt check``: observer, nominal loop and every +/-15 % corner stable, the slowest mode settling with a
      time constant under ``--settle`` (1 s: radius <= exp(-T / 1 s), the same margin in time at every rate);
-  2. the 17 plants of the tuning trial (P15 and the corners, CAN timing, 2^17 counts on both encoders) stable;
+  2. the 17 plants of the tuning trial (P15 and the corners, CAN timing, 2^17 counts on both encoders) stable:
+     none diverged nor unstable (a bounded limit cycle at the torque clamp, flexrt/sim/instability.py);
   3. torque TV on P15 no larger than design A's at that rate (the quantisation noise per second grows as the
      rate falls: design A has 3.3 N m/s at 500 Hz, 2.4 at 1 kHz, 1.6 at 2 kHz);
 - objective: the worst of the 17 plants' RMS e1 (the robust figure the corners target);
@@ -67,8 +68,8 @@ def figures(cfg: RunConfig, name: str, cc: ControllerConfig, rate: int, settle: 
         out["fail"] = "check"
         return out
     tr = run_trial(c, name, threads=1)
-    if not tr.all_stable:
-        out["fail"] = "a plant diverged"
+    if not tr.all_stable:  # a plant diverged, or is bounded but unstable (TrialResult.all_stable)
+        out["fail"] = "a plant unstable"
         return out
     out.update(e1=tr.rms_e1 * 1e3, tv=float(tr.tv[0]), worst=float(np.max(tr.rms_e1)) * 1e3)
     return out
@@ -108,7 +109,7 @@ def main() -> int:
         trial.set_user_attr("figures", {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in f.items()})
         if "fail" in f:  # infeasible: ranked behind every feasible design, by how far off it is
             return 1e3 + (1e3 * max(f["radius"] - f["limit"], 0.0) if f["fail"] == "check" else
-                          1e2 if f["fail"] == "a plant diverged" else f["tv"] / tv_max)
+                          1e2 if f["fail"] == "a plant unstable" else f["tv"] / tv_max)
         print(f"{trial.number:4d} feasible: " + " ".join(f"{k} {v:.4g}" for k, v in p.items()) +
               f" -> worst {f['worst']:.3f} P15 {f['e1'][0]:.3f} mrad, TV {f['tv']:.3f}, radius {f['radius']:.4f}",
               flush=True)

@@ -56,12 +56,14 @@ def _simulate(args: argparse.Namespace, cfg: RunConfig, out: Path) -> int:
 def _outputs(args: argparse.Namespace, cfg: RunConfig, out: Path, mc: _MonteCarlo | None) -> int:
     from flexrt.sim import runfolder
     from flexrt.sim.closed_loop import simulate
+    from flexrt.sim.instability import drive_clamp
     from flexrt.sim.metrics import trace_metrics
 
     t0 = time.perf_counter()
     traces = [simulate(cfg, name) for name in cfg.controllers]
     metrics: dict[str, Any] = {"config": str(args.config), "window": list(cfg.metrics.window),
-                               "controllers": {tr.name: trace_metrics(tr, cfg.metrics.window) for tr in traces}}
+                               "controllers": {tr.name: trace_metrics(tr, cfg.metrics.window, drive_clamp(cfg))
+                                               for tr in traces}}
     print(f"flexrt sim: {cfg.name}, {len(traces)} controllers, {cfg.duration:g} s at {cfg.rate_hz:g} Hz "
           f"({time.perf_counter() - t0:.1f} s)")
     print(runfolder.comparison_table(metrics["controllers"]), flush=True)
@@ -78,7 +80,8 @@ def _outputs(args: argparse.Namespace, cfg: RunConfig, out: Path, mc: _MonteCarl
         for name, s in summary["controllers"].items():
             r = s["rms_e1"]
             pr = " ".join(f"{k} {1e3 * v:.3f}" if v is not None else f"{k} -" for k, v in r.items())
-            print(f"  {name:<14} stable {100 * s['fraction_stable']:.1f} %  RMS e1 [mrad]: {pr}")
+            print(f"  {name:<14} stable {100 * s['fraction_stable']:.1f} % (diverged {s['diverged']}, unstable "
+                  f"{s['unstable']})  RMS e1 [mrad]: {pr}")
         if not args.no_plots:
             from flexrt.sim import plots
 

@@ -2,7 +2,9 @@
 
 metrics.json keys per controller: ``rms_e1``, ``max_e1`` [rad] (e1 = q1 - r), ``rms_tau`` [N m] and ``tv_tau``
 [N m/s] of the command, ``rms_err_x2`` [rad/s], ``rms_err_x3`` [rad], ``rms_err_x4`` [rad/s] (true minus
-estimate) and ``rms_err_lumped_d`` [rad/s^2], each over the samples with window[0] <= t <= window[1].
+estimate) and ``rms_err_lumped_d`` [rad/s^2], each over the samples with window[0] <= t <= window[1]; given the
+drive's clamp, ``unstable`` (diverged included) and ``unstable_reason`` (null when stable) of
+:mod:`flexrt.sim.instability`.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from flexrt.sim.closed_loop import Trace
+from flexrt.sim.instability import judge
 
 
 def _rms(v: np.ndarray) -> float:
@@ -24,11 +27,16 @@ def total_variation_rate(u: np.ndarray, duration: float) -> float:
     return float(np.sum(np.abs(np.diff(u))) / duration) if u.size > 1 and duration > 0 else math.nan
 
 
-def trace_metrics(tr: Trace, window: tuple[float, float]) -> dict[str, Any]:
-    """The metrics.json entry of one controller. NaN (null in JSON) where the run diverged before the window."""
+def trace_metrics(tr: Trace, window: tuple[float, float], clamp: float | None = None) -> dict[str, Any]:
+    """The metrics.json entry of one controller. NaN (null in JSON) where the run diverged before the window.
+    ``clamp``: the drive's torque clamp [N m] (:func:`~flexrt.sim.instability.drive_clamp`); given, the entry
+    holds the run's ``unstable`` verdict and its reason."""
     t = tr["t"]
     m = (t >= window[0]) & (t <= window[1])
     out: dict[str, Any] = {"kind": tr.kind, "diverged": tr.diverged, "diverged_at": tr.diverged_at}
+    if clamp is not None:
+        verdict = judge(tr["q1"] - tr["r"], tr["u"], t, window, clamp, tr.diverged)
+        out.update(unstable=bool(verdict.unstable[0]), unstable_reason=verdict.reason(0))
     if tr.diverged or not m.any():
         for key in ("rms_e1", "max_e1", "rms_tau", "tv_tau", "rms_err_x2", "rms_err_x3", "rms_err_x4",
                     "rms_err_lumped_d"):

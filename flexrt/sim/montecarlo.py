@@ -16,6 +16,7 @@ import numpy as np
 from flexrt.config import RunConfig
 from flexrt.sim.closed_loop import BatchResult, batch_params, batch_result, simulate_batch
 from flexrt.sim.compiled import Batch, prepare, run_batches
+from flexrt.sim.instability import drive_clamp, judge
 from flexrt.sim.metrics import batch_rms_e1
 from flexrt.sim.tracing import TraceTooLong
 
@@ -30,8 +31,10 @@ def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progr
                     cancel: threading.Event | None = None) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray]:
     """Returns (summary, RMS e1 [rad] per plant per controller, the drawn factors).
 
-    ``summary["controllers"][name]`` holds ``fraction_stable``, ``diverged`` (count) and ``rms_e1`` percentiles
-    p5 / p50 / p95 and max [rad] over the stable plants. The same n, spread and seed draw the same plants.
+    ``summary["controllers"][name]`` holds ``fraction_stable`` (neither diverged nor unstable,
+    :mod:`flexrt.sim.instability`), the counts ``diverged`` and ``unstable`` (bounded but not settling; the
+    diverged not counted again) and ``rms_e1`` percentiles p5 / p50 / p95 and max [rad] over the stable plants.
+    The same n, spread and seed draw the same plants.
     ``workers``: the threads the plants are spread over (default: one per CPU); every controller's plants are
     in one queue, so the threads stay busy to the end. ``progress(plant_runs)`` is called as plants finish (from
     the calling thread; n per controller in all); ``show_progress`` draws a bar instead when it is not given.
@@ -66,15 +69,18 @@ def run_monte_carlo(cfg: RunConfig, n: int, spread: float, seed: int, show_progr
     t = np.arange(steps) / cfg.rate_hz
     summary: dict[str, Any] = {"n": n, "spread": spread, "seed": seed, "duration": cfg.duration, "controllers": {}}
     rms: dict[str, np.ndarray] = {}
+    clamp = drive_clamp(cfg)
     for name, res in results.items():
         r = batch_rms_e1(res.e1, t, cfg.metrics.window)
         rms[name] = r
-        ok = r[~res.diverged]
+        unstable = judge(res.e1, res.u, t, cfg.metrics.window, clamp, res.diverged).unstable
+        ok = r[~unstable]
         pct = np.percentile(ok, [5, 50, 95]) if ok.size else [np.nan] * 3
         summary["controllers"][name] = {
             "kind": cfg.controllers[name].kind,
-            "fraction_stable": float(np.mean(~res.diverged)),
+            "fraction_stable": float(np.mean(~unstable)),
             "diverged": int(res.diverged.sum()),
+            "unstable": int((unstable & ~res.diverged).sum()),
             "rms_e1": {"p5": _f(pct[0]), "p50": _f(pct[1]), "p95": _f(pct[2]),
                        "max": _f(np.max(ok)) if ok.size else None},
         }

@@ -58,12 +58,15 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def comparison_table(metrics: dict[str, dict[str, Any]]) -> str:
-    """A compact side-by-side table (mrad, N m, N m/s)."""
+    """A compact side-by-side table (mrad, N m, N m/s); below it, why each unstable run is (``unstable_reason``)."""
     head = f"{'controller':<14} {'kind':<17} {'status':<16} {'RMS e1':>9} {'max e1':>9} {'RMS tau':>9} {'TV tau':>10}"
     units = f"{'':<14} {'':<17} {'':<16} {'[mrad]':>9} {'[mrad]':>9} {'[N m]':>9} {'[N m/s]':>10}"
     lines = [head, units]
+    notes = []
     for name, m in metrics.items():
-        status = f"diverged {m['diverged_at']:.3f} s" if m["diverged"] else "ok"
+        status = f"diverged {m['diverged_at']:.3f} s" if m["diverged"] else "unstable" if m.get("unstable") else "ok"
+        if m.get("unstable") and not m["diverged"]:
+            notes.append(f"{name} unstable: {m.get('unstable_reason')}")
 
         def fmt(key: str, scale: float = 1.0, spec: str = "9.3f", m: dict[str, Any] = m) -> str:
             v = m.get(key)
@@ -71,4 +74,4 @@ def comparison_table(metrics: dict[str, dict[str, Any]]) -> str:
 
         lines.append(f"{name:<14} {m['kind']:<17} {status:<16} {fmt('rms_e1', 1e3)} {fmt('max_e1', 1e3)} "
                      f"{fmt('rms_tau', 1.0, '9.4f')} {fmt('tv_tau', 1.0, '10.2f')}")
-    return "\n".join(lines)
+    return "\n".join(lines + notes)

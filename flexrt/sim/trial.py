@@ -5,7 +5,8 @@ timing: delay, quantised link and torque) on 17 plants in one compiled batch
 (:func:`~flexrt.sim.closed_loop.simulate_batch`). Plant 0 is the configured true plant (``plant.perturbation``),
 plants 1..16 the corners around the nominal model, in the order of :func:`corner_factors` (the order
 :func:`~flexrt.sim.stability.check_controller` visits them too). Per plant: RMS e1 [rad] over
-``metrics.window``, the torque's total variation per second [N m/s] over the same window, and divergence.
+``metrics.window``, the torque's total variation per second [N m/s] over the same window, divergence and the
+``unstable`` verdict (:mod:`flexrt.sim.instability`: diverged, or bounded but not settling).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from flexrt.config import RunConfig
 from flexrt.sim.closed_loop import BatchResult, simulate_batch
+from flexrt.sim.instability import Instability, drive_clamp, judge
 from flexrt.sim.metrics import batch_rms_e1, total_variation_rate
 
 PARAMS = ("I", "J", "K", "MgL")
@@ -37,7 +39,8 @@ def true_factors(cfg: RunConfig) -> np.ndarray:
 class TrialResult:
     """Per plant (index 0 the configured true plant, 1..16 the corners): the figures of one trial.
 
-    ``rms_e1`` [rad] and ``tv`` [N m/s] are NaN for a diverged plant (or when the window holds no sample).
+    ``rms_e1`` [rad] and ``tv`` [N m/s] are NaN for a diverged plant (or when the window holds no sample);
+    ``unstable`` (diverged included) and its figures are ``verdict``'s.
     """
 
     name: str
@@ -47,19 +50,26 @@ class TrialResult:
     diverged: np.ndarray  # (17,) bool
     diverged_at: np.ndarray  # (17,) [s], NaN when stable
     batch: BatchResult
+    verdict: Instability
+
+    @property
+    def unstable(self) -> np.ndarray:
+        """(17,) bool: diverged, or bounded but not settling."""
+        return self.verdict.unstable
 
     @property
     def all_stable(self) -> bool:
-        return not bool(self.diverged.any())
+        """No plant diverged nor is unstable."""
+        return not bool(self.unstable.any())
 
     @property
     def worst_rms_e1(self) -> float:
-        """The largest RMS e1 over the plants [rad]; inf if any diverged."""
+        """The largest RMS e1 over the plants [rad]; inf if any diverged or is unstable."""
         return float(np.max(self.rms_e1)) if self.all_stable else float("inf")
 
     @property
     def worst_tv(self) -> float:
-        """The largest torque TV rate over the plants [N m/s]; inf if any diverged."""
+        """The largest torque TV rate over the plants [N m/s]; inf if any diverged or is unstable."""
         return float(np.max(self.tv)) if self.all_stable else float("inf")
 
 
@@ -82,4 +92,5 @@ def run_trial(cfg: RunConfig, name: str, duration: float | None = None, spread: 
         rms = tv = np.full(factors.shape[0], np.nan)
     tv[b.diverged] = np.nan
     rms[b.diverged] = np.nan
-    return TrialResult(name, factors, rms, tv, b.diverged, b.diverged_at, b)
+    verdict = judge(b.e1, b.u, t, cfg.metrics.window, drive_clamp(cfg), b.diverged)
+    return TrialResult(name, factors, rms, tv, b.diverged, b.diverged_at, b, verdict)

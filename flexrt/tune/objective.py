@@ -8,7 +8,8 @@ reports them. Constraints (feasible when every value is <= 0, Optuna's conventio
   loop's radius at the nominal plant and at the worst of the same +/- spread corners, each at most
   ``tune.max_radius``;
 - the simulation: the true plant and each of the 16 corner plants (I, J, K, MgL at nominal x (1 +/- spread)) run
-  without diverging, counted.
+  without diverging and without the bounded instability of :mod:`flexrt.sim.instability` (a limit cycle at the
+  torque clamp, a sustained oscillation, a growing error), counted.
 
 A design that fails the linearised check is not simulated (it is infeasible whatever the simulation says; the
 compiled check takes ~0.05 s, the 17 plants' simulation ~0.4 s): its objectives are +inf, which Optuna keeps, with
@@ -70,8 +71,9 @@ def evaluate(cfg: RunConfig, name: str, spread: float, max_radius: float, durati
         return Evaluation(math.inf, math.inf, obs, nom, worst, -1, math.nan, max_radius)
     trial = run_trial(cfg, name, duration, spread, threads)
     rms_true, tv = float(trial.rms_e1[0]), float(trial.tv[0])
-    if not (math.isfinite(rms_true) and math.isfinite(tv)):  # diverged, or no sample in the window
+    bad = trial.unstable  # diverged, or bounded but not settling
+    if bad[0] or not (math.isfinite(rms_true) and math.isfinite(tv)):  # unstable, or no sample in the window
         rms_true, tv = math.inf, math.inf
-    corners = trial.rms_e1[1:][~trial.diverged[1:]]
+    corners = trial.rms_e1[1:][~bad[1:]]
     worst_rms = float(np.max(corners)) if corners.size else math.nan
-    return Evaluation(rms_true, tv, obs, nom, worst, int(trial.diverged.sum()), worst_rms, max_radius)
+    return Evaluation(rms_true, tv, obs, nom, worst, int(bad.sum()), worst_rms, max_radius)
