@@ -34,6 +34,7 @@ from flexrt.model.build import nominal_params  # noqa: E402
 from flexrt.model.plant import PlantParams, friction  # noqa: E402
 from flexrt.ops import ARRAY  # noqa: E402
 from flexrt.sim.closed_loop import Trace, simulate  # noqa: E402
+from flexrt.sim.instability import drive_clamp  # noqa: E402
 from flexrt.sim.metrics import trace_metrics  # noqa: E402
 from flexrt.sim.montecarlo import run_monte_carlo  # noqa: E402
 from flexrt.sim.stability import check  # noqa: E402
@@ -56,7 +57,7 @@ def section5_config() -> RunConfig:
 def run_all(cfg: RunConfig) -> Runs:
     """What `flexrt sim` computes: every controller's trace and metrics."""
     traces = {n: simulate(cfg, n) for n in cfg.controllers}
-    return traces, {n: trace_metrics(tr, cfg.metrics.window) for n, tr in traces.items()}
+    return traces, {n: trace_metrics(tr, cfg.metrics.window, drive_clamp(cfg)) for n, tr in traces.items()}
 
 
 class Sources:
