@@ -41,9 +41,12 @@ def test_sim_writes_the_run_folder(root: Path, tmp_path: Path) -> None:
     for entry in m["controllers"].values():
         assert KEYS <= set(entry)
         assert entry["diverged"] is False and entry["diverged_at"] is None
+        assert entry["unstable"] is False and entry["unstable_reason"] is None
     assert m["controllers"]["design_a"]["rms_e1"] < m["controllers"]["smc"]["rms_e1"]
     mc = m["monte_carlo"]["controllers"]["design_a"]
     assert mc["fraction_stable"] == 1.0 and set(mc["rms_e1"]) == {"p5", "p50", "p95", "max"}
+    assert mc["diverged"] == 0 and mc["unstable"] == 0
+    assert "(diverged 0, unstable 0)" in r.stdout
     tr = np.load(out / "trace.npz")
     assert tr["design_a/t"].shape == (3000,)
     csv_head = (out / "trace.csv").read_text().splitlines()[0].split(",")

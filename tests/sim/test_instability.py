@@ -72,22 +72,30 @@ def test_torque_at_the_clamp_counts_beyond_its_share() -> None:
     assert v.clamp_share[0] == pytest.approx(0.04, abs=2e-4) and not v.unstable[0]
 
 
-def test_a_growing_error_is_flagged_above_its_floor() -> None:
-    growing = 0.002 * np.exp(T / 4) * np.sin(2 * np.pi * T)  # 1 Hz, x e^1.5 = 4.5 from first to last segment
+def test_a_growing_oscillation_is_flagged_above_its_floor() -> None:
+    growing = SLOW + 0.0005 * np.exp(T / 4) * np.sin(2 * np.pi * 20 * T)  # x e^1.5 = 4.5 first to last segment
     v = _verdict(growing)
-    assert v.growth[0] == pytest.approx(np.exp(1.5), rel=0.05) and v.rms_last[0] == pytest.approx(0.0134, rel=0.05)
-    assert v.osc_last[0] < ins.OSC_FLOOR / 10 and v.clamp_share[0] == 0.0
-    assert v.unstable[0] and v.reason(0).startswith("error growing x4.")
-    small = _verdict(0.1 * growing)  # the same growth to 1.3 mrad RMS: below the 5 mrad floor
-    assert small.growth[0] == pytest.approx(v.growth[0], rel=1e-9) and not small.unstable[0]
-    steady = _verdict(0.02 * np.sin(2 * np.pi * T) + SLOW)
-    assert steady.growth[0] == pytest.approx(1.0, abs=0.05) and not steady.unstable[0]
+    assert v.osc_ratio[0] == pytest.approx(np.exp(1.5), rel=0.1) and v.osc_last[0] == pytest.approx(3.4e-3, rel=0.05)
+    assert v.osc_last[0] < ins.OSC_FLOOR and v.clamp_share[0] == 0.0  # neither of the other clauses
+    assert v.unstable[0] and v.reason(0).startswith("oscillation growing x4.")
+    small = _verdict(SLOW + 0.1 * (growing - SLOW))  # the same growth to 0.34 mrad RMS: below the 1 mrad floor
+    assert small.osc_ratio[0] == pytest.approx(v.osc_ratio[0], rel=1e-3) and not small.unstable[0]
+
+
+def test_a_short_window_of_slow_tracking_error_is_not_a_growth() -> None:
+    """2 s of the 1 rad/s reference's error: its RMS grows 10x from the first to the last half second as the
+    phase moves, which a clause on e1 itself took for a growing error (design E in a 3 s run)."""
+    t = T[:3000]
+    e1 = 0.005 * np.sin(t - 1.2)
+    v = judge(e1, np.zeros_like(e1), t, (1.0, 3.0), 1.0)
+    first, last = (np.sqrt(np.mean(e1[(t >= a) & (t < a + 0.5)] ** 2)) for a in (1.0, 2.5))
+    assert last / first > 5 and not v.unstable[0] and v.osc_last[0] < 1e-5
 
 
 def test_diverged_or_non_finite_is_unstable_and_the_batch_is_the_single_path() -> None:
     nan = SLOW.copy()
     nan[8000:] = np.nan  # a batch's diverged column is NaN
-    cols = [SLOW, SLOW + 0.03 * np.sin(2 * np.pi * 20 * T), 0.002 * np.exp(T / 4) * np.sin(2 * np.pi * T), nan]
+    cols = [SLOW, SLOW + 0.03 * np.sin(2 * np.pi * 20 * T), 0.0005 * np.exp(T / 4) * np.sin(2 * np.pi * 20 * T), nan]
     e1 = np.stack(cols, axis=1)
     u = np.zeros_like(e1)
     batch = judge(e1, u, T, WINDOW, 1.0, np.array([False, False, False, False]))
@@ -97,7 +105,7 @@ def test_diverged_or_non_finite_is_unstable_and_the_batch_is_the_single_path() -
         one = _verdict(col)
         assert (one.unstable[0], one.reason(0)) == (batch.unstable[i], batch.reason(i))
         assert one.osc_last[0] == pytest.approx(batch.osc_last[i], rel=1e-12)
-        assert one.growth[0] == pytest.approx(batch.growth[i], rel=1e-12)
+        assert one.osc_ratio[0] == pytest.approx(batch.osc_ratio[i], rel=1e-12)
     flagged = judge(SLOW, np.zeros_like(SLOW), T, WINDOW, 1.0, True)  # the run's own flag (a scalar trace)
     assert flagged.unstable[0] and flagged.reason(0) == "diverged"
 
@@ -158,8 +166,9 @@ def test_the_monte_carlo_counts_unstable_plants_apart(default_cfg) -> None:
                               metrics=dataclasses.replace(default_cfg.metrics, window=(2.0, 4.0)))
     summary, rms, factors = run_monte_carlo(cfg, 24, 0.45, seed=3, show_progress=False, workers=1)
     s = summary["controllers"]["design_a"]
-    assert s["diverged"] == 0 and s["unstable"] == 4
-    assert s["fraction_stable"] == pytest.approx(1 - 4 / 24)
+    # plants 0, 2 and 22: the three whose linearised loop has a radius above 1 (1.030, 1.007, 1.005)
+    assert s["diverged"] == 0 and s["unstable"] == 3
+    assert s["fraction_stable"] == pytest.approx(1 - 3 / 24)
     assert s["rms_e1"]["max"] < 0.01 < float(np.max(rms["design_a"]))  # the percentiles over the stable plants
 
 
@@ -176,7 +185,7 @@ def test_no_trial_plant_of_the_shipped_designs_is_flagged(root, config) -> None:
     """P15 and the 16 corners of every controller, and the single run flexrt sim makes: none flagged, with the
     largest figures (the 500 Hz sliding mode's, its sign switching) well inside the thresholds."""
     cfg = load_config(root / "config" / config)
-    worst = {"clamp_share": 0.0, "osc_last": 0.0, "growth": 0.0}
+    worst = {"clamp_share": 0.0, "osc_last": 0.0}
     for name in cfg.controllers:
         trial = run_trial(cfg, name, threads=1)
         assert not trial.unstable.any() and trial.all_stable, (name, [trial.verdict.reason(i) for i in range(17)])
@@ -186,7 +195,6 @@ def test_no_trial_plant_of_the_shipped_designs_is_flagged(root, config) -> None:
             m = trace_metrics(simulate(cfg, name), cfg.metrics.window, drive_clamp(cfg))
             assert m["unstable"] is False, (name, m["unstable_reason"])
     assert worst["clamp_share"] < ins.CLAMP_SHARE / 1.5 and worst["osc_last"] < ins.OSC_FLOOR / 2
-    assert worst["growth"] < ins.GROWTH / 2
     if config == "two_encoder_500hz.yaml":
         assert worst["clamp_share"] == pytest.approx(0.027, abs=0.003)
         assert worst["osc_last"] == pytest.approx(0.0052, rel=0.1)
