@@ -51,6 +51,8 @@ from flexrt.sim.trial import run_trial  # noqa: E402
 
 RANGES = {"kappa": (1e-3, 3.0), "radius": (150.0, 1000.0), "lowpass": (120.0, 1500.0), "wn": (250.0, 2000.0)}
 K_FACTOR = (0.4, 6.0)  # each of k1..k4 on design A's
+# --wide: the ranges of the robust designs (under R1-R5 the search ran to the low ends of the low-pass and wn)
+WIDE = {"kappa": (1e-3, 3.0), "radius": (100.0, 1000.0), "lowpass": (30.0, 1500.0), "wn": (80.0, 2000.0)}
 
 
 def design(base: ControllerConfig, k_ref: tuple[float, ...], p: dict[str, float]) -> ControllerConfig:
@@ -99,6 +101,10 @@ def main() -> int:
     ap.add_argument("--settle", type=float, default=1.0, help="slowest mode's time constant at most [s]")
     ap.add_argument("--k-range", type=float, nargs=2, default=K_FACTOR, metavar=("LO", "HI"),
                     help=f"each of k1..k4 as a factor on the reference's (default {K_FACTOR[0]:g} {K_FACTOR[1]:g})")
+    ap.add_argument("--wide", action="store_true",
+                    help="the wider ranges of WIDE (robust designs run to RANGES' low ends of low-pass and wn)")
+    ap.add_argument("--enqueue-from", default=None, metavar="STUDY",
+                    help="start with the 10 best feasible designs of this study in --storage")
     ap.add_argument("--margins", action="store_true", help="R1-R5 of the config's margins: section as constraints")
     ap.add_argument("--timeout", type=float, default=None, help="stop the search after this many minutes")
     ap.add_argument("--storage", default=None, help="an Optuna storage URL: the study resumes there")
@@ -120,7 +126,7 @@ def main() -> int:
 
     def objective(trial: optuna.Trial) -> float:
         p = {k: trial.suggest_float(k, lo, min(hi, 0.95 * nyquist) if k in ("lowpass", "wn") else hi, log=True)
-             for k, (lo, hi) in RANGES.items()}
+             for k, (lo, hi) in (WIDE if args.wide else RANGES).items()}
         p.update({f"k{i}": trial.suggest_float(f"k{i}", *args.k_range, log=True) for i in range(1, 5)})
         f = figures(cfg, args.base, design(base, ref_cc.k, p), args.rate, args.settle, args.margins)
         if "fail" not in f and f["tv"] > tv_max:
@@ -138,6 +144,11 @@ def main() -> int:
 
     study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=args.seed, multivariate=True),
                                 storage=args.storage, study_name=args.study, load_if_exists=args.storage is not None)
+    if not study.trials and args.enqueue_from:
+        other = optuna.load_study(study_name=args.enqueue_from, storage=args.storage)
+        done = [t for t in other.trials if t.value is not None and "fail" not in t.user_attrs.get("figures", {})]
+        for t in sorted(done, key=lambda t: t.value)[:10]:
+            study.enqueue_trial(t.params)
     if not study.trials:
         study.enqueue_trial({"kappa": base.kappa, "radius": base.observer.design.radius,
                              "lowpass": base.torque_lowpass or 1000.0, "wn": base.filter.wn,

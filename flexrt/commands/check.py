@@ -73,6 +73,10 @@ def _table(path: str, rate_hz: float, report: dict[str, Any]) -> None:
         wide = m["wide_corners_stable"]
         print(f"{'':<14} least-damped mode over the corners {ld['frequency_hz']:.1f} Hz zeta {ld['damping']:.3f}; "
               f"+/-30 % corners stable: {wide[0]} of {wide[1]}")
+        sim = r["simulated"]
+        true = "stable" if sim["true_stable"] else f"UNSTABLE ({sim['true_reason']})"
+        print(f"{'':<14} simulated ({sim['duration']:g} s, friction, CAN timing): true plant {true}; "
+              f"+/-15 % corners stable {sim['corners_stable'][0]} of {sim['corners_stable'][1]}")
         req = r["requirements"]
         if req:
             ask = "required" if r["require_margins"] else "not required"

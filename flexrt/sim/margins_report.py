@@ -17,7 +17,7 @@ from flexrt.model.build import nominal_params, true_params
 from flexrt.sim.linearloop import linear_controller, linear_loop
 from flexrt.sim.margins import margins, modes, radius
 from flexrt.sim.robustness import requirements
-from flexrt.sim.trial import PARAMS, corner_factors
+from flexrt.sim.trial import PARAMS, corner_factors, run_trial
 
 SPREAD = 0.15
 WIDE_SPREAD = 0.30
@@ -53,3 +53,14 @@ def controller_margins(cfg: RunConfig, name: str) -> dict[str, Any]:
 
 def _corner(c: Any) -> dict[str, float]:
     return {k: float(v) for k, v in zip(PARAMS, c, strict=True)}
+
+
+def simulated(cfg: RunConfig, name: str) -> dict[str, Any]:
+    """The nonlinear cross-check: the true plant and the 16 +/-15 % corners simulated (friction, quantisation and
+    CAN timing, the tuning trial's compiled batch), each judged stable or not by :mod:`flexrt.sim.instability`
+    (a bounded limit cycle is unstable); the true plant's reason when it is not."""
+    tr = run_trial(cfg, name, spread=SPREAD)
+    bad = tr.unstable
+    return {"true_stable": not bool(bad[0]), "true_reason": tr.verdict.reason(0),
+            "corners_stable": [int((~bad[1:]).sum()), int(bad.size - 1)],
+            "true_rms_e1": float(tr.rms_e1[0]), "duration": cfg.duration}

@@ -161,13 +161,15 @@ def check_controller(cfg: RunConfig, name: str, compiled: bool = False,
 
 def check(cfg: RunConfig, margins: bool = True) -> dict[str, Any]:
     """``flexrt check``'s report: every controller's radii and, with ``margins``, its margins
-    (:func:`flexrt.sim.margins_report.controller_margins`) and R1-R5 of the config's ``margins:``."""
+    (:func:`flexrt.sim.margins_report.controller_margins`), R1-R5 of the config's ``margins:`` and the nonlinear
+    cross-check (:func:`flexrt.sim.margins_report.simulated`)."""
     out: dict[str, Any] = {"rate_hz": cfg.rate_hz, "controllers": {}}
     for name in cfg.controllers:
         r = check_controller(cfg, name)
         if margins:
-            from flexrt.sim.margins_report import controller_margins  # imports this module
+            from flexrt.sim.margins_report import controller_margins, simulated  # imports this module
 
             r.update(controller_margins(cfg, name))
+            r["simulated"] = simulated(cfg, name)
         out["controllers"][name] = r
     return out
