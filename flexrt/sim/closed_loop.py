@@ -103,7 +103,7 @@ def simulate(cfg: RunConfig, name: str, duration: float | None = None) -> Trace:
     line = None if (d_true := true_delay(cfg)) is None else transport.DelayLine(d_true)
     noise = encoder_noise(cfg)
     u_prev = 0.0
-    step.reset(scaling.quantise_link(x[0]) if quantise_link else x[0])  # control starts where the arm is, as on the bus
+    step.reset(start_reading(cfg, scaling, x[0]))  # control starts where the arm reads, as on the bus
     ref = step.reference
     diag = cc.true_states
     ratio = nominal.I / nominal.J
@@ -154,10 +154,19 @@ def initial_control_step(cfg: RunConfig, name: str, ops: Any = SCALAR) -> Contro
     return step
 
 
+def start_reading(cfg: RunConfig, scaling: Any, q0: float) -> float:
+    """The link angle [rad] control starts from (``ControlStep.reset(y0)``) with the arm at ``q0`` [rad]: sample 0's
+    reading, its encoder noise included, as the master's first control cycle resets the step from that very sample."""
+    noise = encoder_noise(cfg)
+    y, _ = sensed(scaling, (q0, 0.0, 0.0, 0.0), cfg.sensing.quantise_link, False,
+                  None if noise is None else noise.at(0))
+    return y
+
+
 def reset_batch_step(step: ControlStep, cfg: RunConfig) -> None:
     """Reset ``step`` for a start at the configured initial link angle, as :func:`simulate` does."""
-    q0 = float(cfg.plant.initial_state[0])  # every plant starts there: one y0, one shifted reference for all
-    step.reset(step.scaling.quantise_link(q0) if cfg.sensing.quantise_link else q0)
+    q0 = float(cfg.plant.initial_state[0])  # every plant starts there (sample 0's noise too): one y0 for all
+    step.reset(start_reading(cfg, step.scaling, q0))
 
 
 def history_length(cfg: RunConfig) -> int:
