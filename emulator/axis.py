@@ -42,6 +42,12 @@ class Axis:
         self._vel_scale = scaling.counts_per_rev_motor / TWO_PI
         self._last_counts = self._counts()
 
+    def modes(self) -> tuple[float, float, float, float]:
+        """The state beyond (q1, dq1, q2, dq2): the true plant's modes' (drive train, then link), NaN-padded to four
+        (the record's ``modes`` field, :mod:`flexrt.recording.plant`)."""
+        tail = self.x[4:]
+        return (*tail, *(math.nan,) * (4 - len(tail)))  # type: ignore[return-value]
+
     def release(self) -> None:
         """Open the brake now: plant time starts at 0."""
         self.released = True

@@ -72,10 +72,10 @@ class Recorder:
         axis, pv = node.axis, node.pv
         # one tuple in plant.ROW's field order: a whole-row store is several times cheaper than field by field
         self._chunks[-1][self._row] = (
-            kind, node.counters.syncs, now, axis.t if axis.released else math.nan, axis.x[:4], node.torque.applied,
-            node.scaling.torque_si(node.device.target_raw), pv[od.K_STATUSWORD], node.nmt.state.value,
-            plant.STATE_INDEX[node.sm.state], pv[od.K_ERROR_CODE], pv[od.K_ERROR_REGISTER], node.counters.emcys,
-            *counts)
+            kind, node.counters.syncs, now, axis.t if axis.released else math.nan, axis.x[:4], axis.modes(),
+            node.torque.applied, node.scaling.torque_si(node.device.target_raw), pv[od.K_STATUSWORD],
+            node.nmt.state.value, plant.STATE_INDEX[node.sm.state], pv[od.K_ERROR_CODE], pv[od.K_ERROR_REGISTER],
+            node.counters.emcys, *counts)
         self._row += 1
         self.rows += 1
         self._last = self._state(node)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from flexrt.config import RunConfig
 from flexrt.model.build import make_plant, make_reference, nominal_params
+from flexrt.model.plant import Plant
 from flexrt.sim import plots, runfolder
 from flexrt.sim.closed_loop import TRACE_FIELDS, Trace, simulate, true_disturbances
 from flexrt.sim.metrics import trace_metrics
@@ -28,12 +30,14 @@ def bench_trace(cfg: RunConfig, name: str, records_path: Path, plant_path: Path)
         ctl = r["k"] >= 0
         y, u, xh, dhat = r["y"][ctl], r["u"][ctl], r["xhat"][ctl], r["dhat"][ctl]
         meta = json.loads(str(r["meta"])) if "meta" in r.files else {}
+    plant = make_plant(cfg)
     with np.load(plant_path) as p:
         released = np.isfinite(p["t"])
         tp, x, tau = p["t"][released], p["x"][released], p["tau"][released]
+        modes = p["modes"][released] if "modes" in p.files else None
     n = min(len(y), len(tp))
     ref = make_reference(cfg, float(y[0]) if len(y) else None)  # shifted to the first sample, as the step's (issue 8)
-    plant = make_plant(cfg)
+    state = _full_states(plant, x, modes)
     nominal = nominal_params(cfg)
     ratio = nominal.I / nominal.J
     data = {f: np.full(n, np.nan) for f in TRACE_FIELDS}
@@ -47,12 +51,24 @@ def bench_trace(cfg: RunConfig, name: str, records_path: Path, plant_path: Path)
     for i in range(n):
         t = float(tp[i])
         data["r"][i] = ref(t)[0]
-        d1, d2 = true_disturbances(plant, nominal, tuple(float(v) for v in x[i]), t, float(tau[i]))
+        d1, d2 = true_disturbances(plant, nominal, state(i), t, float(tau[i]))
         data["d_lumped"][i] = d2 + ratio * d1
     tr = Trace(name, cfg.controllers[name].kind, data, n)
     if meta.get("diverged_at") is not None:  # the controller stopped on its divergence check
         tr.diverged, tr.diverged_at = True, float(meta["diverged_at"])
     return tr
+
+
+def _full_states(plant: Plant, x: np.ndarray, modes: np.ndarray | None) -> Callable[[int], tuple[float, ...]]:
+    """Row i's whole true-plant state: the recorded (q1, dq1, q2, dq2), then the modes' states (``plant.drive_train``,
+    ``plant.link_mode``) the emulator recorded beside them. A record without them (written before the field) gets
+    each mode at rest on its inertia (:meth:`Plant.initial`): its true disturbance is then approximate."""
+    extra = plant.n_states - 4
+    if extra == 0:
+        return lambda i: tuple(float(v) for v in x[i])
+    if modes is not None and np.isfinite(modes[:, :extra]).all():
+        return lambda i: (*(float(v) for v in x[i]), *(float(v) for v in modes[i, :extra]))
+    return lambda i: plant.initial(tuple(float(v) for v in x[i]))
 
 
 def _common_window(cfg: RunConfig, duration: float) -> tuple[float, float]:

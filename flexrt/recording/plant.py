@@ -14,6 +14,9 @@ wall                 float64 drive clock [s] (``time.monotonic`` in the emulator
                              stamp moved onto that clock)
 t                    float64 plant time [s]; 0 at the brake release, NaN while the brake holds
 x                    float64 (4,) true state: q1 [rad], dq1 [rad/s], q2 [rad], dq2 [rad/s]
+modes                float64 (4,) the true plant's unmodelled modes' states after x (``plant.drive_train``'s
+                             gearbox angle and rate, then ``plant.link_mode``'s tip angle and rate; NaN where
+                             there is no mode): x and this are the whole state of :class:`flexrt.model.plant.Plant`
 tau                  float64 motor torque the drive applies from this row on [N m]
 target_tau           float64 target torque 0x6071 last received [N m]
 statusword           uint16  0x6041 as the next TPDO1 sends it
@@ -27,8 +30,9 @@ motor_counts         int32   0x6064 [counts] as last sampled
 motor_velocity       int32   0x606C [counts/s] as last sampled
 ==================== ======= ===========================================================================
 
-``plant.npz`` keeps its per-SYNC arrays (:data:`SYNC_KEYS`, rows of kind SYNC, as before the flight recorder)
-and adds the drive's whole timeline, every row of either kind, as ``drive_<field>`` (:data:`TIMELINE_FIELDS`).
+``plant.npz`` keeps its per-SYNC arrays (:data:`SYNC_KEYS`, rows of kind SYNC, as before the flight recorder), the
+per-SYNC ``modes`` (a stream written before that field has none), and adds the drive's whole timeline, every row
+of either kind, as ``drive_<field>`` (:data:`TIMELINE_FIELDS`).
 """
 
 from __future__ import annotations
@@ -46,7 +50,8 @@ STATES: tuple[cia402.DriveState, ...] = tuple(cia402.DriveState)
 STATE_INDEX = {s: i for i, s in enumerate(STATES)}
 
 ROW = np.dtype([
-    ("kind", "u1"), ("sync", "<i8"), ("wall", "<f8"), ("t", "<f8"), ("x", "<f8", (4,)), ("tau", "<f8"),
+    ("kind", "u1"), ("sync", "<i8"), ("wall", "<f8"), ("t", "<f8"), ("x", "<f8", (4,)), ("modes", "<f8", (4,)),
+    ("tau", "<f8"),
     ("target_tau", "<f8"), ("statusword", "<u2"), ("nmt", "u1"), ("state", "u1"), ("error_code", "<u2"),
     ("error_register", "u1"), ("emcys", "<u4"), ("link_counts", "<i4"), ("motor_counts", "<i4"),
     ("motor_velocity", "<i4"),
@@ -61,6 +66,8 @@ def npz_arrays(rows: np.ndarray) -> dict[str, np.ndarray]:
     """The arrays of ``plant.npz`` from ``rows`` of :data:`ROW` (the ``meta_*`` scalars are the writer's)."""
     sync = rows[rows["kind"] == KIND_SYNC]
     out: dict[str, Any] = {k: np.ascontiguousarray(sync[k]) for k in SYNC_KEYS}
+    if "modes" in (rows.dtype.names or ()):
+        out["modes"] = np.ascontiguousarray(sync["modes"])
     out.update({f"drive_{k}": np.ascontiguousarray(rows[k]) for k in TIMELINE_FIELDS})
     return out
 
