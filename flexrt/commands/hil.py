@@ -16,6 +16,7 @@ from flexrt.commands.outdir import run_folder
 from flexrt.config import load_config
 from flexrt.config.overrides import with_flags
 from flexrt.errors import HilError
+from flexrt.model.build import emulated_extra_delay
 
 
 def register(subparsers: Any) -> None:
@@ -36,6 +37,7 @@ def handler(args: argparse.Namespace) -> int:
                                                 "emulator.clock": ("--clock", args.clock),
                                                 "hil.time_scale": ("--time-scale", args.time_scale)})
     check_interface(cfg.bus)
+    emulated_extra_delay(cfg)  # a true delay the emulated drive cannot play: refused now, not by its process
     out = args.out or Path("runs") / f"{cfg.name}-hil"
     # the bench's modules only once the input is valid: a bad input is refused at once (commands/__init__.py)
     from flexrt.app.hil import run_hil
