@@ -103,7 +103,9 @@ def modes(M: np.ndarray, T: float) -> list[ModeFigure]:
         if abs(z) < 1e-12 or z.imag < -1e-12:
             continue
         s = np.log(complex(z)) / T
-        out.append(ModeFigure(abs(s.imag) / (2 * math.pi), -s.real / abs(s) if abs(s) > 0 else 1.0))
+        # Python floats (np.log gives numpy scalars): a damping feeds R3's value and its ``met``, which check --json
+        # prints and json cannot serialise a numpy bool
+        out.append(ModeFigure(float(abs(s.imag) / (2 * math.pi)), float(-s.real / abs(s)) if abs(s) > 0 else 1.0))
     return sorted(out, key=lambda m: m.damping)
 
 

@@ -41,7 +41,7 @@ class Requirement:
 
     @property
     def met(self) -> bool:
-        return self.value <= 0.0
+        return bool(self.value <= 0.0)
 
     def as_dict(self) -> dict[str, Any]:
         return {"name": self.name, "what": self.what, "value": self.value, "met": self.met, "where": self.where}
