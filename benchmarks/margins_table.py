@@ -52,12 +52,12 @@ if str(ROOT) not in sys.path:
 
 from flexrt.config import RunConfig, load_config, validate  # noqa: E402
 from flexrt.config.trueplant import ModeConfig  # noqa: E402
-from flexrt.model.build import nominal_params, true_params  # noqa: E402
+from flexrt.model.build import mode, nominal_params, true_params  # noqa: E402
 from flexrt.model.plant import joint_frequency  # noqa: E402
 from flexrt.sim.closed_loop import simulate  # noqa: E402
 from flexrt.sim.instability import drive_clamp, judge  # noqa: E402
 from flexrt.sim.linearloop import Controller, linear_controller, linear_loop  # noqa: E402
-from flexrt.sim.margins import margins, modes  # noqa: E402
+from flexrt.sim.margins import margins, modes, radius  # noqa: E402
 from flexrt.sim.metrics import trace_metrics  # noqa: E402
 from flexrt.sim.trial import corner_factors  # noqa: E402
 
@@ -189,7 +189,9 @@ def linear_figures(cfg: RunConfig, name: str) -> dict[str, Any]:
     ctrl = linear_controller(cfg, name)
     gain, delay = _true_gain_delay(cfg)
     m = margins(linear_loop(cfg, name, true_params(cfg), ctrl), gain, delay)
-    return {"true": m, "least_damped_corner": least_damped_corner(cfg, name, ctrl)}
+    train = mode(with_plant(cfg, drive_train=DRIVE_TRAIN), "drive_train")
+    with_train = radius(linear_loop(cfg, name, true_params(cfg), ctrl, drive_train=train).matrix(gain, delay))
+    return {"true": m, "least_damped_corner": least_damped_corner(cfg, name, ctrl), "drive_train_radius": with_train}
 
 
 # -- the table -----------------------------------------------------------------------------------------------------
@@ -273,6 +275,9 @@ def markdown(cfg: RunConfig, res: dict[str, dict[str, Any]]) -> str:
                   f"{res[n]['linear']['least_damped_corner']['damping']:.3f}" for n in names]))
     for key in ("delay2", "gain0.5", "gain1.3", "drive_train", "encoders"):
         rows.append((f"{VARIANTS[key][0]}: RMS e1 [mrad] (TV)", [_sim_cell(res[n][key]) for n in names]))
+        if key == "drive_train":
+            rows.append(("the same drive-train mode: linearised loop's radius on the true plant",
+                         [f"{res[n]['linear']['drive_train_radius']:.4f}" for n in names]))
     head = "| | " + " | ".join(names) + " |"
     sep = "|---|" + "---|" * len(names)
     return "\n".join([head, sep, *(f"| {label} | " + " | ".join(c) + " |" for label, c in rows)])
