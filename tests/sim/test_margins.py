@@ -132,6 +132,8 @@ def test_modes_reads_frequency_and_damping_of_a_known_discrete_system() -> None:
     assert out[1].damping == pytest.approx(0.4, rel=1e-9)
     assert out[2].frequency_hz == pytest.approx(0.0, abs=1e-9) and out[2].damping == pytest.approx(1.0)
     assert modes(oscillator(50.0, 0.03), T)[0].damping == pytest.approx(0.03, rel=1e-9)
+    # Python floats, not numpy scalars: R3's value and met come from them, and check --json prints those
+    assert all(type(m.frequency_hz) is float and type(m.damping) is float for m in out)
 
 
 @pytest.mark.parametrize(("name", "f_hz", "zeta"), [("design_a", 57.9, 0.061), ("design_e", 43.9, 0.005)])
@@ -156,7 +158,7 @@ def test_design_a_misses_r1_to_r5_each_by_what_its_margins_say(cfg, ctrls) -> No
     ctrl = ctrls["design_a"]
     req = {r.name: r for r in requirements(cfg, "design_a", ctrl=ctrl)}
     assert list(req) == ["R1", "R2", "R3", "R4", "R5"]
-    assert not any(r.met for r in req.values())
+    assert not any(r.met for r in req.values()) and all(type(r.met) is bool for r in req.values())
     loops = [linear_loop(cfg, "design_a", p, ctrl) for p in _plants(cfg, m.spread)]
     # R1: some plant's stable gain range does not hold its required span
     spans = [m.gain_nominal] + [m.gain_corners] * (len(loops) - 1)
