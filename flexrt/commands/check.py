@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from typing import Any
 
 from flexrt.config import load_config
@@ -31,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     if missed:
         failed = "; ".join(f"{n}: " + ", ".join(f"{q['name']} ({q['where']})" for q in report["controllers"][n]
                                                   ["requirements"] if not q["met"]) for n in missed)
-        print(f"flexrt check: margins missed by controllers that require them: {failed}", flush=True)
+        print(f"flexrt check: margins missed by controllers that require them: {failed}", file=sys.stderr)
         return 1
     return 0
 

@@ -71,9 +71,9 @@ def test_a_controller_that_requires_margins_and_misses_them_fails_check(root: Pa
     p = _variant(root, tmp_path, "controllers:\n  design_a: {require_margins: true}\n")
     r = _check(root, tmp_path, p.name)
     assert r.returncode == 1, (r.returncode, r.stderr[-2000:])
-    assert "Traceback" not in r.stderr and r.stderr == ""
-    verdict = [line for line in r.stdout.splitlines() if "margins missed" in line]
-    assert len(verdict) == 1 and r.stdout.rstrip().endswith(verdict[0])  # one line, the last
+    assert "Traceback" not in r.stderr
+    verdict = r.stderr.strip().splitlines()  # the verdict is one line on stderr, as a user mistake's would be
+    assert len(verdict) == 1 and "margins missed" not in r.stdout
     line = verdict[0]
     assert line.startswith("flexrt check: margins missed by controllers that require them: design_a: R1 (")
     for q in ("R1", "R2", "R3", "R4", "R5"):
