@@ -283,7 +283,8 @@ def markdown(cfg: RunConfig, res: dict[str, dict[str, Any]]) -> str:
     return "\n".join([head, sep, *(f"| {label} | " + " | ".join(c) + " |" for label, c in rows)])
 
 
-def provenance(argv: list[str]) -> list[str]:
+def provenance(argv: list[str], script: str = "benchmarks/margins_table.py") -> list[str]:
+    """The command, date, commit and host lines a results table is printed with."""
     try:
         commit = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=ROOT, capture_output=True,
                                 text=True, timeout=10).stdout.strip()
@@ -292,7 +293,7 @@ def provenance(argv: list[str]) -> list[str]:
         commit = (commit or "unknown") + (" (uncommitted changes)" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         commit = "unknown"
-    return [f"command: python {' '.join(['benchmarks/margins_table.py', *argv])}",
+    return [f"command: python {' '.join([script, *argv])}",
             f"date: {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')}",
             f"commit: {commit}",
             f"host: {socket.gethostname()} ({platform.platform()}, {os.cpu_count()} CPUs, Python "

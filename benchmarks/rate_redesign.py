@@ -103,6 +103,9 @@ def main() -> int:
                     help=f"each of k1..k4 as a factor on the reference's (default {K_FACTOR[0]:g} {K_FACTOR[1]:g})")
     ap.add_argument("--wide", action="store_true",
                     help="the wider ranges of WIDE (robust designs run to RANGES' low ends of low-pass and wn)")
+    ap.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe",
+                    help="cmaes: a local CMA-ES search from the best design of --enqueue-from (its refinement)")
+    ap.add_argument("--sigma", type=float, default=0.03, help="cmaes: the first step, a share of each range")
     ap.add_argument("--enqueue-from", default=None, metavar="STUDY",
                     help="start with the 10 best feasible designs of this study in --storage")
     ap.add_argument("--margins", action="store_true", help="R1-R5 of the config's margins: section as constraints")
@@ -142,12 +145,21 @@ def main() -> int:
               flush=True)
         return f["worst"]
 
-    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=args.seed, multivariate=True),
-                                storage=args.storage, study_name=args.study, load_if_exists=args.storage is not None)
-    if not study.trials and args.enqueue_from:
+    best: list[Any] = []
+    if args.enqueue_from:
         other = optuna.load_study(study_name=args.enqueue_from, storage=args.storage)
         done = [t for t in other.trials if t.value is not None and "fail" not in t.user_attrs.get("figures", {})]
-        for t in sorted(done, key=lambda t: t.value)[:10]:
+        best = sorted(done, key=lambda t: t.value)[:10]
+    if args.sampler == "cmaes":
+        if not best:
+            ap.error("--sampler cmaes starts from the best design of --enqueue-from: give a study with a feasible one")
+        sampler: Any = optuna.samplers.CmaEsSampler(x0=dict(best[0].params), sigma0=args.sigma, seed=args.seed)
+    else:
+        sampler = optuna.samplers.TPESampler(seed=args.seed, multivariate=True)
+    study = optuna.create_study(sampler=sampler, storage=args.storage, study_name=args.study,
+                                load_if_exists=args.storage is not None)
+    if not study.trials:
+        for t in best:
             study.enqueue_trial(t.params)
     if not study.trials:
         study.enqueue_trial({"kappa": base.kappa, "radius": base.observer.design.radius,

@@ -75,6 +75,24 @@ controllers:
       delay_aware: true
       measure: [link, motor]
       design: {pattern: butterworth, radius: 514.6}
+  # robust_link: the bench's controller (hil.controller), link encoder only. Design A's structure with every
+  # figure found by the per-rate rule under the margins below (docs/design.md "Margins"; `python
+  # benchmarks/rate_redesign.py --rate 1000 --base design_a --margins --wide --k-range 0.03 6`, TPE then
+  # --sampler cmaes from its best): stable for a torque gain of 0.5-2 (nominal) and 0.7-1.4 (every +/-15 % corner),
+  # for a true delay up to 3 periods, every mode at zeta >= 0.1, every +/-30 % corner stable and a drive-train
+  # mode at 3x the joint's frequency; `flexrt check` fails it if it ever misses one (require_margins)
+  robust_link:
+    kind: cfb_delta
+    k: [17.99, 218.101, 19.281, 166.131]
+    kappa: 0.132
+    filter: {wn: 380.7, zeta: 0.9, initialise: true}
+    predictor: true
+    torque_lowpass: 95.7        # rad/s
+    require_margins: true
+    observer:
+      friction_in_model: true
+      delay_aware: true
+      design: {channel: 4, pattern: butterworth, radius: 643.1}
   smc:
     kind: smc_backstepping
     k: [53.1, 42.4, 51.7, 67.7]
@@ -98,5 +116,5 @@ bus: {interface: auto}
 # next SYNC. Placement: bus server + emulator on CPU 0 (server above the drive), the loop alone on CPU 1.
 # poll_cpus: CPU 0, which carries every frame hop, idles by polling during the bench (a halted vCPU's wake-up is a
 # hypervisor round trip); CPU 1 keeps halting, because two never-idle vCPUs draw the host's throttling.
-hil: {controller: design_a, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,
+hil: {controller: robust_link, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,
       cpu: 1, bus_cpu: 0, bus_priority: 70, emulator_cpu: 0, emulator_priority: 60, poll_cpus: [0]}
