@@ -93,6 +93,21 @@ controllers:
       friction_in_model: true
       delay_aware: true
       design: {channel: 4, pattern: butterworth, radius: 643.1}
+  # robust_dual: the same rule and margins with both encoders in the observer (design E's structure; the bench needs
+  # drive.pdo_layout compact_dual: config/two_encoder.yaml runs it); CMA-ES from robust_link's figures
+  robust_dual:
+    kind: cfb_delta
+    k: [16.969, 242.641, 22.238, 187.139]
+    kappa: 0.1207
+    filter: {wn: 416.9, zeta: 0.9, initialise: true}
+    predictor: true
+    torque_lowpass: 79.3        # rad/s
+    require_margins: true
+    observer:
+      friction_in_model: true
+      delay_aware: true
+      measure: [link, motor]
+      design: {pattern: butterworth, radius: 598.3}
   smc:
     kind: smc_backstepping
     k: [53.1, 42.4, 51.7, 67.7]

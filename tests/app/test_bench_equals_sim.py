@@ -95,20 +95,22 @@ def lockstep_equals_sim(cfg: RunConfig, out: Path, periods: int | None = None,
     return Lockstep(records, plant, rec, ctl, sim)
 
 
-def sync_bench(base: RunConfig, duration: float = 1.0, **drive: object) -> RunConfig:
+def sync_bench(base: RunConfig, duration: float = 1.0, controller: str | None = None, **drive: object) -> RunConfig:
     """``base`` as the lockstep bench runs it: the emulator on its sync clock, a relaxed heartbeat, ``duration`` [s]
-    of control without real-time scheduling; ``drive`` updates the drive section."""
+    of control without real-time scheduling, ``controller`` the bench's (``hil.controller``; None: the config's);
+    ``drive`` updates the drive section."""
     return dataclasses.replace(
         base,
         drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000, **drive),
         emulator=dataclasses.replace(base.emulator, clock="sync"),
-        hil=dataclasses.replace(base.hil, duration=duration, realtime=False),
+        hil=dataclasses.replace(base.hil, duration=duration, realtime=False,
+                                controller=controller or base.hil.controller),
     )
 
 
 @pytest.mark.parametrize("layout", ["standard", "compact"])
 def test_sync_mode_bench_equals_offline_simulation(root: Path, tmp_path: Path, layout: str) -> None:
-    base = sync_bench(load_config(root / "config" / "default.yaml"), 1.5, pdo_layout=layout)
+    base = sync_bench(load_config(root / "config" / "default.yaml"), 1.5, "design_a", pdo_layout=layout)
     cfg = dataclasses.replace(base, metrics=dataclasses.replace(base.metrics, window=(0.5, 1.5)))
     n = 1500
     records, plant, _, _, sim = lockstep_equals_sim(cfg, tmp_path, n)
@@ -127,7 +129,7 @@ def test_sync_mode_bench_with_skipped_periods_stays_on_the_controllers_time(root
     the master's grid, as the controller coasts through them: plant time stays k T for every control sample, and
     tracking stays that of the offline simulation (one lost period used to leave the plant a period behind the
     controller for the rest of the run: +50 % RMS e1)."""
-    cfg = sync_bench(load_config(root / "config" / "default.yaml"))
+    cfg = sync_bench(load_config(root / "config" / "default.yaml"), controller="design_a")
     records, plant = run_lockstep(cfg, tmp_path, stalls=stalls)
     rec, p = np.load(records), np.load(plant)
     lost = sum(stalls.values())
@@ -167,7 +169,7 @@ def test_two_encoder_bench_equals_offline_simulation(root: Path, tmp_path: Path)
     """Design E over ``compact_dual``: the emulated drive serves the motor encoder 0x6064 in TPDO2, the records hold
     both angles (q1 the motor's, y the link's: the drive's own counts), and the bench equals the simulation bit
     for bit, the motor angle used by the observer included."""
-    base = sync_bench(load_config(root / "config" / "two_encoder.yaml"))
+    base = sync_bench(load_config(root / "config" / "two_encoder.yaml"), controller="design_e")
     cfg = dataclasses.replace(base, metrics=dataclasses.replace(base.metrics, window=(0.5, 1.0)))
     assert cfg.drive.pdo_layout == "compact_dual" and cfg.hil.controller == "design_e"
     n = 1000

@@ -37,7 +37,7 @@ OPTIONS: dict[str, dict[str, object]] = {
 
 
 def _bench(root: Path, duration: float = 0.5, **plant: object) -> RunConfig:
-    base = sync_bench(load_config(root / "config" / "default.yaml"), duration)
+    base = sync_bench(load_config(root / "config" / "default.yaml"), duration, "design_a")
     return dataclasses.replace(base, plant=dataclasses.replace(base.plant, **plant),
                                metrics=dataclasses.replace(base.metrics, window=(0.0, duration)))
 

@@ -47,7 +47,7 @@ def test_check_json_is_strict_json_with_every_controllers_margins(root: Path) ->
     r = _check(root, root, "config/default.yaml", "--json")
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout, parse_constant=_no_constant)  # no Infinity, -Infinity or NaN
-    assert set(rep["controllers"]) == {"design_a", "design_e", "smc"}
+    assert set(rep["controllers"]) == {"design_a", "design_e", "robust_link", "robust_dual", "smc"}
     for name, c in rep["controllers"].items():
         m = c["margins"]
         assert MARGIN_KEYS <= set(m), name
@@ -55,7 +55,9 @@ def test_check_json_is_strict_json_with_every_controllers_margins(root: Path) ->
             assert PLANT_KEYS <= set(m[plant]), (name, plant)
             assert m[plant]["stable"] is True
         assert [q["name"] for q in c["requirements"]] == ["R1", "R2", "R3", "R4", "R5"]
-        assert c["require_margins"] is False and c["meets_requirements"] is False
+        robust = name.startswith("robust_")  # the shipped robust designs require R1-R5 and meet them
+        assert c["require_margins"] is robust and c["meets_requirements"] is robust, name
+        assert c["simulated"]["true_stable"] is True and c["simulated"]["corners_stable"] == [16, 16], name
     a, e, smc = (rep["controllers"][n]["margins"] for n in ("design_a", "design_e", "smc"))
     assert a["true"]["gain"][1] == pytest.approx(1.176, rel=3e-3)
     assert e["true"]["gain"][1] == pytest.approx(1.09, rel=3e-3)

@@ -37,7 +37,7 @@ def test_sim_writes_the_run_folder(root: Path, tmp_path: Path) -> None:
               "fig5_states.png", "fig6_disturbance.png", "monte_carlo.png"):
         assert (out / f).stat().st_size > 0, f
     m = json.loads((out / "metrics.json").read_text())
-    assert set(m["controllers"]) == {"design_a", "design_e", "smc"}
+    assert set(m["controllers"]) == {"design_a", "design_e", "robust_link", "robust_dual", "smc"}
     for entry in m["controllers"].values():
         assert KEYS <= set(entry)
         assert entry["diverged"] is False and entry["diverged_at"] is None
