@@ -12,3 +12,12 @@ controllers:
     torque_lowpass: 129.8       # rad/s
     observer:
       design: {pattern: butterworth, radius: 362.5}
+  # the robust designs redesigned for 500 Hz by the same rule and margins (benchmarks/rate_redesign.py --rate 500
+  # --margins --wide --k-range 0.03 6, CMA-ES from the 1 kHz designs; docs/design.md "Margins")
+  robust_link:
+    k: [13.66, 241.575, 23.02, 162.65]
+    kappa: 0.1144
+    filter: {wn: 400.8}
+    torque_lowpass: 68.3        # rad/s
+    observer:
+      design: {pattern: butterworth, radius: 508.1}

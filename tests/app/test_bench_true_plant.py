@@ -16,24 +16,12 @@ import pytest
 from emulator.drive import DriveNode
 from flexrt.app.report import bench_trace, finish_bench_folder
 from flexrt.config import RunConfig, load_config
-from flexrt.config.trueplant import ModeConfig
 from flexrt.errors import ConfigError
 from flexrt.sim.closed_loop import simulate
 from tests.app.test_bench_equals_sim import lockstep_equals_sim, sync_bench
+from tests.support.trueplant import DRIVE_TRAIN, EVERYTHING, SINGLE
 
-DRIVE_TRAIN = ModeConfig(frequency_ratio=3.0, damping=0.02)
-LINK_MODE = ModeConfig(frequency_ratio=2.5, damping=0.05, inertia_fraction=0.3)
-OPTIONS: dict[str, dict[str, object]] = {
-    "torque_gain 0.7": {"torque_gain": 0.7},
-    "delay 2 (one extra period)": {"delay_periods": 2.0},
-    "delay 1.5": {"delay_periods": 1.5},
-    "delay 2.3": {"delay_periods": 2.3},
-    "drive_train": {"drive_train": DRIVE_TRAIN},
-    "link_mode": {"link_mode": LINK_MODE},
-    "encoder_noise": {"encoder_noise": 2.0, "noise_seed": 5},
-    "combination": {"torque_gain": 0.7, "delay_periods": 1.5, "drive_train": DRIVE_TRAIN, "link_mode": LINK_MODE,
-                    "encoder_noise": 2.0, "noise_seed": 5},
-}
+OPTIONS: dict[str, dict[str, object]] = {**SINGLE, "combination": EVERYTHING}
 
 
 def _bench(root: Path, duration: float = 0.5, **plant: object) -> RunConfig:

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from flexrt.config import RunConfig
-from flexrt.config.trueplant import ModeConfig
 from flexrt.model.delay import DelayLine, history_length, pieces, split
 from flexrt.model.noise import EncoderNoise
 from flexrt.model.plant import Mode, Plant, PlantParams, joint_frequency
@@ -20,24 +19,15 @@ from flexrt.sim.closed_loop import simulate, simulate_batch
 from flexrt.sim.compiled import build
 from flexrt.sim.tracing import TraceTooLong
 from flexrt.sim.trial import corner_factors, true_factors
+from tests.support.trueplant import EVERYTHING, SIM_ONLY, SINGLE
 
 DURATION = 0.3  # [s] 300 samples: every option has moved u by then
-DRIVE_TRAIN = ModeConfig(frequency_ratio=3.0, damping=0.02)
-LINK_MODE = ModeConfig(frequency_ratio=2.5, damping=0.05, inertia_fraction=0.3)
 OPTIONS: dict[str, dict[str, object]] = {
-    "torque_gain 0.7": {"torque_gain": 0.7},
-    "delay 1.5": {"delay_periods": 1.5},
-    "delay 2": {"delay_periods": 2.0},
-    "delay 2.3": {"delay_periods": 2.3},
-    "delay 0.5": {"delay_periods": 0.5},  # the simulation only: a drive applies a torque one period late at best
-    "drive_train": {"drive_train": DRIVE_TRAIN},
-    "link_mode": {"link_mode": LINK_MODE},
-    "encoder_noise": {"encoder_noise": 2.0, "noise_seed": 5},
+    **SINGLE, **SIM_ONLY,
     # all but the link mode: the combination the compiled trace still holds (8 states pass its line budget)
-    "combination": {"torque_gain": 0.7, "delay_periods": 2.3, "drive_train": DRIVE_TRAIN, "encoder_noise": 2.0,
-                    "noise_seed": 5},
+    "combination": {**EVERYTHING, "delay_periods": 2.3, "link_mode": None},
 }
-ALL = {**OPTIONS["combination"], "delay_periods": 1.5, "link_mode": LINK_MODE}
+ALL = EVERYTHING
 
 
 def _cfg(base: RunConfig, factors: np.ndarray | None = None, **plant: object) -> RunConfig:
