@@ -64,7 +64,8 @@ def pareto(points: list[Point]) -> list[Point]:
 def pick(front: list[Point], how: str, tv_max: float | None = None) -> Point:
     """The front's point for ``how`` (``knee``, ``min-e1``, ``max-tv`` with ``tv_max`` [N m/s])."""
     if not front:
-        raise PickError("no feasible design in the study yet: run more trials, or widen the tune: ranges")
+        raise PickError("no feasible design in the study yet: run more trials, widen the tune: ranges, or relax "
+                        "margins: (R1-R5, on by default)")
     if how == "min-e1":
         return front[0]
     if how == "max-tv":
