@@ -153,7 +153,9 @@ def main() -> int:
     if args.sampler == "cmaes":
         if not best:
             ap.error("--sampler cmaes starts from the best design of --enqueue-from: give a study with a feasible one")
-        sampler: Any = optuna.samplers.CmaEsSampler(x0=dict(best[0].params), sigma0=args.sigma, seed=args.seed)
+        with warnings.catch_warnings():  # x0 and sigma0 are deprecated since Optuna 4.9 (kept until 6, pyproject)
+            warnings.simplefilter("ignore", FutureWarning)
+            sampler: Any = optuna.samplers.CmaEsSampler(x0=dict(best[0].params), sigma0=args.sigma, seed=args.seed)
     else:
         sampler = optuna.samplers.TPESampler(seed=args.seed, multivariate=True)
     study = optuna.create_study(sampler=sampler, storage=args.storage, study_name=args.study,

@@ -97,17 +97,17 @@ controllers:
   # drive.pdo_layout compact_dual: config/two_encoder.yaml runs it); CMA-ES from robust_link's figures
   robust_dual:
     kind: cfb_delta
-    k: [16.969, 242.641, 22.238, 187.139]
-    kappa: 0.1207
-    filter: {wn: 416.9, zeta: 0.9, initialise: true}
+    k: [31.391, 253.518, 19.076, 404.958]
+    kappa: 0.09178
+    filter: {wn: 461.5, zeta: 0.9, initialise: true}
     predictor: true
-    torque_lowpass: 79.3        # rad/s
+    torque_lowpass: 46.2        # rad/s
     require_margins: true
     observer:
       friction_in_model: true
       delay_aware: true
       measure: [link, motor]
-      design: {pattern: butterworth, radius: 598.3}
+      design: {pattern: butterworth, radius: 639.2}
   smc:
     kind: smc_backstepping
     k: [53.1, 42.4, 51.7, 67.7]

@@ -42,10 +42,7 @@ def test_the_1khz_robust_designs_track_within_the_bound_at_every_corner(root: Pa
     cfg = load_config(root / "config" / "default.yaml")
     tr = run_trial(cfg, name, threads=1)
     assert tr.all_stable
-    worst = float(np.max(tr.rms_e1))
-    if worst > WORST_CORNER_BOUND[name]:
-        pytest.xfail(f"{name}: worst +/-15 % corner {1e3 * worst:.3f} mrad, above the issue's target "
-                     f"{1e3 * WORST_CORNER_BOUND[name]:.1f} mrad (the best the rule reached; docs/design.md Margins)")
+    assert float(np.max(tr.rms_e1)) <= WORST_CORNER_BOUND[name]  # P15 and the 16 corners
 
 
 def test_the_rule_script_with_margins_names_what_design_a_misses(root: Path) -> None:
