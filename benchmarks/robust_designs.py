@@ -2,8 +2,8 @@
 
     python benchmarks/robust_designs.py [CONFIG:CONTROLLER ...] [--monte-carlo 200] [--json]
 
-Default: design A, design E and the two robust designs of config/default.yaml at 1 kHz, and the designs of
-config/two_encoder_500hz.yaml and config/two_encoder_2khz.yaml. Per design, at its config's rate and CAN timing:
+Default: design A, design E and the two robust designs at each rate (config/default.yaml at 1 kHz,
+config/two_encoder_500hz.yaml and config/two_encoder_2khz.yaml). Per design, at its config's rate and CAN timing:
 
 - R1-R5 of the config's ``margins:`` section (:func:`flexrt.sim.robustness.requirements`), met or missed;
 - on the true plant (P15): the stable torque-gain range and the delay margin of the linearised loop
@@ -41,10 +41,8 @@ from flexrt.sim.montecarlo import run_monte_carlo  # noqa: E402
 from flexrt.sim.robustness import requirements  # noqa: E402
 from flexrt.sim.trial import run_trial  # noqa: E402
 
-DEFAULT = ["config/default.yaml:design_a", "config/default.yaml:design_e", "config/default.yaml:robust_link",
-           "config/default.yaml:robust_dual", "config/two_encoder_500hz.yaml:design_e",
-           "config/two_encoder_500hz.yaml:robust_dual", "config/two_encoder_2khz.yaml:design_e",
-           "config/two_encoder_2khz.yaml:robust_dual"]
+DEFAULT = [f"config/{c}.yaml:{n}" for c in ("default", "two_encoder_500hz", "two_encoder_2khz")
+           for n in ("design_a", "design_e", "robust_link", "robust_dual")]
 
 
 def only(cfg: RunConfig, name: str) -> RunConfig:

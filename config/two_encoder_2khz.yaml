@@ -12,6 +12,22 @@ controllers:
     torque_lowpass: 122.1       # rad/s
     observer:
       design: {pattern: butterworth, radius: 536.8}
+  # the robust designs redesigned for 2 kHz by the same rule and margins (benchmarks/rate_redesign.py --rate 2000
+  # --margins --wide --k-range 0.03 6, CMA-ES from the 1 kHz designs; docs/design.md "Margins")
+  robust_link:
+    k: [32.337, 242.475, 27.79, 181.119]
+    kappa: 0.01544
+    filter: {wn: 367.9}
+    torque_lowpass: 75.1        # rad/s
+    observer:
+      design: {pattern: butterworth, radius: 629.5}
+  robust_dual:
+    k: [35.289, 248.21, 28.492, 218.912]
+    kappa: 0.01544
+    filter: {wn: 404.6}
+    torque_lowpass: 65.9        # rad/s
+    observer:
+      design: {pattern: butterworth, radius: 600.9}
 # the watchdogs count periods: 40 at 2 kHz is the 20 ms that 20 are at 1 kHz
 emulator: {sync_timeout_periods: 40}
 hil: {max_missed: 40}

@@ -13,7 +13,8 @@ controllers:
     observer:
       design: {pattern: butterworth, radius: 362.5}
   # the robust designs redesigned for 500 Hz by the same rule and margins (benchmarks/rate_redesign.py --rate 500
-  # --margins --wide --k-range 0.03 6, CMA-ES from the 1 kHz designs; docs/design.md "Margins")
+  # --margins --wide --k-range 0.03 6, CMA-ES from the 1 kHz designs; docs/design.md "Margins"). robust_dual: the
+# best design of the search with TV <= 2.5 N m/s (the rule allows design A's 3.31 at 500 Hz: 3.04 mrad at 3.18)
   robust_link:
     k: [13.66, 241.575, 23.02, 162.65]
     kappa: 0.1144
@@ -21,3 +22,10 @@ controllers:
     torque_lowpass: 68.3        # rad/s
     observer:
       design: {pattern: butterworth, radius: 508.1}
+  robust_dual:
+    k: [23.596, 243.887, 10.652, 372.001]
+    kappa: 0.09389
+    filter: {wn: 543.6}
+    torque_lowpass: 45.0        # rad/s
+    observer:
+      design: {pattern: butterworth, radius: 715.7}
