@@ -124,6 +124,18 @@ identify: {excitation: multisine, amplitude: 0.3, band: [0.5, 12.0], duration: 2
            operating_point: 0.0, link_limits: [-0.45, 0.45], guard_margin: 0.05, hold_stiffness: 1.5,
            hold_damping: 0.05, seed: 1, holdout: 0.25}
 
+# the robustness a design is held to (docs/design.md "Margins"), each checked at the nominal plant and every
+# +/-`spread` corner: flexrt tune's and benchmarks/rate_redesign.py --margins' constraints, and what flexrt check
+# asks of a controller with require_margins: true. null turns one off.
+margins:
+  spread: 0.15
+  gain_nominal: [0.5, 2.0]      # R1: stable for every torque gain in this range at nominal ...
+  gain_corners: [0.7, 1.4]      # ... and in this one at every corner
+  delay_periods: 3.0            # R2: stable for every true delay up to this [periods]
+  min_damping: 0.1              # R3: every closed-loop mode at least this damping ratio
+  wide_spread: 0.30             # R4: stable at every corner of this wider spread
+  drive_train: {frequency_ratio: 3.0, damping: 0.02, inertia_fraction: 0.5}   # R5: with this motor-side mode
+
 metrics: {window: [2.0, 10.0]}
 bus: {interface: auto}
 # deadline 0.75 T: the loopback bus's SYNC -> TPDO is ~110 us p50, ~150 us p99 here (benchmarks/hop_latency.py),

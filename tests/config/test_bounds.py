@@ -160,7 +160,7 @@ def test_every_range_end_simulates_and_is_checked(root: Path) -> None:
                     for name in cfg.controllers:
                         simulate(cfg, name)
                     if path.startswith(("controllers.", "plant.")):
-                        check(cfg)
+                        check(cfg, margins=False)  # the radii (the margins' range ends: test_margins_at_range_ends)
             except Exception as e:  # noqa: BLE001 - collected, so that every failing end is listed
                 failures.append(f"{path} = {inside}: {type(e).__name__}: {e}")
     assert failures == []
