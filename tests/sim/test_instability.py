@@ -155,7 +155,10 @@ def test_the_trial_and_the_tuner_count_the_limit_cycle_as_failed(gain13) -> None
     assert not trial.diverged.any() and trial.unstable.tolist() == [True] + [False] * 16  # the corners are fine
     assert not trial.all_stable and trial.worst_rms_e1 == math.inf and trial.worst_tv == math.inf
     assert trial.rms_e1[0] == pytest.approx(0.0497, rel=0.05)  # bounded: today's figure, which looked fine
-    ev = evaluate(gain13, "design_e", 0.15, 0.999)  # the linearised check (nominal, corners) passes
+    # the tuner without its margins (design E misses R1-R5, which would keep it from being simulated at all)
+    off = dataclasses.replace(gain13.margins, gain_nominal=None, gain_corners=None, delay_periods=None,
+                              min_damping=None, wide_spread=None, drive_train=None)
+    ev = evaluate(dataclasses.replace(gain13, margins=off), "design_e", 0.15, 0.999)  # the linearised check passes
     assert ev.radius_worst < 0.999 and ev.diverged == 1 and not ev.feasible
     assert ev.rms_e1 == math.inf and ev.tv == math.inf and math.isfinite(ev.worst_corner_rms_e1)
 

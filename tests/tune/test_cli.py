@@ -117,7 +117,8 @@ def test_user_mistakes_are_one_line(tiny_config: Path, tmp_path: Path) -> None:
         ("--storage", str(tmp_path)): f"flexrt tune: --storage {tmp_path}: is a folder",
         ("--pick", "best"): "flexrt tune: --pick: must be knee, min-e1 or max-tv X, got 'best'",
         ("--pick", "max-tv"): "flexrt tune: --pick max-tv: needs the TV bound X",
-        ("--controller", "nope"): "flexrt tune: --controller: names no controller (have: design_a, design_e, smc)",
+        ("--controller", "nope"): "flexrt tune: --controller: names no controller (have: design_a, design_e, "
+                                  "robust_link, robust_dual, smc)",
         ("--workers", "0"): "flexrt tune: --workers: must be in [1, 256] processes, got 0",
     }
     for args, start in cases.items():
