@@ -54,7 +54,8 @@ def run_duration(cfg: RunConfig) -> float:
 
 
 def identification_config(cfg: RunConfig) -> RunConfig:
-    """``cfg`` as an identification run needs it: both encoders (``drive.pdo_layout: standard``), the reference
+    """``cfg`` as an identification run needs it: both encoders (``drive.pdo_layout: compact_dual``, the sample in
+    two TPDOs: ``standard`` takes three, and on a slow host its last one misses the collect deadline), the reference
     held at the operating point (the hold's target, watched by the master), the master's position limits set to
     ``identify.link_limits`` where none are configured (a stop behind the step's own guard), the run's length."""
     i = cfg.identify
@@ -63,7 +64,7 @@ def identification_config(cfg: RunConfig) -> RunConfig:
     hil = dataclasses.replace(cfg.hil, duration=run_duration(cfg),
                               position_limits=cfg.hil.position_limits or i.link_limits)
     return validate(dataclasses.replace(cfg, reference=ref, hil=hil,
-                                        drive=dataclasses.replace(cfg.drive, pdo_layout="standard")))
+                                        drive=dataclasses.replace(cfg.drive, pdo_layout="compact_dual")))
 
 
 class ExcitationStep:

@@ -99,11 +99,11 @@ def test_the_fit_never_reads_the_perturbation(soft: tuple) -> None:
         assert a["parameters"][name]["value"] == b["parameters"][name]["value"] == c["parameters"][name]["value"]
 
 
-def test_both_encoders_are_recorded_over_the_standard_layout(soft: tuple) -> None:
+def test_both_encoders_are_recorded_over_the_compact_dual_layout(soft: tuple) -> None:
     _, _, tmp = soft
     bench = _longest(tmp, "config.yaml").parent
     used = yaml.safe_load((bench / "config.yaml").read_text())
-    assert used["drive"]["pdo_layout"] == "standard"
+    assert used["drive"]["pdo_layout"] == "compact_dual"
     with np.load(bench / "records.npz") as r:
         ctl = r["k"] >= 0
         y, qm = r["y"][ctl], r["q1"][ctl]
