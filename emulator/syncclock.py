@@ -133,6 +133,12 @@ class SyncClock:
         self._seen_at = now
         self._alarm = False
 
+    def watchdog_due(self, enabled: bool) -> float | None:
+        """The drive time [s] :meth:`silent` turns True if no SYNC comes first (None: the watchdog is not armed)."""
+        if not enabled or self._alarm:
+            return None
+        return self._seen_at + self.timeout_periods * self.wall_period
+
     def silent(self, now: float, enabled: bool) -> bool:
         """True once when, ``enabled``, no SYNC came for more than ``timeout_periods`` SYNC periods (the
         watchdog re-arms with the next SYNC or :meth:`rearm`)."""
