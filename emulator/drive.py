@@ -54,7 +54,6 @@ from flexrt.protocol import cia301, cia402
 __all__ = ["DriveCounters", "DriveNode"]
 
 log = logging.getLogger(__name__)
-WATCHDOG_SLACK = 20e-6  # [s] past the SYNC watchdog's due time, so that the wake finds it expired
 
 
 class DriveNode:
@@ -155,15 +154,9 @@ class DriveNode:
         return self.device.torque_enabled
 
     def poll(self, timeout: float | None, max_batch: int = 32) -> int:
-        """Receive and handle up to ``max_batch`` frames (the first waits ``timeout`` [s], cut short where the SYNC
-        watchdog falls due: a drive's watchdog is a timer that fires on time, not at the next frame), then
-        :meth:`tick`."""
-        due = self.sync.watchdog_due(self.sm.enabled)
-        if due is not None:
-            left = max(due - self.clock(), 0.0) + WATCHDOG_SLACK
-            timeout = left if timeout is None else min(timeout, left)
+        """Receive and handle up to ``max_batch`` frames (the first waits up to ``timeout`` [s]), then :meth:`tick`."""
         n = 0
-        msg = self.rx.recv(timeout)
+        msg = self.rx.recv(self.sync.wait(timeout, self.clock(), self.sm.enabled))
         while msg is not None:
             self.on_message(msg, self.clock())
             n += 1

@@ -30,6 +30,7 @@ from flexrt.model.jitter import Jitter
 CATCH_UP_PERIODS = 3  # without SYNC for this long, the node keeps the torque ramp (and a wall-clock plant) going
 MAX_STEP = 1.0  # [s] longest single plant advance (a suspended process does not stall the node for minutes)
 MAX_STAMP_AGE = 0.5  # [s] a receive stamp older than this is not trusted for the latch time
+WATCHDOG_SLACK = 20e-6  # [s] past the watchdog's due time: the receive loop wakes to find it expired
 
 
 class SyncClock:
@@ -133,11 +134,13 @@ class SyncClock:
         self._seen_at = now
         self._alarm = False
 
-    def watchdog_due(self, enabled: bool) -> float | None:
-        """The drive time [s] :meth:`silent` turns True if no SYNC comes first (None: the watchdog is not armed)."""
+    def wait(self, timeout: float | None, now: float, enabled: bool) -> float | None:
+        """``timeout`` [s] (None: no limit) cut to the time left at drive time ``now`` until the watchdog falls due
+        (``enabled``, armed): a drive's watchdog is a timer that fires on time, not at the next frame received."""
         if not enabled or self._alarm:
-            return None
-        return self._seen_at + self.timeout_periods * self.wall_period
+            return timeout
+        left = max(self._seen_at + self.timeout_periods * self.wall_period - now, 0.0) + WATCHDOG_SLACK
+        return left if timeout is None else min(timeout, left)
 
     def silent(self, now: float, enabled: bool) -> bool:
         """True once when, ``enabled``, no SYNC came for more than ``timeout_periods`` SYNC periods (the
