@@ -75,7 +75,7 @@ controllers:
       delay_aware: true
       measure: [link, motor]
       design: {pattern: butterworth, radius: 514.6}
-  # robust_link: link encoder only (`flexrt hil` runs it with hil: {controller: robust_link}). Design A's structure, every
+  # robust_link: link encoder only, the bench's controller (hil.controller). Design A's structure, every
   # figure found by the per-rate rule under the margins below (docs/design.md "Margins"; `python
   # benchmarks/rate_redesign.py --rate 1000 --base design_a --margins --wide --k-range 0.03 6`, TPE then
   # --sampler cmaes from its best): stable for a torque gain of 0.5-2 (nominal) and 0.7-1.4 (every +/-15 % corner),
@@ -143,5 +143,5 @@ bus: {interface: auto}
 # next SYNC. Placement: bus server + emulator on CPU 0 (server above the drive), the loop alone on CPU 1.
 # poll_cpus: CPU 0, which carries every frame hop, idles by polling during the bench (a halted vCPU's wake-up is a
 # hypervisor round trip); CPU 1 keeps halting, because two never-idle vCPUs draw the host's throttling.
-hil: {controller: design_a, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,
+hil: {controller: robust_link, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,
       cpu: 1, bus_cpu: 0, bus_priority: 70, emulator_cpu: 0, emulator_priority: 60, poll_cpus: [0]}

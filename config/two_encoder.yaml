@@ -5,4 +5,4 @@ extends: default.yaml
 name: two_encoder
 drive:
   pdo_layout: compact_dual      # TPDO1 as compact, TPDO2 the motor encoder 0x6064: both angles each cycle
-hil: {controller: design_e}
+hil: {controller: robust_dual}

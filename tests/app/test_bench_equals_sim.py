@@ -31,10 +31,11 @@ from tests.support.drive import Serving
 from tests.support.lockstep import FakeTimer, LockstepBus, lockstep_config, poller
 
 
-def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls: dict[int, int] | None = None,
+def run_lockstep(cfg: RunConfig, out: Path, controller: str | None = None, stalls: dict[int, int] | None = None,
                  stop: str | None = None) -> tuple[Path, Path]:
     """Bring-up and the whole run of ``cfg`` with the real loop, step and emulated drive in lockstep on the virtual
-    bus (``stalls``: timer wait number -> periods lost before it); returns the records and plant record paths.
+    bus (``stalls``: timer wait number -> periods lost before it; ``controller`` None: ``hil.controller``); returns
+    the records and plant record paths.
     The run must complete, or with ``stop`` end in a SafetyStop matching that pattern (after its stop sequence)."""
     cfg = lockstep_config(cfg)
     channel = f"bench-sim-{uuid.uuid4().hex[:8]}"
@@ -49,7 +50,7 @@ def run_lockstep(cfg: RunConfig, out: Path, controller: str = "design_a", stalls
         with Serving(drive):
             session.bring_up()
         poller(drive)()
-        step = build_control_step(cfg, controller)
+        step = build_control_step(cfg, controller or cfg.hil.controller)
         loop = ControlLoop(cfg, loop_bus, step, drive_scaling(cfg), clock=clock)
         if stop is None:
             result = loop.run(FakeTimer(cfg.period, clock, stalls))
@@ -77,9 +78,11 @@ class Lockstep(NamedTuple):
 
 
 def lockstep_equals_sim(cfg: RunConfig, out: Path, periods: int | None = None,
-                        controller: str = "design_a") -> Lockstep:
+                        controller: str | None = None) -> Lockstep:
     """:func:`run_lockstep`, then its control rows held to the offline simulation bit for bit, link angle and
-    torque: the first ``periods`` of them, or (None) all of them against ``hil.duration`` of simulation."""
+    torque: the first ``periods`` of them, or (None) all of them against ``hil.duration`` of simulation.
+    ``controller`` None: ``hil.controller``."""
+    controller = controller or cfg.hil.controller
     records, plant = run_lockstep(cfg, out, controller)
     rec = np.load(records)
     ctl = rec["k"] >= 0

@@ -30,9 +30,9 @@ def test_mappings_merge_at_any_depth_and_other_values_replace() -> None:
 def test_two_encoder_is_default_with_three_changes(root: Path) -> None:
     default = load_config(root / "config" / "default.yaml")
     two = load_config(root / "config" / "two_encoder.yaml")
-    assert (two.name, two.drive.pdo_layout, two.hil.controller) == ("two_encoder", "compact_dual", "design_e")
+    assert (two.name, two.drive.pdo_layout, two.hil.controller) == ("two_encoder", "compact_dual", "robust_dual")
     same = dataclasses.replace(two, name=default.name, drive=dataclasses.replace(two.drive, pdo_layout="compact"),
-                               hil=dataclasses.replace(two.hil, controller="design_a"))
+                               hil=dataclasses.replace(two.hil, controller="robust_link"))
     assert same == default
 
 

@@ -20,8 +20,8 @@ GAP_AT, GAP = 1500, 12
 
 def config(recovery_step: float) -> RunConfig:
     cfg = load_config(ROOT / "config" / "default.yaml")
-    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, max_missed=1000, max_following_error=None,
-                                                            recovery_step=recovery_step))
+    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a", max_missed=1000,
+                                                            max_following_error=None, recovery_step=recovery_step))
 
 
 def torque(recovery_step: float, gap: int) -> tuple[np.ndarray, np.ndarray]:
@@ -60,8 +60,10 @@ def test_after_a_12_sample_gap_no_step_exceeds_the_bound(runs) -> None:
 
 def start_up_gap(track_steps: bool) -> Rig:
     """Three SYNCs unanswered inside design A's start-up transient (control sample ~7-9, the law stepping by
-    ~0.3 N m a sample), with the following-error watchdog on (0.5 rad)."""
+    ~0.3 N m a sample; the robust designs' torque low-pass keeps theirs below any bound), with the following-error
+    watchdog on (0.5 rad)."""
     cfg = load_config(ROOT / "config" / "default.yaml")
+    cfg = dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a"))
     step = build_control_step(cfg, cfg.hil_controller())
     step.track_steps = track_steps  # type: ignore[attr-defined]
     rig = Rig(cfg, duration=0.5, step=step)

@@ -96,6 +96,7 @@ def _data(root, observer: dict[str, Any], layout: str = "compact_dual") -> dict[
     data = yaml.safe_load((root / "config" / "default.yaml").read_text())
     data["controllers"]["design_a"]["observer"] = {"friction_in_model": True, "delay_aware": True, **observer}
     data["drive"]["pdo_layout"] = layout
+    data["hil"]["controller"] = "design_a"  # the bench's: its layout is checked against the motor encoder
     return data
 
 

@@ -1,8 +1,8 @@
 """The innovation gate (hil.innovation_gate, hil.innovation_growth): a sample whose link angle is off the observer's
 prediction far beyond what the plant can do is not used (at most 2 in a row); the step coasts instead and the row is
 flagged implausible (and missed). A frozen encoder on a moving arm stops the run naming it. Lockstep with the
-real emulated drive and design A, the default config; the drive's link encoder is made to glitch once, to keep an
-offset, or to stick while the arm moves fast."""
+real emulated drive and design A (named: the default config's bench controller is robust_link); the drive's link
+encoder is made to glitch once, to keep an offset, or to stick while the arm moves fast."""
 
 from __future__ import annotations
 
@@ -27,7 +27,8 @@ STUCK_AT = 6290  # SYNC number: t ~ 6.28 s, where the sine reference moves at ~2
 
 def config(gate: float = 0.02) -> RunConfig:
     cfg = load_config(ROOT / "config" / "default.yaml")
-    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, max_following_error=None, innovation_gate=gate))
+    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a", max_following_error=None,
+                                                            innovation_gate=gate))
 
 
 def rig_with_encoder(cfg: RunConfig, duration: float, link: Callable[[int, int], int]) -> Rig:
