@@ -163,7 +163,9 @@ CHECK_ROW = rf"{N} \| {N} \| {N} \| (stable|unstable) \|"
 
 FIGURES: tuple[Figure, ...] = (
     # README.md, "Reference results"
-    Figure("readme-design-a", RM, rf"\| design A \(default\) \| {ROW}", lambda s: s.row("default_runs", "design_a")),
+    Figure("readme-robust-link", RM, rf"\| robust_link \(the bench's\) \| {ROW}",
+           lambda s: s.row("default_runs", "robust_link")),
+    Figure("readme-design-a", RM, rf"\| design A \(reference\) \| {ROW}", lambda s: s.row("default_runs", "design_a")),
     Figure("readme-design-e", RM, rf"\| design E \(two encoders\) \| {ROW}",
            lambda s: s.row("default_runs", "design_e")),
     Figure("readme-smc", RM, rf"\| sliding-mode baseline \| {ROW}", lambda s: s.row("default_runs", "smc")),
