@@ -24,6 +24,7 @@ import yaml
 from flexrt.app.identify import fit_run, identify
 from flexrt.config import load_config, to_mapping
 from flexrt.ident.step import controller_view, identification_config
+from flexrt.master.records import FLAG_MISSED
 from tests.ident.test_fit import errors
 
 PLANTS = {"soft": {"I": 0.25, "J": -0.10, "K": -0.25, "MgL": 0.25},
@@ -106,9 +107,10 @@ def test_both_encoders_are_recorded_over_the_compact_dual_layout(soft: tuple) ->
     assert used["drive"]["pdo_layout"] == "compact_dual"
     with np.load(bench / "records.npz") as r:
         ctl = r["k"] >= 0
-        y, qm = r["y"][ctl], r["q1"][ctl]
+        y, qm, flags = r["y"][ctl], r["q1"][ctl], r["flags"][ctl]
         ok = np.isfinite(y)
-        assert ok.mean() > 0.95 and np.array_equal(ok, np.isfinite(qm))  # 0x6064 in every sample with the link
+        assert ok.sum() > 1000 and np.array_equal(ok, np.isfinite(qm))  # 0x6064 in every sample with the link
+        assert ((flags[~ok] & FLAG_MISSED) != 0).all()  # and every sample without them counted as missed
         assert np.nanmax(np.abs(y - qm)) < 0.05 and np.nanstd(y - qm) > 1e-4  # a joint that deflects
 
 
