@@ -31,7 +31,7 @@ from emulator.statemachine import StateMachine  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
 from flexrt.control.runtime import build_control_step  # noqa: E402
 from flexrt.master import pdomap  # noqa: E402
-from flexrt.master.loop import ControlLoop, Phase  # noqa: E402
+from flexrt.master.cycle.loop import ControlLoop, Phase  # noqa: E402
 from flexrt.model.build import drive_scaling  # noqa: E402
 from flexrt.protocol import cia301, codec  # noqa: E402
 

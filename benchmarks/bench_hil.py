@@ -17,8 +17,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flexrt.app.hil import run_hil  # noqa: E402
-from flexrt.app.report import describe  # noqa: E402
+from flexrt.app.bench.hil import run_hil  # noqa: E402
+from flexrt.app.bench.report import describe  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
 
 

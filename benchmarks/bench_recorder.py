@@ -30,7 +30,7 @@ from bench_cycle import CannedDrive  # noqa: E402
 from emulator.record import Recorder  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
 from flexrt.control.runtime import build_control_step  # noqa: E402
-from flexrt.master.loop import ControlLoop, Phase  # noqa: E402
+from flexrt.master.cycle.loop import ControlLoop, Phase  # noqa: E402
 from flexrt.master.records import FLUSH_INTERVAL, ROW, CycleRecords  # noqa: E402
 from flexrt.model.build import drive_scaling  # noqa: E402
 from flexrt.recording import plant  # noqa: E402

@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flexrt.app.stoplatency import torque_zero_after  # noqa: E402
+from benchmarks.stoplatency import torque_zero_after  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
 
 

@@ -37,8 +37,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flexrt.app.hil import EMULATOR_READY, READY_TIMEOUT  # noqa: E402
-from flexrt.app.processes import Child, child_env  # noqa: E402
+from flexrt.app.bench.hil import EMULATOR_READY, READY_TIMEOUT  # noqa: E402
+from flexrt.app.supervision.processes import Child, child_env  # noqa: E402
 from flexrt.bus.loopback import LoopbackServer  # noqa: E402
 
 DRIVES = ROOT.parent / "shared" / "drives"

@@ -35,7 +35,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flexrt.app.stampcheck import SOURCES, stamp_errors  # noqa: E402
+from benchmarks.stampcheck import SOURCES, stamp_errors  # noqa: E402
 from flexrt.config import load_config, to_mapping  # noqa: E402
 
 KEYS = ("rms_err_x2", "rms_err_x3", "rms_err_x4", "rms_err_lumped_d", "tv_tau", "rms_e1")

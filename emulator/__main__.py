@@ -27,7 +27,7 @@ from types import FrameType
 import can
 
 from emulator.drive import DriveNode
-from emulator.faults import FaultPlayer
+from emulator.faultplayer import FaultPlayer
 from emulator.record import stream_path
 from flexrt.config import load_config
 from flexrt.errors import BusError, ConfigError
@@ -111,7 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rc = 0
     drive: DriveNode | None = None
     try:
-        player = FaultPlayer(cfg.faults.drive_side(), bus)  # faults.schedule (emulator.faults); none: bus as is
+        player = FaultPlayer(cfg.faults.drive_side(), bus)  # faults.schedule (emulator.faultplayer); none: bus as is
         drive = DriveNode(cfg, player.bus, clock_mode=args.clock, node_id=args.node_id, eds=eds)
         player.attach(drive)
         if args.record:

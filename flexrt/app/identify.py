@@ -2,16 +2,16 @@
 
 Flow of :func:`identify`:
 
-1. the run's config (:func:`~flexrt.ident.step.identification_config`: both encoders, the hold's reference, the
+1. the run's config (:func:`~flexrt.ident.excitestep.identification_config`: both encoders, the hold's reference, the
    master's position limits, the length);
-2. the excitation through the real machinery: on the emulator, :func:`~flexrt.app.hil.run_hil` with the controller
+2. the excitation through the real machinery: on the emulator, :func:`~flexrt.app.bench.hil.run_hil` with the controller
    process as ``flexrt run --excite`` (bus, emulated drive, bring-up, timing, stop sequence and flight recorder as
    in ``flexrt hil``); on a real drive, :func:`~flexrt.app.run.execute` with the excitation step. Its run folder is
    ``DIR/bench``. A run a host stall stops early (the drive's or the master's watchdog, rightly) is followed by
    another for the excitation time left (``DIR/bench2``, ...; at most :data:`MAX_RUNS`), so that the total never
    exceeds ``identify.duration``; a stop by the position guard or any other cause is not;
 3. the fit (:func:`fit_pieces`) on the controller's records alone, with the config as the controller side sees it
-   (:func:`~flexrt.ident.step.controller_view`: no ``plant.perturbation``, the emulated arm's secret);
+   (:func:`~flexrt.ident.excitestep.controller_view`: no ``plant.perturbation``, the emulated arm's secret);
 4. ``identify.json``, ``identified.yaml``, ``validation.png``, ``excitation.png`` in ``DIR``.
 """
 
@@ -30,14 +30,14 @@ from flexrt.errors import IdentifyError
 from flexrt.ident import report
 from flexrt.ident.assess import assess
 from flexrt.ident.data import Excitation, load_run
-from flexrt.ident.fit import least_squares
-from flexrt.ident.step import (
+from flexrt.ident.excitestep import (
     ExcitationStep,
     controller_view,
     excitation_factory,
     identification_config,
     run_duration,
 )
+from flexrt.ident.fit import least_squares
 from flexrt.ident.validate import validate as validate_model
 from flexrt.model.build import drive_scaling, nominal_params
 from flexrt.model.scaling import TWO_PI
@@ -97,7 +97,7 @@ def _excite(run_cfg: RunConfig, config_path: Path, bench: Path, target: str, log
     """One excitation run into ``bench``; how it ended, if not completed."""
     duration = run_duration(run_cfg)
     if target == "emulator":
-        from flexrt.app.hil import run_hil
+        from flexrt.app.bench.hil import run_hil
 
         res = run_hil(run_cfg, config_path, bench, duration=duration, report=False, controller_args=("--excite",),
                       echo_children=False, log=log)

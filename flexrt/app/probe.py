@@ -1,13 +1,13 @@
 """``flexrt probe``: what a drive has, read over SDO uploads only, against what the config says of it.
 
 Contract: :func:`probe` sends nothing but SDO upload requests (initiate / segment) to ``drive.node_id`` - no NMT
-command, no SDO download, no SYNC, no PDO, no heartbeat - so the drive's NMT state and parameters are left as found.
-It reuses the bring-up's checks (:mod:`flexrt.master.drivechecks`, :mod:`flexrt.master.faults`,
-:func:`flexrt.master.pdoconfig.check_objects`) on a :class:`~flexrt.master.bringup.DriveSession` that never runs
-its bring-up: each :class:`~flexrt.errors.BringUpError` a check raises becomes one line of ``reasons`` and the
-other checks go on. ``reasons`` empty: this config would bring this drive up. An object that ``drive.sdo`` writes
-is judged by the value written there (bring-up writes before it checks), with a note of what the drive holds.
-A drive without cyclic synchronous torque (:class:`~flexrt.master.drivechecks.UnsupportedDriveError`) has that one
+command, no SDO download, no SYNC, no PDO, no heartbeat - so the drive's NMT state and parameters are left as found. It
+reuses the bring-up's checks (:mod:`flexrt.master.bringup.drivechecks`, :mod:`flexrt.master.bringup.faultreset`,
+:func:`flexrt.master.bringup.pdoconfig.check_objects`) on a :class:`~flexrt.master.bringup.session.DriveSession` that
+never runs its bring-up: each :class:`~flexrt.errors.BringUpError` a check raises becomes one line of ``reasons`` and
+the other checks go on. ``reasons`` empty: this config would bring this drive up. An object that ``drive.sdo`` writes is
+judged by the value written there (bring-up writes before it checks), with a note of what the drive holds. A drive
+without cyclic synchronous torque (:class:`~flexrt.master.bringup.drivechecks.UnsupportedDriveError`) has that one
 reason only: no setting helps.
 
 A drive that does not answer at all (dead bus, wrong node id) is one :class:`BringUpError` raised by :func:`probe`.
@@ -25,10 +25,10 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from flexrt.bus.resolve import open_bus, resolve_bus
 from flexrt.config import BusConfig, ObjectRef, RunConfig
 from flexrt.errors import BringUpError, BusError
-from flexrt.master import drivechecks, faults, pdoconfig
-from flexrt.master.bringup import DriveSession, settle_timeout
-from flexrt.master.dictionary import object_name
-from flexrt.master.sdoaccess import DriveSdo
+from flexrt.master.bringup import drivechecks, faultreset, pdoconfig
+from flexrt.master.bringup.dictionary import object_name
+from flexrt.master.bringup.sdoaccess import DriveSdo
+from flexrt.master.bringup.session import DriveSession, settle_timeout
 from flexrt.protocol import bustime, cia301
 from flexrt.protocol import cia402 as c
 
@@ -59,8 +59,8 @@ def probe(cfg: RunConfig, bus: can.BusABC, bitrate: float = DEFAULT_BITRATE) -> 
 
 
 def _alive(session: DriveSession) -> None:
-    """One upload of 0x1018:1: an abort is an answer too; no answer is the one line, with the likely cause from what
-    the bus carried meanwhile (:class:`~flexrt.master.buswatch.BusWatch`: error frames, heartbeats, other nodes)."""
+    """One upload of 0x1018:1: an abort is an answer too; no answer is the one line, with the likely cause from what the
+    bus carried meanwhile (:class:`~flexrt.master.bringup.buswatch.BusWatch`: error frames, heartbeats, other nodes)."""
     node, timeout = session.node_id, session.cfg.hil.sdo_timeout
     try:
         session.node.sdo.upload(cia301.OD_IDENTITY, 1)
@@ -103,7 +103,7 @@ def _report(cfg: RunConfig, sdo: DriveSdo, bitrate: float) -> dict[str, Any]:
         check(drivechecks.check_resolution, sdo, ref, counts, which)
     fault = _fault(sdo)
     try:
-        faults.clear_fault(sdo, False, settle_timeout(cfg))  # reset False: reads only
+        faultreset.clear_fault(sdo, False, settle_timeout(cfg))  # reset False: reads only
     except BringUpError as e:
         (sdo.notes if d.fault_reset else reasons).append(
             str(e) + (" (drive.fault_reset: true, bring-up resets it)" if d.fault_reset else ""))
@@ -187,13 +187,13 @@ def _fault(sdo: DriveSdo) -> dict[str, Any]:
     state = c.decode_state(sw) if sw is not None else None
     code = _value(sdo, c.OD_ERROR_CODE)
     try:
-        history = faults.error_history(sdo)
+        history = faultreset.error_history(sdo)
     except BringUpError:
         history = None
     return {"statusword": sw, "state": state.value if state else None, "error_code": code,
-            "error_code_text": faults.describe_code(code) if code is not None else None,
+            "error_code_text": faultreset.describe_code(code) if code is not None else None,
             "error_register": _value(sdo, cia301.OD_ERROR_REGISTER),
-            "history": None if history is None else [faults.describe_code(e & 0xFFFF) for e in history]}
+            "history": None if history is None else [faultreset.describe_code(e & 0xFFFF) for e in history]}
 
 
 def _pdos(sdo: DriveSdo, cfg: RunConfig, reasons: list[str]) -> list[dict[str, Any]]:

@@ -1,13 +1,13 @@
 """``flexrt run``: bring the drive up, run the control cycle on the CAN bus, stop safely, write the records.
 
-:func:`execute` writes ``records.npz`` (per-cycle records, see :mod:`flexrt.master.records`) and ``timing.json``
-into the output folder whatever happens, and returns the error (if any) for the caller to report. Two exceptions:
-a bus another master holds (:class:`~flexrt.app.claims.BenchBusy`, exit 2) writes nothing; an interruption is
+:func:`execute` writes ``records.npz`` (per-cycle records, see :mod:`flexrt.master.records`) and ``timing.json`` into
+the output folder whatever happens, and returns the error (if any) for the caller to report. Two exceptions: a bus
+another master holds (:class:`~flexrt.app.supervision.claims.BenchBusy`, exit 2) writes nothing; an interruption is
 re-raised after the files are written.
 
 Errors are named by their cause: a bus that fails under the loop (the hub gone, the interface down) is a
-:class:`~flexrt.errors.BusError` (exit 5) even where a watchdog saw it first; a watchdog stop right after a host
-stall names the stall (:mod:`flexrt.app.stalls`). A clean-up that fails (a dead bus's shutdown) is a note and
+:class:`~flexrt.errors.BusError` (exit 5) even where a watchdog saw it first; a watchdog stop right after a host stall
+names the stall (:mod:`flexrt.app.supervision.stalls`). A clean-up that fails (a dead bus's shutdown) is a note and
 never hides the run's own outcome or its files.
 """
 
@@ -20,17 +20,17 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from flexrt.app.causes import bus_gone, close_bus, collect_failures, name_the_cause
-from flexrt.app.causes import one_line as _one_line
-from flexrt.app.claims import BenchBusy, bus_claim
-from flexrt.app.interrupts import terminate_interrupts
+from flexrt.app.supervision.causes import bus_gone, close_bus, collect_failures, name_the_cause
+from flexrt.app.supervision.causes import one_line as _one_line
+from flexrt.app.supervision.claims import BenchBusy, bus_claim
+from flexrt.app.supervision.interrupts import terminate_interrupts
 from flexrt.bus.resolve import ResolvedBus, open_bus, resolve_bus
 from flexrt.config import RunConfig
-from flexrt.master.bringup import DriveSession, bringup_filters
-from flexrt.master.dryrun import DryRunReport, rehearse
-from flexrt.master.loop import ControlLoop, ControlStep, LoopResult, StepFactory, loop_filters, stop_on_signals
+from flexrt.master.bringup.dryrun import DryRunReport, rehearse
+from flexrt.master.bringup.release import release_drive
+from flexrt.master.bringup.session import DriveSession, bringup_filters
+from flexrt.master.cycle.loop import ControlLoop, ControlStep, LoopResult, StepFactory, loop_filters, stop_on_signals
 from flexrt.master.records import timing_summary
-from flexrt.master.release import release_drive
 from flexrt.model.build import drive_scaling
 from flexrt.rt.process import RealtimeReport, cpu_latency, enter_realtime, frozen_gc, leave_realtime
 from flexrt.rt.timer import make_timer
@@ -61,7 +61,8 @@ def default_step_factory(cfg: RunConfig, name: str) -> ControlStep:
 
 
 def dry_run(cfg: RunConfig, bus_cfg: Any = None) -> DryRunReport:
-    """``flexrt run --dry-run``: bring-up to NMT start, then the drive left as found (:mod:`flexrt.master.dryrun`)."""
+    """``flexrt run --dry-run``: bring-up to NMT start, then the drive left as found
+    (:mod:`flexrt.master.bringup.dryrun`)."""
     with terminate_interrupts(), resolve_bus(bus_cfg or cfg.bus) as resolved, \
             DriveSession(cfg, open_bus(resolved.config, bringup_filters(cfg.drive.node_id))) as session:
         return rehearse(session)
@@ -136,7 +137,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
                 result = loop.run(timer, first_deadline)
         except BaseException as e:  # noqa: BLE001 - reported after the records are written
             error = e
-            stopped_at = time.monotonic()  # the loop's stop sequence is done (host stalls: app/stalls.py)
+            stopped_at = time.monotonic()  # the loop's stop sequence is done (host stalls: app/supervision/stalls.py)
             gone = bus_gone(resolved, e)  # now, while the bus (and a hub we started) still stands
         finally:
             leave_realtime()

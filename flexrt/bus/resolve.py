@@ -98,7 +98,7 @@ def open_bus(bus_cfg: BusConfig, can_filters: list[dict[str, Any]] | None = None
     """A python-can Bus with interface, channel and options passed as-is; BusError (one line) if it fails.
 
     ``receive_own_messages``: the Bus gets back every frame it sends, in bus order (the control loop's evidence of
-    where its SYNC sat among the drive's frames: :mod:`flexrt.master.ownframes`).
+    where its SYNC sat among the drive's frames: :mod:`flexrt.master.cycle.ownframes`).
 
     ``auto`` is accepted only when vcan0 is up; otherwise resolve it first with :func:`resolve_bus` so that every
     Bus of a run shares the same loopback server.

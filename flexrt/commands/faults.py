@@ -1,6 +1,6 @@
 """``flexrt faults CONFIG [--out DIR] [--only NAME]``: the fault campaign, one short bench per row.
 
-Rows: ``faults.campaign`` of the config, else the standard campaign (:mod:`flexrt.app.faultrows`). Writes into
+Rows: ``faults.campaign`` of the config, else the standard campaign (:mod:`flexrt.app.campaign.rows`). Writes into
 ``--out`` (default ``runs/<name>-faults``) a run folder per row, ``faults.json`` and the table ``faults.md``, which
 is also printed. Exit 0 when every row passes, 1 when one fails, 2 for a bad input.
 """
@@ -26,13 +26,13 @@ def register(subparsers: Any) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
-    from flexrt.app.campaign import rows_of
+    from flexrt.app.campaign.runner import rows_of
 
     rows_of(cfg, args.only)  # a wrong --only is refused before anything is written
     out = args.out or Path("runs") / f"{cfg.name}-faults"
-    from flexrt.app.campaign import run_campaign
-    from flexrt.app.faulttable import table
-    from flexrt.app.interrupts import terminate_interrupts
+    from flexrt.app.campaign.runner import run_campaign
+    from flexrt.app.campaign.table import table
+    from flexrt.app.supervision.interrupts import terminate_interrupts
 
     # SIGTERM stops the campaign as Ctrl-C does: the bench stops cleanly; a campaign refused before its first row
     # (another bench running) leaves no folder

@@ -40,10 +40,10 @@ def handler(args: argparse.Namespace) -> int:
     emulated_extra_delay(cfg)  # a true delay the emulated drive cannot play: refused now, not by its process
     out = args.out or Path("runs") / f"{cfg.name}-hil"
     # the bench's modules only once the input is valid: a bad input is refused at once (commands/__init__.py)
-    from flexrt.app.hil import run_hil
-    from flexrt.app.interrupts import terminate_interrupts
-    from flexrt.app.report import describe
+    from flexrt.app.bench.hil import run_hil
+    from flexrt.app.bench.report import describe
     from flexrt.app.run import fmt_percentiles
+    from flexrt.app.supervision.interrupts import terminate_interrupts
 
     with run_folder(out, "--out" if args.out else "run folder"), terminate_interrupts():
         # SIGTERM stops the bench as Ctrl-C does: no child left, the run folder written

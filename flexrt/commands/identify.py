@@ -40,7 +40,7 @@ def handler(args: argparse.Namespace) -> int:
     cfg = dataclasses.replace(cfg, bus=bus_of(cfg.bus, args))
     out = args.out or Path("runs") / f"{cfg.name}-identify"
     from flexrt.app.identify import identify  # once the input is valid (commands/__init__.py)
-    from flexrt.app.interrupts import terminate_interrupts
+    from flexrt.app.supervision.interrupts import terminate_interrupts
     from flexrt.ident.report import table
 
     with run_folder(out, "--out" if args.out else "run folder"), terminate_interrupts():

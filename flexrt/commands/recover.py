@@ -31,7 +31,7 @@ def handler(args: argparse.Namespace) -> int:
         raise ConfigError(f"{out}: not a folder")
     if not any((out / f"{n}{suffix}").exists() for n in names for suffix in (".npz", ".stream")):
         raise ConfigError(f"{out}: no records.npz, plant.npz or their .stream: not a bench run folder")
-    from flexrt.app.recover import recover_run_folder  # once the input is valid (commands/__init__.py)
+    from flexrt.app.bench.recover import recover_run_folder  # once the input is valid (commands/__init__.py)
 
     lines = recover_run_folder(out)
     for line in lines:
@@ -40,8 +40,8 @@ def handler(args: argparse.Namespace) -> int:
         print("flexrt recover: nothing to recover (each .npz is there, or has no stream)")
     records, plant = out / "records.npz", out / "plant.npz"
     if (out / "config.yaml").exists() and records.exists() and plant.exists() and not (out / "metrics.json").exists():
-        from flexrt.app.hil import finish_run_folder
-        from flexrt.app.report import describe, plot_timing
+        from flexrt.app.bench.hil import finish_run_folder
+        from flexrt.app.bench.report import describe, plot_timing
         from flexrt.config import load_config
 
         cfg = load_config(out / "config.yaml")

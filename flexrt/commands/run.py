@@ -35,7 +35,7 @@ def register(subparsers: Any) -> None:
 def handler(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     if args.excite:  # the run as flexrt identify makes it (idempotent): both encoders, the hold's reference, length
-        from flexrt.ident.step import identification_config
+        from flexrt.ident.excitestep import identification_config
 
         cfg = identification_config(cfg)
     cfg = with_flags(cfg, {"hil.duration": ("--duration", args.duration)})
@@ -50,9 +50,9 @@ def handler(args: argparse.Namespace) -> int:
             raise failure
         return 0
     out = args.out or Path("runs") / f"{cfg.name}-run"
-    from flexrt.app.interrupts import terminate_interrupts
     from flexrt.app.run import execute, print_summary  # once the input is valid (commands/__init__.py)
-    from flexrt.ident.step import excitation_factory
+    from flexrt.app.supervision.interrupts import terminate_interrupts
+    from flexrt.ident.excitestep import excitation_factory
 
     # the whole command is the exit path's scope: a repeated SIGTERM (one per thread of a dying parent) cannot end
     # the process between the run's clean-up and its files

@@ -13,8 +13,8 @@ control start to within a cycle or two. A fault is one entry that names exactly 
           faults: [{at: 1.0, foreign_node: {frame: rpdo1, controlword: 0x0F, torque: 1.0}}]
 
 Who plays what: the drive-side kinds (:data:`DRIVE_KINDS`) are played by the emulator process
-(:mod:`emulator.faults`) in ``flexrt hil`` and ``flexrt faults`` alike; ``foreign_node`` by a node of its own on
-the bus and ``signal`` by the supervisor, both only under ``flexrt faults`` (:mod:`flexrt.app.campaign`).
+(:mod:`emulator.faultplayer`) in ``flexrt hil`` and ``flexrt faults`` alike; ``foreign_node`` by a node of its own on
+the bus and ``signal`` by the supervisor, both only under ``flexrt faults`` (:mod:`flexrt.app.campaign.runner`).
 Ranges of every numeric field: :data:`FAULT_BOUNDS` (registered in :mod:`flexrt.config.bounds`).
 """
 

@@ -13,7 +13,7 @@ clock; t_k = k T comes from the caller, and so does a time-stamped sample's offs
 First enable (``reset(y0)``, docs/design.md "First enable"): control starts where the arm is. The observer starts
 from rest at the measured link angle y0 (:func:`rest_state`) and the law tracks the reference shifted to start at
 y0 (:func:`~flexrt.model.build.make_reference`), the same offline (:func:`flexrt.sim.closed_loop.simulate`) and on
-the bus (:class:`flexrt.master.cycle.ControlCycle`), so that the two stay equal bit for bit.
+the bus (:class:`flexrt.master.cycle.phases.ControlCycle`), so that the two stay equal bit for bit.
 """
 
 from __future__ import annotations

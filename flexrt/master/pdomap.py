@@ -13,7 +13,7 @@ Four layouts (``drive.pdo_layout``):
 ``compact_stamped``
     ``compact``'s TPDO1, then a 4-byte TPDO2: the drive's high-resolution time stamp 0x1013 [us] of its SYNC
     latch (CiA 301), so the master knows when each sample was taken (``sensing.timestamps: drive``,
-    :mod:`flexrt.master.stamps`). One frame more per cycle (~0.1 ms of a 1 Mbit/s bus).
+    :mod:`flexrt.master.cycle.stamps`). One frame more per cycle (~0.1 ms of a 1 Mbit/s bus).
 
 ``compact_dual``
     ``compact``'s TPDO1, then a 4-byte TPDO2: the motor encoder, position actual 0x6064 [counts], latched on the same
@@ -22,7 +22,7 @@ Four layouts (``drive.pdo_layout``):
 
 RPDO1 (controlword, target torque) is the same in all. The mapping entries are CiA 301's
 ``index << 16 | subindex << 8 | bits``; each TPDO's fields name slots of the sample (:data:`SAMPLE_FIELDS`,
-:mod:`flexrt.master.sample`).
+:mod:`flexrt.master.cycle.sample`).
 
 The link encoder is the object ``drive.link_position`` names (``link``: 0x60E4:1 by default, Elmo's 0x20A0:0, ...),
 INTEGER32 by contract in both layouts, so the payload layouts (:mod:`flexrt.protocol.codec`) do not depend on it:

@@ -15,7 +15,7 @@ from flexrt.errors import ConfigError
 from flexrt.model.noise import EncoderNoise
 from flexrt.model.plant import Mode, Plant, PlantParams, joint_frequency
 from flexrt.model.scaling import Scaling
-from flexrt.model.signals import (
+from flexrt.model.trajectories import (
     RampedReference,
     SineDisturbance,
     SineReference,
@@ -46,7 +46,7 @@ def make_reference(cfg: RunConfig, y0: float | None = None) -> Reference:
 
     ``y0`` [rad]: the link angle measured when control starts (sample k = 0). The reference then starts there:
     x1d(t) + (y0 - x1d(0)) (1 - b(t / T_r)), the shift ramped out over T_r = ``reference.ramp_in`` [s] by a C4-smooth
-    step (:class:`~flexrt.model.signals.RampedReference`). The very x1d object when y0 is None, when y0 = x1d(0) (a
+    step (:class:`~flexrt.model.trajectories.RampedReference`). The very x1d object when y0 is None, when y0 = x1d(0) (a
     no-op, bit for bit) or with ``ramp_in`` null (the reference as configured, a jump if the arm is elsewhere).
     """
     r = cfg.reference

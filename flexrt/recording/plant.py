@@ -1,7 +1,7 @@
 """The emulated drive's row: what the drive did and the true plant behind it, one row per SYNC or drive event.
 
 Written by the emulator (:mod:`emulator.record`) to ``plant.stream`` as the run goes, and to ``plant.npz`` at its
-end; read back by the run-folder tooling (:mod:`flexrt.app.recover`). Fields (SI units):
+end; read back by the run-folder tooling (:mod:`flexrt.app.bench.recover`). Fields (SI units):
 
 ==================== ======= ===========================================================================
 field                type    meaning

@@ -2,7 +2,7 @@
 
 - a plain path (the default: ``study.log`` inside ``--out``): Optuna's JournalStorage on a file, appended under its
   lock (an atomic symlink), so that local processes (``--workers N``) and machines sharing a network file system
-  can share it; with a heartbeat (:mod:`flexrt.tune.heartbeat`), so that a killed worker's trial is failed: at
+  can share it; with a heartbeat (:mod:`flexrt.tune.liveness`), so that a killed worker's trial is failed: at
   once when it ran on this machine, otherwise after the grace period;
 - ``sqlite:///PATH``: Optuna's RDBStorage on SQLite (one machine; no heartbeat: a killed worker's trial stays
   RUNNING);
@@ -54,7 +54,7 @@ def open_storage(url: str) -> Any:
                 raise StorageError(f"{label}: is a folder (give a file, e.g. {path / 'study.log'})")
             if not path.parent.is_dir():
                 raise StorageError(f"{label}: no folder {path.parent}")
-            from flexrt.tune.heartbeat import HeartbeatJournalStorage
+            from flexrt.tune.liveness import HeartbeatJournalStorage
 
             return HeartbeatJournalStorage(JournalFileBackend(str(path)), HEARTBEAT_S, GRACE_S, _retry())
         name = scheme.group(1).lower()
@@ -98,7 +98,7 @@ def _rdb(url: str, scheme: str) -> Any:
 def _retry() -> Any:
     """The stale-trial callback: a dead worker's trial is queued again (WAITING, the same parameters; its system
     attribute ``failed_trial`` names the first try), so that a resumed study runs the design it lost."""
-    from flexrt.tune.heartbeat import RetryStale
+    from flexrt.tune.liveness import RetryStale
 
     return RetryStale(RETRIES)
 

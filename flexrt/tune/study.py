@@ -31,7 +31,7 @@ import numpy as np
 
 from flexrt.config import RunConfig, to_mapping
 from flexrt.errors import FlexrtError
-from flexrt.rt.signals import handling
+from flexrt.rt.sighandlers import handling
 from flexrt.tune import space
 from flexrt.tune.objective import asked_margins, evaluate
 from flexrt.tune.storage import open_storage
@@ -105,7 +105,7 @@ def fail_stale_trials(study: Any) -> None:
     trial too; a resumed study needs it before its count."""
     import optuna
 
-    own = getattr(study._storage, "fail_stale_trials", None)  # the journal's heartbeat (flexrt.tune.heartbeat)
+    own = getattr(study._storage, "fail_stale_trials", None)  # the journal's heartbeat (flexrt.tune.liveness)
     if own is not None:
         own(study)
         return

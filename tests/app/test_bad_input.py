@@ -168,7 +168,7 @@ def test_hil_refuses_at_load_before_any_process(root: Path, tmp_path: Path) -> N
 
 def test_a_second_bench_leaves_no_folder(root: Path, tmp_path: Path) -> None:
     """Refused by the bench lock after every input was valid: the run never started, its folder is removed."""
-    from flexrt.app.claims import BENCH
+    from flexrt.app.supervision.claims import BENCH
     from flexrt.rt.lock import acquire
 
     locks = tmp_path / "locks"

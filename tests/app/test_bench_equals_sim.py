@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 
 from emulator.drive import DriveNode
-from flexrt.app.report import finish_bench_folder
+from flexrt.app.bench.report import finish_bench_folder
 from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig, RunConfig, load_config
 from flexrt.control.runtime import build_control_step
 from flexrt.errors import SafetyStop
-from flexrt.master.bringup import DriveSession, bringup_filters
-from flexrt.master.loop import ControlLoop, loop_filters
+from flexrt.master.bringup.session import DriveSession, bringup_filters
+from flexrt.master.cycle.loop import ControlLoop, loop_filters
 from flexrt.model.build import drive_scaling
 from flexrt.sim.closed_loop import simulate
 from tests.support.clock import FakeClock

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from emulator.drive import DriveNode
-from flexrt.app.report import bench_trace, finish_bench_folder
+from flexrt.app.bench.report import bench_trace, finish_bench_folder
 from flexrt.config import RunConfig, load_config
 from flexrt.errors import ConfigError
 from flexrt.sim.closed_loop import simulate

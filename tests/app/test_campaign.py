@@ -1,5 +1,5 @@
 """The fault campaign: each standard row is a real `flexrt hil` bench (emulator and controller processes on the
-embedded bus) with its fault injected, measured from its run folder and judged (flexrt.app.campaign).
+embedded bus) with its fault injected, measured from its run folder and judged (flexrt.app.campaign.runner).
 
 A row's verdict is the one the README's table shows: detection within the row's bound, the reaction, zero torque
 after it (the drive's own rows), records readable to within 100 ms of the fault, no process left. Rows that fail
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from flexrt.app.campaign import LiveStatus, run_row
-from flexrt.app.faultrows import standard_rows
+from flexrt.app.campaign.rows import standard_rows
+from flexrt.app.campaign.runner import LiveStatus, run_row
 from flexrt.config import load_config
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -68,7 +68,7 @@ def test_the_command_writes_the_table_and_exits_2_on_a_wrong_row(tmp_path: Path)
 
 
 def test_the_injector_learns_the_bench_from_the_hil_parent_lines(tmp_path: Path) -> None:
-    from flexrt.app.injector import Injector
+    from flexrt.app.campaign.injector import Injector
 
     inj = Injector((), tmp_path, load_config(CONFIG), 1.0)
     for line in ("flexrt hil: bus remote:ws://127.0.0.1:42133/ (embedded loopback hub, python-can-remote protocol, "
@@ -80,7 +80,7 @@ def test_the_injector_learns_the_bench_from_the_hil_parent_lines(tmp_path: Path)
 
 
 def test_an_orphan_is_any_live_process_naming_the_row_folder(tmp_path: Path) -> None:
-    from flexrt.app.faultcheck import survivors
+    from flexrt.app.campaign.check import survivors
 
     row = tmp_path / "row"
     proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)", str(row / "plant.npz")])

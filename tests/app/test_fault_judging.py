@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexrt.app.faultcheck import Evidence, measure
-from flexrt.app.faultrows import Expect, judge
+from flexrt.app.campaign.check import Evidence, measure
+from flexrt.app.campaign.rows import Expect, judge
 from flexrt.master.records import FLAG_MISSED, FLAG_STOPPING, ROW
 
 PERIOD = 1e-3

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-import flexrt.app.hil as hil
+import flexrt.app.bench.hil as hil
 from emulator.__main__ import READY_LINE
 from flexrt.app.run import execute
 from flexrt.bus.loopback import LoopbackServer

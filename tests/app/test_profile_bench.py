@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import flexrt.app.hil as hil
+import flexrt.app.bench.hil as hil
 from benchmarks.profile_bench import NO_PROFILE, PROFILES, make_config
 from flexrt.config import RunConfig, load_config
 from tests.app.test_bench_equals_sim import lockstep_equals_sim

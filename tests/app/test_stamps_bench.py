@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import flexrt.app.hil as hil
-from flexrt.app.stampcheck import latch_per_row, stamp_errors
+import flexrt.app.bench.hil as hil
+from benchmarks.stampcheck import latch_per_row, stamp_errors
 from flexrt.config import load_config
 
 ROOT = Path(__file__).resolve().parents[2]

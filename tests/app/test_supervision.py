@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexrt.app.interrupts import Terminated, forwarding_interrupts, terminate_interrupts
-from flexrt.app.stalls import controller_stall, explain_stop
-from flexrt.app.stoplatency import torque_zero_after
+from benchmarks.stoplatency import torque_zero_after
+from flexrt.app.supervision.interrupts import Terminated, forwarding_interrupts, terminate_interrupts
+from flexrt.app.supervision.stalls import controller_stall, explain_stop
 from flexrt.errors import BusError
 from flexrt.master.records import FLAG_STOPPING
 from flexrt.rt.process import CPU_RESUME_LATENCY
@@ -251,7 +251,7 @@ def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: 
     if before is not None:
         assert qos.read_text() == before
     # the controller's own exit path ran to its end: its stop sequence (torque 0) is in records.npz, timing.json
-    # and its log are written, though a SIGTERM comes per thread of the dead parent (flexrt.rt.signals)
+    # and its log are written, though a SIGTERM comes per thread of the dead parent (flexrt.rt.sighandlers)
     with np.load(out / "records.npz") as npz:
         k, u = npz["k"], npz["u"]
     assert (k >= 0).sum() > 300 and u[-1] == 0.0

@@ -47,7 +47,7 @@ def test_against_the_emulators_sync_clock_the_controller_uses_no_stamps() -> Non
     """The sync clock's plant latches on the k T grid however late the SYNC: a stamp would correct an error the
     samples do not have, so the stamps configured are not used there (the default config's sync_echo included),
     and bench and offline stay equal bit for bit. On the wall clock (and on a real drive) they are."""
-    from flexrt.master.stamps import stamp_mode
+    from flexrt.master.cycle.stamps import stamp_mode
 
     for source in ("sync_send", "sync_echo", "drive"):
         layout = {"pdo_layout": "compact_stamped"} if source == "drive" else {}

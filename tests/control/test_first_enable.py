@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexrt.app.report import finish_bench_folder
+from flexrt.app.bench.report import finish_bench_folder
 from flexrt.config import ReferenceConfig, RunConfig, load_config
 from flexrt.control.runtime import ControlStep, rest_state
 from flexrt.model.build import make_reference, true_params
-from flexrt.model.signals import RampedReference, SineReference
+from flexrt.model.trajectories import RampedReference, SineReference
 from flexrt.sim.closed_loop import simulate
 from tests.app.test_bench_equals_sim import lockstep_equals_sim, run_lockstep
 

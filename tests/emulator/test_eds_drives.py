@@ -22,7 +22,7 @@ from emulator.drive import DriveNode
 from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig, RunConfig
 from flexrt.errors import BringUpError, ConfigError
-from flexrt.master.bringup import DriveSession, bringup_filters
+from flexrt.master.bringup.session import DriveSession, bringup_filters
 from flexrt.protocol import cia301, cia402, codec
 from flexrt.protocol.cia301 import mapping
 from tests.support.config import CST_DRIVES, REAL_DRIVES, drive_config, make_config, real_drive

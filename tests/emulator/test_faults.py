@@ -1,4 +1,4 @@
-"""Drive-side fault injection (emulator.faults) in lockstep: the drive on a virtual bus behind its FaultPlayer.
+"""Drive-side fault injection (emulator.faultplayer) in lockstep: the drive on a virtual bus behind its FaultPlayer.
 
 Each test enables the drive (plant clock ``sync``: control time advances one period per SYNC), runs cycles past
 the fault's control time and checks what the drive really put on the bus against what it applied.
@@ -15,7 +15,7 @@ import pytest
 
 from emulator import od
 from emulator.drive import DriveNode
-from emulator.faults import EMCY_OVERCURRENT_OUTPUT, K_TORQUE_ACTUAL, FaultPlayer
+from emulator.faultplayer import EMCY_OVERCURRENT_OUTPUT, K_TORQUE_ACTUAL, FaultPlayer
 from flexrt.config import from_mapping
 from flexrt.config.faults import Fault
 from flexrt.errors import ConfigError

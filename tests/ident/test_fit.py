@@ -14,8 +14,8 @@ from flexrt.app.identify import fit_run
 from flexrt.config import load_config
 from flexrt.config.identify import IdentifyConfig
 from flexrt.errors import ConfigError, IdentifyError
-from flexrt.ident.signals import excitation
-from flexrt.ident.step import controller_view, identification_config
+from flexrt.ident.excitation import excitation
+from flexrt.ident.excitestep import controller_view, identification_config
 from flexrt.model.build import true_params
 from tests.support.excite import excite_offline
 

@@ -23,7 +23,7 @@ import yaml
 
 from flexrt.app.identify import fit_run, identify
 from flexrt.config import load_config, to_mapping
-from flexrt.ident.step import controller_view, identification_config
+from flexrt.ident.excitestep import controller_view, identification_config
 from flexrt.master.records import FLAG_MISSED
 from tests.ident.test_fit import errors
 

@@ -23,7 +23,7 @@ from emulator.od import EDS_PATH
 from flexrt.bus.resolve import open_bus
 from flexrt.config import BusConfig, RunConfig
 from flexrt.errors import BringUpError
-from flexrt.master.bringup import MASTER_NODE_ID, DriveSession, bringup_filters
+from flexrt.master.bringup.session import MASTER_NODE_ID, DriveSession, bringup_filters
 from flexrt.protocol import cia301
 from flexrt.protocol import cia402 as c
 from flexrt.protocol.cia301 import mapping

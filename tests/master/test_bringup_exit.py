@@ -28,7 +28,7 @@ from emulator.nmt import NmtState
 from flexrt.app.run import execute
 from flexrt.config import BusConfig, RunConfig
 from flexrt.errors import BringUpError, SafetyStop
-from flexrt.master.release import release_drive
+from flexrt.master.bringup.release import release_drive
 from flexrt.protocol import cia301
 from flexrt.protocol import cia402 as c
 from tests.support.config import make_config

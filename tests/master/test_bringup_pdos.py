@@ -1,9 +1,9 @@
 """PDO configuration details: a mapping parameter an EDS declares as an ARRAY, and what canopen's PDO read costs.
 
-canopen's ``PdoMap.save`` writes no mapping entry into an ARRAY-typed mapping parameter (it iterates the entries up
-to sub 0 just after setting sub 0 to 0), so the drive keeps its old entries under the new count;
-:class:`flexrt.master.dictionary.DriveDictionary` re-declares such parameters as RECORDs. Tested on the emulator's own
-EDS with 0x1A00 turned into an ARRAY, which the emulated drive plays too.
+canopen's ``PdoMap.save`` writes no mapping entry into an ARRAY-typed mapping parameter (it iterates the entries up to
+sub 0 just after setting sub 0 to 0), so the drive keeps its old entries under the new count;
+:class:`flexrt.master.bringup.dictionary.DriveDictionary` re-declares such parameters as RECORDs. Tested on the
+emulator's own EDS with 0x1A00 turned into an ARRAY, which the emulated drive plays too.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from canopen import objectdictionary as odt
 
 from emulator.nmt import NmtState
 from emulator.od import EDS_PATH
-from flexrt.master.dictionary import DriveDictionary
-from flexrt.master.pdoconfig import learn_cob_id
-from flexrt.master.sdoaccess import DriveSdo
+from flexrt.master.bringup.dictionary import DriveDictionary
+from flexrt.master.bringup.pdoconfig import learn_cob_id
+from flexrt.master.bringup.sdoaccess import DriveSdo
 from tests.master.test_bringup import Parts, parts_factory
 from tests.support.config import drive_config, make_config
 from tests.support.drive import Bench

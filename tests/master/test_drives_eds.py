@@ -21,7 +21,7 @@ from emulator.nmt import NmtState
 from flexrt.config import ObjectRef, RunConfig, load_config
 from flexrt.errors import BringUpError
 from flexrt.master import pdomap
-from flexrt.master.bringup import DriveInfo
+from flexrt.master.bringup.session import DriveInfo
 from flexrt.protocol import cia301
 from flexrt.protocol import cia402 as c
 from tests.app.test_bench_equals_sim import lockstep_equals_sim

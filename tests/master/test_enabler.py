@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from flexrt.errors import BringUpError
-from flexrt.master.enabler import Enabler
+from flexrt.master.cycle.enabler import Enabler
 from flexrt.protocol import cia402 as c
 from flexrt.protocol.cia402 import STATUS_BITS, DriveState
 

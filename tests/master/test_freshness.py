@@ -148,7 +148,7 @@ def test_a_bus_that_echoes_nothing_falls_back_to_receive_stamps_and_says_so(rig_
 def test_the_intruders_frame_is_named_even_when_taken_for_an_echo_first() -> None:
     """Hub-style count: a foreign SYNC that comes while the loop's own echo is outstanding is taken for it; the
     real echo then has none outstanding and is the one reported."""
-    from flexrt.master.ownframes import OwnFrames
+    from flexrt.master.cycle.ownframes import OwnFrames
     own = OwnFrames(1)
     own.sent(cia301.SYNC_ID)
     sync = can.Message(arbitration_id=cia301.SYNC_ID, data=b"", is_extended_id=False, is_rx=True)

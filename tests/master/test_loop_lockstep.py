@@ -23,9 +23,9 @@ from flexrt.bus.resolve import exact_filters, open_bus
 from flexrt.config import BusConfig, RunConfig
 from flexrt.control.runtime import build_control_step
 from flexrt.errors import BringUpError, SafetyStop
-from flexrt.master.bringup import DriveSession, bringup_filters
-from flexrt.master.loop import ControlLoop, ControlStep, Phase, loop_filters
-from flexrt.master.ownframes import OwnFrames
+from flexrt.master.bringup.session import DriveSession, bringup_filters
+from flexrt.master.cycle.loop import ControlLoop, ControlStep, Phase, loop_filters
+from flexrt.master.cycle.ownframes import OwnFrames
 from flexrt.master.records import (
     FLAG_BAD_FRAME,
     FLAG_LATE_FRAME,

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from flexrt.master import pdomap
+from flexrt.master.cycle.sample import SampleAssembler
 from flexrt.master.records import FLAG_BAD_FRAME, FLAG_LATE_FRAME
-from flexrt.master.sample import SampleAssembler
 from flexrt.protocol import codec
 
 SYNC_AT = 1000.0  # host time [s] of this cycle's SYNC

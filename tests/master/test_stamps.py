@@ -1,4 +1,4 @@
-"""The sample offsets of the loop's SYNC stamps (flexrt.master.stamps): pure arithmetic on given stamps."""
+"""The sample offsets of the loop's SYNC stamps (flexrt.master.cycle.stamps): pure arithmetic on given stamps."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from flexrt.master.stamps import MIN_FIT, SampleStamps
+from flexrt.master.cycle.stamps import MIN_FIT, SampleStamps
 
 T = 1e-3
 NAN = math.nan

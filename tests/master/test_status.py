@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import re
 
-from flexrt.master.status import StatusLine
+from flexrt.master.cycle.status import StatusLine
 from tests.master.test_loop_lockstep import Rig
 from tests.support.config import make_config
 

@@ -7,7 +7,7 @@ import math
 import can
 
 from flexrt.errors import SafetyStop
-from flexrt.master import watchdogs as w
+from flexrt.master.cycle import watchdogs as w
 from flexrt.protocol import cia301
 from flexrt.protocol.cia402 import STATUS_BITS, SW_REMOTE, DriveState
 

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from flexrt.model.plant import Plant, PlantParams, energy, friction
-from flexrt.model.signals import SineReference, SmoothStepReference
+from flexrt.model.trajectories import SineReference, SmoothStepReference
 
 
 def test_energy_conserved_without_friction_input_or_gravity() -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from flexrt.config import RunConfig
-from flexrt.ident.step import ExcitationStep, controller_view, identification_config, run_duration
+from flexrt.ident.excitestep import ExcitationStep, controller_view, identification_config, run_duration
 from flexrt.model.build import drive_scaling, make_plant
 
 

@@ -14,8 +14,8 @@ from typing import Any
 import optuna
 import pytest
 
-from flexrt.tune import heartbeat
-from flexrt.tune.heartbeat import KEY, HeartbeatJournalStorage
+from flexrt.tune import liveness
+from flexrt.tune.liveness import KEY, HeartbeatJournalStorage
 from tests.tune.conftest import trials_of, tune_cmd, tune_here
 
 STUDY = "default-design_a"
@@ -102,7 +102,7 @@ def test_a_trial_is_stale_when_its_process_is_gone_here_or_silent_past_the_grace
         running_trial: tuple[HeartbeatJournalStorage, Any], age: float, space: str, pid: str, stale: bool) -> None:
     storage, trial = running_trial
     gone = _dead_pid()
-    beat = {"time": time.time() - age, "space": heartbeat.process_space() if space == "here" else "another/1",
+    beat = {"time": time.time() - age, "space": liveness.process_space() if space == "here" else "another/1",
             "pid": os.getpid() if pid == "self" else gone}
     storage.set_trial_system_attr(trial._trial_id, KEY, beat)
     assert storage._get_stale_trial_ids(trial.study._study_id) == ([trial._trial_id] if stale else [])
@@ -112,7 +112,7 @@ def test_the_heartbeat_thread_records_this_process(running_trial: tuple[Heartbea
     storage, trial = running_trial
     storage.record_heartbeat(trial._trial_id)
     beat = storage.get_trial(trial._trial_id).system_attrs[KEY]
-    assert beat["pid"] == os.getpid() and beat["space"] == heartbeat.process_space()
+    assert beat["pid"] == os.getpid() and beat["space"] == liveness.process_space()
     assert abs(beat["time"] - time.time()) < 60
     assert storage._get_stale_trial_ids(trial.study._study_id) == []
 
@@ -120,7 +120,7 @@ def test_the_heartbeat_thread_records_this_process(running_trial: tuple[Heartbea
 def _dead_pid() -> int:
     p = subprocess.Popen(["true"])  # noqa: S607
     p.wait()
-    assert not heartbeat.alive(p.pid)
+    assert not liveness.alive(p.pid)
     return p.pid
 
 
@@ -179,7 +179,7 @@ class _Pid:
 
     def wait(self, timeout: float | None = None) -> None:
         deadline = time.monotonic() + (timeout or 30.0)
-        while heartbeat.alive(self.pid) and time.monotonic() < deadline:  # (a zombie counts as gone)
+        while liveness.alive(self.pid) and time.monotonic() < deadline:  # (a zombie counts as gone)
             time.sleep(0.05)
 
 
@@ -190,7 +190,7 @@ def test_a_zombie_is_not_alive() -> None:
         assert time.monotonic() < deadline
         time.sleep(0.01)
     try:
-        assert not heartbeat.alive(p.pid)
-        assert heartbeat.alive(os.getpid())
+        assert not liveness.alive(p.pid)
+        assert liveness.alive(os.getpid())
     finally:
         p.wait()

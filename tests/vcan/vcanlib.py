@@ -24,7 +24,7 @@ from typing import Any
 
 import pytest
 
-from flexrt.app.processes import Child
+from flexrt.app.supervision.processes import Child
 
 ROOT = Path(__file__).resolve().parents[2]
 CHANNEL = os.environ.get("FLEXRT_VCAN_CHANNEL", "vcan0")
@@ -229,8 +229,8 @@ class Candump:
 
 
 class Proc(Child):
-    """The bench's own :class:`flexrt.app.hil.Child` (own process group, output into a log file and kept as lines),
-    with this tier's environment and a wait for a line."""
+    """The bench's own :class:`flexrt.app.bench.hil.Child` (own process group, output into a log file and kept as
+    lines), with this tier's environment and a wait for a line."""
 
     def __init__(self, name: str, cmd: list[str], log: Path, env: dict[str, str]) -> None:
         super().__init__(name, cmd, log)

@@ -1,0 +1,2 @@
+"""The bench (``flexrt hil``): bus, emulator and controller started, stopped, and the run folder finished.
+"""

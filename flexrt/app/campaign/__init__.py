@@ -1,0 +1,2 @@
+"""The fault campaign: rows, injection, measurement and the table (``flexrt faults``).
+"""

@@ -1,0 +1,136 @@
+"""Host stalls: a stop that a gap in the processes' own scheduling caused is reported as that gap, with its length.
+
+When the whole machine stalls (a VM whose vCPUs the host did not run for tens of milliseconds), the drive's
+communication watchdogs fire as they would on a real drive (EMCY 0x8250 RPDO timeout, 0x8130 heartbeat loss), or
+the controller counts missed samples; the watchdog's own message then blames the master. Each process can tell
+from its own scheduling instead:
+
+- the controller, from its records: a cycle woke ``skipped`` whole periods plus ``wake_lateness_us`` after its
+  deadline. :func:`controller_stall` finds such a gap (at least :data:`MIN_STALL`) that ended at most
+  :data:`STOP_WINDOW` before the stop; ``flexrt run`` then says ``host stall of 48 ms at t=3.21 s: the controller
+  was frozen; see README 'Real-time' (<the watchdog's reason>)``;
+- the emulator, from its receive loop (its ``loop gap`` lines, CLOCK_MONOTONIC, see ``emulator/__main__.py``).
+  :func:`explain_stop` (``flexrt hil``) matches them against the controller's gap on the same clock: "both
+  processes were frozen", or "the emulator was frozen" when only it was.
+
+The drive's reaction stays a real drive's: nothing here makes a watchdog lenient, it only names the cause.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from flexrt.master.records import FLAG_STOPPING
+from flexrt.protocol import cia301
+
+MIN_STALL = 0.005  # [s, wall] a scheduling gap this long or longer is a stall
+STOP_WINDOW = 0.2  # [s, wall] a stall that ended this long or less before the stop is taken as its cause
+README = "see README 'Real-time'"
+# the watchdog stops (their messages, flexrt.master.cycle.watchdogs) that a stall of either process makes
+STALL_STOPS = (f"code 0x{cia301.EMCY_RPDO_TIMEOUT:04X}", f"code 0x{cia301.EMCY_HEARTBEAT_LOSS:04X}",
+               "no samples from drive", "no heartbeat from drive", "reports a fault", "left operation enabled")
+EMULATOR_GAP = re.compile(r"loop gap of ([0-9.]+) ms ending at ([0-9.]+) s \(monotonic\)")
+
+
+@dataclass(frozen=True)
+class Stall:
+    """A gap in a process's scheduling: from ``t`` [s, run time] for ``length`` [s, wall]; on CLOCK_MONOTONIC from
+    ``start`` to ``end`` (None where unknown)."""
+
+    t: float
+    length: float
+    start: float | None = None
+    end: float | None = None
+
+
+def is_stall_stop(reason: str) -> bool:
+    """True for the watchdog stops that a stall makes (lost communication, not a fault of the plant or the law)."""
+    return any(s in reason for s in STALL_STOPS)
+
+
+def stall_message(stall: Stall, frozen: str) -> str:
+    return f"host stall of {stall.length * 1e3:.0f} ms at t={stall.t:.2f} s: {frozen}; {README}"
+
+
+def controller_stall(rec: Mapping[str, np.ndarray], period: float, time_scale: float, control_start_cycle: int,
+                     first_deadline: float | None, stopped_at: float | None = None) -> Stall | None:
+    """The controller's last stall that ended within :data:`STOP_WINDOW` before the stop (the first row of the
+    stop sequence, else the last row), from the records' ``cycle``, ``skipped``, ``wake_lateness_us`` and
+    ``flags``; None if there is none. ``first_deadline``: CLOCK_MONOTONIC of cycle 0 (None: unknown).
+
+    A stall can also fall inside the very cycle that stopped (frozen while it waited for its sample, then stopped
+    on what had arrived meanwhile): no later wake-up records it. With ``stopped_at`` (CLOCK_MONOTONIC when the stop
+    sequence had ended, one period per stop row), the time that cycle took beyond its period is that stall."""
+    cycle = np.asarray(rec["cycle"], dtype=float)
+    if cycle.size == 0:
+        return None
+    wall = period * time_scale
+    late = np.nan_to_num(np.asarray(rec["wake_lateness_us"], dtype=float) * 1e-6, nan=0.0)
+    gap = np.asarray(rec["skipped"], dtype=float) * wall + late
+    stopping = np.flatnonzero((np.asarray(rec["flags"]) & FLAG_STOPPING) != 0)
+    stop = int(stopping[0]) if stopping.size else cycle.size - 1
+    if stopping.size and stop > 0:
+        stop -= 1  # the last cycle before the stop sequence
+    if first_deadline is not None and stopped_at is not None:
+        begun = first_deadline + cycle[stop] * wall + late[stop]
+        inner = stopped_at - stopping.size * wall - begun - wall  # the stopping cycle beyond its own period
+        if inner >= MIN_STALL:
+            t0 = (cycle[stop] - control_start_cycle) * period + late[stop] / time_scale + period
+            return Stall(float(t0), float(inner), float(begun + wall), float(begun + wall + inner))
+    window = int(np.ceil(STOP_WINDOW / wall))
+    hits = [i for i in range(stop, -1, -1) if gap[i] >= MIN_STALL and cycle[stop] - cycle[i] <= window]
+    if not hits:
+        return None
+    i = hits[0]
+    end = first_deadline + cycle[i] * wall + late[i] if first_deadline is not None else None
+    t_end = (cycle[i] - control_start_cycle) * period + late[i] / time_scale
+    length = float(gap[i])
+    return Stall(float(t_end - length / time_scale), length, None if end is None else float(end - length),
+                 None if end is None else float(end))
+
+
+def emulator_gaps(lines: Iterable[str]) -> list[Stall]:
+    """The emulator's ``loop gap`` lines as stalls on CLOCK_MONOTONIC (``t`` unknown: NaN)."""
+    out = []
+    for line in lines:
+        m = EMULATOR_GAP.search(line)
+        if m:
+            length, end = float(m.group(1)) * 1e-3, float(m.group(2))
+            out.append(Stall(float("nan"), length, end - length, end))
+    return out
+
+
+def stall_record(stall: Stall, reason: str) -> dict[str, Any]:
+    """What timing.json keeps of a stall that stopped the run (``host_stall``), for :func:`explain_stop`."""
+    return {**asdict(stall), "reason": reason}
+
+
+def explain_stop(timing: Mapping[str, Any], emulator_lines: Iterable[str], error: str) -> str:
+    """The bench's one-line reason for the controller's stop: the controller's own when it was no stall of either
+    process; else the stall, naming which processes were frozen over it."""
+    gaps = emulator_gaps(emulator_lines)
+    held = timing.get("host_stall")
+    if held:
+        own = Stall(held["t"], held["length"], held.get("start"), held.get("end"))
+        both = own.start is not None and own.end is not None and any(
+            g.start is not None and g.end is not None and min(own.end, g.end) - max(own.start, g.start)
+            >= 0.5 * min(own.length, g.length) for g in gaps)
+        frozen = "both processes were frozen" if both else "the controller was frozen"
+        return f"{stall_message(own, frozen)} ({held['reason']})"
+    stop = timing.get("stop_monotonic")
+    start = timing.get("control_start_monotonic")
+    if stop is None or start is None or not is_stall_stop(error):
+        return error
+    scale = float(timing.get("time_scale") or 1.0)
+    near = [g for g in gaps if g.start is not None and g.end is not None
+            and g.start <= stop + MIN_STALL and g.end >= stop - STOP_WINDOW]
+    if not near:
+        return error
+    g = max(near, key=lambda s: s.length)
+    assert g.start is not None
+    return f"{stall_message(Stall((g.start - start) / scale, g.length), 'the emulator was frozen')} ({error})"
