@@ -29,7 +29,7 @@ from flexrt.config import RunConfig
 from flexrt.master.bringup.dryrun import DryRunReport, rehearse
 from flexrt.master.bringup.release import release_drive
 from flexrt.master.bringup.session import DriveSession, bringup_filters
-from flexrt.master.cycle.loop import ControlLoop, ControlStep, LoopResult, StepFactory, loop_filters, stop_on_signals
+from flexrt.master.cycle.loop import ControlLaw, ControlLoop, LoopResult, StepFactory, loop_filters, stop_on_signals
 from flexrt.master.records import timing_summary
 from flexrt.model.build import drive_scaling
 from flexrt.rt.process import RealtimeReport, cpu_latency, enter_realtime, frozen_gc, leave_realtime
@@ -54,7 +54,7 @@ class RunOutcome:
     notes: list[str] = field(default_factory=list)
 
 
-def default_step_factory(cfg: RunConfig, name: str) -> ControlStep:
+def default_step_factory(cfg: RunConfig, name: str) -> ControlLaw:
     from flexrt.control.runtime import build_control_step  # the lead's control law
 
     return build_control_step(cfg, name)

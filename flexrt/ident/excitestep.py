@@ -1,6 +1,6 @@
 """The excitation as a control step: what ``flexrt identify`` runs through the master's own loop on the bus.
 
-It has the :class:`~flexrt.master.cycle.law.ControlStep` interface, so bring-up, timing, watchdogs, the stop sequence
+It has the :class:`~flexrt.master.cycle.law.ControlLaw` interface, so bring-up, timing, watchdogs, the stop sequence
 and the flight recorder are the real ones. Timeline of control time t [s]:
 
 * ``[0, settle)``: the hold alone, its target ramped from the first sample's angle to ``identify.operating_point``
@@ -72,6 +72,9 @@ class ExcitationStep:
     """Hold + excitation torque from the link angle; see the module docstring. ``tripped_at``: control time [s] the
     position guard tripped (None: it did not)."""
 
+    uses_motor = False  # the link angle only: the fit reads the motor encoder from the records
+    sample_offset = 0.0  # [s] set by the loop (sensing.timestamps); the hold does not use it
+
     def __init__(self, cfg: RunConfig, name: str = "identify") -> None:
         i = cfg.identify
         self.cfg = cfg
@@ -111,7 +114,7 @@ class ExcitationStep:
             return 1.0
         return max(0.0, 1.0 - (k * self.T - self.tripped_at) / GUARD_RAMP)
 
-    def __call__(self, k: int, y: float | None) -> float:
+    def __call__(self, k: int, y: float | None, motor: float | None = None) -> float:
         t = k * self.T
         if y is None:  # a missed sample: the angle predicted by the last rate
             y = (self.xhat[0] + self.v * self.T) if self.y_prev is not None else self.xhat[0]

@@ -129,7 +129,7 @@ def sample_pdos(node_id: int, layout: str = "standard", link: ObjectLike | None 
 
 
 def uses_motor(step: object, layout: str) -> bool:
-    """Whether ``step`` measures the motor encoder too (``ControlStep.uses_motor``: ``observer.measure: [link,
+    """Whether ``step`` measures the motor encoder too (``ControlLaw.uses_motor``: ``observer.measure: [link,
     motor]``); such a step on a layout that does not sample 0x6064 is refused (ConfigError, one line)."""
     wants = bool(getattr(step, "uses_motor", False))
     if wants and layout not in MOTOR_LAYOUTS:

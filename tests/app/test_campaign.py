@@ -67,16 +67,31 @@ def test_the_command_writes_the_table_and_exits_2_on_a_wrong_row(tmp_path: Path)
     assert table.startswith("| fault | detected at cycle | reaction | torque at stop |") and "foreign_sdo" in table
 
 
-def test_the_injector_learns_the_bench_from_the_hil_parent_lines(tmp_path: Path) -> None:
-    from flexrt.app.campaign.injector import Injector
+def test_the_bench_tells_its_watcher_the_bus_and_the_processes_as_data(tmp_path: Path) -> None:
+    """What the campaign's injector learns of a bench (the bus, the pids) comes from run_hil as data, the same bus
+    and pids its log lines name for people."""
+    import re
 
-    inj = Injector((), tmp_path, load_config(CONFIG), 1.0)
-    for line in ("flexrt hil: bus remote:ws://127.0.0.1:42133/ (embedded loopback hub, python-can-remote protocol, "
-                 "pid 4242)", "flexrt hil: emulator ready (pid 4243)",
-                 "flexrt hil: controller started (pid 4244), 2.5 s of control", "  flexrt run: status: t 0.50 s"):
-        inj.log(line)
-    assert inj.bus is not None and (inj.bus.interface, inj.bus.channel) == ("remote", "ws://127.0.0.1:42133/")
-    assert inj.pids == {"bus server": 4242, "emulator": 4243, "controller": 4244}
+    from flexrt.app.bench.hil import run_hil
+
+    seen: list[tuple] = []
+
+    class Watch:
+        def bus_up(self, bus, server_pid) -> None:  # type: ignore[no-untyped-def]
+            seen.append(("bus", bus, server_pid))
+
+        def process_up(self, name: str, pid: int) -> None:
+            seen.append((name, pid))
+
+    lines: list[str] = []
+    run_hil(load_config(CONFIG), CONFIG, tmp_path / "b", duration=0.2, report=False, log=lines.append, watch=Watch())
+    assert [s[0] for s in seen] == ["bus", "emulator", "controller"]
+    text = "\n".join(lines)
+    bus = seen[0][1]
+    assert f"flexrt hil: bus {bus.interface}:{bus.channel}" in text
+    assert seen[0][2] is None or f"pid {seen[0][2]})" in text  # the embedded hub's server process
+    for name, pid in seen[1:]:
+        assert re.search(rf"flexrt hil: {name} (ready|started) \(pid {pid}\)", text), (name, pid, text)
 
 
 def test_an_orphan_is_any_live_process_naming_the_row_folder(tmp_path: Path) -> None:

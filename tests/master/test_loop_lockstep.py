@@ -24,7 +24,7 @@ from flexrt.config import BusConfig, RunConfig
 from flexrt.control.runtime import build_control_step
 from flexrt.errors import BringUpError, SafetyStop
 from flexrt.master.bringup.session import DriveSession, bringup_filters
-from flexrt.master.cycle.loop import ControlLoop, ControlStep, Phase, loop_filters
+from flexrt.master.cycle.loop import ControlLaw, ControlLoop, Phase, loop_filters
 from flexrt.master.cycle.ownframes import OwnFrames
 from flexrt.master.records import (
     FLAG_BAD_FRAME,
@@ -64,7 +64,7 @@ class Rig:
     is a second node on the bus (it keeps the timestamps it is given); :attr:`sniffer` sees every frame.
     """
 
-    def __init__(self, cfg: RunConfig | None = None, *, duration: float = 0.1, step: ControlStep | None = None,
+    def __init__(self, cfg: RunConfig | None = None, *, duration: float = 0.1, step: ControlLaw | None = None,
                  can_filters: list[dict] | None = None, marks_own: bool = True, **loop_kw: object) -> None:
         self.cfg = cfg = lockstep_config(cfg or make_config())
         channel = f"lockstep-{uuid.uuid4().hex[:8]}"

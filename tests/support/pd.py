@@ -12,6 +12,9 @@ PD_GAINS = (40.0, 2.0)  # [N m/rad], [N m s/rad]
 class PdStep:
     """PD towards ``target`` [rad]; a missed sample (y None) holds the last angle. ``calls`` lists the k's."""
 
+    uses_motor = False
+    sample_offset = 0.0
+
     def __init__(self, cfg: RunConfig, name: str = "pd", target: float = 0.5) -> None:
         self.T = cfg.period
         self.target = target
@@ -32,7 +35,7 @@ class PdStep:
     def predicted_link(self) -> float:
         return math.nan  # no observer: its samples are not gated
 
-    def __call__(self, k: int, y: float | None) -> float:
+    def __call__(self, k: int, y: float | None, motor: float | None = None) -> float:
         if y is None:
             y = 0.0 if self.y_prev is None else self.y_prev
         v = 0.0 if self.y_prev is None else (y - self.y_prev) / self.T

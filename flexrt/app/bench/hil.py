@@ -40,7 +40,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import yaml
 
@@ -52,7 +52,7 @@ from flexrt.app.supervision.interrupts import forwarding_interrupts
 from flexrt.app.supervision.processes import Child, child_env, place_process
 from flexrt.app.supervision.stalls import explain_stop
 from flexrt.bus.resolve import open_bus, resolve_bus
-from flexrt.config import RunConfig, to_mapping, validate
+from flexrt.config import BusConfig, RunConfig, to_mapping, validate
 from flexrt.errors import HilError
 from flexrt.rt.process import polling_idle
 
@@ -70,6 +70,14 @@ class HilResult:
     summary: dict[str, Any] | None
     controller_error: str | None = None
     interrupted: bool = False  # Ctrl-C / SIGINT: everything was stopped, the run folder written anyway
+
+
+class BenchWatcher(Protocol):
+    """What a caller beside the bench (the fault campaign's injector) is told as the bench comes up, as data."""
+
+    def bus_up(self, bus: BusConfig, server_pid: int | None) -> None: ...  # the bus the bench runs on, its server
+
+    def process_up(self, name: str, pid: int) -> None: ...  # "emulator" (listening), then "controller" (started)
 
 
 def emulator_command(config: Path, interface: str, channel: str | None, record: Path, clock: str | None) -> list[str]:
@@ -93,15 +101,15 @@ def controller_command(config: Path, out_dir: Path, interface: str, channel: str
 def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float | None = None,
             clock: str | None = None, time_scale: float | None = None, emulator_cmd: list[str] | None = None,
             log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True,
-            controller_args: tuple[str, ...] = ()) -> HilResult:
+            controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None) -> HilResult:
     """Run emulator + controller on one bus for ``duration`` [s] of control; see the module docstring.
 
     ``clock`` / ``time_scale`` override ``emulator.clock`` / ``hil.time_scale``; the resolved config is written to
     ``DIR/config.yaml`` and both processes run from it. ``emulator_cmd`` replaces the emulator command (tests);
     interface/channel are appended as ``--interface I --channel C``. ``report``: the sim-style run folder with
     the offline comparison. ``controller_args``: extra arguments of the controller's ``flexrt run`` (``--excite``:
-    the identification excitation instead of the controller). Returns exit codes and the run's timing; never leaves
-    a child running.
+    the identification excitation instead of the controller). ``watch`` is told the bus and the processes as they
+    come up. Returns exit codes and the run's timing; never leaves a child running.
     """
     out_dir = Path(out_dir)
     log = _one_at_a_time(log)  # the children's echo comes from their output threads: whole lines, never mixed
@@ -112,12 +120,13 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
                                 time_scale=cfg.hil.time_scale if time_scale is None else time_scale))
     cfg = validate(cfg)
     with bench_claim() if cfg.hil.realtime else contextlib.nullcontext():  # BenchBusy: nothing written
-        return _run_bench(cfg, out_dir, duration, clock, emulator_cmd, log, echo_children, report, controller_args)
+        return _run_bench(cfg, out_dir, duration, clock, emulator_cmd, log, echo_children, report, controller_args,
+                          watch)
 
 
 def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None, emulator_cmd: list[str] | None,
                log: Callable[[str], None], echo_children: bool, report: bool,
-               controller_args: tuple[str, ...] = ()) -> HilResult:
+               controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None) -> HilResult:
     import can
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -136,6 +145,8 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
         bus_text = resolved.description
         stack.enter_context(bus_claim(resolved.config))  # the controller, our child, runs under it
         log(f"flexrt hil: bus {bus_text}")
+        if watch is not None:
+            watch.bus_up(resolved.config, resolved.server.pid if resolved.server is not None else None)
         h = cfg.hil
         if h.realtime and h.poll_cpus and h.time_scale == 1.0:  # slow motion has no microseconds to win
             polling = stack.enter_context(polling_idle(h.poll_cpus, lambda s: log(f"flexrt hil: {s}")))
@@ -172,12 +183,16 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
                 place_process(emulator.proc.pid, h.emulator_cpu, h.emulator_priority, "emulator", log)
             emulator.wait_ready(READY_TIMEOUT)
             log(f"flexrt hil: emulator ready (pid {emulator.proc.pid})")
+            if watch is not None:
+                watch.process_up("emulator", emulator.proc.pid)
             controller = Child("controller", controller_command(config_path, out_dir, bc.interface, bc.channel,
                                                                 duration, controller_args),
                                out_dir / "controller.log", echo)
             children.append(controller)
             controller.start(env)
             log(f"flexrt hil: controller started (pid {controller.proc.pid}), {duration:g} s of control")
+            if watch is not None:
+                watch.process_up("controller", controller.proc.pid)
             code = controller.wait(duration * cfg.hil.time_scale + BRINGUP_MARGIN)
             if code is None:
                 log("flexrt hil: controller did not finish in time; stopping it")

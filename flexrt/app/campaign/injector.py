@@ -1,7 +1,8 @@
 """The campaign's side of one bench: the faults played from outside the emulator (a foreign node, signals).
 
-:class:`Injector` runs beside :func:`flexrt.app.bench.hil.run_hil` in the campaign process. It learns the bench from the
-lines the hil parent prints (:meth:`Injector.log`: the bus, the emulator's and the controller's pids), waits for
+:class:`Injector` runs beside :func:`flexrt.app.bench.hil.run_hil` in the campaign process. It is the bench's
+:class:`~flexrt.app.bench.hil.BenchWatcher`: run_hil tells it the bus and the emulator's and the controller's pids as
+data. It waits for
 the drive's brake release in ``plant.stream`` (control time 0, as for the emulator's own faults) and, at each
 fault's control time:
 
@@ -17,7 +18,6 @@ processes seen (for the orphan check, :func:`flexrt.app.verdict.survivors`).
 from __future__ import annotations
 
 import os
-import re
 import signal
 import threading
 import time
@@ -34,8 +34,6 @@ from flexrt.config.faults import Fault
 from flexrt.errors import FlexrtError
 from flexrt.recording.stream import StreamError, read_stream
 
-_BUS = re.compile(r"^flexrt hil: bus (\S+?):(\S+)(?: \(.*?(?:pid (\d+))?\))?$")
-_PID = re.compile(r"^flexrt hil: (emulator|controller) (?:ready|started) \(pid (\d+)\)")
 RELEASE_TIMEOUT = 60.0  # [s] for the drive's brake release after the controller started
 END_MARGIN = 0.3  # [s] after the row's control time before a process stopped for good is killed
 _NOTHING = [{"can_id": 0x1FFFFFFF, "can_mask": 0x1FFFFFFF, "extended": True}]  # the foreign node receives nothing
@@ -61,23 +59,17 @@ class Injector:
         self._thread = threading.Thread(target=self._run, name="campaign-injector", daemon=True)
         self._nodes: list[ForeignNode] = []
 
-    # ------------------------------------------------------------------ what the hil parent prints
+    # ------------------------------------------------------------------ what the bench tells (BenchWatcher)
 
-    def log(self, line: str) -> None:
-        """One line of the bench's log (the hil parent's ``log`` callback)."""
-        m = _BUS.match(line)
-        if m is not None:
-            interface, channel, server = m.groups()
-            options = dict(self.cfg.bus.options) if interface == self.cfg.bus.interface else {}
-            self.bus = BusConfig(interface, channel, options)
-            if server is not None:
-                self.pids["bus server"] = int(server)
-            return
-        m = _PID.match(line)
-        if m is not None:
-            self.pids[m.group(1)] = int(m.group(2))
-            if m.group(1) == "controller":
-                self._ready.set()
+    def bus_up(self, bus: BusConfig, server_pid: int | None) -> None:
+        self.bus = bus
+        if server_pid is not None:
+            self.pids["bus server"] = server_pid
+
+    def process_up(self, name: str, pid: int) -> None:
+        self.pids[name] = pid
+        if name == "controller":
+            self._ready.set()
 
     # ------------------------------------------------------------------ the thread
 

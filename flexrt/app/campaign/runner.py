@@ -94,7 +94,6 @@ def run_row(cfg: RunConfig, config_path: Path, row: CampaignRow, out_dir: Path, 
     injector = Injector(rcfg.faults.schedule, out_dir, rcfg, row.duration)  # the config's own schedule too
 
     def log(line: str) -> None:
-        injector.log(line)
         text = line.strip()
         at = text.find("status: t ")
         if at >= 0:
@@ -106,7 +105,7 @@ def run_row(cfg: RunConfig, config_path: Path, row: CampaignRow, out_dir: Path, 
     res: HilResult | None = None
     error: str | None = None
     try:
-        res = _bench(rcfg, config_path, out_dir, log, status)
+        res = _bench(rcfg, config_path, out_dir, log, status, injector)
     except FlexrtError as e:
         error = str(e)
     finally:
@@ -115,12 +114,12 @@ def run_row(cfg: RunConfig, config_path: Path, row: CampaignRow, out_dir: Path, 
     return assess(rcfg, row, out_dir, injector, res, error)
 
 
-def _bench(cfg: RunConfig, config_path: Path, out_dir: Path, log: Callable[[str], None], status: LiveStatus
-           ) -> HilResult:
+def _bench(cfg: RunConfig, config_path: Path, out_dir: Path, log: Callable[[str], None], status: LiveStatus,
+           injector: Injector) -> HilResult:
     end = time.monotonic() + LOCK_WAIT
     while True:
         try:
-            return run_hil(cfg, config_path, out_dir, log=log, echo_children=True, report=False)
+            return run_hil(cfg, config_path, out_dir, log=log, echo_children=True, report=False, watch=injector)
         except BenchBusy as e:
             if time.monotonic() > end:
                 raise

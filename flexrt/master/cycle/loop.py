@@ -23,14 +23,14 @@ from dataclasses import dataclass
 
 from flexrt.master import pdomap
 from flexrt.master.cycle.inbox import loop_filters
-from flexrt.master.cycle.law import ControlStep, StepFactory
+from flexrt.master.cycle.law import ControlLaw, StepFactory
 from flexrt.master.cycle.phases import ControlCycle, Phase
 from flexrt.master.records import records_capacity
 from flexrt.protocol import cia402 as c
 from flexrt.rt.sighandlers import begin_exit, handling
 from flexrt.rt.timer import PeriodicTimer
 
-__all__ = ["ControlLoop", "ControlStep", "LoopResult", "Phase", "StepFactory", "loop_filters", "records_capacity",
+__all__ = ["ControlLoop", "ControlLaw", "LoopResult", "Phase", "StepFactory", "loop_filters", "records_capacity",
            "stop_on_signals"]
 
 

@@ -31,7 +31,7 @@ from flexrt.master.cycle import watchdogs
 from flexrt.master.cycle.enabler import Enabler
 from flexrt.master.cycle.guards import ControlGuards
 from flexrt.master.cycle.inbox import Inbox
-from flexrt.master.cycle.law import ControlStep
+from flexrt.master.cycle.law import ControlLaw
 from flexrt.master.cycle.outbox import Outbox
 from flexrt.master.cycle.ownframes import OwnFrames
 from flexrt.master.cycle.stamps import SampleStamps, stamp_mode
@@ -71,7 +71,7 @@ class ControlCycle:
     :attr:`torque_raw` [per-mille] last commanded, :attr:`controlword`, :attr:`records`, counters, :attr:`diverged_at`.
     """
 
-    def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlStep, scaling: Scaling, *,
+    def __init__(self, cfg: RunConfig, bus: can.BusABC, step: ControlLaw, scaling: Scaling, *,
                  duration: float | None = None, clock: Clock = time.monotonic, records: CycleRecords | None = None,
                  enable_timeout: float = 2.0, heartbeat_timeout: float | None = -1.0,
                  max_send_failures: int = 3, master_heartbeat: tuple[int, float] | None = None,
