@@ -18,7 +18,7 @@ from flexrt.app.bench.report import bench_trace, finish_bench_folder
 from flexrt.config import RunConfig, load_config
 from flexrt.errors import ConfigError
 from flexrt.sim.closed_loop import simulate
-from tests.app.test_bench_equals_sim import lockstep_equals_sim, sync_bench
+from tests.support.benchsim import lockstep_equals_sim, sync_bench
 from tests.support.trueplant import DRIVE_TRAIN, EVERYTHING, SINGLE
 
 OPTIONS: dict[str, dict[str, object]] = {**SINGLE, "combination": EVERYTHING}

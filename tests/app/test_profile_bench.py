@@ -16,7 +16,7 @@ import pytest
 import flexrt.app.bench.hil as hil
 from benchmarks.profile_bench import NO_PROFILE, PROFILES, make_config
 from flexrt.config import RunConfig, load_config
-from tests.app.test_bench_equals_sim import lockstep_equals_sim
+from tests.support.benchsim import lockstep_equals_sim
 
 CST_PROFILES = [name for name in PROFILES if name not in NO_PROFILE]
 LOCKSTEP = 1.0  # [s] of control in lockstep (the start-up transient, the torque's peak)

@@ -25,7 +25,7 @@ from flexrt.control.runtime import ControlStep, rest_state
 from flexrt.model.build import make_reference, true_params
 from flexrt.model.trajectories import RampedReference, SineReference
 from flexrt.sim.closed_loop import simulate
-from tests.app.test_bench_equals_sim import lockstep_equals_sim, run_lockstep
+from tests.support.benchsim import lockstep_equals_sim, run_lockstep
 
 ROOT = Path(__file__).resolve().parents[2]
 STEP_REFERENCE = ReferenceConfig(kind="smooth_step", start=0.0, end=1.0, t0=0.5, rise_time=1.0)

@@ -12,8 +12,8 @@ import pytest
 
 from flexrt.config import RunConfig, load_config
 from flexrt.control.runtime import build_control_step
-from tests.master.test_loop_lockstep import Rig
 from tests.support.config import ROOT
+from tests.support.rig import Rig
 
 GAP_AT, GAP = 1500, 12
 

@@ -16,18 +16,8 @@ from flexrt.config.identify import IdentifyConfig
 from flexrt.errors import ConfigError, IdentifyError
 from flexrt.ident.excitation import excitation
 from flexrt.ident.excitestep import controller_view, identification_config
-from flexrt.model.build import true_params
 from tests.support.excite import excite_offline
-
-
-def truth(cfg) -> dict[str, float]:
-    p = true_params(cfg)
-    return {"I": p.I, "J": p.J, "K": p.K, "MgL": p.mgl, "a1": p.a1, "a2": p.a2}
-
-
-def errors(summary: dict, cfg) -> dict[str, float]:
-    t = truth(cfg)
-    return {k: p["value"] / t[k] - 1.0 for k, p in summary["parameters"].items()}
+from tests.support.ident import errors
 
 
 def with_identify(cfg, **kw):

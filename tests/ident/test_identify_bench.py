@@ -25,7 +25,7 @@ from flexrt.app.identify import fit_run, identify
 from flexrt.config import load_config, to_mapping
 from flexrt.ident.excitestep import controller_view, identification_config
 from flexrt.master.records import FLAG_MISSED
-from tests.ident.test_fit import errors
+from tests.support.ident import errors
 
 PLANTS = {"soft": {"I": 0.25, "J": -0.10, "K": -0.25, "MgL": 0.25},
           "heavy": {"I": 0.20, "J": 0.20, "K": -0.20, "MgL": -0.25}}

@@ -6,7 +6,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from tests.master.test_loop_lockstep import Rig
+from tests.support.rig import Rig
 
 
 @pytest.fixture

@@ -19,7 +19,7 @@ from emulator.od import EDS_PATH
 from flexrt.master.bringup.dictionary import DriveDictionary
 from flexrt.master.bringup.pdoconfig import learn_cob_id
 from flexrt.master.bringup.sdoaccess import DriveSdo
-from tests.master.test_bringup import Parts, parts_factory
+from tests.support.bringup import Parts, parts_factory
 from tests.support.config import drive_config, make_config
 from tests.support.drive import Bench
 

@@ -24,8 +24,8 @@ from flexrt.master import pdomap
 from flexrt.master.bringup.session import DriveInfo
 from flexrt.protocol import cia301
 from flexrt.protocol import cia402 as c
-from tests.app.test_bench_equals_sim import lockstep_equals_sim
-from tests.master.test_bringup import Parts, parts_factory
+from tests.support.benchsim import lockstep_equals_sim
+from tests.support.bringup import Parts, parts_factory
 from tests.support.config import CST_DRIVES, drive_config, real_drive
 
 ROOT = Path(__file__).resolve().parents[2]

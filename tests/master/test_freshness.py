@@ -20,9 +20,9 @@ from flexrt.control.runtime import build_control_step
 from flexrt.errors import SafetyStop
 from flexrt.master.records import FLAG_LATE_FRAME, FLAG_MISSED, FLAG_STOPPING
 from flexrt.protocol import cia301, cia402, codec
-from tests.master.test_loop_lockstep import Rig, at
 from tests.support.config import ROOT, make_config
 from tests.support.lockstep import drain, rpdos
+from tests.support.rig import Rig, at
 
 TPDO1 = cia301.TPDO1_BASE + 1
 RPDO1 = cia301.RPDO1_BASE + 1

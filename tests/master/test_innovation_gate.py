@@ -16,10 +16,10 @@ from flexrt.config import RunConfig, load_config
 from flexrt.control.runtime import build_control_step
 from flexrt.errors import SafetyStop
 from flexrt.master.records import FLAG_IMPLAUSIBLE, FLAG_MISSED
-from tests.master.test_loop_lockstep import Rig
 from tests.support.clock import FakeClock
 from tests.support.config import ROOT
 from tests.support.lockstep import FakeTimer
+from tests.support.rig import Rig
 
 GLITCH_AT, GLITCH_COUNTS = 1500, 2000  # SYNC number; ~96 mrad at 2^17 counts/rev
 STUCK_AT = 6290  # SYNC number: t ~ 6.28 s, where the sine reference moves at ~2 pi rad/s

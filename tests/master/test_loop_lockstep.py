@@ -8,9 +8,6 @@ EMCY, a wrong-DLC or stale TPDO, an error frame, another master's NMT command).
 
 from __future__ import annotations
 
-import time
-import uuid
-from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -18,13 +15,11 @@ import numpy as np
 import pytest
 import yaml
 
-from emulator.drive import DriveNode
-from flexrt.bus.resolve import exact_filters, open_bus
-from flexrt.config import BusConfig, RunConfig
+from flexrt.bus.resolve import exact_filters
+from flexrt.config import RunConfig
 from flexrt.control.runtime import build_control_step
 from flexrt.errors import BringUpError, SafetyStop
-from flexrt.master.bringup.session import DriveSession, bringup_filters
-from flexrt.master.cycle.loop import ControlLaw, ControlLoop, Phase, loop_filters
+from flexrt.master.cycle.loop import Phase, loop_filters
 from flexrt.master.cycle.ownframes import OwnFrames
 from flexrt.master.records import (
     FLAG_BAD_FRAME,
@@ -37,18 +32,16 @@ from flexrt.master.records import (
 from flexrt.model.build import drive_scaling
 from flexrt.protocol import cia301, cia402, codec
 from flexrt.protocol.cia402 import DriveState
-from tests.support.clock import FakeClock
 from tests.support.config import make_config
-from tests.support.drive import Serving
-from tests.support.lockstep import FakeTimer, LockstepBus, assert_safe_end, drain, lockstep_config, poller, rpdos
+from tests.support.lockstep import assert_safe_end, drain, poller, rpdos
 from tests.support.pd import PdStep
+from tests.support.rig import Rig, at
 
 ROOT = Path(__file__).resolve().parents[2]
 DESIGN_A = yaml.safe_load((ROOT / "config" / "default.yaml").read_text())["controllers"]["design_a"]
 TPDO1 = cia301.TPDO1_BASE + 1
 EMCY = cia301.EMCY_BASE + 1
 ERR_CRTL = 0x004  # SocketCAN error class "controller problems" (CAN_ERR_CRTL)
-Hook = Callable[[int], object]  # called with the SYNC number (1 = the loop's first SYNC)
 
 
 def design_a_config(**hil: object) -> RunConfig:
@@ -56,86 +49,6 @@ def design_a_config(**hil: object) -> RunConfig:
     return make_config(controllers={"design_a": DESIGN_A}, hil=dict(hil))
 
 
-class Rig:
-    """Bring-up over SDO as ``flexrt run`` does, then the loop and the drive in lockstep on a fresh channel.
-
-    On each SYNC the loop sends, the ``before`` hooks run, then the drive handles its queued frames (unless
-    :attr:`silent`; a SYNC number in :attr:`lost_syncs` never reaches it), then the ``after`` hooks. :attr:`node`
-    is a second node on the bus (it keeps the timestamps it is given); :attr:`sniffer` sees every frame.
-    """
-
-    def __init__(self, cfg: RunConfig | None = None, *, duration: float = 0.1, step: ControlLaw | None = None,
-                 can_filters: list[dict] | None = None, marks_own: bool = True, **loop_kw: object) -> None:
-        self.cfg = cfg = lockstep_config(cfg or make_config())
-        channel = f"lockstep-{uuid.uuid4().hex[:8]}"
-        self.clock = FakeClock()
-        self.drive_bus = can.Bus(interface="virtual", channel=channel)
-        self.drive = DriveNode(cfg, self.drive_bus, clock=self.clock)
-        self.sniffer = can.Bus(interface="virtual", channel=channel)
-        self.node = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
-        filters = loop_filters(cfg.drive.node_id, cfg.drive.pdo_layout) if can_filters is None else can_filters
-        self.pre: list[Hook] = []  # run just before a SYNC goes on the bus (with the number it will have)
-        self.loop_bus = LockstepBus(channel, self.clock, self._on_sync, filters, marks_own=marks_own,
-                                    pre_sync=lambda: [hook(self.syncs + 1) for hook in self.pre])
-        self.session = DriveSession(cfg, open_bus(BusConfig("virtual", channel), bringup_filters(1)))
-        self.drive.start()
-        with Serving(self.drive):
-            self.session.bring_up()
-        poller(self.drive)()  # NMT start
-        self.session.hand_over()  # the loop sends the master heartbeat from here, as in flexrt run
-        self.before: list[Hook] = []
-        self.after: list[Hook] = []
-        self.silent = False
-        self.lost_syncs: set[int] = set()
-        self.syncs = 0
-        self.step = step or PdStep(cfg)
-        self.loop = ControlLoop(cfg, self.loop_bus, self.step, drive_scaling(cfg), duration=duration,
-                                clock=self.clock, **loop_kw,  # type: ignore[arg-type]
-                                master_heartbeat=(self.session.master_id, cfg.wall_ms(cfg.drive.heartbeat_ms) / 1000.0))
-        self.timer = FakeTimer(cfg.period, self.clock)
-
-    def _on_sync(self) -> None:
-        self.syncs += 1
-        n = self.syncs
-        for hook in self.before:
-            hook(n)
-        if not self.silent:
-            if n in self.lost_syncs:
-                while (msg := self.drive_bus.recv(0.0)) is not None:
-                    if msg.arbitration_id != cia301.SYNC_ID:
-                        self.drive.on_message(msg, self.clock())
-                self.drive.tick(self.clock())
-            else:
-                poller(self.drive)()
-        for hook in self.after:
-            hook(n)
-
-    def send(self, cob_id: int, data: bytes, timestamp: float | None = None, **kw: object) -> None:
-        """A frame from the second node (stamped now on the host clock, unless ``timestamp``)."""
-        self.node.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False,
-                                   timestamp=time.time() if timestamp is None else timestamp, **kw))
-
-    def frames(self) -> list[can.Message]:
-        return drain(self.sniffer)
-
-    def control_rows(self) -> np.ndarray:
-        rec = self.loop.records
-        return np.flatnonzero(rec.k[: rec.n] >= 0)
-
-    def stopped_row(self) -> int:
-        """The row of the cycle in which the run stopped: the last one before the stop sequence's rows (three, or
-        one after an intruder's stop)."""
-        rec = self.loop.records
-        steps = len(self.loop.stop_steps()) - self.loop.intruded  # the first step went with torque 0
-        i = rec.n - steps - 1
-        assert not rec.flags[i] & FLAG_STOPPING and (rec.flags[i + 1: rec.n] & FLAG_STOPPING).all()
-        return i
-
-    def close(self) -> None:
-        self.session.close()
-        self.loop_bus.shutdown()
-        for bus in (self.drive_bus, self.sniffer, self.node):
-            bus.shutdown()
 
 
 def assert_row_finished(rig: Rig, controlword: int = cia402.CW_ENABLE_OPERATION, flags: int = 0) -> int:
@@ -148,8 +61,6 @@ def assert_row_finished(rig: Rig, controlword: int = cia402.CW_ENABLE_OPERATION,
     return i
 
 
-def at(n: int, action: Callable[[], object]) -> Hook:
-    return lambda sync: action() if sync == n else None
 
 
 # ------------------------------------------------------------------ the normal run

@@ -11,7 +11,7 @@ import pytest
 
 from flexrt.config import RunConfig, load_config
 from flexrt.model.build import make_reference
-from tests.app.test_bench_equals_sim import run_lockstep
+from tests.support.benchsim import run_lockstep
 
 STALL_AT = 600  # timer wait number (~0.6 s into control, while the link moves at ~5 rad/s)
 

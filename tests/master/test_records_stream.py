@@ -8,7 +8,7 @@ import numpy as np
 
 from flexrt.master.records import FLUSH_INTERVAL, ROW, CycleRecords, records_from_stream
 from flexrt.recording.stream import read_stream
-from tests.master.test_loop_lockstep import Rig
+from tests.support.rig import Rig
 
 # records.npz as it was before the flight recorder, plus the sample's offset and SYNC stamps (time-stamped samples):
 # key -> (dtype, shape after the row count)

@@ -6,8 +6,8 @@ import math
 import re
 
 from flexrt.master.cycle.status import StatusLine
-from tests.master.test_loop_lockstep import Rig
 from tests.support.config import make_config
+from tests.support.rig import Rig
 
 LINE = re.compile(r"status: t +([\d.]+) s, RMS e1 +([\d.]+) mrad, missed (\d+), late (\d+)")
 

@@ -5,8 +5,8 @@ the heartbeat watchdogs before control begins (the vcan tier runs at time scale 
 from __future__ import annotations
 
 from flexrt.protocol import cia301
-from tests.master.test_loop_lockstep import Rig
 from tests.support.config import make_config
+from tests.support.rig import Rig
 
 
 def scaled(scale: float) -> Rig:
