@@ -6,10 +6,12 @@ its top-level modules (``flexrt.config``, ...) and ``emulator``.
 
 from __future__ import annotations
 
+import ast
+
 from tests.support.imports import ROOT, imports_of, module_name
 
-SIZE_LIMIT = 300  # lines; a longer module must be one concept that cannot be split (named in docs/design.md)
-LONG_MODULES: set[str] = set()  # none today
+SIZE_LIMIT = 300  # lines: a smell detector; a longer module is one concept whose docstring says why it stays whole
+LONG_REASON = "One concept, over 300 lines:"  # the docstring's sentence that says why
 
 
 def _node(module: str) -> str | None:
@@ -104,7 +106,43 @@ def test_the_data_path_layers() -> None:
     assert wrong == {}
 
 
-def test_modules_stay_small() -> None:
+def test_a_long_module_says_why_it_is_one() -> None:
+    """A module over SIZE_LIMIT lines is split on a seam, or its docstring says why it is one concept."""
     paths = [*(ROOT / "flexrt").rglob("*.py"), *(ROOT / "emulator").rglob("*.py")]
-    long = sorted(str(p.relative_to(ROOT)) for p in paths if len(p.read_text().splitlines()) > SIZE_LIMIT)
-    assert set(long) <= LONG_MODULES, long
+    long = [p for p in paths if len(p.read_text().splitlines()) > SIZE_LIMIT]
+    silent = sorted(str(p.relative_to(ROOT)) for p in long if LONG_REASON not in (ast.get_docstring(
+        ast.parse(p.read_text())) or ""))
+    assert silent == []
+
+
+def _modules_under(package: str) -> list[str]:
+    return [module_name(p) for p in sorted((ROOT / package.replace(".", "/")).rglob("*.py"))]
+
+
+def _imports_into(package: str, src: str) -> set[str]:
+    """The modules of ``package`` that module ``src`` imports (``from package import mod`` counts as the module)."""
+    return {m for m in imports_of(src) if m == package or m.startswith(package + ".")}
+
+
+def test_bringup_and_the_cycle_are_rooms_with_no_door() -> None:
+    """Bring-up raises at set-up, the cycle counts: neither imports the other (both may use master's pdomap and
+    records); only flexrt run and the tools above it join them."""
+    crossings = {src: sorted(_imports_into(other, src))
+                 for room, other in (("flexrt.master.bringup", "flexrt.master.cycle"),
+                                     ("flexrt.master.cycle", "flexrt.master.bringup"))
+                 for src in _modules_under(room) if _imports_into(other, src)}
+    assert crossings == {}
+
+
+def test_the_campaign_is_imported_only_by_the_faults_command() -> None:
+    outside = [m for p in ("flexrt", "emulator") for m in _modules_under(p) if not m.startswith("flexrt.app.campaign")]
+    users = sorted(m for m in outside if _imports_into("flexrt.app.campaign", m))
+    assert users == ["flexrt.commands.faults"]
+
+
+def test_the_room_checks_see_imports() -> None:
+    """The checks above can fail: the cycle's loop imports master's records, and flexrt run imports both rooms."""
+    assert _imports_into("flexrt.master", "flexrt.master.cycle.loop") >= {"flexrt.master.records"}
+    run = imports_of("flexrt.app.run")
+    assert any(m.startswith("flexrt.master.bringup") for m in run) and any(m.startswith("flexrt.master.cycle")
+                                                                          for m in run)

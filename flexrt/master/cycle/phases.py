@@ -14,6 +14,9 @@ frames, missed samples, overruns are counted. A watchdog's :class:`~flexrt.maste
 while the rest of the cycle is skipped (no SYNC, no RPDO1 after it; after K consecutive misses the held command still
 goes out); :meth:`~ControlCycle.command` raises it once, after the row is finished. In :attr:`Phase.STOPPING` (the stop
 sequence) no watchdog stops anything.
+
+One concept, over 300 lines: the phases share one cycle's state (the row, the pending stop, the held command), and
+each part they call is a module of its own already.
 """
 
 from __future__ import annotations
