@@ -33,6 +33,8 @@ from flexrt.protocol import cia301, cia402
 from flexrt.recording import plant
 from flexrt.recording.stream import StreamError, read_stream
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "default.yaml"
 LOSS = 0.2  # [s] the issue allows ~100 ms lost; flushes are every 50 ms, the rest is margin for a busy host
@@ -134,7 +136,6 @@ def npz(path: Path) -> dict[str, np.ndarray]:
         return {k: z[k] for k in z.files}
 
 
-@pytest.mark.realtime
 def test_sigkill_of_the_controller_leaves_its_records_and_the_drives_watchdog_ramp(tmp_path: Path) -> None:
     cfg = load_config(CONFIG)
     out = tmp_path / "run"
@@ -189,7 +190,6 @@ def test_sigkill_of_the_controller_leaves_its_records_and_the_drives_watchdog_ra
     assert npz(out / "records.npz")["k"].tobytes() == rec["k"].tobytes()
 
 
-@pytest.mark.realtime
 def test_sigkill_of_the_emulator_leaves_its_plant_rows(tmp_path: Path) -> None:
     cfg = load_config(CONFIG)
     out = tmp_path / "run"

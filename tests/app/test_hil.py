@@ -23,6 +23,8 @@ from flexrt.errors import BusError
 from tests.support.config import make_config
 from tests.support.pd import PdStep
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -129,7 +131,6 @@ def test_hil_never_leaves_a_child_behind(tmp_path: Path, monkeypatch: pytest.Mon
     assert pids and not any(_alive(p) for p in pids)
 
 
-@pytest.mark.realtime
 def test_hil_real_time_run(tmp_path: Path) -> None:
     """3 s of `flexrt hil config/default.yaml` (1 kHz, wall clock) with the real emulator over the loopback bus;
     timing percentiles with generous margin (never the max) and tracking against the offline simulation."""
@@ -165,7 +166,6 @@ def test_hil_real_time_run(tmp_path: Path) -> None:
     assert (out / "bus.log").stat().st_size > 1000
 
 
-@pytest.mark.realtime
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
 def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Path, signame: str) -> None:
     """SIGINT to `flexrt hil` mid-run (what Ctrl-C in a terminal sends), or SIGTERM (`kill`): exit 130 with one

@@ -18,6 +18,8 @@ from benchmarks.profile_bench import NO_PROFILE, PROFILES, make_config
 from flexrt.config import RunConfig, load_config
 from tests.support.benchsim import lockstep_equals_sim
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 CST_PROFILES = [name for name in PROFILES if name not in NO_PROFILE]
 LOCKSTEP = 1.0  # [s] of control in lockstep (the start-up transient, the torque's peak)
 ATTEMPTS = 3
@@ -87,7 +89,6 @@ def _run(cfg: RunConfig, path: Path, out: Path) -> str | None:
     return why
 
 
-@pytest.mark.realtime
 @pytest.mark.parametrize("name", CST_PROFILES)
 def test_each_profile_runs_twice_in_a_row_and_tracks_like_offline(tmp_path: Path, name: str) -> None:
     path = make_config(name, tmp_path, [])

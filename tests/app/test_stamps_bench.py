@@ -13,10 +13,11 @@ import flexrt.app.bench.hil as hil
 from benchmarks.stampcheck import latch_per_row, stamp_errors
 from flexrt.config import load_config
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.realtime
 @pytest.mark.parametrize(("source", "layout"), [("sync_echo", "compact"), ("drive", "compact_stamped")])
 def test_the_stamps_give_the_drives_latch_instant(tmp_path: Path, source: str, layout: str) -> None:
     """2 s of the default bench with ``sensing.timestamps`` ``sync_echo`` (the SYNC echo's bus stamp) or ``drive``

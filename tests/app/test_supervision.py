@@ -26,6 +26,8 @@ from flexrt.errors import BusError
 from flexrt.master.records import FLAG_STOPPING
 from flexrt.rt.process import CPU_RESUME_LATENCY
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "default.yaml"
 ENV = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
@@ -202,7 +204,6 @@ def test_a_stall_is_found_in_the_wake_ups_or_inside_the_stopping_cycle() -> None
     assert explain_stop(only_drive, [gap], "following error +0.6 rad") == "following error +0.6 rad"
 
 
-@pytest.mark.realtime
 def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
     """SIGINT (Ctrl-C), SIGTERM and SIGHUP to `flexrt hil` mid-run: the controller gets it from the signal handler,
     and the first RPDO1 with torque 0 follows within milliseconds (bound on the median: 100 ms; the benchmark
@@ -229,7 +230,6 @@ def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
     assert float(np.median(delays)) <= 0.100, delays
 
 
-@pytest.mark.realtime
 def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: Path) -> None:
     """SIGKILL of `flexrt hil` runs none of its exit paths: every child (hub, emulator, controller and the PM QoS
     guard) goes within a few seconds by PR_SET_PDEATHSIG (each through its own clean exit: the controller still
@@ -259,7 +259,6 @@ def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: 
     assert timing["end"] != "completed" and "flexrt run:" in (out / "controller.log").read_text()
 
 
-@pytest.mark.realtime
 def test_a_second_bench_refuses_and_the_first_runs_on(tmp_path: Path) -> None:
     """While a bench runs, a second `flexrt hil` and a `flexrt run` on the first one's bus refuse in one line
     naming the first's pid, exit 2, and write nothing; the first completes undisturbed."""
@@ -283,7 +282,6 @@ def test_a_second_bench_refuses_and_the_first_runs_on(tmp_path: Path) -> None:
     assert timing["completed"] and timing["cycles"] + timing["skipped_periods"] == 4000
 
 
-@pytest.mark.realtime
 def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(tmp_path: Path) -> None:
     """The embedded hub killed under a running controller: the controller exits with BusError's code in one line
     (no traceback anywhere in the bench's output), after writing records.npz and timing.json."""
@@ -303,7 +301,6 @@ def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(t
         assert (r["k"] >= 0).sum() > 200
 
 
-@pytest.mark.realtime
 def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
     """The whole bench frozen for 60 ms (SIGSTOP of hub, emulator and controller; as a VM stall does, they come
     back some milliseconds apart, the drive first): the emulated drive's RPDO watchdog stops the run as a real

@@ -13,6 +13,8 @@ import pytest
 from flexrt.bus.loopback import LoopbackServer
 from tests.bus.clients import client_process, drain, remote
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 N = 400  # frames per sender
 GAP = 0.0005  # [s] between one sender's frames: ~0.2 s of sending each, overlapping
 

@@ -17,6 +17,8 @@ from flexrt.bus.loopback import LoopbackServer
 from flexrt.bus.wshub import WebsocketHub
 from tests.bus.clients import client_process, collect, drain, remote
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 PERIOD = 0.01  # [s]
 
 

@@ -22,6 +22,8 @@ from emulator.__main__ import GAP_LINE, READY_LINE
 from flexrt.protocol import cia301
 from tests.support.config import real_drive
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = """\
 rate_hz: 1000

@@ -27,6 +27,8 @@ from flexrt.ident.excitestep import controller_view, identification_config
 from flexrt.master.records import FLAG_MISSED
 from tests.support.ident import errors
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 PLANTS = {"soft": {"I": 0.25, "J": -0.10, "K": -0.25, "MgL": 0.25},
           "heavy": {"I": 0.20, "J": 0.20, "K": -0.20, "MgL": -0.25}}
 TOLERANCE = {"I": 0.03, "J": 0.03, "K": 0.03, "MgL": 0.03, "a1": 0.25, "a2": 0.25}

@@ -35,6 +35,8 @@ from tests.support.config import make_config
 from tests.support.drive import Serving
 from tests.support.pd import PdStep
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 CONSUMER_MS = 100  # the drive's watch on the master heartbeat
 GAP = 0.4  # [s] between runs: an armed consumer fires in it
 

@@ -15,6 +15,8 @@ import pytest
 
 from flexrt.rt.lock import Claimed, acquire, claim, holder_of, lock_path
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 ROOT = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
 

@@ -11,6 +11,8 @@ import pytest
 from flexrt.rt.process import RealtimeReport, cpu_latency, enter_realtime, frozen_gc, leave_realtime, polling_idle
 from flexrt.rt.timer import SleepTimer, TimerFd, make_timer
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 
 def test_timerfd_keeps_the_grid_and_counts_a_stall() -> None:
     T = 0.002

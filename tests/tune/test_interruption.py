@@ -16,6 +16,8 @@ import pytest
 
 from flexrt.tune.study import _interruptible
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 
 class _SlowFinaliser:
     def __del__(self) -> None:

@@ -18,6 +18,8 @@ from flexrt.tune import liveness
 from flexrt.tune.liveness import KEY, HeartbeatJournalStorage
 from tests.tune.conftest import trials_of, tune_cmd, tune_here
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 STUDY = "default-design_a"
 
 

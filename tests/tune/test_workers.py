@@ -15,6 +15,8 @@ import pytest
 
 from tests.tune.conftest import trials_of, tune_cmd
 
+pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
+
 STUDY = "shared"
 TARGET = 8
 
