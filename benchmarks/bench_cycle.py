@@ -1,4 +1,4 @@
-"""Master cycle figures: one control cycle (begin_cycle, send_sync, collect, command) on an in-memory bus.
+"""Master cycle figures: one control cycle (begin, read, update, write) on an in-memory bus.
 
     python benchmarks/bench_cycle.py [--cycles 20000] [--layout compact standard]
 
@@ -119,20 +119,19 @@ def bench(cfg, step, layout: str, cycles: int) -> tuple[list[float], int]:
     bus = CannedDrive(layout)
     loop = ControlLoop(cfg, bus, step, drive_scaling(cfg), duration=(2 * cycles + 2000) * cfg.period,
                        heartbeat_timeout=None)
-    clock, monotonic, window = time.perf_counter_ns, time.monotonic, loop.window
+    clock, monotonic, window = time.perf_counter_ns, time.monotonic, loop.cycle.window
+    cy = loop.cycle
     times = array.array("d", bytes(8 * cycles))  # preallocated: the benchmark itself allocates nothing per cycle
 
     def cycle() -> None:
         now = monotonic()
-        loop.begin_cycle(1, now, now)
-        loop.send_sync()
-        loop.collect(now + window)
-        loop.command()
+        cy.begin(1, now, now)
+        cy.write(cy.read(now + window) or cy.update())  # update only without a stop from read, as the loop runs
 
     for _ in range(1000):  # enabling handshake and warm-up
         cycle()
     assert loop.phase is Phase.CONTROL
-    assert loop.inbox.echo and loop.missed == 0 and loop.guards.torque.mismatches == 0  # the real path: bus order
+    assert cy.inbox.echo and loop.missed == 0 and cy.guards.torque.mismatches == 0  # the real path: bus order
     for n in range(cycles):
         t0 = clock()
         cycle()

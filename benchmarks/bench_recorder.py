@@ -85,18 +85,17 @@ def cycle_times(cfg, folder: Path, cycles: int, block: int = 1000) -> tuple[list
     loop = ControlLoop(cfg, bus, build_control_step(cfg, "design_a"), drive_scaling(cfg),
                        duration=(3 * cycles + 3000) * cfg.period, heartbeat_timeout=None)
     rec = loop.records
-    clock, monotonic, window, period = time.perf_counter_ns, time.monotonic, loop.window, cfg.period
+    clock, monotonic, window, period = time.perf_counter_ns, time.monotonic, loop.cycle.window, cfg.period
+    cy = loop.cycle
     times = {False: array.array("d", bytes(8 * cycles)), True: array.array("d", bytes(8 * cycles))}
     k = 0
 
     def cycle() -> None:
         nonlocal k
         now = monotonic()
-        loop.begin_cycle(1, now, now)
-        loop.send_sync()
-        loop.collect(now + window)
-        loop.command()
-        loop.outbox.heartbeat(monotonic())
+        cy.begin(1, now, now)
+        cy.write(cy.read(now + window) or cy.update())  # update only without a stop from read, as the loop runs
+        cy.outbox.heartbeat(monotonic())
         monotonic()  # ControlLoop.run reads its clock for the hook
         rec.stream(k * period)
         k += 1

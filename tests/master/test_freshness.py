@@ -43,7 +43,7 @@ def test_a_tpdo_ahead_of_the_sync_on_the_bus_is_never_this_cycles_sample(rig_fac
     rig.pre.append(lambda n: rig.send(TPDO1, stale, timestamp=time.time() + 0.01) if n % 7 == 0 else None)
     rig.loop.run(rig.timer)
     rec = rig.loop.records
-    y_stale = rig.loop.scaling.link_rad(STALE_COUNTS)
+    y_stale = rig.loop.cycle.scaling.link_rad(STALE_COUNTS)
     assert not np.any(np.isclose(rec.y[: rec.n], y_stale))  # never used
     refused = [n - 1 for n in range(7, rig.syncs + 1, 7) if n - 1 < rec.n and not rec.flags[n - 1] & FLAG_STOPPING]
     assert len(refused) > 20
@@ -113,7 +113,7 @@ def test_torque_actual_off_the_command_for_three_cycles_stops(rig_factory) -> No
     with pytest.raises(SafetyStop, match=r"torque actual [+-]0\.005 N m disagrees with the command .* by more than "
                                          r"hil.torque_actual_band 0.1 N m for 3 cycles"):
         rig.loop.run(rig.timer)
-    assert rig.loop.guards.torque.mismatches == 3
+    assert rig.loop.cycle.guards.torque.mismatches == 3
     assert rpdos(rig.frames())[-1] == (cia402.CW_QUICK_STOP, 0)
 
 
@@ -122,7 +122,7 @@ def test_torque_actual_following_the_command_never_stops(rig_factory) -> None:
     rig: Rig = rig_factory(make_config(**long_run()), duration=0.5)
     result = rig.loop.run(rig.timer)
     assert result.completed
-    assert rig.loop.guards.torque.mismatches == 0
+    assert rig.loop.cycle.guards.torque.mismatches == 0
     assert max(abs(t) for _, t in rpdos(rig.frames())) > 150  # the band (100 per-mille) was exercised
 
 
@@ -141,8 +141,8 @@ def test_a_bus_that_echoes_nothing_falls_back_to_receive_stamps_and_says_so(rig_
     rig: Rig = rig_factory(make_config(**long_run()), duration=0.3,
                            can_filters=exact_filters([TPDO1, cia301.EMCY_BASE + 1, cia301.HEARTBEAT_BASE + 1]))
     assert rig.loop.run(rig.timer).completed
-    assert "receive stamps only" in rig.loop.inbox.note
-    assert rig.loop.inbox.own.marks_own
+    assert "receive stamps only" in rig.loop.cycle.inbox.note
+    assert rig.loop.cycle.inbox.own.marks_own
 
 
 def test_the_intruders_frame_is_named_even_when_taken_for_an_echo_first() -> None:
@@ -203,9 +203,9 @@ def test_a_lagging_drives_answer_to_an_earlier_sync_is_refused_by_its_torque_act
         rec = rig.loop.records
         for n in lags:
             row = n  # the cycle of SYNC n + 1 (row = SYNC number - 1)
-            stale_y = rig.loop.scaling.link_rad(codec.TPDO_COMPACT.unpack(answers[n - age])[1])
+            stale_y = rig.loop.cycle.scaling.link_rad(codec.TPDO_COMPACT.unpack(answers[n - age])[1])
             assert rec.flags[row] & FLAG_LATE_FRAME and rec.flags[row] & FLAG_MISSED, (n, rec.flags[row])
             assert not np.isclose(rec.y[row], stale_y) or not np.isfinite(rec.y[row])
-        assert rig.loop.guards.refused_stale == len(lags)  # those, and no other sample of the run
+        assert rig.loop.cycle.guards.refused_stale == len(lags)  # those, and no other sample of the run
     finally:
         rig.close()

@@ -93,7 +93,7 @@ def test_a_stuck_encoder_on_a_moving_arm_stops_the_run_naming_it() -> None:
             rig.loop.run(rig.timer)
         assert rig.stopped_row() - (STUCK_AT - 1) <= 8
         rec = rig.loop.records
-        limit = rig.loop.scaling.max_torque
+        limit = rig.loop.cycle.scaling.max_torque
         assert np.abs(rec.u[STUCK_AT - 1: rig.stopped_row() + 1]).max() < 0.9 * limit  # no cycle at the limit
     finally:
         rig.close()
@@ -108,7 +108,7 @@ def test_a_lasting_offset_is_taken_after_two_refusals() -> None:
         assert rig.loop.run(rig.timer).completed
         assert rig.loop.implausible == 2
         rec = rig.loop.records
-        assert np.abs(rec.u[: rec.n]).max() < 0.9 * rig.loop.scaling.max_torque
+        assert np.abs(rec.u[: rec.n]).max() < 0.9 * rig.loop.cycle.scaling.max_torque
     finally:
         rig.close()
 
@@ -144,9 +144,9 @@ def test_a_sample_latched_off_the_grid_is_not_used_unless_stamped(timestamps: st
         refused = {int(c) + 1 for c in rec.cycle[: rec.n][(rec.flags[: rec.n] & FLAG_IMPLAUSIBLE) != 0]}
         if timestamps == "none":
             assert refused == late  # exactly those (row cycle + 1 = the wait that started it)
-            assert rig.loop.guards.refused_off_grid == len(late)
+            assert rig.loop.cycle.guards.refused_off_grid == len(late)
         else:
-            assert not refused and rig.loop.guards.refused_off_grid == 0
+            assert not refused and rig.loop.cycle.guards.refused_off_grid == 0
             told = rec.sample_offset_us[: rec.n][np.isin(rec.cycle[: rec.n] + 1, list(late))]
             assert told.size == len(late) and np.all(np.abs(told - 500.0) < 50.0), told  # each told its lateness
     finally:

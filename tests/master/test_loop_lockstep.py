@@ -69,13 +69,14 @@ def assert_row_finished(rig: Rig, controlword: int = cia402.CW_ENABLE_OPERATION,
 def test_phases_by_hand_enable_then_control(rig_factory) -> None:
     rig = rig_factory()
     loop, clock, T = rig.loop, rig.clock, rig.cfg.period
+    cycle = loop.cycle
     seen_cw = []
     for _ in range(6):
         clock.t += T
-        loop.begin_cycle(1, clock(), clock())
-        loop.send_sync()  # the drive answers inside (lockstep)
-        assert loop.collect(clock())
-        loop.command()
+        cycle.begin(1, clock(), clock())
+        assert cycle.read(clock()) is None  # SYNC: the drive answers inside (lockstep)
+        assert cycle.inbox.sample.complete
+        assert cycle.write(cycle.update()) is None
         seen_cw.append(loop.controlword)
         if loop.phase is Phase.CONTROL:
             break
@@ -83,7 +84,7 @@ def test_phases_by_hand_enable_then_control(rig_factory) -> None:
     assert seen_cw == [0x06, 0x07, 0x0F, 0x0F]
     assert loop.phase is Phase.CONTROL and loop.k == 0 and rig.step.calls == [0]
     rec = loop.records
-    assert rec.k[rec.n - 1] == 0 and rec.control_start_cycle == loop.cycle
+    assert rec.k[rec.n - 1] == 0 and rec.control_start_cycle == cycle.index
     assert rig.drive.state is DriveState.OPERATION_ENABLED
 
 
@@ -168,7 +169,7 @@ def test_missed_samples_stop_after_k(rig_factory) -> None:
                 rig.silent = True
             return super().__call__(k, y)
 
-    rig.loop.step = Silencing(rig.cfg)
+    rig.loop.cycle.step = Silencing(rig.cfg)
     with pytest.raises(SafetyStop, match=r"no samples from drive node 1 for 5 periods"):
         rig.loop.run(rig.timer)
     rec = rig.loop.records
@@ -370,7 +371,7 @@ def test_exception_in_the_step_still_stops_safely(rig_factory) -> None:
                 raise ZeroDivisionError("law blew up")
             return 0.1
 
-    rig.loop.step = Boom(rig.cfg)
+    rig.loop.cycle.step = Boom(rig.cfg)
     with pytest.raises(ZeroDivisionError):
         rig.loop.run(rig.timer)
     i = assert_row_finished(rig)
@@ -408,7 +409,7 @@ def test_divergence_sends_no_such_command(rig_factory) -> None:
                 return 1e6
             return u
 
-    rig.loop.step = Diverging(rig.cfg)
+    rig.loop.cycle.step = Diverging(rig.cfg)
     with pytest.raises(SafetyStop, match=r"the controller diverged at t = 0\.030 s"):
         rig.loop.run(rig.timer)
     assert rig.loop.diverged_at == pytest.approx(0.030)

@@ -49,7 +49,7 @@ def test_the_loop_reports_while_it_runs() -> None:
     assert all(parsed) and 4 <= len(parsed) <= 7  # 0.5 s of control (plus the handshake) at one line per 0.1 s
     times = [float(m.group(1)) for m in parsed]
     assert times == sorted(times) and times[-1] > 0.3
-    final = rig.loop.status.rms_e1 * 1e3  # over the whole run; the last line was up to 0.1 s before its end
+    final = rig.loop.cycle.status.rms_e1 * 1e3  # over the whole run; the last line was up to 0.1 s before its end
     assert 0.0 < float(parsed[-1].group(2)) and abs(float(parsed[-1].group(2)) / final - 1.0) < 0.1
 
 

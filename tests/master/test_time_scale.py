@@ -21,7 +21,7 @@ def test_heartbeat_times_scale_with_the_time_scale() -> None:
         assert objs.stored(cia301.OD_PRODUCER_HEARTBEAT, 0) == 4000  # 0x1017: 100 ms x 40
         entry = objs.stored(cia301.OD_CONSUMER_HEARTBEAT, 1)
         assert entry & 0xFFFF == 12000 and (entry >> 16) & 0xFF == rig.session.master_id  # 0x1016: 300 ms x 40
-        assert rig.loop.heartbeat_timeout == 12.0  # max(3 x 4 s, 12 s)
+        assert rig.loop.cycle.heartbeat_timeout == 12.0  # max(3 x 4 s, 12 s)
     finally:
         rig.close()
 
@@ -30,7 +30,7 @@ def test_real_time_keeps_the_configured_heartbeats() -> None:
     rig = scaled(1.0)
     try:
         assert rig.drive.objs.stored(cia301.OD_PRODUCER_HEARTBEAT, 0) == 100
-        assert rig.loop.heartbeat_timeout == 0.3
+        assert rig.loop.cycle.heartbeat_timeout == 0.3
     finally:
         rig.close()
 
