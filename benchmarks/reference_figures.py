@@ -28,7 +28,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from flexrt.config import RunConfig, from_mapping, load_config  # noqa: E402
-from flexrt.control.observer import IloGains, linear_part  # noqa: E402
+from flexrt.control.ilodesign import IloGains, linear_part  # noqa: E402
 from flexrt.control.runtime import observer_gains  # noqa: E402
 from flexrt.model.build import nominal_params  # noqa: E402
 from flexrt.model.plant import PlantParams, friction  # noqa: E402

@@ -23,8 +23,9 @@ from typing import Any
 
 from flexrt.config import ControllerConfig, RunConfig
 from flexrt.control.divergence import beyond_bounds
+from flexrt.control.ilodesign import IloGains, design_ilo, design_ilo2, design_poles
 from flexrt.control.laws import CommandFilteredBackstepping, SlidingModeBackstepping
-from flexrt.control.observer import Ilo, IloGains, design_ilo, design_ilo2, design_poles
+from flexrt.control.observer import Ilo
 from flexrt.errors import ConfigError
 from flexrt.model.build import Reference, drive_scaling, make_reference, max_disturbance, nominal_params
 from flexrt.model.plant import PlantParams

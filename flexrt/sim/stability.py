@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from flexrt.config import DisturbanceConfig, ReferenceConfig, RunConfig, SensingConfig
-from flexrt.control.observer import spectral_radius
+from flexrt.control.ilodesign import spectral_radius
 from flexrt.control.runtime import ControlStep, observer_gains
 from flexrt.model import delay as transport
 from flexrt.model.build import make_plant, nominal_params, true_delay

@@ -5,9 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexrt.control.linear import compile_affine, zoh
-from flexrt.control.observer import (
-    Ilo,
+from flexrt.control.ilodesign import (
     IloGains,
     butterworth_poles,
     design_ilo,
@@ -16,6 +14,8 @@ from flexrt.control.observer import (
     linear_part,
     spectral_radius,
 )
+from flexrt.control.linear import compile_affine, zoh
+from flexrt.control.observer import Ilo
 from flexrt.model.plant import Plant, PlantParams
 
 P = PlantParams()

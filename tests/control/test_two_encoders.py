@@ -11,7 +11,8 @@ import pytest
 
 from flexrt.config import RunConfig, load_config
 from flexrt.config.loader import from_mapping
-from flexrt.control.observer import Ilo, IloGains, butterworth_poles, design_ilo2, error_system
+from flexrt.control.ilodesign import IloGains, butterworth_poles, design_ilo2, error_system
+from flexrt.control.observer import Ilo
 from flexrt.control.runtime import ControlStep, observer_gains
 from flexrt.errors import ConfigError
 from flexrt.model.plant import Plant, PlantParams
