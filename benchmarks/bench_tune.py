@@ -20,7 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from flexrt.config import load_config  # noqa: E402
 from flexrt.sim.stability import check_controller  # noqa: E402
 from flexrt.tune.objective import evaluate  # noqa: E402
-from flexrt.tune.study import Job, work  # noqa: E402
+from flexrt.tune.study import Job  # noqa: E402
+from flexrt.tune.workers import work  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

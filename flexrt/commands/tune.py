@@ -68,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     if name not in cfg.controllers:
         raise ConfigError(f"--controller: names no controller (have: {', '.join(cfg.controllers)})")
     from flexrt.tune import report  # once the input is valid (commands/__init__.py)
-    from flexrt.tune.study import Job, run_workers
+    from flexrt.tune.study import Job
+    from flexrt.tune.workers import run_workers
 
     compare = report.compare_path(cfg, Path(args.config))
     seed = args.seed if args.seed is not None else cfg.tune.seed

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from flexrt.tune.study import _interruptible
+from flexrt.tune.workers import _interruptible
 
 pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
 
