@@ -12,7 +12,7 @@ fault's control time:
   SIGKILL and SIGCONT moves a stopped process; the bench's own escalation would wait 10 s for it).
 
 :attr:`Injector.events` holds what was done, each with its CLOCK_MONOTONIC time [s]; :attr:`Injector.pids` the
-processes seen (for the orphan check, :func:`flexrt.app.verdict.survivors`).
+processes seen (for the orphan check, :func:`flexrt.app.campaign.check.survivors`).
 """
 
 from __future__ import annotations
