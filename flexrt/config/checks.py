@@ -9,7 +9,7 @@ from pathlib import Path
 
 from flexrt.config.bounds import check_bounds
 from flexrt.config.margins import check_margins
-from flexrt.config.sections import ControllerConfig, RunConfig
+from flexrt.config.sections import MOTOR_LAYOUTS, ControllerConfig, RunConfig
 from flexrt.config.trueplant import mode_errors
 from flexrt.config.tune import check_tune
 from flexrt.errors import ConfigError
@@ -74,9 +74,9 @@ def validate(cfg: RunConfig) -> RunConfig:
     _check(cfg.emulator.latch_delay.kind == "none" or cfg.emulator.clock == "wall", "emulator.latch_delay",
            "needs emulator.clock: wall (the sync clock's plant moves by whole periods)")
     hc = cfg.controllers.get(h.controller) if h.controller is not None else None
-    _check(hc is None or "motor" not in hc.observer.measure or cfg.drive.pdo_layout in ("standard", "compact_dual"),
+    _check(hc is None or "motor" not in hc.observer.measure or cfg.drive.pdo_layout in MOTOR_LAYOUTS,
            "drive.pdo_layout", f"{cfg.drive.pdo_layout} does not sample the motor encoder 0x6064, which hil.controller "
-           f"{h.controller}'s observer measures (use compact_dual or standard)")
+           f"{h.controller}'s observer measures (use {' or '.join(MOTOR_LAYOUTS)})")
     _check(cfg.sensing.timestamps != "drive" or cfg.drive.pdo_layout == "compact_stamped", "sensing.timestamps",
            "drive needs drive.pdo_layout: compact_stamped (the TPDO with the drive's time stamp 0x1013)")
     _check(h.controller is None or h.controller in cfg.controllers, "hil.controller",

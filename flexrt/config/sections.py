@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from flexrt.config.faults import FaultsConfig
 from flexrt.config.identify import IdentifyConfig
@@ -70,6 +70,11 @@ class DisturbanceConfig:
     time: float = 1.0  # step time [s]
 
 
+PdoLayout = Literal["standard", "compact", "compact_stamped", "compact_dual"]  # flexrt.master.pdomap
+PDO_LAYOUTS: tuple[str, ...] = get_args(PdoLayout)
+MOTOR_LAYOUTS: tuple[str, ...] = ("compact_dual", "standard")  # the layouts that sample the motor encoder 0x6064
+
+
 @dataclass(frozen=True)
 class DriveConfig:
     """What the master expects of the servo drive and writes to it at bring-up (a real drive or the emulator)."""
@@ -85,7 +90,7 @@ class DriveConfig:
     vendor_id: int = 0x00000F1E  # 0x1018:01, checked at bring-up (a drive's EDS: [DeviceInfo] VendorNumber)
     product_code: int = 0x00402001  # 0x1018:02 (EDS: ProductNumber)
     # cyclic TPDOs the master maps (flexrt.master.pdomap)
-    pdo_layout: Literal["standard", "compact", "compact_stamped", "compact_dual"] = "compact"
+    pdo_layout: PdoLayout = "compact"
     # What differs between drives (a profile in config/drives/ sets these; docs/design.md, "Drive profiles"):
     profile: str | None = None  # a drive profile (YAML mapping of these keys): its values are this section's defaults
     eds: str | None = None  # the drive's EDS/DCF; None: the emulated drive's own (emulator/flexrt_drive.eds)

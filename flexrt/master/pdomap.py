@@ -35,6 +35,7 @@ import struct
 from dataclasses import dataclass
 from typing import Protocol
 
+from flexrt.config.sections import MOTOR_LAYOUTS, PDO_LAYOUTS
 from flexrt.errors import ConfigError
 from flexrt.protocol import cia301, codec
 from flexrt.protocol import cia402 as c
@@ -43,8 +44,7 @@ from flexrt.protocol import cia402 as c
 SW, TQ, MODE, Q1, DQ1, Q2, STAMP = range(7)
 SAMPLE_FIELDS = ("statusword", "torque_actual", "mode_display", "motor_position", "motor_velocity", "link_position",
                  "time_stamp")
-LAYOUTS = ("standard", "compact", "compact_stamped", "compact_dual")
-MOTOR_LAYOUTS = ("standard", "compact_dual")  # the layouts that sample the motor encoder 0x6064
+LAYOUTS = PDO_LAYOUTS  # the one list, with the config's type (flexrt.config.sections)
 
 
 @dataclass(frozen=True)
