@@ -16,6 +16,7 @@ TPDO2_BASE = 0x280
 TPDO3_BASE = 0x380
 SDO_TX_BASE = 0x580  # drive -> master
 SDO_RX_BASE = 0x600  # master -> drive
+SDO_INITIATE_UPLOAD = 0x40  # client command specifier 2 (initiate upload), in bits 7-5
 HEARTBEAT_BASE = 0x700
 TPDO_BASES = (TPDO1_BASE, TPDO2_BASE, TPDO3_BASE)
 

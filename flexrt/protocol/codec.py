@@ -19,6 +19,7 @@ RPDO1 = struct.Struct("<Hh")  # controlword 0x6040, target torque 0x6071 (per-mi
 EMCY = struct.Struct("<HB5s")  # error code, error register 0x1001, vendor bytes
 NMT = struct.Struct("<BB")  # command, node id (0 = all)
 HEARTBEAT = struct.Struct("<B")
+SDO_REQUEST = struct.Struct("<BHB4x")  # command specifier, index, sub-index, 4 bytes of data (expedited) / reserved
 
 INT16_MIN, INT16_MAX = -32768, 32767
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1

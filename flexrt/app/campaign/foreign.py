@@ -17,28 +17,26 @@ monotonic time of the first frame sent is :attr:`ForeignNode.first_sent`.
 from __future__ import annotations
 
 import contextlib
-import struct
 import threading
 import time
 
 import can
 
 from flexrt.config.faults import ForeignNode as ForeignSpec
-from flexrt.protocol import cia301
+from flexrt.protocol import cia301, cia402, codec
 
-_RPDO1 = struct.Struct("<Hh")
-_SDO_UPLOAD_STATUSWORD = bytes((0x40, 0x41, 0x60, 0x00, 0, 0, 0, 0))
+_SDO_UPLOAD_STATUSWORD = codec.SDO_REQUEST.pack(cia301.SDO_INITIATE_UPLOAD, cia402.OD_STATUSWORD, 0)
 
 
 def frames_of(spec: ForeignSpec, node_id: int, rated_torque: float) -> tuple[can.Message, bool]:
     """The frame the node sends and whether it repeats (at ``spec.rate_hz``) or goes once."""
     if spec.frame == "rpdo1":
-        raw = max(-0x8000, min(0x7FFF, round(spec.torque * 1000.0 / rated_torque)))
-        data, cob, repeat = _RPDO1.pack(spec.controlword & 0xFFFF, raw), cia301.RPDO1_BASE + node_id, True
+        raw = max(codec.INT16_MIN, min(codec.INT16_MAX, round(spec.torque * 1000.0 / rated_torque)))
+        data, cob, repeat = codec.RPDO1.pack(spec.controlword & 0xFFFF, raw), cia301.RPDO1_BASE + node_id, True
     elif spec.frame == "sync":
         data, cob, repeat = b"", cia301.SYNC_ID, True
     elif spec.frame == "nmt":
-        data, cob, repeat = bytes((spec.nmt_command & 0xFF, node_id)), cia301.NMT_ID, False
+        data, cob, repeat = codec.NMT.pack(spec.nmt_command & 0xFF, node_id), cia301.NMT_ID, False
     else:
         data, cob, repeat = _SDO_UPLOAD_STATUSWORD, cia301.SDO_RX_BASE + node_id, False
     return can.Message(arbitration_id=cob, data=data, is_extended_id=False), repeat
