@@ -138,9 +138,9 @@ margins:
 
 metrics: {window: [2.0, 10.0]}
 bus: {interface: auto}
-# deadline 0.75 T: the loopback bus's SYNC -> TPDO is ~110 us p50, ~150 us p99 here (benchmarks/hop_latency.py),
-# but a stall of the bus CPU holds it back by up to milliseconds; the RPDO still leaves >= ~100 us before the
-# next SYNC. Placement: bus server + emulator on CPU 0 (server above the drive), the loop alone on CPU 1.
+# deadline 0.75 T: the sample's TPDOs are awaited until then, and the RPDO still leaves a quarter period before the
+# next SYNC (SYNC -> TPDO on a bus: benchmarks/hop_latency.py RUN; docs/design.md, "On the bus").
+# Placement: bus server + emulator on CPU 0 (server above the drive), the loop alone on CPU 1.
 # poll_cpus: CPU 0, which carries every frame hop, idles by polling during the bench (a halted vCPU's wake-up is a
 # hypervisor round trip); CPU 1 keeps halting, because two never-idle vCPUs draw the host's throttling.
 hil: {controller: robust_link, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,

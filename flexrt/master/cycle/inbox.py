@@ -138,7 +138,7 @@ class Inbox:
         After a cycle whose sample never came (:attr:`suspect`) it receives until ``until`` in any case and keeps
         the last sample: the drive answers in order, so when the late answer to the last SYNC lands just after
         this SYNC (a bus or a drive that stalled near the period's end), this SYNC's own answer follows it and
-        replaces it (the first is counted late). Measured: 5 such stale samples in five loaded 20 s benches."""
+        replaces it (the first is counted late; docs/design.md, "Sample freshness")."""
         recv, clock, sample = self.bus.recv, self.clock, self.sample
         wait = self.suspect
         while wait or not sample.complete:
