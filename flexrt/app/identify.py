@@ -7,7 +7,8 @@ Flow of :func:`identify`:
 2. the excitation through the real machinery: on the emulator, :func:`~flexrt.app.bench.hil.run_hil` with the controller
    process as ``flexrt run --excite`` (bus, emulated drive, bring-up, timing, stop sequence and flight recorder as
    in ``flexrt hil``); on a real drive, :func:`~flexrt.app.run.execute` with the excitation step. Its run folder is
-   ``DIR/bench``. A run a host stall stops early (the drive's or the master's watchdog, rightly) is followed by
+   ``DIR/bench``. A run a host stall stops early (the drive's or the master's watchdog, rightly), or on the emulator
+   one whose samples stopped coming (a machine too slow or too busy for the loopback bus at the rate), is followed by
    another for the excitation time left (``DIR/bench2``, ...; at most :data:`MAX_RUNS`), so that the total never
    exceeds ``identify.duration``; a stop by the position guard or any other cause is not;
 3. the fit (:func:`fit_pieces`) on the controller's records alone, with the config as the controller side sees it
@@ -86,11 +87,17 @@ def identify(cfg: RunConfig, config_path: Path, out: Path, *, target: Literal["e
             raise IdentifyError(f"the excitation run wrote no records ({error or 'see ' + str(bench)})")
         pieces.append(usable(controller_view(run_cfg), bench / "records.npz", error))
         left -= pieces[-1].used / run_cfg.rate_hz
-        if error is None or pieces[-1].tripped_at is not None or "stall" not in error or left < MIN_RUN:
+        if error is None or pieces[-1].tripped_at is not None or not _data_lost(error, target) or left < MIN_RUN:
             break
         log(f"flexrt identify: {error}; {left:.1f} s of excitation left: another run")
     summary = fit_pieces(pieces, out)
     return IdentifyResult(summary, out, pieces[-1].run_error)
+
+
+def _data_lost(error: str, target: str) -> bool:
+    """The run ended for lost data, not for the arm: a host stall, or (on the emulator) the samples stopped
+    coming, as on a machine too slow or too busy to carry the bus at the rate. Another run goes on from there."""
+    return "stall" in error or (target == "emulator" and error.startswith("no samples from drive node"))
 
 
 def _excite(run_cfg: RunConfig, config_path: Path, bench: Path, target: str, log: Any) -> str | None:
