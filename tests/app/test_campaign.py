@@ -58,12 +58,16 @@ def test_the_command_writes_the_table_and_exits_2_on_a_wrong_row(tmp_path: Path)
                           str(tmp_path / "bad")], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "no row 'nope'" in bad.stderr
     assert not (tmp_path / "bad").exists()
-    run = subprocess.run([sys.executable, "-m", "flexrt", "faults", str(CONFIG), "--only", "foreign_sdo", "--out",
-                          str(tmp_path / "c")], capture_output=True, text=True, timeout=120)
+    for attempt in range(3):  # as test_campaign_row: a bench a host stall stopped before its fault measured nothing
+        out = tmp_path / ("c" if attempt == 0 else f"c-again{attempt}")
+        run = subprocess.run([sys.executable, "-m", "flexrt", "faults", str(CONFIG), "--only", "foreign_sdo", "--out",
+                              str(out)], capture_output=True, text=True, timeout=120)
+        rows = json.loads((out / "faults.json").read_text())["rows"]
+        if rows[0]["measured"]["injected"] or "host stall" not in str(rows[0]["reaction"]):
+            break
     assert run.returncode == 0, run.stdout + run.stderr
-    rows = json.loads((tmp_path / "c" / "faults.json").read_text())["rows"]
     assert [r["name"] for r in rows] == ["foreign_sdo"] and rows[0]["verdict"] == "pass"
-    table = (tmp_path / "c" / "faults.md").read_text()
+    table = (out / "faults.md").read_text()
     assert table.startswith("| fault | detected at cycle | reaction | torque at stop |") and "foreign_sdo" in table
 
 
