@@ -1,0 +1,57 @@
+"""A starved start, replayed in lockstep: the controller must ride through lost samples and skipped periods.
+
+The pattern is one real 20 s default bench on this VM kind (2026-12-24, the first bench after a CI run, robust_link
+on the bench): in its first 180 cycles the controller's wake-ups skipped 31 periods (19 overruns, up to 5 periods)
+and 20 samples were missed. That bench stopped as diverged at t = 0.201 s. The same pattern in lockstep (the real
+loop, step and emulated drive, an injected clock; the drive does not answer the lost SYNCs, the timer loses the
+skipped periods) reproduces it exactly, so it is a property of the design, not of the host: design A and design E
+ride through, robust_link does not. The margins R1-R5 robust_link was designed to (docs/design.md, "Margins") ask
+nothing of gaps in the samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from flexrt.config import RunConfig, load_config
+from flexrt.control.runtime import build_control_step
+from tests.support.config import ROOT
+from tests.support.lockstep import FakeTimer
+from tests.support.rig import Rig
+
+# timer wait number -> periods lost before it; SYNC numbers the drive never answered (1 = the loop's first)
+SKIPPED = {2: 1, 112: 1, 119: 1, 120: 1, 122: 1, 124: 1, 125: 1, 126: 2, 141: 1, 142: 1, 143: 2, 146: 2, 148: 2,
+           150: 3, 160: 1, 166: 3, 169: 1, 170: 1, 176: 5}
+LOST = {1, 2, 109, 110, 112, 113, 120, 124, 125, 133, 143, 146, 148, 150, 151, 166, 169, 170, 175, 176}
+
+
+def _starved(config: str, controller: str) -> tuple[bool, str]:
+    base = load_config(ROOT / "config" / config)
+    cfg: RunConfig = dataclasses.replace(base, hil=dataclasses.replace(base.hil, controller=controller))
+    rig = Rig(cfg, duration=1.0, step=build_control_step(cfg, controller))
+    rig.lost_syncs = set(LOST)
+    rig.timer = FakeTimer(cfg.period, rig.clock, dict(SKIPPED))
+    try:
+        try:
+            result = rig.loop.run(rig.timer)
+        except Exception as e:  # noqa: BLE001 - the stop is the answer
+            return False, str(e)
+        assert rig.loop.missed >= len(LOST) and rig.loop.skipped == sum(SKIPPED.values())  # the pattern was played
+        return result.completed, result.reason
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize(("config", "controller"), [("default.yaml", "design_a"), ("two_encoder.yaml", "design_e")])
+def test_the_reference_designs_ride_through_a_starved_start(config: str, controller: str) -> None:
+    completed, reason = _starved(config, controller)
+    assert completed, reason
+
+
+@pytest.mark.xfail(strict=True, reason="robust_link's estimate leaves the divergence bounds at t = 0.200 s of this "
+                                       "start: R1-R5 ask nothing of gaps (found 2026-12-24, left open in issue 16)")
+def test_robust_link_rides_through_a_starved_start() -> None:
+    completed, reason = _starved("default.yaml", "robust_link")
+    assert completed, reason
