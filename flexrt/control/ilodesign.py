@@ -100,14 +100,7 @@ def design_ilo(c: Coefficients, T: float, poles_s: np.ndarray, channel: int = 4)
     F[:4, 4] = Gam @ ec
     F[4, 4] = 1.0
     H = np.eye(1, 5)
-    z = np.exp(np.asarray(poles_s, dtype=complex) * T)
-    coeffs = np.real(np.poly(z))  # desired characteristic polynomial
-    # Ackermann for the observer: K = phi(F) O^-1 e_n
-    obs = np.vstack([H @ np.linalg.matrix_power(F, i) for i in range(5)])
-    phiF = _polyval_matrix(coeffs, F)
-    en = np.zeros((5, 1))
-    en[4, 0] = 1.0
-    K = phiF @ np.linalg.solve(obs, en)
+    K = _ackermann(F, H, np.exp(np.asarray(poles_s, dtype=complex) * T))
     kx, kg = K[:4, 0], float(K[4, 0])
     mu2 = kg * ec
     L = np.linalg.solve(Gam, kx) - mu2
@@ -171,6 +164,73 @@ def place_ilo2(c: Coefficients, T: float, poles_s: np.ndarray) -> IloGains:
     mu2 = E @ kg
     L = np.linalg.solve(Gam, kx) - mu2
     return IloGains(L=L, mu1=E @ E.T, mu2=mu2)
+
+
+ALIASED = 0.1  # |sin((n + 1) theta)| below this: a mode of angle theta per period is nearly aliased after n + 1
+
+
+def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGains, ...]:
+    """The observer's gains for the first sample after a gap: entry n for n coasted periods before it (entry 0 is
+    ``g``), n = 0 .. ``gaps``.
+
+    Over n coasted periods the error system of :func:`error_system` (reduced to its states that matter: the estimate
+    errors and the learned channels, F and H) runs open loop; the sample after them corrects with a gain K_n, so the
+    gap and its correction map the error by (F - K_n H) F^n. With the nominal gain K that map's spectral radius
+    exceeds 1 after a few periods (the correction was made for a one-period prediction error), and a run of gaps
+    on a busy bus walks the estimate away. K_n places the map's poles at the nominal poles to the power n + 1: the
+    error decays across a gap as over n + 1 regular samples. Since eig((F - K_n H) F^n) = eig(F^{n+1} - K_n H F^n),
+    K_n is the observer gain of the pair (F^{n+1}, H F^n): Ackermann with one encoder, scipy's robust placement with
+    two. Where (n + 1) periods nearly alias an oscillatory mode of F (the joint's resonance: (n + 1) theta within
+    ``ALIASED`` of a multiple of pi, the pathological sampling of that pair) the mode is barely observable across
+    the gap, the placement needs a gain that turns the model's error into a kick, and the regular gains are kept
+    (design A: n = 12 at 1 kHz). Defined where learning is on whole channels (``mu1`` diagonal, of 0 and 1, as every design has); other raw
+    gains keep ``g`` after every gap.
+    """
+    d = np.diag(g.mu1)
+    if not (np.array_equal(g.mu1, np.diag(d)) and np.all((d == 0.0) | (d == 1.0))):
+        return (g,) * (gaps + 1)
+    Phi, Gam = zoh(linear_part(c), np.eye(4), T)
+    E = np.eye(4)[:, d == 1.0]
+    n_l, m = E.shape[1], g.outputs
+    F = np.zeros((4 + n_l, 4 + n_l))
+    F[:4, :4] = Phi
+    F[:4, 4:] = Gam @ E
+    F[4:, 4:] = np.eye(n_l)
+    H = np.zeros((m, 4 + n_l))
+    H[:, :4] = C_ROW if m == 1 else C_TWO
+    L, mu2 = g.L.reshape(4, m), g.mu2.reshape(4, m)
+    z = np.linalg.eigvals(F - np.vstack([Gam @ (L + mu2), E.T @ mu2]) @ H)
+    angles = [abs(np.angle(v)) for v in np.linalg.eigvals(F) if abs(v.imag) > 1e-9]  # F's oscillatory modes
+    out = [g]
+    for n in range(1, gaps + 1):
+        if any(abs(np.sin((n + 1) * a)) < ALIASED for a in angles):  # the pair nearly loses that mode
+            out.append(g)
+            continue
+        zt = z ** (n + 1)
+        A, Hn = np.linalg.matrix_power(F, n + 1), H @ np.linalg.matrix_power(F, n)
+        if m == 1:
+            K = _ackermann(A, Hn, zt)
+        else:
+            from scipy.signal import place_poles
+
+            with warnings.catch_warnings():  # as in place_ilo2: the poles are exact when it stops short
+                warnings.simplefilter("ignore", UserWarning)
+                K = place_poles(A.T, Hn.T, _conjugate_exact(zt), method="YT", maxiter=20).gain_matrix.T
+        mu2_n = E @ K[4:, :]
+        L_n = np.linalg.solve(Gam, K[:4, :]) - mu2_n
+        out.append(IloGains(L_n.reshape(g.L.shape), g.mu1.copy(), mu2_n.reshape(g.mu2.shape)))
+    return tuple(out)
+
+
+def _ackermann(F: np.ndarray, H: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The observer gain K (n x 1) with eig(F - K H) = z, for one output row H (Ackermann: phi(F) O^-1 e_n)."""
+    n = F.shape[0]
+    coeffs = np.real(np.poly(z))  # desired characteristic polynomial
+    obs = np.vstack([H @ np.linalg.matrix_power(F, i) for i in range(n)])
+    phiF = _polyval_matrix(coeffs, F)
+    en = np.zeros((n, 1))
+    en[n - 1, 0] = 1.0
+    return phiF @ np.linalg.solve(obs, en)
 
 
 def _conjugate_exact(z: np.ndarray) -> np.ndarray:

@@ -36,7 +36,8 @@ class Ilo:
     observer knows; ``T`` [s] its sample period.
     """
 
-    def __init__(self, params: PlantParams, T: float, gains: IloGains, friction_in_model: bool, ops: Ops = SCALAR):
+    def __init__(self, params: PlantParams, T: float, gains: IloGains, friction_in_model: bool, ops: Ops = SCALAR,
+                 after_gap: tuple[IloGains, ...] = ()):
         self.params = params
         self.coeff = params.coefficients()
         self.T = T
@@ -46,13 +47,27 @@ class Ilo:
         Phi, Gam = zoh(linear_part(self.coeff), np.eye(4), T)
         self._propagate = compile_affine(Phi, Gam)  # (xh, w) -> Phi xh + Gam w
         self.two = gains.outputs == 2  # link and motor measured (fixed at construction: no branch per sample)
-        m = gains.outputs
-        self._learn = compile_affine(gains.mu1, gains.mu2.reshape(4, m))  # (gamma, e) -> mu1 gamma + mu2 e
-        if self.two:
-            self._inject = compile_affine(gains.L.reshape(4, 2))  # (e_link, e_motor) -> L e
-        self._L = tuple(float(v) for v in gains.L) if not self.two else ()
+        # the correction's maps, for the regular gains and (entry n) for the first sample after n coasted periods
+        self._corrections = tuple(self._compiled(g) for g in (gains, *after_gap[1:]))
+        self._learn, self._inject, self._L = self._corrections[0]
         self.y_motor: Any = 0.0  # the motor angle of the next sample [rad] (two encoders; set before update)
         self.reset()
+
+    def _compiled(self, g: IloGains) -> tuple[Any, Any, tuple[float, ...]]:
+        m = g.outputs
+        learn = compile_affine(g.mu1, g.mu2.reshape(4, m))  # (gamma, e) -> mu1 gamma + mu2 e
+        inject = compile_affine(g.L.reshape(4, 2)) if self.two else None  # (e_link, e_motor) -> L e
+        return learn, inject, (tuple(float(v) for v in g.L) if not self.two else ())
+
+    @property
+    def gaps(self) -> int:
+        """The longest gap [coasted periods] with gains of its own (:func:`~flexrt.control.ilodesign.gap_gains`)."""
+        return len(self._corrections) - 1
+
+    def use_gap(self, n: int) -> None:
+        """Correct the next sample with the gains for one after ``n`` coasted periods (the longest designed beyond
+        that); 0: the regular gains. A coasted update corrects nothing, so it is the same with any of them."""
+        self._learn, self._inject, self._L = self._corrections[min(n, len(self._corrections) - 1)]
 
     def reset(self, x0: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)) -> None:
         self.xh: tuple[Any, ...] = tuple(x0)

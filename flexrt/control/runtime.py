@@ -23,7 +23,7 @@ from typing import Any
 
 from flexrt.config import ControllerConfig, RunConfig
 from flexrt.control.divergence import beyond_bounds
-from flexrt.control.ilodesign import IloGains, design_ilo, design_ilo2, design_poles
+from flexrt.control.ilodesign import IloGains, design_ilo, design_ilo2, design_poles, gap_gains
 from flexrt.control.laws import CommandFilteredBackstepping, SlidingModeBackstepping
 from flexrt.control.observer import Ilo
 from flexrt.errors import ConfigError
@@ -69,7 +69,7 @@ class ControlStep:
     """
 
     def __init__(self, cfg: RunConfig, name: str, quantise: bool, ops: Ops = SCALAR,
-                 params: PlantParams | None = None):
+                 params: PlantParams | None = None, gaps: int = 0):
         cc = cfg.controllers[name]
         self.name = name
         self.cfg = cc
@@ -81,7 +81,9 @@ class ControlStep:
         self.scaling: Scaling = drive_scaling(cfg)
         self.quantise = quantise
         self.delay = cfg.sensing.delay_periods
-        self.observer = Ilo(self.params, T, observer_gains(cc, self.params, T), cc.observer.friction_in_model, ops)
+        gains = observer_gains(cc, self.params, T)
+        after_gap = gap_gains(self.params.coefficients(), T, gains, gaps) if gaps else ()
+        self.observer = Ilo(self.params, T, gains, cc.observer.friction_in_model, ops, after_gap)
         self.uses_motor = self.observer.two  # observer.measure: [link, motor]: the step needs the motor angle too
         self.delay_aware = cc.observer.delay_aware
         self.predictor = cc.predictor
@@ -168,6 +170,7 @@ class ControlStep:
         elif self.coasting:  # the first measurement after a gap: the bounded rate goes on for recovery_samples,
             self.coasting = False  # unless the gap was too short to drift (its first correction makes no kick)
             self.after_gap = True  # and never ends a recovery a longer gap before it started
+            obs.use_gap(self.gap)  # its correction has the gains made for a gap of this length
             if self.gap < self.recovery_gap and not self.gap_in_recovery:
                 self.recovering = 0
         offset = self.sample_offset if y is not None and command else 0.0  # a coasted period has no instant
@@ -212,6 +215,8 @@ class ControlStep:
             acting = u if command else self.u_acting
             obs.update(y, acting, offset)
             self.u_acting = acting
+        if self.after_gap:
+            obs.use_gap(0)
         if command:
             if self.track_steps and not self.coasting:  # the law's recent largest step, decaying (scalar runs),
                 # undisturbed steps only: not a correction after a gap nor a bounded recovery (a kick counted here
@@ -249,9 +254,11 @@ class ControlStep:
 
 
 def build_control_step(cfg: RunConfig, name: str, quantise: bool = True) -> ControlStep:
-    """The step a real-time loop runs for controller ``name`` (torque quantised to the drive's LSB)."""
+    """The step a real-time loop runs for controller ``name``: torque quantised to the drive's LSB, and the
+    observer's gains for the first sample after a gap made for every gap up to ``hil.max_missed`` periods (longer
+    gaps take the longest's; docs/design.md "Recovery")."""
     if name not in cfg.controllers:
         raise ConfigError(f"controllers.{name}: no such controller (have: {', '.join(cfg.controllers)})")
     if cfg.controllers[name].true_states:
         raise ConfigError(f"controllers.{name}.true_states: a diagnostic for offline runs only")
-    return ControlStep(cfg, name, quantise)
+    return ControlStep(cfg, name, quantise, gaps=max(cfg.hil.max_missed, 1))

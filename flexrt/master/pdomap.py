@@ -44,7 +44,6 @@ from flexrt.protocol import cia402 as c
 SW, TQ, MODE, Q1, DQ1, Q2, STAMP = range(7)
 SAMPLE_FIELDS = ("statusword", "torque_actual", "mode_display", "motor_position", "motor_velocity", "link_position",
                  "time_stamp")
-LAYOUTS = PDO_LAYOUTS  # the one list, with the config's type (flexrt.config.sections)
 
 
 @dataclass(frozen=True)
@@ -120,7 +119,7 @@ def tpdos(node_id: int, layout: str = "standard", link: ObjectLike | None = None
         else:
             tpdo2 = Pdo("TPDO2", comm[1], maps[1], ids[1], None)
         return (tpdo1, tpdo2, Pdo("TPDO3", comm[2], maps[2], ids[2], None))
-    raise ValueError(f"unknown PDO layout {layout!r} (one of {', '.join(LAYOUTS)})")
+    raise ValueError(f"unknown PDO layout {layout!r} (one of {', '.join(PDO_LAYOUTS)})")
 
 
 def sample_pdos(node_id: int, layout: str = "standard", link: ObjectLike | None = None) -> tuple[Pdo, ...]:

@@ -2,11 +2,11 @@
 
 The pattern is one real 20 s default bench on this VM kind (2026-12-24, the first bench after a CI run, robust_link
 on the bench): in its first 180 cycles the controller's wake-ups skipped 31 periods (19 overruns, up to 5 periods)
-and 20 samples were missed. That bench stopped as diverged at t = 0.201 s. The same pattern in lockstep (the real
-loop, step and emulated drive, an injected clock; the drive does not answer the lost SYNCs, the timer loses the
-skipped periods) reproduces it exactly, so it is a property of the design, not of the host: design A and design E
-ride through, robust_link does not. The margins R1-R5 robust_link was designed to (docs/design.md, "Margins") ask
-nothing of gaps in the samples.
+and 20 samples were missed. That bench stopped as diverged at t = 0.201 s, and so did the same pattern in lockstep
+(the real loop, step and emulated drive, an injected clock; the drive does not answer the lost SYNCs, the timer
+loses the skipped periods): a property of the design, not of the host. The observer corrected the first sample after
+a gap with its one-period gains, and across a gap of n periods that map's spectral radius exceeds 1 (robust_link:
+5.3 at n = 3); the gap gains (:func:`flexrt.control.ilodesign.gap_gains`) make it the nominal poles' to the n + 1.
 """
 
 from __future__ import annotations
@@ -44,14 +44,9 @@ def _starved(config: str, controller: str) -> tuple[bool, str]:
         rig.close()
 
 
-@pytest.mark.parametrize(("config", "controller"), [("default.yaml", "design_a"), ("two_encoder.yaml", "design_e")])
-def test_the_reference_designs_ride_through_a_starved_start(config: str, controller: str) -> None:
+@pytest.mark.parametrize(("config", "controller"), [("default.yaml", "design_a"), ("default.yaml", "robust_link"),
+                                                   ("two_encoder.yaml", "design_e"),
+                                                   ("two_encoder.yaml", "robust_dual")])
+def test_every_shipped_design_rides_through_a_starved_start(config: str, controller: str) -> None:
     completed, reason = _starved(config, controller)
-    assert completed, reason
-
-
-@pytest.mark.xfail(strict=True, reason="robust_link's estimate leaves the divergence bounds at t = 0.200 s of this "
-                                       "start: R1-R5 ask nothing of gaps (found 2026-12-24, left open in issue 16)")
-def test_robust_link_rides_through_a_starved_start() -> None:
-    completed, reason = _starved("default.yaml", "robust_link")
     assert completed, reason

@@ -104,6 +104,7 @@ def test_coast_predicts_under_the_held_torque_not_the_pending_command(root) -> N
         obs.update(obs.xh[0], us[48])  # the torque applied at SYNC 49, still acting: no SYNC since
     np.testing.assert_array_equal(a.observer.xh, obs.xh)
     a(52, float(ys[52]))
+    obs.use_gap(2)  # the first sample after two coasted periods: corrected with that gap's gains
     obs.update(float(ys[52]), us[49])  # SYNC 52 applied the pending command
     np.testing.assert_array_equal(a.observer.xh, obs.xh)
 

@@ -10,6 +10,7 @@ import pytest
 from canopen import objectdictionary as odt
 
 from emulator.od import EDS_PATH
+from flexrt.config.sections import PDO_LAYOUTS
 from flexrt.master import pdomap
 from flexrt.protocol import cia301, cia402, codec
 
@@ -33,7 +34,7 @@ def _variable(od: odt.ObjectDictionary, index: int, sub: int) -> odt.ODVariable:
     return obj if isinstance(obj, odt.ODVariable) else obj[sub]
 
 
-@pytest.mark.parametrize("layout", pdomap.LAYOUTS)
+@pytest.mark.parametrize("layout", PDO_LAYOUTS)
 def test_tpdo_layouts_match_the_mapped_objects(od: odt.ObjectDictionary, layout: str) -> None:
     for pdo in pdomap.sample_pdos(1, layout):
         chars = _formats(pdo.layout)
