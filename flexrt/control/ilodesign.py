@@ -183,8 +183,8 @@ def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGai
     two. Where (n + 1) periods nearly alias an oscillatory mode of F (the joint's resonance: (n + 1) theta within
     ``ALIASED`` of a multiple of pi, the pathological sampling of that pair) the mode is barely observable across
     the gap, the placement needs a gain that turns the model's error into a kick, and the regular gains are kept
-    (design A: n = 12 at 1 kHz). Defined where learning is on whole channels (``mu1`` diagonal, of 0 and 1, as every design has); other raw
-    gains keep ``g`` after every gap.
+    (design A: n = 12 at 1 kHz). Defined where learning is on whole channels (``mu1`` diagonal, of 0 and 1, as every
+    design has); other raw gains keep ``g`` after every gap.
     """
     d = np.diag(g.mu1)
     if not (np.array_equal(g.mu1, np.diag(d)) and np.all((d == 0.0) | (d == 1.0))):
