@@ -87,17 +87,17 @@ def identify(cfg: RunConfig, config_path: Path, out: Path, *, target: Literal["e
             raise IdentifyError(f"the excitation run wrote no records ({error or 'see ' + str(bench)})")
         pieces.append(usable(controller_view(run_cfg), bench / "records.npz", error))
         left -= pieces[-1].used / run_cfg.rate_hz
-        if error is None or pieces[-1].tripped_at is not None or not _data_lost(error, target) or left < MIN_RUN:
+        if error is None or pieces[-1].tripped_at is not None or not data_lost(error, target) or left < MIN_RUN:
             break
         log(f"flexrt identify: {error}; {left:.1f} s of excitation left: another run")
     summary = fit_pieces(pieces, out)
     return IdentifyResult(summary, out, pieces[-1].run_error)
 
 
-def _data_lost(error: str, target: str) -> bool:
+def data_lost(error: str, target: str) -> bool:
     """The run ended for lost data, not for the arm: a host stall, or (on the emulator) the samples stopped
     coming, as on a machine too slow or too busy to carry the bus at the rate. Another run goes on from there."""
-    return "stall" in error or (target == "emulator" and error.startswith("no samples from drive node"))
+    return "stall" in error or (target == "emulator" and "no samples from drive node" in error)
 
 
 def _excite(run_cfg: RunConfig, config_path: Path, bench: Path, target: str, log: Any) -> str | None:

@@ -46,7 +46,7 @@ def test_campaign_row(row, tmp_path: Path) -> None:  # type: ignore[no-untyped-d
         # a ride-through row (stall_12ms: 12 of the 20 periods hil.max_missed allows) stopped by the miss watchdog:
         # on this VM kind the bus needs up to 8+ periods after the stall to deliver fresh samples again (CI, 2026-12-24)
         slow = result["expect"].endswith("rides through") and "samples from drive node" in reaction
-        if (result["measured"]["injected"] and not slow) or ("host stall" not in reaction and not slow):
+        if not slow and (result["measured"]["injected"] or "host stall" not in reaction):
             break
         # the bench ended before its fault took effect, stopped by the host (a busy CI machine): the row measured
         # nothing, so it runs again; any other end before the fault fails below with its reaction named

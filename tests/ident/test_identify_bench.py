@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import yaml
 
-from flexrt.app.identify import fit_run, identify
+from flexrt.app.identify import data_lost, fit_run, identify
 from flexrt.config import load_config, to_mapping
 from flexrt.errors import IdentifyError
 from flexrt.ident.excitestep import controller_view, identification_config
@@ -49,15 +49,14 @@ def _identify(cfg, path: Path, out: Path) -> dict:
     """identify(), again after a run a host stall cut short (the reason is in run_error). However much it fitted:
     CI saw one stopped after 4 s or more whose fit was honest (I, K, MgL 12-13 % off with 12 % std, so not
     "identified") but short of the tolerance this test holds a full run to."""
-    lost = ("stall", "no samples")  # data lost to the host, not a wrong fit: identify's own re-runs did not suffice
     for attempt in range(ATTEMPTS):
         try:
             res = identify(cfg, path, out / f"attempt{attempt}", log=lambda s: None)
         except IdentifyError as e:
-            if attempt + 1 < ATTEMPTS and any(w in str(e) for w in lost):
+            if attempt + 1 < ATTEMPTS and data_lost(str(e), "emulator"):  # identify's own re-runs did not suffice
                 continue
             raise
-        if res.run_error is None or not any(w in res.run_error for w in lost):
+        if res.run_error is None or not data_lost(res.run_error, "emulator"):
             return res.summary
     return res.summary
 
