@@ -5,7 +5,8 @@ that drive's published file (issue 8's "Done when").
         [--duration 10] [--runs 2] [--out runs/profile-bench] [--set drive.KEY=VALUE ...]
 
 Per profile: a config from ``config/default.yaml`` with ``drive.profile: <config/drives/NAME.yaml>`` plus what only
-the profile's user can supply (:data:`USER_KEYS`: the Nanotec's motor torque constant), then
+the profile's user can supply (:data:`USER_KEYS`: the drive's file, here the published one in ``../shared/drives/``,
+and the Nanotec's motor torque constant), then
 
 1. ``flexrt probe CONFIG`` against ``flexrt-emulator CONFIG`` on an embedded loopback bus of its own;
 2. ``flexrt hil CONFIG --duration D`` ``--runs`` times in a row (the second right after the first: a drive left
@@ -44,8 +45,14 @@ from flexrt.bus.loopback import LoopbackServer  # noqa: E402
 DRIVES = ROOT.parent / "shared" / "drives"
 CST = "cyclic synchronous torque not supported"
 PROFILES = ("maxon-epos4", "elmo-gold", "nanotec-c5e", "technosoft-ipos")
-# what the profile cannot know: the motor's, per drive (the default arm: a 1 N m rated motor)
-USER_KEYS: dict[str, dict[str, Any]] = {"nanotec-c5e": {"torque_constant": 0.1}}
+# what the profile cannot know: the drive's file (the user's; here the published one) and the motor's, per drive
+# (the default arm: a 1 N m rated motor)
+FILES = {"maxon-epos4": "maxon-epos4.eds", "elmo-gold": "elmo-gold.dcf", "nanotec-c5e": "nanotec-c5e.eds",
+         "technosoft-ipos": "technosoft-ipos.eds"}
+USER_KEYS: dict[str, dict[str, Any]] = {"maxon-epos4": {"eds": str(DRIVES / FILES["maxon-epos4"])},
+                                        "elmo-gold": {"eds": str(DRIVES / FILES["elmo-gold"])},
+                                        "nanotec-c5e": {"eds": str(DRIVES / FILES["nanotec-c5e"]),
+                                                        "torque_constant": 0.1}}
 # a drive without a profile (no CST): the file and its identity, link encoder object
 NO_PROFILE: dict[str, dict[str, Any]] = {
     "technosoft-ipos": {"eds": str(DRIVES / "technosoft-ipos.eds"), "vendor_id": 0x1A3, "product_code": 0,

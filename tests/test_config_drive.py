@@ -56,7 +56,6 @@ def test_a_profile_gives_defaults_the_section_overrides(tmp_path: Path) -> None:
     ("- a list\n", "drive.profile: missing.yaml must be a mapping of drive keys"),
     ("profile: other.yaml\n", "profiles do not nest"),
     ("link_position: 12\n", "drive.link_position: object index must be in 0x1000..0xFFFF"),
-    ("eds: nowhere.eds\n", "drive.eds: no such file"),
 ])
 def test_profile_errors_are_one_line(tmp_path: Path, profile: str | None, message: str) -> None:
     if profile is not None:
@@ -66,13 +65,32 @@ def test_profile_errors_are_one_line(tmp_path: Path, profile: str | None, messag
 
 
 @pytest.mark.parametrize("name", PROFILES)
-def test_shipped_profiles_load_and_name_an_existing_file(root: Path, name: str) -> None:
+def test_shipped_profiles_load_and_name_no_file(root: Path, name: str) -> None:
+    """A shipped profile works from a plain clone: it names no EDS (the drive's file is its user's, or the dictionary
+    is learnt over SDO) and no path at all, and says in its comments which vendor file it was written for."""
     drive = {"profile": f"drives/{name}.yaml"}
     if name == "nanotec-c5e":
         drive["torque_constant"] = 0.1  # the motor's, which the profile cannot know
     cfg = _cfg(drive, base=root / "config")
-    assert Path(cfg.drive.eds).is_file()
+    assert cfg.drive.eds is None
     assert cfg.drive.vendor_id != 0x00000F1E  # not the emulator's identity
+    text = (root / "config" / "drives" / f"{name}.yaml").read_text()
+    values = yaml.safe_load(text)
+    assert "eds" not in values and not any(isinstance(v, str) and "/" in v for v in values.values())
+    assert "# Written for " in text and "drive.eds: <path>" in text
+
+
+def test_a_missing_eds_costs_the_offline_commands_nothing(tmp_path: Path) -> None:
+    """drive.eds names the user's file: loading (check, sim, tune) never reads it; bring-up fails in one line."""
+    import can
+
+    from flexrt.errors import BringUpError
+    from flexrt.master.bringup.session import DriveSession
+
+    cfg = _cfg({"eds": "nowhere.eds"}, base=tmp_path)
+    assert cfg.drive.eds == str(tmp_path / "nowhere.eds")
+    with pytest.raises(BringUpError, match=r"^bring-up step 'load drive\.eds': no such file: .*nowhere\.eds \(give "):
+        DriveSession(cfg, can.Bus(interface="virtual", channel=f"eds-{tmp_path.name}"))
 
 
 def test_rated_current_scale_needs_the_torque_constant(root: Path) -> None:
@@ -86,7 +104,9 @@ def test_load_config_resolves_against_the_config_folder(tmp_path: Path, root: Pa
     path = tmp_path / "elmo.yaml"
     path.write_text(text)
     cfg = load_config(path)
-    assert cfg.drive.link_position == ObjectRef(0x20A0, 0) and Path(cfg.drive.eds).name == "elmo-gold.dcf"
+    assert cfg.drive.link_position == ObjectRef(0x20A0, 0) and cfg.drive.eds is None
+    path.write_text(text.replace("drive:\n", "drive:\n  eds: mine/gold.dcf\n", 1))
+    assert load_config(path).drive.eds == str(tmp_path / "mine" / "gold.dcf")  # the user's file, by the config
 
 
 def test_sdo_writes_are_checked() -> None:

@@ -1,7 +1,10 @@
 # Elmo Gold (CiA 402, cyclic synchronous torque): a profile for the `drive:` section (drive.profile names it; the
 # keys you give in drive: win). What you must still supply for your arm: node_id, the encoder resolutions,
-# rated_torque_mNm (your motor's; see below), and eds if yours is another revision.
-eds: ../../../shared/drives/elmo-gold.dcf     # Elmo's DCF (the published file the tests use)
+# rated_torque_mNm (your motor's; see below).
+# Written for Elmo's "CANeds Gold V002.eds" (FileVersion 002, FileRevision 01, 05-11-2014; [DeviceInfo]
+# RevisionNumber 0x000103F6), as a DCF of a commissioned drive: Elmo publishes its EDS files with EAS (Elmo
+# Application Studio) and on elmomc.com. Your drive's file is yours to give: drive.eds: <path>; without it bring-up
+# and probe learn the dictionary over SDO.
 vendor_id: 0x0000009A
 product_code: 0x00030923
 link_position: 0x20A0:0                       # auxiliary position: the Gold's 0x60E4 is not PDO-mappable

@@ -1,8 +1,9 @@
 # maxon EPOS4 (CiA 402, cyclic synchronous torque): a profile for the `drive:` section (drive.profile names it;
 # the keys you give in drive: win). What you must still supply for your arm: node_id, the encoder resolutions
-# (link_counts_per_rev, motor_counts_per_rev), rated_torque_mNm (your motor's; see below), and eds if yours is
-# another revision.
-eds: ../../../shared/drives/maxon-epos4.eds   # maxon's EDS (the published file the tests use)
+# (link_counts_per_rev, motor_counts_per_rev), rated_torque_mNm (your motor's; see below).
+# Written for maxon's EDS of the EPOS4 Module 50/5 (FileVersion 2, FileRevision 0, 05-04-2021; [DeviceInfo]
+# RevisionNumber 0x01700000): maxon publishes it with EPOS Studio and in the EPOS4 firmware package on maxon.com.
+# Your drive's file is yours to give: drive.eds: <path>; without it bring-up and probe learn the dictionary over SDO.
 vendor_id: 0x000000FB                         # [DeviceInfo] VendorNumber
 product_code: 0x61500000                      # [DeviceInfo] ProductNumber
 link_position: 0x60E4:1                       # additional position actual value, sensor 1 (2, 3: other inputs)

@@ -1,8 +1,9 @@
 # Nanotec C5-E (CiA 402, cyclic synchronous torque): a profile for the `drive:` section (drive.profile names it;
 # the keys you give in drive: win). What you must still supply for your arm: node_id, the encoder resolutions,
-# rated_torque_mNm, torque_constant and the peak current 0x2031 (your motor's; see below), and eds if yours is
-# another revision.
-eds: ../../../shared/drives/nanotec-c5e.eds   # Nanotec's EDS (the published file the tests use)
+# rated_torque_mNm, torque_constant and the peak current 0x2031 (your motor's; see below).
+# Written for Nanotec's "C5-E-2-09.eds" (FileVersion 1, FileRevision 1; [DeviceInfo] RevisionNumber 0x8A50000):
+# Nanotec publishes it on nanotec.com (the C5-E's downloads, with its firmware) and Plug & Drive Studio writes it.
+# Your drive's file is yours to give: drive.eds: <path>; without it bring-up and probe learn the dictionary over SDO.
 vendor_id: 0x0000026C
 product_code: 0x00000011
 link_position: 0x60E4:1                       # additional position actual value, feedback #1

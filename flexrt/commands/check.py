@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from flexrt.config import load_config
@@ -21,6 +22,9 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
+    if cfg.drive.eds and not Path(cfg.drive.eds).is_file():  # the user's file: bring-up reads it, check does not
+        print(f"flexrt check: note: drive.eds: no such file: {cfg.drive.eds} (run, hil and probe need it)",
+              file=sys.stderr)
     from flexrt.sim.stability import check  # once the input is valid (commands/__init__.py)
 
     report = check(cfg, margins=not args.no_margins)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import re
-from pathlib import Path
 
 from flexrt.config.bounds import check_bounds
 from flexrt.config.margins import check_margins
@@ -41,8 +40,6 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(err)
     check_margins(cfg.margins)
     d = cfg.drive
-    if d.eds is not None:
-        _check(Path(d.eds).is_file(), "drive.eds", f"no such file: {d.eds}")
     if d.torque_scale == "rated_current":
         _check(d.torque_constant is not None, "drive.torque_constant",
                "torque_scale: rated_current needs the motor's torque constant [N m/A], in (0, 1000]")

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 import flexrt.app.bench.hil as hil
-from benchmarks.profile_bench import NO_PROFILE, PROFILES, make_config
+from benchmarks.profile_bench import FILES, NO_PROFILE, PROFILES, make_config
 from flexrt.config import RunConfig, load_config
 from tests.support.benchsim import lockstep_equals_sim
+from tests.support.config import real_drive
 
 pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
 
@@ -28,6 +29,7 @@ DURATION = 4.0  # [s] of control: the comparison's window is metrics.window [2, 
 
 @pytest.mark.parametrize("name", PROFILES)
 def test_the_bench_config_names_the_profile_and_what_its_user_supplies(tmp_path: Path, name: str) -> None:
+    real_drive(FILES[name])  # the user's file, here the published one (skipped where missing)
     cfg = load_config(make_config(name, tmp_path, []))
     assert cfg.drive.eds is not None and Path(cfg.drive.eds).is_file()
     if name in NO_PROFILE:
@@ -45,6 +47,7 @@ def test_each_profile_in_lockstep_equals_the_offline_simulation(tmp_path: Path, 
     """The bench config of the profile (its file, link object, torque scale, peak current, torque ramp), bring-up
     and the loop in lockstep with the emulated drive: sample for sample the offline simulation of the same config,
     so the drive's scales as the profile has them are the ones the simulation models (no host in the way)."""
+    real_drive(FILES[name])
     base = load_config(make_config(name, tmp_path, []))
     # as test_drives_eds's lockstep runs: the plant on the SYNC grid, and a consumer heartbeat timeout that the fake
     # clock's bring-up does not trip
@@ -91,6 +94,7 @@ def _run(cfg: RunConfig, path: Path, out: Path) -> str | None:
 
 @pytest.mark.parametrize("name", CST_PROFILES)
 def test_each_profile_runs_twice_in_a_row_and_tracks_like_offline(tmp_path: Path, name: str) -> None:
+    real_drive(FILES[name])  # the user's file, here the published one (skipped where missing)
     path = make_config(name, tmp_path, [])
     base = load_config(path)
     # real time on the wall clock, as flexrt hil runs it (and test_hil_real_time_run: a stall of this shared VM past

@@ -11,6 +11,8 @@ import math
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from flexrt.config import RunConfig, from_mapping
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -57,11 +59,11 @@ def make_config(rate_hz: float = 1000.0, *, drive: dict[str, Any] | None = None,
 
 
 def real_drive(name: str) -> Path:
-    """The published EDS/DCF file ``name`` of ``../shared/drives/`` (never copied into the repo)."""
+    """The published EDS/DCF file ``name`` of ``../shared/drives/`` (never copied into the repo); where it is
+    missing (a plain clone, no ``shared/`` beside it) the test calling this is skipped, naming the file."""
     path = DRIVES_DIR / name
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: the real drives' files are test data in shared/drives/, which must lie "
-                                f"beside the checkout (as CI has it)")
+        pytest.skip(f"vendor file {name} not found: {path} (shared/drives/ beside the clone)")
     return path
 
 

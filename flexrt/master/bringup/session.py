@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import can
 import canopen
@@ -87,12 +88,18 @@ class DriveSession:
         self.cfg = cfg
         self.node_id = cfg.drive.node_id
         self.master_id = master_id if master_id != self.node_id else master_id - 1
+        eds = cfg.drive.eds
         try:
-            self.dictionary = (DriveDictionary.from_eds(cfg.drive.eds, self.node_id) if cfg.drive.eds
-                               else DriveDictionary.empty())
+            if eds and not Path(eds).is_file():  # the user's file: offline commands never read it, bring-up does
+                raise BringUpError(f"bring-up step 'load drive.eds': no such file: {eds} (give your drive's EDS/DCF, "
+                                   "or no drive.eds: the dictionary is then learnt over SDO)")
+            self.dictionary = DriveDictionary.from_eds(eds, self.node_id) if eds else DriveDictionary.empty()
+        except BringUpError:
+            bus.shutdown()
+            raise
         except Exception as e:  # noqa: BLE001 - canopen's import raises many kinds
             bus.shutdown()
-            raise BringUpError(f"bring-up step 'load drive.eds': cannot read {cfg.drive.eds}: {e}") from None
+            raise BringUpError(f"bring-up step 'load drive.eds': cannot read {eds}: {e}") from None
         self.network = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # [s] notifier poll; bounds the time close() takes
         self.watch = BusWatch(self.node_id, sees_all=bus.filters is None)  # why the drive is silent, if it is
