@@ -98,7 +98,8 @@ class DriveNode:
         self.wall_period = cfg.period * cfg.hil.time_scale  # SYNC spacing on the wall clock [s]
         self.scaling = drive_scaling(cfg)
         self.counters = DriveCounters()
-        self.objs, self.link_key = startup.dictionary(cfg.drive, self.node_id, eds, overrides)  # link: its object
+        self.objs, self.link_key = startup.dictionary(cfg.drive, self.node_id, eds, overrides,  # link: its object
+                                                      period=cfg.period)
         self.sdo_effects = SdoEffects(self, self._send)
         self.pv: dict[od.Key, int] = {}  # process values: the drive's state as SDO reads and TPDOs send it (raw)
         self.nmt = NmtSlave(self.node_id)
@@ -238,8 +239,18 @@ class DriveNode:
         self.sync.rearm(self.now)
         self.pdos.rearm()
 
+    def set_cycle(self, period: float | None) -> None:
+        """The SYNC cycle [s] of 0x60C2 (None: the control period): the plant's step per SYNC period on the sync
+        clock, the SYNC grid, the SYNC watchdog and the reply deadline follow it (times ``hil.time_scale``)."""
+        control = self.cfg.period
+        period = control if period is None or abs(period - control) <= 1e-9 * control else period  # exactly k T
+        if period != self.period:
+            self.period, self.wall_period = period, period * self.cfg.hil.time_scale
+            self.sync.set_period(self.period, self.wall_period)
+
     def load_parameters(self) -> None:
         """Drive parameters from the object store; the process values seeded (power-on, NMT resets)."""
+        self.set_cycle(startup.interpolation_period(self.objs))
         self.device.load(self.objs.param, startup.supported_modes(self.objs))
         self.torque.peak_permille = startup.peak_permille(self.cfg.drive, self.objs)
         link, motor, vel = self.axis.encoders()

@@ -7,7 +7,7 @@ defaults are 0x180 + node id and a DCF's ``ParameterValue`` wins over its ``Defa
 ``LocalNode`` reads them. Where the file gives no value at all, the drive still holds one
 (:func:`_complete_defaults`): 0 for a number or BOOLEAN, except the device type 0x1000 (a CiA 402 servo drive,
 0x00020192) and the supported drive modes 0x6502 (CST, bit 9: the emulated drive plays cyclic synchronous
-torque).
+torque; and the mode its 0x6060 powers on in, which a drive accepts).
 
 Start-up values (:meth:`DriveObjects.set_startup`: the run configuration's, then the node's ``overrides``) are
 written into the store at power-on and again on every NMT reset of their area, so they win over the file for the
@@ -70,11 +70,24 @@ def _variables(od: odt.ObjectDictionary) -> list[ODVariable]:
 
 
 def _complete_defaults(od: odt.ObjectDictionary) -> None:
-    """Give every number the file leaves without ``DefaultValue`` / ``ParameterValue`` its power-on value."""
+    """Give every number the file leaves without ``DefaultValue`` / ``ParameterValue`` its power-on value. A 0x6502
+    without one supports CST and the mode the file's 0x6060 powers on in: a drive accepts the mode it starts in
+    (maxon's EPOS4 file: 0x6060 = 1, profile position, and no 0x6502 value), so a master can set it back."""
     for var in _variables(od):
         if (var.data_type in odt.NUMBER_TYPES or var.data_type == odt.BOOLEAN) and var.value is None \
                 and var.default is None:
             var.default = _DRIVE_FACTS.get((var.index, var.subindex), 0)
+            if (var.index, var.subindex) == (cia402.OD_SUPPORTED_MODES, 0):
+                var.default |= cia402.MODE_SUPPORT_BITS.get(_power_on_mode(od), 0)
+
+
+def _power_on_mode(od: odt.ObjectDictionary) -> int:
+    """The 0x6060 value the file gives (0: none, or no 0x6060)."""
+    var = od.get(cia402.OD_MODES)
+    if not isinstance(var, ODVariable):
+        return cia402.MODE_NONE
+    value = var.value if var.value is not None else var.default
+    return value if isinstance(value, int) else cia402.MODE_NONE
 
 
 class DriveObjects(LocalNode):

@@ -82,6 +82,7 @@ class SdoEffects:
             cia402.OD_ABORT_CONNECTION: self._abort_connection,
             cia402.OD_QUICK_STOP_OPTION: self._quick_stop_option,
             cia301.OD_PRODUCER_HEARTBEAT: self._producer_heartbeat,
+            cia402.OD_INTERPOLATION_PERIOD: self._interpolation_period,
         }
 
     # ------------------------------------------------------------------ frames and LocalNode callbacks
@@ -168,6 +169,12 @@ class SdoEffects:
         """0x605A: 0..8."""
         check_range(value, 0, cia402.QUICK_STOP_OPTION_MAX)
         self._node.sm.quick_stop_option = value
+
+    def _interpolation_period(self, index: int, subindex: int, value: int) -> None:
+        """0x60C2:01 value / :02 index: the drive's SYNC cycle is value x 10^index s from now on (a value of 0: the
+        control period)."""
+        node = self._node
+        node.set_cycle(startup.interpolation_period(node.objs, {(index, subindex): value}))
 
     def _consumer_heartbeat(self, index: int, subindex: int, value: int) -> None:
         """0x1016:01: the watch on the master's heartbeat (node << 16 | ms); its COB-ID is received from now."""

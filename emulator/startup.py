@@ -8,6 +8,8 @@ drive, but only through objects the file has (a drive without 0x6072 has none to
 - the encoder resolutions in the objects the configuration names: ``motor_resolution`` (0x608F:01 increments,
   with 0x608F:02 = 1 revolution) = ``motor_counts_per_rev``, ``link_resolution`` (0x60E6:0n increments, with
   0x60EB:0n = 1 revolution) = ``link_counts_per_rev``;
+- the interpolation time period 0x60C2 (value x 10^index s) = the control period: the drive's SYNC cycle, which it
+  follows when a master writes another (:func:`interpolation_period`; :meth:`emulator.drive.DriveNode.set_cycle`);
 - the torque scale: ``torque_scale: rated_torque`` puts ``rated_torque_mNm`` into 0x6076 [mN m];
   ``rated_current`` puts round(``rated_torque_mNm`` / ``torque_constant``) [mA] into the object ``rated_current``
   names (0x6071 / 0x6077 are then per-mille of that current, and rated current x kt is the rated torque), and
@@ -35,12 +37,13 @@ _REVOLUTIONS = {cia402.OD_POSITION_ENCODER_RES: lambda sub: (cia402.OD_POSITION_
 
 
 def dictionary(drive: DriveConfig, node_id: int, eds: str | Path | None = None,
-               overrides: Mapping[Key, int] | None = None) -> tuple[DriveObjects, Key]:
+               overrides: Mapping[Key, int] | None = None, period: float | None = None) -> tuple[DriveObjects, Key]:
     """The object dictionary of ``eds`` (default ``drive.eds``, else the emulator's own) for ``node_id`` with the
-    start-up values of ``drive`` and then ``overrides`` in it, and the link encoder's object."""
+    start-up values of ``drive`` (and 0x60C2 = ``period`` [s], the control period) and then ``overrides`` in it, and
+    the link encoder's object."""
     objs = DriveObjects(node_id, eds or drive.eds or EDS_PATH)
     link = link_object(drive, objs)
-    objs.set_startup({**startup_values(drive, objs), **(overrides or {})}, COMPUTED | {link})
+    objs.set_startup({**startup_values(drive, objs, period), **(overrides or {})}, COMPUTED | {link})
     return objs, link
 
 
@@ -100,8 +103,33 @@ def peak_permille(drive: DriveConfig, objs: DriveObjects, values: Mapping[Key, i
     return peak * 1000 // rated if rated > 0 else 0
 
 
-def startup_values(drive: DriveConfig, objs: DriveObjects) -> dict[Key, int]:
-    """Raw start-up values of the ``drive`` section, for the objects of ``objs`` that exist."""
+_INTERPOLATION_VALUE: Key = (cia402.OD_INTERPOLATION_PERIOD, cia402.INTERPOLATION_VALUE_SUB)
+_INTERPOLATION_INDEX: Key = (cia402.OD_INTERPOLATION_PERIOD, cia402.INTERPOLATION_INDEX_SUB)
+
+
+def _interpolation(period: float | None, objs: DriveObjects) -> dict[Key, int]:
+    """0x60C2 = ``period`` [s] (value x 10^index, in the file's index where that fits), where the file has it."""
+    if period is None or not objs.has(*_INTERPOLATION_VALUE):
+        return {}
+    if not objs.has(*_INTERPOLATION_INDEX):
+        return {}
+    fit = cia402.interpolation_period(period, objs.file_value(*_INTERPOLATION_INDEX)) or \
+        cia402.interpolation_period(period)
+    return {} if fit is None else {_INTERPOLATION_VALUE: fit[0], _INTERPOLATION_INDEX: fit[1]}
+
+
+def interpolation_period(objs: DriveObjects, values: Mapping[Key, int] | None = None) -> float | None:
+    """The cycle 0x60C2 gives [s] (value x 10^index; stored values, ``values`` first: a write being made); None
+    without both sub-indices or for a value of 0 (no period set)."""
+    if not (objs.has(*_INTERPOLATION_VALUE) and objs.has(*_INTERPOLATION_INDEX)):
+        return None
+    value, index = ((values or {}).get(key, objs.stored(*key)) for key in (_INTERPOLATION_VALUE, _INTERPOLATION_INDEX))
+    return value * 10.0**index if value > 0 else None
+
+
+def startup_values(drive: DriveConfig, objs: DriveObjects, period: float | None = None) -> dict[Key, int]:
+    """Raw start-up values of the ``drive`` section (and 0x60C2 = ``period`` [s]), for the objects of ``objs`` that
+    exist."""
     scale_key, scale = torque_scale(drive)
     values: dict[Key, int] = {
         (cia301.OD_PRODUCER_HEARTBEAT, 0): drive.heartbeat_ms,
@@ -113,6 +141,7 @@ def startup_values(drive: DriveConfig, objs: DriveObjects) -> dict[Key, int]:
         **_peak_current(drive, scale),
         **_resolution(drive.motor_resolution, drive.motor_counts_per_rev, objs),
         **_resolution(drive.link_resolution, drive.link_counts_per_rev, objs),
+        **_interpolation(period, objs),
     }
     return {key: value for key, value in values.items() if objs.has(*key)}
 

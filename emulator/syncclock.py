@@ -46,6 +46,7 @@ class SyncClock:
     def __init__(self, mode: str, period: float, wall_period: float, timeout_periods: int,
                  stamped: bool = False, reply_deadline: float = 0.5, latch_delay: JitterConfig | None = None) -> None:
         self.mode = mode
+        self._deadline_fraction = reply_deadline
         self.reply_deadline = reply_deadline * wall_period  # [s]
         self.period = period
         self.wall_period = wall_period
@@ -59,6 +60,13 @@ class SyncClock:
         self._seen_at = 0.0  # drive time of the last SYNC (or of start / enable) [s]
         self.arrived = 0.0  # drive time the last SYNC reached the bus [s]
         self._alarm = False
+
+    def set_period(self, period: float, wall_period: float) -> None:
+        """Another SYNC cycle (the drive's 0x60C2 written): the plant step per period, the grid, the watchdog and the
+        reply deadline follow it; the grid restarts at the next SYNC."""
+        self.period, self.wall_period = period, wall_period
+        self.reply_deadline = self._deadline_fraction * wall_period
+        self._grid = SyncGrid(wall_period, self.timeout_periods)
 
     @property
     def plant_runs_between_syncs(self) -> bool:

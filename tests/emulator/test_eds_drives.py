@@ -8,6 +8,7 @@ that TPDO and follows RPDO1's torque. A file without CST loads and refuses mode 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -153,8 +154,9 @@ def test_sdo_reads_identity_modes_torque_scale_and_link(name: str) -> None:
                 else (read(b.node, 0x6076) if b.drive.objs.has(0x6076) else None)
             counts = read(b.node, *link)
             assert read(b.node, 0x6041) & 0x4F == 0x40  # switch on disabled, whatever the file's default
-    assert modes == {OWN: 0x200, "maxon-epos4.eds": 0x200, "elmo-gold.dcf": 0x3ED, "nanotec-c5e.eds": 0x3EF,
-                     "technosoft-ipos.eds": 0x001F0065}[name]  # EPOS4's file gives none: the drive plays CST
+    # EPOS4's file gives none: the drive plays CST and the mode its file's 0x6060 powers on in (1, profile position)
+    assert modes == {OWN: 0x200, "maxon-epos4.eds": 0x201, "elmo-gold.dcf": 0x3ED, "nanotec-c5e.eds": 0x3EF,
+                     "technosoft-ipos.eds": 0x001F0065}[name]
     assert scale == {"nanotec-c5e.eds": 25000, "technosoft-ipos.eds": None}.get(name, 2500)  # mA = 2500 mN m / 0.1
     assert counts == math.floor(0.5 * d.link_counts_per_rev / (2 * math.pi)) == b.drive.axis.encoders()[0]
 
@@ -347,3 +349,32 @@ def test_a_file_whose_0x6060_cannot_hold_10_has_no_cst(tmp_path) -> None:
             with pytest.raises(SdoAbortedError):
                 write(b.node, cia402.OD_MODES, 0, cia402.MODE_CST)
             write(b.node, cia402.OD_MODES, 0, 0)
+
+
+def _emcys(frames: list[can.Message]) -> list[int]:
+    return [int.from_bytes(m.data[:2], "little") for m in frames if m.arbitration_id == cia301.EMCY_BASE + NODE]
+
+
+@pytest.mark.parametrize("name", (OWN, *CST_DRIVES))
+def test_the_interpolation_period_is_the_drives_sync_cycle(name: str) -> None:
+    """0x60C2 (every CST file has it, the emulator's own too) powers on as the control period and is honoured: written
+    as 2 ms, the SYNC watchdog counts 2 ms periods; written back, the control period again, exactly."""
+    cfg = config(name)
+    cfg = dataclasses.replace(cfg, emulator=dataclasses.replace(cfg.emulator, sync_timeout_periods=5))
+    with Bench(cfg) as b:
+        b.start()
+        with b.serving():
+            assert (read(b.node, 0x60C2, 1), read(b.node, 0x60C2, 2)) == (1, -3)  # 1 kHz
+            write(b.node, 0x60C2, 1, 2)
+            compact_layout(b.node, b.drive.link_key)  # RPDO1: controlword, target torque
+            write(b.node, cia402.OD_MODES, 0, cia402.MODE_CST)
+        assert (b.drive.period, b.drive.sync.wall_period) == (pytest.approx(0.002), pytest.approx(0.002))
+        b.enable()
+        assert b.drive.state is S.OPERATION_ENABLED
+        b.clock.advance(0.009)  # 4.5 periods of 2 ms without SYNC: quiet (at 1 ms the watchdog had fired)
+        assert _emcys(b.master.step()) == []
+        b.clock.advance(0.002)
+        assert _emcys(b.master.step()) == [cia301.EMCY_RPDO_TIMEOUT]
+        with b.serving():
+            write(b.node, 0x60C2, 1, 1)
+        assert b.drive.period == cfg.period and b.drive.sync.wall_period == cfg.period

@@ -57,8 +57,9 @@ def test_bringup_writes_the_protocol_and_starts_the_node(make) -> None:
     assert (w.u32(0x6007, 0), w.u32(0x605A, 0)) == (2, 1)  # drive.abort_connection_option, quick_stop_option
     assert w.u32(0x6072, 0) == cfg.drive.max_torque_permille and w.u32(0x6087, 0) == cfg.drive.torque_slope_permille_s
     assert w.data[(c.OD_MODES, 0)] == bytes([10])
-    # what this drive lacks is noted, not failed
-    assert info.notes == ("0x60C2:1 interpolation time period not on the drive: not written",)
+    # 0x60C2 = 1 ms (1 x 10^-3 s, the index as found): the emulated drive has what real CST drives have, no note
+    assert w.u32(c.OD_INTERPOLATION_PERIOD, 1) == 1 and (c.OD_INTERPOLATION_PERIOD, 2) not in w.data
+    assert info.notes == ()
     p.wait_nmt(NmtState.OPERATIONAL)
     # the drive took the mapping: it sends exactly the compact TPDO1 on SYNC
     tpdos = p.drive.pdos.tpdos
@@ -87,7 +88,7 @@ def test_without_a_file_the_dictionary_is_learnt_over_sdo(make) -> None:
     assert (info.rpdos, info.tpdos) == (1, 3)
     assert d.has(c.OD_STATUSWORD) and d.variable(c.OD_STATUSWORD).data_type == cia301.DT_UNSIGNED16
     assert d.variable(0x60E4, 1).data_type == cia301.DT_INTEGER32
-    assert not d.has(c.OD_INTERPOLATION_PERIOD, 1) and not d.has(0x1401, 1) and not d.has(0x1803, 1)
+    assert d.has(c.OD_INTERPOLATION_PERIOD, 1) and not d.has(0x1401, 1) and not d.has(0x1803, 1)
     assert d.mappable(c.OD_STATUSWORD) is None  # unknown without a file: the drive decides when mapping
     p.wait_nmt(NmtState.OPERATIONAL)
     assert p.drive.objs.value(c.OD_MODES_DISPLAY) == c.MODE_CST and p.drive.counters.internal_errors == 0
@@ -335,7 +336,7 @@ def test_a_required_object_the_drive_lacks_fails_in_one_line(make, tmp_path: Pat
 
 
 def test_optional_objects_the_drive_lacks_are_noted_and_skipped(make, tmp_path: Path) -> None:
-    p = make(make_config(), eds=eds_without(tmp_path, 0x1006, 0x1016, 0x6007, 0x605A, 0x6087, 0x6072))
+    p = make(make_config(), eds=eds_without(tmp_path, 0x1006, 0x60C2, 0x1016, 0x6007, 0x605A, 0x6087, 0x6072))
     info = p.session.bring_up()
     assert info.consumer_sub is None
     assert [n.split(" not ")[0] for n in info.notes] == [
@@ -343,4 +344,4 @@ def test_optional_objects_the_drive_lacks_are_noted_and_skipped(make, tmp_path: 
         "0x6007:0 abort connection option code", "0x605A:0 quick stop option code", "0x6087:0 torque slope",
         "0x6072:0 max torque"]
     written = {index for index, _ in p.downloads.data}
-    assert not written & {0x1006, 0x1016, 0x6007, 0x605A, 0x6087, 0x6072}
+    assert not written & {0x1006, 0x60C2, 0x1016, 0x6007, 0x605A, 0x6087, 0x6072}

@@ -95,8 +95,8 @@ def test_two_runs_back_to_back_both_succeed(drive: Drive, tmp_path: Path) -> Non
     for i in range(2):
         outcome = drive.run(tmp_path / f"run{i}")
         assert outcome.error is None and outcome.result.completed, outcome.error
-        # what bring-up skipped is a note of the run (flexrt run prints them, timing.json has them)
-        assert outcome.notes[0] == "drive: 0x60C2:1 interpolation time period not on the drive: not written"
+        # bring-up skips nothing on the emulator's own dictionary: no note of the run about it
+        assert not [n for n in outcome.notes if n.startswith("drive: ")], outcome.notes
         drive.assert_safe()  # includes GAP: an armed consumer would have faulted the drive by now
 
 

@@ -24,13 +24,10 @@ from flexrt.cli import main
 from flexrt.protocol import cia301
 from flexrt.protocol.cia402 import DriveState
 from tests.app.test_probe import Played, _mapping, play  # noqa: F401 - the fixture
-from tests.support.config import CST_DRIVES, real_drive
+from tests.support.config import CST_DRIVES, REAL_DRIVES, real_drive
 from tests.support.drive import Downloads
 
 HEARTBEAT_ON = {(0x1017, 0): 100}  # [ms] the drive's heartbeat on (the files ship 0x1017 = 0)
-# EPOS4's file gives 0x6502 no value (the emulator then supports CST only) but 0x6060 = 1 (profile position): its
-# supported modes as maxon's manual lists them (pp, pv, hm, csp, csv, cst), so that the mode found can be restored
-FOUND = {"maxon-epos4.eds": {(0x6502, 0): 0x3A5}}
 
 
 def _stored(p: Played) -> dict[tuple[int, int], int]:
@@ -89,9 +86,11 @@ class Uploader:
 
 
 @pytest.mark.parametrize("operational", [False, True])
-@pytest.mark.parametrize("name", CST_DRIVES)
+@pytest.mark.parametrize("name", list(REAL_DRIVES))
 def test_dry_run_leaves_the_drive_as_found(play, tmp_path, capsys, name: str, operational: bool) -> None:  # noqa: F811
-    p = play(name, overrides={**HEARTBEAT_ON, **FOUND.get(name, {})})
+    """Each vendor file as published (EPOS4's: 0x6060 = 1 and no 0x6502 value, the drive found in profile position);
+    the iPOS, without CST, is refused before anything is written, and left as found too."""
+    p = play(name, overrides=HEARTBEAT_ON)
     reader = Uploader(p, name)
     try:
         if operational:
@@ -102,6 +101,10 @@ def test_dry_run_leaves_the_drive_as_found(play, tmp_path, capsys, name: str, op
         state = p.drive.nmt.state
         downloads = Downloads(p.drive)
         code, out, err = _run(tmp_path, p.channel, _mapping(name), capsys, "--dry-run")
+        if name not in CST_DRIVES:
+            assert code == 2 and "cyclic synchronous torque not supported" in err and downloads.data == {}
+            assert reader.upload(reader.keys()) == before and _store_as(p, store) and p.drive.nmt.state is state
+            return
         assert (code, err) == (0, ""), out + err
         touched = sorted(downloads.data)
         assert (0x1A00, 1) in touched and (0x1016, 1) in touched or name == "elmo-gold.dcf"
@@ -142,7 +145,7 @@ def test_a_dry_run_bring_up_failure_restores_then_fails_in_one_line(play, tmp_pa
     """EPOS4 with 0x6076 = 0: bring-up fails at its torque scale check, after the PDOs and parameters were written;
     all of it is restored, then the bring-up's own line and its exit code."""
     name = "maxon-epos4.eds"
-    p = play(name, overrides={**HEARTBEAT_ON, **FOUND[name], (0x6076, 0): 0})
+    p = play(name, overrides={**HEARTBEAT_ON, (0x6076, 0): 0})
     store = _stored(p)
     downloads = Downloads(p.drive)
     code, out, err = _run(tmp_path, p.channel, _mapping(name), capsys, "--dry-run")

@@ -64,7 +64,7 @@ def real_drive(name: str) -> Path:
     path = DRIVES_DIR / name
     if not path.is_file():
         pytest.skip(f"vendor file {name} not found: {path} (shared/drives/ beside the clone)")
-    return path
+    return path.resolve()  # as the config resolves drive.eds (shared/ may be a link)
 
 
 def drive_config(name: str, *, drive: dict[str, Any] | None = None, **options: Any) -> RunConfig:
