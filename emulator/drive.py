@@ -94,12 +94,10 @@ class DriveNode:
         self.rx = Backlog(bus)  # the receive queue, with a look ahead for a newer SYNC (emulator.backlog)
         self.clock = clock
         self.serves_sdo = sdo
-        self.period = cfg.period
-        self.wall_period = cfg.period * cfg.hil.time_scale  # SYNC spacing on the wall clock [s]
+        self.period, self.wall_period = cfg.period, cfg.period * cfg.hil.time_scale  # control period, its SYNC spacing
         self.scaling = drive_scaling(cfg)
         self.counters = DriveCounters()
-        self.objs, self.link_key = startup.dictionary(cfg.drive, self.node_id, eds, overrides,  # link: its object
-                                                      period=cfg.period)
+        self.objs, self.link_key = startup.dictionary(cfg.drive, self.node_id, eds, overrides, cfg.period)  # link obj
         self.sdo_effects = SdoEffects(self, self._send)
         self.pv: dict[od.Key, int] = {}  # process values: the drive's state as SDO reads and TPDOs send it (raw)
         self.nmt = NmtSlave(self.node_id)
@@ -239,22 +237,13 @@ class DriveNode:
         self.sync.rearm(self.now)
         self.pdos.rearm()
 
-    def set_cycle(self, period: float | None) -> None:
-        """The SYNC cycle [s] of 0x60C2 (None: the control period): the plant's step per SYNC period on the sync
-        clock, the SYNC grid, the SYNC watchdog and the reply deadline follow it (times ``hil.time_scale``)."""
-        control = self.cfg.period
-        period = control if period is None or abs(period - control) <= 1e-9 * control else period  # exactly k T
-        if period != self.period:
-            self.period, self.wall_period = period, period * self.cfg.hil.time_scale
-            self.sync.set_period(self.period, self.wall_period)
-
     def load_parameters(self) -> None:
         """Drive parameters from the object store; the process values seeded (power-on, NMT resets)."""
-        self.set_cycle(startup.interpolation_period(self.objs))
+        self.sync.follow(startup.interpolation_period(self.objs))  # 0x60C2: the drive's SYNC cycle
         self.device.load(self.objs.param, startup.supported_modes(self.objs))
         self.torque.peak_permille = startup.peak_permille(self.cfg.drive, self.objs)
         link, motor, vel = self.axis.encoders()
-        self.pv.update({od.K_POSITION: motor, od.K_VELOCITY: vel, self.link_key: link})
+        self.pv.update({od.K_POSITION: motor, od.K_VELOCITY: vel, self.link_key: link})  # link last: it may be 0x6064
 
     # ------------------------------------------------------------------------------------------ frames
 
@@ -289,7 +278,7 @@ class DriveNode:
             self.sync.released(now)
         self.device.settle(dt, follow=True)
         pv = self.pv
-        pv[self.link_key], pv[od.K_POSITION], pv[od.K_VELOCITY] = counts
+        pv[od.K_POSITION], pv[od.K_VELOCITY], pv[self.link_key] = counts[1], counts[2], counts[0]  # link may be 0x6064
         pv[od.K_TIME_STAMP] = int(now * 1e6) & 0xFFFFFFFF  # the latch on the drive clock [us] (0x1013, if in its file)
         # (d) transmit: a real drive samples at SYNC in hard real time and never answers old SYNCs in a burst
         if operational and not self.sync.too_late(self.clock(), self.rx.sync_waiting(), self.counters):

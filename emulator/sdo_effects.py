@@ -174,7 +174,7 @@ class SdoEffects:
         """0x60C2:01 value / :02 index: the drive's SYNC cycle is value x 10^index s from now on (a value of 0: the
         control period)."""
         node = self._node
-        node.set_cycle(startup.interpolation_period(node.objs, {(index, subindex): value}))
+        node.sync.follow(startup.interpolation_period(node.objs, {(index, subindex): value}))
 
     def _consumer_heartbeat(self, index: int, subindex: int, value: int) -> None:
         """0x1016:01: the watch on the master's heartbeat (node << 16 | ms); its COB-ID is received from now."""

@@ -9,7 +9,7 @@ drive, but only through objects the file has (a drive without 0x6072 has none to
   with 0x608F:02 = 1 revolution) = ``motor_counts_per_rev``, ``link_resolution`` (0x60E6:0n increments, with
   0x60EB:0n = 1 revolution) = ``link_counts_per_rev``;
 - the interpolation time period 0x60C2 (value x 10^index s) = the control period: the drive's SYNC cycle, which it
-  follows when a master writes another (:func:`interpolation_period`; :meth:`emulator.drive.DriveNode.set_cycle`);
+  follows when a master writes another (:func:`interpolation_period`; :meth:`emulator.syncclock.SyncClock.follow`);
 - the torque scale: ``torque_scale: rated_torque`` puts ``rated_torque_mNm`` into 0x6076 [mN m];
   ``rated_current`` puts round(``rated_torque_mNm`` / ``torque_constant``) [mA] into the object ``rated_current``
   names (0x6071 / 0x6077 are then per-mille of that current, and rated current x kt is the rated torque), and
@@ -17,7 +17,10 @@ drive, but only through objects the file has (a drive without 0x6072 has none to
   commissioned for the config (``overrides`` play one that is not; the file's own value is Nanotec's 1000 mA).
 
 The link encoder's counts go into ``drive.link_position``, which the file must have as an INTEGER32 that no
-other process value uses (:func:`link_object`; ``ConfigError`` naming the key and the object otherwise).
+other process value uses (:func:`link_object`; ``ConfigError`` naming the key and the object otherwise), or 0x6064:00
+itself: a drive whose only encoder is on the output side (an integrated actuator behind its gearbox, a dual-loop
+drive reporting the load), its position actual value the link's and no motor encoder to map (the config refuses
+the layouts that map one).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from pathlib import Path
 
 from canopen import objectdictionary as odt
 
-from emulator.od import COMPUTED, EDS_PATH, DriveObjects, Key
+from emulator.od import COMPUTED, EDS_PATH, K_POSITION, DriveObjects, Key
 from flexrt.config import DriveConfig, ObjectRef
 from flexrt.errors import ConfigError
 from flexrt.protocol import cia301, cia402
@@ -57,7 +60,7 @@ def link_object(drive: DriveConfig, objs: DriveObjects) -> Key:
     if var.data_type != odt.INTEGER32:
         raise ConfigError(f"{where} is not an INTEGER32 in {objs.eds_path.name} (data type 0x{var.data_type:04X})")
     key = (ref.index, ref.sub)
-    if key in COMPUTED:
+    if key in COMPUTED - {K_POSITION}:
         raise ConfigError(f"{where} is a value the drive computes itself (the link encoder needs its own object)")
     return key
 

@@ -50,6 +50,7 @@ class SyncClock:
         self.reply_deadline = reply_deadline * wall_period  # [s]
         self.period = period
         self.wall_period = wall_period
+        self._control = (period, wall_period)  # the control period and its SYNC spacing (0x60C2 may set another)
         self.timeout_periods = timeout_periods
         self.stamped = stamped
         self.latch_delay = Jitter(latch_delay or JitterConfig(), delay=True)
@@ -61,12 +62,16 @@ class SyncClock:
         self.arrived = 0.0  # drive time the last SYNC reached the bus [s]
         self._alarm = False
 
-    def set_period(self, period: float, wall_period: float) -> None:
-        """Another SYNC cycle (the drive's 0x60C2 written): the plant step per period, the grid, the watchdog and the
-        reply deadline follow it; the grid restarts at the next SYNC."""
-        self.period, self.wall_period = period, wall_period
-        self.reply_deadline = self._deadline_fraction * wall_period
-        self._grid = SyncGrid(wall_period, self.timeout_periods)
+    def follow(self, cycle: float | None) -> None:
+        """The drive's SYNC cycle [s] from its 0x60C2 (None: the control period): the plant step per period, the
+        grid (restarted at the next SYNC), the watchdog and the reply deadline follow it, times ``hil.time_scale``."""
+        control, wall = self._control
+        if cycle is not None and abs(cycle - control) > 1e-9 * control:
+            control, wall = cycle, cycle * wall / control
+        if control != self.period:  # the control period exactly (k T on the sync clock), or the new cycle
+            self.period, self.wall_period = control, wall
+            self.reply_deadline = self._deadline_fraction * wall
+            self._grid = SyncGrid(wall, self.timeout_periods)
 
     @property
     def plant_runs_between_syncs(self) -> bool:

@@ -13,6 +13,8 @@ from flexrt.config.trueplant import mode_errors
 from flexrt.config.tune import check_tune
 from flexrt.errors import ConfigError
 
+POSITION_ACTUAL = (0x6064, 0)  # CiA 402 position actual value: the motor encoder, or a drive's only one
+
 
 def _check(cond: bool, path: str, msg: str) -> None:
     if not cond:
@@ -40,6 +42,13 @@ def validate(cfg: RunConfig) -> RunConfig:
         raise ConfigError(err)
     check_margins(cfg.margins)
     d = cfg.drive
+    if (d.link_position.index, d.link_position.sub) == POSITION_ACTUAL:  # an output-side encoder: the drive's only one
+        _check(d.pdo_layout not in MOTOR_LAYOUTS, "drive.pdo_layout",
+               f"{d.pdo_layout} maps the motor encoder 0x6064, which drive.link_position 0x6064:0 makes the link "
+               "encoder (no motor encoder to map: use compact or compact_stamped)")
+        _check(d.motor_resolution is None, "drive.motor_resolution",
+               "must be null with drive.link_position 0x6064:0 (no motor encoder; the position encoder's resolution "
+               "is the link's: drive.link_resolution, e.g. 0x608F:1)")
     if d.torque_scale == "rated_current":
         _check(d.torque_constant is not None, "drive.torque_constant",
                "torque_scale: rated_current needs the motor's torque constant [N m/A], in (0, 1000]")

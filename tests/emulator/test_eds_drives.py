@@ -261,7 +261,7 @@ def test_a_drive_without_cst_refuses_mode_10_and_bring_up_refuses_it() -> None:
     ("technosoft-ipos.eds", "0x60E4:1", r"drive\.link_position: 0x60E4:1 is not an object of technosoft-ipos\.eds"),
     ("elmo-gold.dcf", "0x60E4:1", r"drive\.link_position: 0x60E4:1 is not an object of elmo-gold\.dcf"),
     ("maxon-epos4.eds", "0x6502:0", r"drive\.link_position: 0x6502:0 is not an INTEGER32 in maxon-epos4\.eds"),
-    ("nanotec-c5e.eds", "0x6064:0", r"drive\.link_position: 0x6064:0 is a value the drive computes"),
+    ("nanotec-c5e.eds", "0x606C:0", r"drive\.link_position: 0x606C:0 is a value the drive computes"),
 ])
 def test_a_link_object_the_file_cannot_carry_is_a_config_error(name: str, link: str, message: str) -> None:
     bus = can.Bus(interface="virtual", channel="eds-link")
@@ -368,7 +368,7 @@ def test_the_interpolation_period_is_the_drives_sync_cycle(name: str) -> None:
             write(b.node, 0x60C2, 1, 2)
             compact_layout(b.node, b.drive.link_key)  # RPDO1: controlword, target torque
             write(b.node, cia402.OD_MODES, 0, cia402.MODE_CST)
-        assert (b.drive.period, b.drive.sync.wall_period) == (pytest.approx(0.002), pytest.approx(0.002))
+        assert (b.drive.sync.period, b.drive.sync.wall_period) == (pytest.approx(0.002), pytest.approx(0.002))
         b.enable()
         assert b.drive.state is S.OPERATION_ENABLED
         b.clock.advance(0.009)  # 4.5 periods of 2 ms without SYNC: quiet (at 1 ms the watchdog had fired)
@@ -377,4 +377,4 @@ def test_the_interpolation_period_is_the_drives_sync_cycle(name: str) -> None:
         assert _emcys(b.master.step()) == [cia301.EMCY_RPDO_TIMEOUT]
         with b.serving():
             write(b.node, 0x60C2, 1, 1)
-        assert b.drive.period == cfg.period and b.drive.sync.wall_period == cfg.period
+        assert b.drive.sync.period == cfg.period and b.drive.sync.wall_period == cfg.period
