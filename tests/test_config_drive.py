@@ -21,7 +21,7 @@ def _cfg(drive: dict, base: Path | None = None):
 @pytest.mark.parametrize(("text", "ref"), [("0x60E4:1", ObjectRef(0x60E4, 1)), ("0x20A0", ObjectRef(0x20A0, 0)),
                                            (0x6064, ObjectRef(0x6064, 0)), ([0x203B, 1], ObjectRef(0x203B, 1))])
 def test_object_references(text, ref: ObjectRef) -> None:
-    cfg = _cfg({"link_position": text})
+    cfg = _cfg({"link_position": text, "motor_resolution": None})  # 0x6064: the drive's only encoder, no motor one
     assert cfg.drive.link_position == ref
     assert from_mapping(to_mapping(cfg)) == cfg  # the resolved config of a run folder loads back the same
 
