@@ -145,6 +145,28 @@ class DriveObjects(LocalNode):
             raise SdoAbortedError(cia301.ABORT_NO_SUBINDEX)
         return super()._find_object(index, subindex)
 
+    def add_variable(self, name: str, index: int, subindex: int, data_type: int, access: str,
+                     mappable: bool) -> None:
+        """Give the dictionary an object it lacks (value 0): a VAR for sub-index 0, else a sub-index of a RECORD
+        (made, with its sub 0, where the index is free); ``ConfigError`` where the index is a VAR already."""
+        var = odt.ODVariable(name, index, subindex)
+        var.data_type, var.access_type, var.pdo_mappable, var.default = data_type, access, mappable, 0
+        od = self.object_dictionary
+        obj = od.get(index)
+        if subindex == 0 and obj is None:
+            od.add_object(var)
+            return
+        if obj is None:
+            obj = odt.ODRecord(name, index)
+            count = odt.ODVariable("Highest sub-index supported", index, 0)
+            count.data_type, count.access_type, count.default = odt.UNSIGNED8, "const", 0
+            obj.add_member(count)
+            od.add_object(obj)
+        if isinstance(obj, ODVariable):
+            raise ConfigError(f"0x{index:04X}:{subindex:02X}: 0x{index:04X} is a VAR in {self.eds_path.name}")
+        obj.add_member(var)
+        obj[0].default = max(obj[0].default or 0, subindex)
+
     def has(self, index: int, subindex: int = 0) -> bool:
         """The file has this object (and sub-index)."""
         try:

@@ -45,9 +45,26 @@ def dictionary(drive: DriveConfig, node_id: int, eds: str | Path | None = None,
     start-up values of ``drive`` (and 0x60C2 = ``period`` [s], the control period) and then ``overrides`` in it, and
     the link encoder's object."""
     objs = DriveObjects(node_id, eds or drive.eds or EDS_PATH)
+    if objs.own:
+        configured_objects(drive, objs)
     link = link_object(drive, objs)
     objs.set_startup({**startup_values(drive, objs, period), **(overrides or {})}, COMPUTED | {link})
     return objs, link
+
+
+def configured_objects(drive: DriveConfig, objs: DriveObjects) -> None:
+    """The emulator's own dictionary, played for a config written for another drive (a shipped profile without the
+    vendor's file): the vendor objects the config names and the dictionary lacks are added - the link encoder
+    (INTEGER32, mappable), a rated current and a peak current [mA] (UNSIGNED32) - so that the emulated drive is
+    the drive the config describes, as with its file."""
+    wanted = [(drive.link_position, "Link position (configured)", odt.INTEGER32, "ro", True)]
+    if drive.torque_scale == "rated_current":
+        wanted.append((drive.rated_current, "Rated current (configured)", odt.UNSIGNED32, "rw", False))
+        if drive.peak_current is not None:
+            wanted.append((drive.peak_current, "Peak current (configured)", odt.UNSIGNED32, "rw", False))
+    for ref, name, data_type, access, mappable in wanted:
+        if not objs.has(ref.index, ref.sub):
+            objs.add_variable(name, ref.index, ref.sub, data_type, access, mappable)
 
 
 def link_object(drive: DriveConfig, objs: DriveObjects) -> Key:

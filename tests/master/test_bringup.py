@@ -345,3 +345,19 @@ def test_optional_objects_the_drive_lacks_are_noted_and_skipped(make, tmp_path: 
         "0x6072:0 max torque"]
     written = {index for index, _ in p.downloads.data}
     assert not written & {0x1006, 0x60C2, 0x1016, 0x6007, 0x605A, 0x6087, 0x6072}
+
+
+@pytest.mark.parametrize("name", ["maxon-epos4", "elmo-gold", "nanotec-c5e"])
+def test_a_shipped_profile_comes_up_on_the_emulators_own_dictionary(make, root: Path, name: str) -> None:
+    """No vendor file (a plain clone): the emulator's own dictionary plays the profile's drive, with the vendor
+    objects it names added (Elmo's link 0x20A0:0, Nanotec's rated current 0x203B:1 and peak current 0x2031:0), and
+    bring-up, learning the dictionary over SDO, brings it up on them."""
+    drive: dict[str, Any] = {"profile": str(root / "config" / "drives" / f"{name}.yaml")}
+    if name == "nanotec-c5e":
+        drive["torque_constant"] = 0.1  # the motor's
+    p = make(make_config(drive=drive))
+    info = p.session.bring_up()
+    d = p.cfg.drive
+    assert p.drive.objs.own and d.eds is None and info.link_object == str(d.link_position)
+    assert info.rated_current_mA == (10000 if name == "nanotec-c5e" else None)
+    assert not [n for n in info.notes if "not on the drive" in n], info.notes
