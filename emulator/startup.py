@@ -128,14 +128,20 @@ _INTERPOLATION_INDEX: Key = (cia402.OD_INTERPOLATION_PERIOD, cia402.INTERPOLATIO
 
 
 def _interpolation(period: float | None, objs: DriveObjects) -> dict[Key, int]:
-    """0x60C2 = ``period`` [s] (value x 10^index, in the file's index where that fits), where the file has it."""
-    if period is None or not objs.has(*_INTERPOLATION_VALUE):
-        return {}
-    if not objs.has(*_INTERPOLATION_INDEX):
+    """0x60C2 = ``period`` [s] (value x 10^index, in the file's index where that fits) where the file has it and
+    its limits allow it (else the file's value stays: a master's bring-up writes the period)."""
+    keys = (_INTERPOLATION_VALUE, _INTERPOLATION_INDEX)
+    if period is None or not all(objs.has(*key) for key in keys):
         return {}
     fit = cia402.interpolation_period(period, objs.file_value(*_INTERPOLATION_INDEX)) or \
         cia402.interpolation_period(period)
-    return {} if fit is None else {_INTERPOLATION_VALUE: fit[0], _INTERPOLATION_INDEX: fit[1]}
+    if fit is None:
+        return {}
+    for key, value in zip(keys, fit, strict=True):
+        var = objs.variable(*key)
+        if (var.min is not None and value < var.min) or (var.max is not None and value > var.max):
+            return {}
+    return dict(zip(keys, fit, strict=True))
 
 
 def interpolation_period(objs: DriveObjects, values: Mapping[Key, int] | None = None) -> float | None:
