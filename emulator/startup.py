@@ -8,6 +8,8 @@ drive, but only through objects the file has (a drive without 0x6072 has none to
 - the encoder resolutions in the objects the configuration names: ``motor_resolution`` (0x608F:01 increments,
   with 0x608F:02 = 1 revolution) = ``motor_counts_per_rev``, ``link_resolution`` (0x60E6:0n increments, with
   0x60EB:0n = 1 revolution) = ``link_counts_per_rev``;
+- the interpolation time period 0x60C2 (value x 10^index s) = the control period: the drive's SYNC cycle, which it
+  follows when a master writes another (:func:`interpolation_period`; :meth:`emulator.syncclock.SyncClock.follow`);
 - the torque scale: ``torque_scale: rated_torque`` puts ``rated_torque_mNm`` into 0x6076 [mN m];
   ``rated_current`` puts round(``rated_torque_mNm`` / ``torque_constant``) [mA] into the object ``rated_current``
   names (0x6071 / 0x6077 are then per-mille of that current, and rated current x kt is the rated torque), and
@@ -15,7 +17,10 @@ drive, but only through objects the file has (a drive without 0x6072 has none to
   commissioned for the config (``overrides`` play one that is not; the file's own value is Nanotec's 1000 mA).
 
 The link encoder's counts go into ``drive.link_position``, which the file must have as an INTEGER32 that no
-other process value uses (:func:`link_object`; ``ConfigError`` naming the key and the object otherwise).
+other process value uses (:func:`link_object`; ``ConfigError`` naming the key and the object otherwise), or 0x6064:00
+itself: a drive whose only encoder is on the output side (an integrated actuator behind its gearbox, a dual-loop
+drive reporting the load), its position actual value the link's and no motor encoder to map (the config refuses
+the layouts that map one).
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from pathlib import Path
 
 from canopen import objectdictionary as odt
 
-from emulator.od import COMPUTED, EDS_PATH, DriveObjects, Key
+from emulator.od import COMPUTED, EDS_PATH, K_POSITION, DriveObjects, Key
 from flexrt.config import DriveConfig, ObjectRef
 from flexrt.errors import ConfigError
 from flexrt.protocol import cia301, cia402
@@ -35,13 +40,31 @@ _REVOLUTIONS = {cia402.OD_POSITION_ENCODER_RES: lambda sub: (cia402.OD_POSITION_
 
 
 def dictionary(drive: DriveConfig, node_id: int, eds: str | Path | None = None,
-               overrides: Mapping[Key, int] | None = None) -> tuple[DriveObjects, Key]:
+               overrides: Mapping[Key, int] | None = None, period: float | None = None) -> tuple[DriveObjects, Key]:
     """The object dictionary of ``eds`` (default ``drive.eds``, else the emulator's own) for ``node_id`` with the
-    start-up values of ``drive`` and then ``overrides`` in it, and the link encoder's object."""
+    start-up values of ``drive`` (and 0x60C2 = ``period`` [s], the control period) and then ``overrides`` in it, and
+    the link encoder's object."""
     objs = DriveObjects(node_id, eds or drive.eds or EDS_PATH)
+    if objs.own:
+        configured_objects(drive, objs)
     link = link_object(drive, objs)
-    objs.set_startup({**startup_values(drive, objs), **(overrides or {})}, COMPUTED | {link})
+    objs.set_startup({**startup_values(drive, objs, period), **(overrides or {})}, COMPUTED | {link})
     return objs, link
+
+
+def configured_objects(drive: DriveConfig, objs: DriveObjects) -> None:
+    """The emulator's own dictionary, played for a config written for another drive (a shipped profile without the
+    vendor's file): the vendor objects the config names and the dictionary lacks are added - the link encoder
+    (INTEGER32, mappable), a rated current and a peak current [mA] (UNSIGNED32) - so that the emulated drive is
+    the drive the config describes, as with its file."""
+    wanted = [(drive.link_position, "Link position (configured)", odt.INTEGER32, "ro", True)]
+    if drive.torque_scale == "rated_current":
+        wanted.append((drive.rated_current, "Rated current (configured)", odt.UNSIGNED32, "rw", False))
+        if drive.peak_current is not None:
+            wanted.append((drive.peak_current, "Peak current (configured)", odt.UNSIGNED32, "rw", False))
+    for ref, name, data_type, access, mappable in wanted:
+        if not objs.has(ref.index, ref.sub):
+            objs.add_variable(name, ref.index, ref.sub, data_type, access, mappable)
 
 
 def link_object(drive: DriveConfig, objs: DriveObjects) -> Key:
@@ -54,7 +77,7 @@ def link_object(drive: DriveConfig, objs: DriveObjects) -> Key:
     if var.data_type != odt.INTEGER32:
         raise ConfigError(f"{where} is not an INTEGER32 in {objs.eds_path.name} (data type 0x{var.data_type:04X})")
     key = (ref.index, ref.sub)
-    if key in COMPUTED:
+    if key in COMPUTED - {K_POSITION}:
         raise ConfigError(f"{where} is a value the drive computes itself (the link encoder needs its own object)")
     return key
 
@@ -100,8 +123,39 @@ def peak_permille(drive: DriveConfig, objs: DriveObjects, values: Mapping[Key, i
     return peak * 1000 // rated if rated > 0 else 0
 
 
-def startup_values(drive: DriveConfig, objs: DriveObjects) -> dict[Key, int]:
-    """Raw start-up values of the ``drive`` section, for the objects of ``objs`` that exist."""
+_INTERPOLATION_VALUE: Key = (cia402.OD_INTERPOLATION_PERIOD, cia402.INTERPOLATION_VALUE_SUB)
+_INTERPOLATION_INDEX: Key = (cia402.OD_INTERPOLATION_PERIOD, cia402.INTERPOLATION_INDEX_SUB)
+
+
+def _interpolation(period: float | None, objs: DriveObjects) -> dict[Key, int]:
+    """0x60C2 = ``period`` [s] (value x 10^index, in the file's index where that fits) where the file has it and
+    its limits allow it (else the file's value stays: a master's bring-up writes the period)."""
+    keys = (_INTERPOLATION_VALUE, _INTERPOLATION_INDEX)
+    if period is None or not all(objs.has(*key) for key in keys):
+        return {}
+    fit = cia402.interpolation_period(period, objs.file_value(*_INTERPOLATION_INDEX)) or \
+        cia402.interpolation_period(period)
+    if fit is None:
+        return {}
+    for key, value in zip(keys, fit, strict=True):
+        var = objs.variable(*key)
+        if (var.min is not None and value < var.min) or (var.max is not None and value > var.max):
+            return {}
+    return dict(zip(keys, fit, strict=True))
+
+
+def interpolation_period(objs: DriveObjects, values: Mapping[Key, int] | None = None) -> float | None:
+    """The cycle 0x60C2 gives [s] (value x 10^index; stored values, ``values`` first: a write being made); None
+    without both sub-indices or for a value of 0 (no period set)."""
+    if not (objs.has(*_INTERPOLATION_VALUE) and objs.has(*_INTERPOLATION_INDEX)):
+        return None
+    value, index = ((values or {}).get(key, objs.stored(*key)) for key in (_INTERPOLATION_VALUE, _INTERPOLATION_INDEX))
+    return value * 10.0**index if value > 0 else None
+
+
+def startup_values(drive: DriveConfig, objs: DriveObjects, period: float | None = None) -> dict[Key, int]:
+    """Raw start-up values of the ``drive`` section (and 0x60C2 = ``period`` [s]), for the objects of ``objs`` that
+    exist."""
     scale_key, scale = torque_scale(drive)
     values: dict[Key, int] = {
         (cia301.OD_PRODUCER_HEARTBEAT, 0): drive.heartbeat_ms,
@@ -113,6 +167,7 @@ def startup_values(drive: DriveConfig, objs: DriveObjects) -> dict[Key, int]:
         **_peak_current(drive, scale),
         **_resolution(drive.motor_resolution, drive.motor_counts_per_rev, objs),
         **_resolution(drive.link_resolution, drive.link_counts_per_rev, objs),
+        **_interpolation(period, objs),
     }
     return {key: value for key, value in values.items() if objs.has(*key)}
 
