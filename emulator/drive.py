@@ -67,11 +67,11 @@ class DriveNode:
 
     Options that make it another drive (bring-up against a drive that differs from the configuration):
     overrides: ``{(index, subindex): raw value}`` start-up values written after those of ``cfg.drive``, restored
-        on every NMT reset like them (e.g. ``{(0x1000, 0): 0x00020191}``, a CiA 401 device). The drive reports
-        them over SDO; those it acts on (0x6072, 0x6087, 0x6007, 0x605A, 0x6060, 0x1016, 0x1017, PDO parameters)
-        take effect, while the torque scale and encoder counts stay those of ``cfg.drive``. Objects the drive
-        computes (statusword, actual values, the link object, 0x1001, 0x603F, 0x6061, 0x2000) raise
-        ``ConfigError``, as do objects not in the file and values outside the object's type or limits.
+    on every NMT reset like them (e.g. ``{(0x1000, 0): 0x00020191}``, a CiA 401 device). The drive reports
+    them over SDO; those it acts on (0x6072, 0x6087, 0x6007, 0x605A, 0x6060, 0x1016, 0x1017, PDO parameters)
+    take effect, while the torque scale and encoder counts stay those of ``cfg.drive``. Objects the drive
+    computes (statusword, actual values, the link object, 0x1001, 0x603F, 0x6061, 0x2000) raise
+    ``ConfigError``, as do objects not in the file and values outside the object's type or limits.
     bootup: send the boot-up frame (0x700 + id, 0x00) at power-on and after NMT resets (False: it is lost).
     sdo: answer SDO requests (False: they are ignored and counted, as of a node whose SDO server is dead).
 

@@ -14,7 +14,7 @@ duplicate_tpdo  each TPDO sent twice with ``probability``, for ``duration``
 encoder_glitch  the encoder value in the TPDOs of one SYNC off by ``counts``
 encoder_stuck   the encoder value in the TPDOs held at the first SYNC's for ``duration``
 drive_fault     EMCY over-current (:data:`EMCY_OVERCURRENT_OUTPUT`) or encoder (0x7305), then Fault reaction
-                and Fault (:meth:`DriveNode.raise_fault`)
+                and Fault (:meth:`emulator.drive.DriveNode.raise_fault`)
 torque_mismatch the torque actual (0x6077) in the TPDOs ``offset`` [N m] off what the drive applies
 silence         nothing sent at all (TPDOs, heartbeat, EMCY, SDO) for ``duration``
 =============== ===========================================================================================
@@ -123,7 +123,8 @@ class FaultPlayer:
     # ------------------------------------------------------------------ the receive loop
 
     def poll(self, timeout: float) -> int:
-        """One turn of the node's receive loop (:meth:`DriveNode.poll`), after the faults due now started."""
+        """One turn of the node's receive loop (:meth:`emulator.drive.DriveNode.poll`), after the faults due now
+        started."""
         node = self.node
         assert node is not None, "attach the node first"
         if self._faults:

@@ -81,9 +81,9 @@ class DriveObjects(LocalNode):
     """canopen ``LocalNode`` used only as object store and SDO server, on the dictionary of ``eds`` (EDS or DCF).
 
     canopen's NMT slave is not used: it would start its heartbeat with ``send_periodic`` when 0x1017 is written.
-    The drive node implements NMT, heartbeat, SYNC and PDOs itself and feeds SDO requests to :attr:`sdo` from
-    its own receive loop, so no canopen thread runs in the drive. Raises ``ConfigError`` (naming ``drive.eds``)
-    for a file canopen cannot read.
+    The drive node implements NMT, heartbeat, SYNC and PDOs itself and feeds SDO requests to canopen's ``sdo``
+    server from its own receive loop, so no canopen thread runs in the drive. Raises ``ConfigError`` (naming
+    ``drive.eds``) for a file canopen cannot read.
     """
 
     def __init__(self, node_id: int, eds: str | Path = EDS_PATH) -> None:

@@ -85,13 +85,14 @@ class Recorder:
         self._row = 0
 
     def all_rows(self) -> np.ndarray:
-        """Every row so far (SYNC and event rows, in order), one contiguous array of :data:`plant.ROW`."""
+        """Every row so far (SYNC and event rows, in order), one contiguous array of
+        :data:`~flexrt.recording.plant.ROW`."""
         if not self._chunks:
             return np.zeros(0, plant.ROW)
         return np.concatenate([*self._chunks[:-1], self._chunks[-1][: self._row]])
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The SYNC rows so far, one contiguous array per field of :data:`plant.SYNC_KEYS`."""
+        """The SYNC rows so far, one contiguous array per field of :data:`~flexrt.recording.plant.SYNC_KEYS`."""
         rows = self.all_rows()
         sync = rows[rows["kind"] == plant.KIND_SYNC]
         return {k: np.ascontiguousarray(sync[k]) for k in plant.SYNC_KEYS}

@@ -2,7 +2,7 @@
 sliding-mode backstepping baseline. Each law maps (reference, state estimate, disturbance estimate) to a
 motor torque [N m]; filters and compensating signals are its own state. No I/O, no allocation growth.
 
-Inputs of :meth:`Law.__call__`:
+Inputs of a law's ``__call__``:
     r      (r, r', r'', r''', r'''') reference [rad, rad/s, ...]
     x1     link angle used in e1 (the measurement, or the predicted angle) [rad]
     xh     state estimate (q1, dq1, q2, dq2)

@@ -23,7 +23,7 @@ segments; "first" and "last" below are the first and the last of them. A run is 
   tenfold in a stable run (design E, 3 s).
 
 Thresholds, from measurement. Stable today:
-each controller of each config/*.yaml by ``flexrt sim`` (paper.yaml's two and tune-from-paper.yaml's diverge), the
+each controller of each ``config/*.yaml`` by ``flexrt sim`` (paper.yaml's two and tune-from-paper.yaml's diverge), the
 200 Monte Carlo plants of config/default.yaml at +/-15 % (seed 1) and the 17 trial plants of each controller of
 default.yaml and the two-encoder 500 Hz / 2 kHz configs. Unstable: designs A and E of those three configs on the
 P15 and the nominal plant seen with a torque gain g of 1.0-2.0 (I, J, K, MgL divided by g) wherever their

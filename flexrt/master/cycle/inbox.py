@@ -40,7 +40,8 @@ EMPTY_READS = 64  # Nones in a row from recv(0) that make the queue empty for di
 
 def loop_filters(node_id: int, layout: str = "standard") -> list[dict]:
     """Receive filters of the cycle's Bus: exactly the sample's TPDOs (``layout``), EMCY and heartbeat of the
-    drive, and the COB-IDs watched for own echoes and foreign traffic (:class:`OwnFrames`)."""
+    drive, and the COB-IDs watched for own echoes and foreign traffic
+    (:class:`~flexrt.master.cycle.ownframes.OwnFrames`)."""
     return exact_filters([p.cob_id for p in pdomap.sample_pdos(node_id, layout)]
                          + [cia301.EMCY_BASE + node_id, cia301.HEARTBEAT_BASE + node_id]
                          + list(OwnFrames(node_id).watched))
