@@ -18,14 +18,13 @@ release = getattr(flexrt, "__version__", "")
 extensions = [
     "myst_parser",
     "sphinx.ext.autodoc",
-    "sphinxarg.ext",
     "sphinx_copybutton",
     "flexrt_docs",
 ]
 myst_enable_extensions = ["colon_fence", "deflist"]
 myst_heading_anchors = 3
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
-exclude_patterns = ["_build", "_ext", "design.md"]
+exclude_patterns = ["_build", "_ext"]
 root_doc = "index"
 
 # Docstrings' roles (:mod:, :class:, :func:) resolve against the API pages; a role's default is :py:obj:

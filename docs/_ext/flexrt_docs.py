@@ -4,6 +4,7 @@ module of ``flexrt`` and ``emulator``, written into ``docs/api/`` before the sou
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import inspect
 import pkgutil
@@ -88,18 +89,7 @@ class RecordFields(_Generated):
 
     def lines(self) -> list[str]:
         records = importlib.import_module("flexrt.master.records")
-        table: dict[str, tuple[str, str]] = {}
-        last = None
-        for line in (records.__doc__ or "").splitlines():
-            m = re.match(r"^(\w+)\s{2,}(\S+(?:, /s)?)\s{2,}(.+)$", line)
-            if m and not line.startswith("="):
-                last = m.group(1)
-                table[last] = (m.group(2), m.group(3).strip())
-            elif last and re.match(r"^\s{20,}\S", line):
-                unit, meaning = table[last]
-                table[last] = (unit, f"{meaning} {line.strip()}")
-            elif line.startswith("="):
-                last = None
+        table = _field_table(records.__doc__ or "")
         rows = []
         for name in records.ROW.names:
             if name not in table:
@@ -107,6 +97,84 @@ class RecordFields(_Generated):
             unit, meaning = table[name]
             rows.append([f"``{name}``", _cell(unit), _cell(meaning)])
         return _list_table(["field", "unit", "meaning"], rows, "20 10 70")
+
+
+def _help_text(action: argparse.Action) -> str:
+    text = action.help or ""
+    if "%(" in text:
+        text = text % {**vars(action), "prog": ""}
+    return text
+
+
+def option_rows(parser: argparse.ArgumentParser) -> list[tuple[str, str]]:
+    """(option, help) for every argument of ``parser``, its subcommands aside; an argument without help is a
+    warning, so an error of the build."""
+    rows = []
+    for a in parser._actions:
+        if isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)):
+            continue
+        name = ", ".join(a.option_strings) or a.metavar or a.dest
+        if a.option_strings and a.nargs != 0:
+            name += f" {a.metavar or (('{' + ','.join(map(str, a.choices)) + '}') if a.choices else a.dest.upper())}"
+        elif not a.option_strings and a.choices:
+            name = "{" + ",".join(map(str, a.choices)) + "}"
+        help_text = _help_text(a)
+        if not help_text or help_text == argparse.SUPPRESS:
+            logger.warning("%s: the argument %s has no help", parser.prog, name)
+        if a.default not in (None, False, argparse.SUPPRESS) and a.option_strings and "default" not in help_text:
+            help_text += f" (default: {a.default})"
+        rows.append((name, help_text))
+    return rows
+
+
+class CommandReference(_Generated):
+    """Every command and option of a parser (``module:function`` returning it): its usage, description and one
+    table of options per subcommand."""
+
+    required_arguments = 1
+
+    def lines(self) -> list[str]:
+        module, _, func = self.arguments[0].partition(":")
+        parser = getattr(importlib.import_module(module), func)()
+        out: list[str] = []
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        parsers = [(parser.prog, parser)] if not subs else []
+        for sub in subs:
+            helps = {c.dest: c.help for c in sub._choices_actions}
+            parsers += [(p.prog, p) for name, p in sub.choices.items() if helps.get(name) != argparse.SUPPRESS]
+        for prog, p in parsers:
+            out += [f"``{prog}``", "~" * (len(prog) + 4), ""]
+            desc = p.description or next((c.help for s in subs for c in s._choices_actions
+                                          if f"{parser.prog} {c.dest}" == prog), "")
+            if desc:
+                out += [_cell(desc), ""]
+            out += [".. code-block:: text", "", *("   " + line for line in p.format_usage().strip().splitlines()), ""]
+            rows = [[f"``{n}``", _cell(h)] for n, h in option_rows(p)]
+            if rows:
+                out += _list_table(["argument", "meaning"], rows, "30 70")
+            out.append("")
+        return out
+
+
+def _field_table(doc: str) -> dict[str, tuple[str, str]]:
+    """A docstring's reST simple table of ``field unit meaning`` (columns by its ``===`` rulers): field -> (unit,
+    meaning), a meaning's continuation lines joined."""
+    lines = doc.splitlines()
+    rulers = [i for i, line in enumerate(lines) if re.match(r"^=+( +=+)+\s*$", line)]
+    if len(rulers) < 3:
+        return {}
+    starts = [m.start() for m in re.finditer(r"=+", lines[rulers[0]])]
+    table: dict[str, tuple[str, str]] = {}
+    last = ""
+    for line in lines[rulers[1] + 1:rulers[2]]:
+        cells = [line[a:b].strip() for a, b in zip(starts, [*starts[1:], None])]
+        if cells[0]:
+            last = cells[0]
+            table[last] = (cells[1], cells[2])
+        elif last:
+            unit, meaning = table[last]
+            table[last] = (unit, f"{meaning} {cells[2]}")
+    return table
 
 
 def modules() -> list[str]:
@@ -128,7 +196,7 @@ def write_api_pages(app: Sphinx) -> None:
                                      ".. toctree::", "   :maxdepth: 1", "", *(f"   {n}" for n in names), ""])}
     for n in names:
         pages[f"{n}.rst"] = "\n".join([f"``{n}``", "=" * (len(n) + 4), "", f".. automodule:: {n}",
-                                       "   :members:", "   :undoc-members:", ""])
+                                       "   :members:", "   :undoc-members:", "   :ignore-module-all:", ""])
     for old in out.glob("*.rst"):
         if old.name not in pages:
             old.unlink()
@@ -141,6 +209,7 @@ def write_api_pages(app: Sphinx) -> None:
 def setup(app: Sphinx) -> dict[str, object]:
     app.add_directive("flexrt-config-reference", ConfigReference)
     app.add_directive("flexrt-exit-codes", ExitCodes)
+    app.add_directive("flexrt-commands", CommandReference)
     app.add_directive("flexrt-record-fields", RecordFields)
     app.connect("builder-inited", write_api_pages)
     app.connect("missing-reference", resolve_owner)

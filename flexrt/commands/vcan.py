@@ -16,8 +16,8 @@ class VcanCommandError(FlexrtError):
 
 def register(sub: Any) -> None:
     p = sub.add_parser("vcan", help="create / remove / query a virtual SocketCAN interface (root)")
-    p.add_argument("action", choices=("up", "down", "status"))
-    p.add_argument("channel", nargs="?", default="vcan0")
+    p.add_argument("action", choices=("up", "down", "status"), help="create, remove or query the interface")
+    p.add_argument("channel", nargs="?", default="vcan0", help="the interface's name (default: vcan0)")
     p.add_argument("--txqueuelen", type=int, help="with up: transmit queue length")
     p.set_defaults(func=run)
 
