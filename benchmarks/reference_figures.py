@@ -1,4 +1,4 @@
-"""The figures README.md and docs/design.md quote, recomputed: each quoted number must be the computed value
+"""The figures README.md and the docs site quote, recomputed: each quoted number must be the computed value
 rounded to the digits it shows (4.82 stands for [4.815, 4.825]).
 
     python benchmarks/reference_figures.py [--no-mc]
@@ -150,32 +150,36 @@ class Figure:
     captures one group per value that ``values`` computes."""
 
     name: str
-    doc: str  # "README.md" (its "Reference results" section) or "docs/design.md"
+    doc: str  # "README.md" (its "Results" section), a page of the docs site, or "docs" (all of its pages)
     pattern: str
     values: Callable[[Sources], list[Any]]
     slow: bool = False
 
 
 N = r"([0-9.]+(?:e[0-9]+)?)"  # a quoted number
-RM, DM = "README.md", "docs/design.md"
+RM, DM, RP = "README.md", "docs", "docs/results/reference.md"  # DM: a figure quoted once on the whole site
 ROW = rf"{N} mrad \| {N} mrad \| {N} N m \| {N} N m/s \|"
 CHECK_ROW = rf"{N} \| {N} \| {N} \| (stable|unstable) \|"
 
 FIGURES: tuple[Figure, ...] = (
-    # README.md, "Reference results"
-    Figure("readme-robust-link", RM, rf"\| robust_link \(the bench's\) \| {ROW}",
-           lambda s: s.row("default_runs", "robust_link")),
-    Figure("readme-design-a", RM, rf"\| design A \(reference\) \| {ROW}", lambda s: s.row("default_runs", "design_a")),
-    Figure("readme-design-e", RM, rf"\| design E \(two encoders\) \| {ROW}",
-           lambda s: s.row("default_runs", "design_e")),
-    Figure("readme-smc", RM, rf"\| sliding-mode baseline \| {ROW}", lambda s: s.row("default_runs", "smc")),
-    Figure("readme-paper", RM, rf"\| paper as printed \| diverges at {N} s \|",
-           lambda s: s.row("paper_runs", "paper_cfb", ("diverged_at",))),
+    # README.md's "Results" and the results page it links to (docs/results/reference.md): the same rows
+    *(f for where, doc in (("readme", RM), ("results", RP)) for f in (
+        Figure(f"{where}-robust-link", doc, rf"\| robust_link \(the bench's\) \| {ROW}",
+               lambda s: s.row("default_runs", "robust_link")),
+        Figure(f"{where}-design-a", doc, rf"\| design A \(reference\) \| {ROW}",
+               lambda s: s.row("default_runs", "design_a")),
+        Figure(f"{where}-design-e", doc, rf"\| design E \(two encoders\) \| {ROW}",
+               lambda s: s.row("default_runs", "design_e")),
+        Figure(f"{where}-smc", doc, rf"\| sliding-mode baseline \| {ROW}", lambda s: s.row("default_runs", "smc")),
+        Figure(f"{where}-paper", doc, rf"\| paper as printed \| diverges at {N} s \|",
+               lambda s: s.row("paper_runs", "paper_cfb", ("diverged_at",))),
+        Figure(f"{where}-monte-carlo", doc,
+               rf"\| design A, 200 plants \+/-15 % \| {N} % stable, p50 {N}, max {N} mrad \|", Sources.mc_row,
+               slow=True),
+    )),
     Figure("readme-check-paper", f"{RM}:all", rf"# \.\.\. and why: observer radius {N}, loop {N}",
            lambda s: s.radii("check_paper", "paper_cfb")[:2]),
-    Figure("readme-monte-carlo", RM, rf"\| design A, 200 plants \+/-15 % \| {N} % stable, p50 {N}, max {N} mrad \|",
-           Sources.mc_row, slow=True),
-    # docs/design.md, "Two configurations"
+    # the docs site: the control design's "Two configurations"
     Figure("design-paper-config", DM,
            rf"`paper_cfb` diverges at t = {N} s \(the law output reaches {N} N m at the 3rd sample\); "
            rf"observer radius {N}, closed-loop radius {N}",
@@ -184,7 +188,7 @@ FIGURES: tuple[Figure, ...] = (
     Figure("design-default-config", DM,
            rf"design A RMS e1 {N} mrad, max {N} mrad, RMS tau {N} N m, TV {N} N m/s; SMC {N} mrad, TV {N} N m/s",
            lambda s: [*s.row("default_runs", "design_a"), *s.row("default_runs", "smc", ("rms_e1", "tv_tau"))]),
-    # docs/design.md, "Deviations from the paper"
+    # the control design's "Deviations from the paper"
     Figure("design-breakaway", DM, rf"breakaway {N} N m at {N} rad/s", lambda s: list(s.breakaway)),
     Figure("design-paper-gains-eig", DM, rf"eig\(A - LC\) = {N} \+/- {N}j",
            lambda s: [s.paper_gain_eig.real, s.paper_gain_eig.imag]),
@@ -194,12 +198,12 @@ FIGURES: tuple[Figure, ...] = (
            lambda s: s.radii("check_paper", "paper_cfb")[1:2]),
     Figure("design-a-gains", DM, rf"mu2 = \(0,0,0,{N}\), L = \({N}, {N}, {N}, {N}\) at 1 kHz",
            lambda s: [s.design_a_gains.mu2[3], *s.design_a_gains.L]),
-    # docs/design.md, "Stability check"
+    # stability and margins, "Stability check"
     *(Figure(f"design-check-{cfg}-{ctrl}", DM, rf"\| {cfg} {ctrl} \| {CHECK_ROW}",
              lambda s, which=f"check_{cfg}", ctrl=ctrl: s.radii(which, ctrl))
       for cfg, ctrl in (("default", "design_a"), ("default", "design_e"), ("default", "smc"), ("paper", "paper_cfb"),
                         ("paper", "paper_smc"))),
-    # docs/design.md, "Reference figures reproduced"
+    # results, reference figures: against the paper's own
     Figure("design-section5-cfb", DM, rf"\| CFB-delta \+ ESO 1300, ideal sensing, no delay \| {N} mrad, TV {N} \|",
            lambda s: s.row("section5_metrics", "cfb", ("rms_e1", "tv_tau"))),
     Figure("design-section5-smc", DM, rf"\| SMC \(sign\), same \| {N} mrad, {N} max, TV {N} \|",
@@ -212,7 +216,7 @@ FIGURES: tuple[Figure, ...] = (
     Figure("design-monte-carlo", DM,
            rf"\| Monte Carlo 200 plants \+/-15 % \(design A\) \| {N} % stable, RMS e1 p50 {N} mrad, max {N} \|",
            Sources.mc_row, slow=True),
-    # docs/design.md, "On the bus"
+    # explanation, "On the bus"
     Figure("design-start-up-peaks", DM,
            rf"Design A's start-up transient peaks at {N} rad and the SMC's at {N} rad \(offline, default config\)",
            lambda s: [s.peak_e1("design_a"), s.peak_e1("smc")]),
@@ -220,12 +224,16 @@ FIGURES: tuple[Figure, ...] = (
 
 
 def doc_text(root: Path, doc: str) -> str:
-    """The text a figure is looked for in: ``README.md`` means its "Reference results" section, ``README.md:all``
-    the whole file; other documents whole."""
+    """The text a figure is looked for in: ``README.md`` means its "Results" section, ``README.md:all`` the whole
+    file, ``docs`` every Markdown page of the docs site (the build's output aside); other documents whole."""
     doc, _, part = doc.partition(":")
-    text = (root / doc).read_text()
-    if doc == RM and part != "all":  # only the "Reference results" section
-        start = text.index("## Reference results")
+    if (root / doc).is_dir():
+        pages = sorted(p for p in (root / doc).rglob("*.md") if "_build" not in p.parts and "api" not in p.parts)
+        text = "\n".join(p.read_text() for p in pages)
+    else:
+        text = (root / doc).read_text()
+    if doc == RM and part != "all":  # only the "Results" section
+        start = text.index("## Results")
         end = text.find("\n## ", start + 1)
         text = text[start:] if end < 0 else text[start:end]
     return re.sub(r"\s+", " ", text)  # a figure's sentence may wrap

@@ -29,8 +29,8 @@ def main() -> None:
     ax.set_xlim(0, 10.8)
     ax.set_ylim(0, 2.6)
     ax.axis("off")
-    box(ax, 0.1, 0.3, 2.6, 2.0, "controller", ["flexrt run: fixed-rate loop", "observer + control law", "watchdogs, records"],
-        "#dbe9f6")
+    box(ax, 0.1, 0.3, 2.6, 2.0, "controller",
+        ["flexrt run: fixed-rate loop", "observer + control law", "watchdogs, records"], "#dbe9f6")
     ax.add_patch(FancyBboxPatch((4.5, 0.55), 2.2, 1.5, boxstyle="round,pad=0.02,rounding_size=0.3", fc="#f3f3f3",
                                 ec="#333", ls="--"))
     ax.text(5.6, 1.7, "CAN bus", ha="center", fontsize=11, weight="bold")

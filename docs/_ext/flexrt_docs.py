@@ -121,7 +121,8 @@ def option_rows(parser: argparse.ArgumentParser) -> list[tuple[str, str]]:
         help_text = _help_text(a)
         if not help_text or help_text == argparse.SUPPRESS:
             logger.warning("%s: the argument %s has no help", parser.prog, name)
-        if a.default not in (None, False, argparse.SUPPRESS) and a.option_strings and "default" not in help_text:
+        if help_text and a.default not in (None, False, argparse.SUPPRESS) and a.option_strings \
+                and "default" not in help_text:
             help_text += f" (default: {a.default})"
         rows.append((name, help_text))
     return rows
@@ -167,7 +168,7 @@ def _field_table(doc: str) -> dict[str, tuple[str, str]]:
     table: dict[str, tuple[str, str]] = {}
     last = ""
     for line in lines[rulers[1] + 1:rulers[2]]:
-        cells = [line[a:b].strip() for a, b in zip(starts, [*starts[1:], None])]
+        cells = [line[a:b].strip() for a, b in zip(starts, [*starts[1:], None], strict=True)]
         if cells[0]:
             last = cells[0]
             table[last] = (cells[1], cells[2])

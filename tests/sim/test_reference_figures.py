@@ -1,4 +1,4 @@
-"""The figures README.md ("Reference results") and docs/design.md quote are what their commands compute.
+"""The figures README.md ("Results") and the docs site quote are what their commands compute.
 
 Each quoted number must be the computed value rounded to the digits it shows; the list of figures, and how each
 is computed, is ``benchmarks/reference_figures.py``. The 200-plant Monte Carlo figures (~12 s) are only looked
