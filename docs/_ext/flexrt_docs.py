@@ -17,13 +17,16 @@ from docutils.statemachine import StringList
 from sphinx.application import Sphinx
 from sphinx.util import logging
 from sphinx.util.docutils import SphinxDirective
+from sphinx.util.nodes import nested_parse_with_titles
 
 PACKAGES = ("flexrt", "emulator")
 logger = logging.getLogger(__name__)
 
 
 def _cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("*", "\\*").replace("`", "\\`") or " "
+    """Plain text as one reST table cell: markup characters escaped (a word ending in ``_`` is no reference)."""
+    text = text.replace("\\", "\\\\").replace("|", "\\|").replace("*", "\\*").replace("`", "\\`")
+    return re.sub(r"_(?=\W|$)", r"\\_", text) or " "
 
 
 def _list_table(header: list[str], rows: list[list[str]], widths: str) -> list[str]:
@@ -35,12 +38,17 @@ def _list_table(header: list[str], rows: list[list[str]], widths: str) -> list[s
 
 
 class _Generated(SphinxDirective):
+    """A directive whose output is reST it generates (titles allowed): used from a page as ``{eval-rst}``, so that
+    the generated text is parsed as reST, not as the page's Markdown."""
+
     def lines(self) -> list[str]:
         raise NotImplementedError
 
     def run(self) -> list[nodes.Node]:
-        container = nodes.container()
-        self.state.nested_parse(StringList(self.lines(), source="(generated)"), self.content_offset, container)
+        container = nodes.section()
+        container.document = self.state.document
+        nested_parse_with_titles(self.state, StringList(self.lines(), source="(generated)"), container,
+                                 self.content_offset)
         return container.children
 
 
