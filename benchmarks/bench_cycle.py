@@ -115,7 +115,7 @@ class ZeroStep:
 def bench(cfg, step, layout: str, cycles: int) -> tuple[list[float], int]:
     """Per-cycle times [us] over ``cycles`` control cycles, then the heap growth [B] over as many more."""
     cfg = dataclasses.replace(cfg, drive=dataclasses.replace(cfg.drive, pdo_layout=layout),
-                              hil=dataclasses.replace(cfg.hil, max_following_error=None))
+                              supervision=dataclasses.replace(cfg.supervision, max_following_error=None))
     bus = CannedDrive(layout)
     loop = ControlLoop(cfg, bus, step, drive_scaling(cfg), duration=(2 * cycles + 2000) * cfg.period,
                        heartbeat_timeout=None)

@@ -33,10 +33,10 @@ def main() -> int:
     p.add_argument("--config", type=Path, default=ROOT / "config" / "default.yaml")
     p.add_argument("--duration", type=float, default=20.0, help="seconds of control per rate")
     p.add_argument("--rates", type=float, nargs="+", default=[1000.0, 2000.0])
-    p.add_argument("--deadline-fraction", type=float, default=None, help="override hil.deadline_fraction")
+    p.add_argument("--deadline-fraction", type=float, default=None, help="override supervision.deadline_fraction")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "bench-hil")
     p.add_argument("--set", action="append", default=[], metavar="hil.KEY=VALUE",
-                   help="override a config entry (YAML value), e.g. --set hil.bus_cpu=0; repeatable")
+                   help="override a config entry (YAML value), e.g. --set realtime.bus_cpu=0; repeatable")
     args = p.parse_args()
     rows = []
     for rate in args.rates:
@@ -56,7 +56,8 @@ def main() -> int:
         cfg_path = out / "config.yaml"
         cfg_path.write_text(yaml.safe_dump(data, sort_keys=False))
         cfg = load_config(cfg_path)
-        print(f"== {rate:g} Hz, {args.duration:g} s, deadline {cfg.hil.deadline_fraction:g} T -> {out}", flush=True)
+        deadline = cfg.supervision.deadline_fraction
+        print(f"== {rate:g} Hz, {args.duration:g} s, deadline {deadline:g} T -> {out}", flush=True)
         res = run_hil(cfg, cfg_path, out, duration=args.duration, echo_children=False)
         rows.append((rate, res))
     print()

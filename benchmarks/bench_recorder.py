@@ -80,7 +80,8 @@ def cycle_times(cfg, folder: Path, cycles: int, block: int = 1000) -> tuple[list
     [B] over ``cycles`` more with it off and on (the second of two runs each: the first has first-time costs).
     The recorder sees 1 kHz time (a flush every 50 cycles, as on the bench), whatever the speed the cycles run at."""
     # the canned drive answers a fixed torque actual and no real plant: those watchdogs off
-    cfg = dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, max_following_error=None, torque_actual_band=1e9))
+    cfg = dataclasses.replace(cfg, supervision=dataclasses.replace(cfg.supervision, max_following_error=None,
+                                                                   torque_actual_band=1e9))
     bus = CannedDrive("compact")
     loop = ControlLoop(cfg, bus, build_control_step(cfg, "design_a"), drive_scaling(cfg),
                        duration=(3 * cycles + 3000) * cfg.period, heartbeat_timeout=None)

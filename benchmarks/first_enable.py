@@ -7,7 +7,7 @@ Offline (``flexrt sim``'s simulation, which the bench equals sample for sample),
 1. the arm found at rest 0.8 rad away from x1d(0) = 0 on a smooth step that starts at rest (0 -> 1 rad from 0.5 s):
    the jump to x1d(0) (``reference.ramp_in: null``) against the ramp-in (2 s), with and without a 0.2 s torque ramp;
 2. the torque ramp's cost on the shipped sine reference (2 pi rad/s at t = 0) from x1d(0): the largest following
-   error for each ramp time, against the 0.5 rad default of ``hil.max_following_error``.
+   error for each ramp time, against the 0.5 rad default of ``supervision.max_following_error``.
 Also the cost of the shifted reference per call (a 1 kHz step calls it once per sample, during the ramp only).
 """
 

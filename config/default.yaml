@@ -143,5 +143,6 @@ bus: {interface: auto}
 # Placement: bus server + emulator on CPU 0 (server above the drive), the loop alone on CPU 1.
 # poll_cpus: CPU 0, which carries every frame hop, idles by polling during the bench (a halted vCPU's wake-up is a
 # hypervisor round trip); CPU 1 keeps halting, because two never-idle vCPUs draw the host's throttling.
-hil: {controller: robust_link, duration: 20.0, deadline_fraction: 0.75, max_missed: 20,
-      cpu: 1, bus_cpu: 0, bus_priority: 70, emulator_cpu: 0, emulator_priority: 60, poll_cpus: [0]}
+hil: {controller: robust_link, duration: 20.0}
+supervision: {deadline_fraction: 0.75, max_missed: 20}
+realtime: {enabled: true, cpu: 1, bus_cpu: 0, bus_priority: 70, emulator_cpu: 0, emulator_priority: 60, poll_cpus: [0]}

@@ -30,4 +30,4 @@ controllers:
       design: {pattern: butterworth, radius: 600.9}
 # the watchdogs count periods: 40 at 2 kHz is the 20 ms that 20 are at 1 kHz
 emulator: {sync_timeout_periods: 40}
-hil: {max_missed: 40}
+supervision: {max_missed: 40}

@@ -51,7 +51,7 @@ def test_numeric_strings_are_coerced() -> None:
                                                                            "poles": [-1, -2]}}}}},
          "controllers.a.observer.design.poles: needs 5 poles, got 2"),
         ([1, 2], "config: expected a mapping, got list"),
-        (_with(hil={"poll_cpus": list(range(2000))}), "hil.poll_cpus: at most 1024 entries, got 2000"),
+        (_with(realtime={"poll_cpus": list(range(2000))}), "realtime.poll_cpus: at most 1024 entries, got 2000"),
         ({"controllers": {f"c{i}": GOOD["controllers"]["a"] for i in range(33)}},
          "controllers: at most 32 (each is simulated side by side), got 33"),
         (_with(bus={"options": {"a": [[[[[[[[[1]]]]]]]]]}}),

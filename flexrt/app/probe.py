@@ -61,7 +61,7 @@ def probe(cfg: RunConfig, bus: can.BusABC, bitrate: float = DEFAULT_BITRATE) -> 
 def _alive(session: DriveSession) -> None:
     """One upload of 0x1018:1: an abort is an answer too; no answer is the one line, with the likely cause from what the
     bus carried meanwhile (:class:`~flexrt.master.bringup.buswatch.BusWatch`: error frames, heartbeats, other nodes)."""
-    node, timeout = session.node_id, session.cfg.hil.sdo_timeout
+    node, timeout = session.node_id, session.cfg.supervision.sdo_timeout
     try:
         session.node.sdo.upload(cia301.OD_IDENTITY, 1)
     except SdoAbortedError:

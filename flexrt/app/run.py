@@ -120,13 +120,13 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             except OSError as e:
                 notes.append(f"records not streamed to {RECORDS_STREAM}: {e.strerror or e}")
             wall = cfg.period * cfg.hil.time_scale
-            timer = make_timer(wall, min(SPIN, SPIN_MAX_FRACTION * wall) if cfg.hil.realtime else 0.0)
+            timer = make_timer(wall, min(SPIN, SPIN_MAX_FRACTION * wall) if cfg.realtime.enabled else 0.0)
             stack.callback(timer.close)
             timer_kind = timer.kind
-            rt = enter_realtime(cfg.hil.realtime, cfg.hil.cpu)
+            rt = enter_realtime(cfg.realtime.enabled, cfg.realtime.cpu)
             stack.callback(leave_realtime)
-            if cfg.hil.realtime:
-                stack.enter_context(cpu_latency(cfg.hil.cpu_latency_us, rt))
+            if cfg.realtime.enabled:
+                stack.enter_context(cpu_latency(cfg.realtime.cpu_latency_us, rt))
             with stop_on_signals(loop), frozen_gc():
                 # the loop's bus alone from here: heartbeat and the stop's NMT are the loop's raw frames. Handed
                 # over only now, so that the bring-up's heartbeat thread covers the set-up above (a collection of
@@ -165,8 +165,8 @@ def _release(cfg: RunConfig, resolved: ResolvedBus, session: DriveSession, notes
     node = cfg.drive.node_id
     try:
         problem = release_drive(lambda: open_bus(resolved.config, bringup_filters(node)), node, session.master_id,
-                                session.consumer_sub, cfg.hil.sdo_timeout,
-                                RELEASE_SDO_TIMEOUTS * cfg.hil.sdo_timeout + 1.0)
+                                session.consumer_sub, cfg.supervision.sdo_timeout,
+                                RELEASE_SDO_TIMEOUTS * cfg.supervision.sdo_timeout + 1.0)
     except BaseException as e:  # noqa: BLE001 - a second Ctrl-C, ...: the run's own outcome stays
         problem = type(e).__name__
     if problem is not None:

@@ -62,9 +62,10 @@ def validate(cfg: RunConfig) -> RunConfig:
                f"controllers.{name}.predictor", "needs sensing.delay_periods 1 and a delay-aware observer")
     w0, w1 = cfg.metrics.window
     _check(0 <= w0 < w1, "metrics.window", f"needs 0 <= start < end, got [{w0}, {w1}]")
+    limits = cfg.supervision.position_limits
+    _check(limits is None or limits[0] < limits[1], "supervision.position_limits",
+           f"needs low < high [rad], got {list(limits or ())}")
     h = cfg.hil
-    _check(h.position_limits is None or h.position_limits[0] < h.position_limits[1], "hil.position_limits",
-           f"needs low < high [rad], got {list(h.position_limits or ())}")
     _check(h.time_scale == 1.0 or cfg.emulator.clock == "sync", "hil.time_scale",
            "slowing the bench down needs emulator.clock: sync (the plant advances by whole SYNC periods)")
     jitters = (("sensing.latch_jitter", cfg.sensing.latch_jitter), ("emulator.latch_delay", cfg.emulator.latch_delay))

@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from flexrt.config.renamed import renamed
 from flexrt.config.yamlfile import read_yaml
 from flexrt.errors import ConfigError
 
@@ -36,7 +37,7 @@ def with_base(data: Any, path: Path) -> Any:
                               + ")")
         if len(seen) > MAX_DEPTH:
             raise ConfigError(f"extends: more than {MAX_DEPTH} files in one chain")
-        parent = read_yaml(base, "extends", name)
+        parent = renamed(read_yaml(base, "extends", name), name)
         if not isinstance(parent, dict):
             raise ConfigError(f"extends: {name} is not a mapping of config sections")
         seen.append(base)

@@ -20,6 +20,7 @@ from typing import Any, Literal
 from flexrt.config.checks import validate
 from flexrt.config.extends import with_base
 from flexrt.config.freeform import MAX_STRING, check_freeform
+from flexrt.config.renamed import renamed
 from flexrt.config.sections import ObjectRef, RunConfig
 from flexrt.config.yamlfile import read_yaml
 from flexrt.errors import ConfigError
@@ -192,8 +193,10 @@ def _similar(a: str, b: str) -> bool:
 def from_mapping(data: Any, source: str = "config", base: Path | None = None) -> RunConfig:
     """Build and validate; ``base``: the folder relative paths (``drive.profile``, ``drive.eds``) are relative to
     (default: the current folder). The profile's keys become the drive section's defaults; both paths come out
-    absolute, so that the resolved config written to a run folder loads the same from anywhere."""
+    absolute, so that the resolved config written to a run folder loads the same from anywhere. Old key names
+    load as their new ones (:mod:`flexrt.config.renamed`)."""
     base = Path.cwd() if base is None else base
+    data = renamed(data, source)
     if isinstance(data, dict) and isinstance(data.get("drive"), dict):
         data = {**data, "drive": _with_profile(data["drive"], base)}
     return validate(_build(RunConfig, data, ""))
@@ -229,7 +232,7 @@ def _resolve(base: Path, name: str, key: str) -> Path:
 def load_config(path: str | Path) -> RunConfig:
     """Read and validate a YAML run configuration; raises ConfigError with the key path on any mistake."""
     p = Path(path)
-    return from_mapping(with_base(read_yaml(p, str(path)), p), str(path), p.resolve().parent)
+    return from_mapping(with_base(renamed(read_yaml(p, str(path)), str(path)), p), str(path), p.resolve().parent)
 
 
 def to_mapping(cfg: Any) -> Any:

@@ -97,9 +97,9 @@ class ControlStep:
         self.lowpass_a = math.exp(-cc.torque_lowpass * T) if cc.torque_lowpass else 0.0
         self.u_max = self.scaling.max_torque
         self.ramp_rate = T / cfg.drive.torque_ramp if cfg.drive.torque_ramp > 0 else 0.0  # scale per sample
-        self.recovery_step = cfg.hil.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
-        self.recovery_samples = cfg.hil.recovery_samples
-        self.recovery_gap = cfg.hil.recovery_gap  # gaps shorter than this [samples] are not bounded after
+        self.recovery_step = cfg.supervision.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
+        self.recovery_samples = cfg.supervision.recovery_samples
+        self.recovery_gap = cfg.supervision.recovery_gap  # gaps shorter than this [samples] are not bounded after
         self.track_steps = ops is SCALAR  # the bound's memory of recent steps (gaps happen on the bus only)
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence

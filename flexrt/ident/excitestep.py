@@ -62,9 +62,9 @@ def identification_config(cfg: RunConfig) -> RunConfig:
     i = cfg.identify
     ref = ReferenceConfig(kind="smooth_step", start=i.operating_point, end=i.operating_point, t0=0.0,
                           rise_time=1.0, ramp_in=max(i.settle, 0.05))
-    hil = dataclasses.replace(cfg.hil, duration=run_duration(cfg),
-                              position_limits=cfg.hil.position_limits or i.link_limits)
-    return validate(dataclasses.replace(cfg, reference=ref, hil=hil,
+    hil = dataclasses.replace(cfg.hil, duration=run_duration(cfg))
+    supervision = dataclasses.replace(cfg.supervision, position_limits=cfg.supervision.position_limits or i.link_limits)
+    return validate(dataclasses.replace(cfg, reference=ref, hil=hil, supervision=supervision,
                                         drive=dataclasses.replace(cfg.drive, pdo_layout="compact_dual")))
 
 

@@ -76,7 +76,7 @@ FLUSH_INTERVAL = 0.05  # [s] between two flushes of the stream (the issue allows
 def records_capacity(cfg: RunConfig, duration: float, enable_timeout: float) -> int:
     """Rows for the enabling handshake, ``duration`` [s] of control and the stop sequence."""
     per = cfg.period
-    enable = 4 * math.ceil(enable_timeout / per) + cfg.hil.max_missed
+    enable = 4 * math.ceil(enable_timeout / per) + cfg.supervision.max_missed
     return math.ceil(duration / per) + enable + 64
 
 

@@ -43,8 +43,9 @@ def test_campaign_row(row, tmp_path: Path) -> None:  # type: ignore[no-untyped-d
     result = run_row(cfg, CONFIG, row, tmp_path / row.name, LiveStatus(out))
     for again in range(2):  # CI saw a row stopped before its fault twice in a row (stalls of 24 ms at 0.88 s)
         reaction = str(result["reaction"])
-        # a ride-through row (stall_12ms: 12 of the 20 periods hil.max_missed allows) stopped by the miss watchdog:
-        # on this VM kind the bus needs up to 8+ periods after the stall to deliver fresh samples again (CI, 2026-12-24)
+        # a ride-through row (stall_12ms: 12 of the 20 periods supervision.max_missed allows) stopped by the miss
+        # watchdog: on this VM kind the bus needs up to 8+ periods after the stall to deliver fresh samples again (CI,
+        # 2026-12-24)
         slow = result["expect"].endswith("rides through") and "samples from drive node" in reaction
         if (result["measured"]["injected"] and not slow) or ("host stall" not in reaction and not slow):
             break

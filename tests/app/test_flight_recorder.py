@@ -210,7 +210,7 @@ def test_sigkill_of_the_emulator_leaves_its_plant_rows(tmp_path: Path) -> None:
     # the controller saw the drive go silent (max_missed samples in a row) and stopped by itself, at zero torque
     rec = npz(out / "records.npz")
     control = np.flatnonzero(rec["k"] >= 0)
-    tail = rec["flags"][control[-cfg.hil.max_missed:]]
+    tail = rec["flags"][control[-cfg.supervision.max_missed:]]
     assert ((tail & FLAG_MISSED) != 0).all()
     assert list(rec["u"][-3:]) == [0.0, 0.0, 0.0]
     assert yaml.safe_load((out / "config.yaml").read_text())["hil"]["duration"] == 2.0

@@ -70,7 +70,7 @@ def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
     rate = 200.0
     # a busy host stalls the processes for tens of ms (CI machines are busy): 40 periods (200 ms) of misses and no
     # following-error stop, which are the bench's judgement of stalls, not this test's subject
-    cfg = make_config(rate, hil={"duration": 1.0, "max_missed": 40, "max_following_error": None},
+    cfg = make_config(rate, hil={"duration": 1.0}, supervision={"max_missed": 40, "max_following_error": None},
                       emulator={"sync_timeout_periods": 40})
     cfg_path = tmp_path / "config.yaml"
     cfg_path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
@@ -209,13 +209,13 @@ def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Pa
 def test_bench_cpu_polling_only_at_real_speed_and_restored_on_failure(tmp_path: Path,
                                                                        monkeypatch: pytest.MonkeyPatch,
                                                                        time_scale: float) -> None:
-    """hil.poll_cpus: at real speed CPU 0 idles by polling for the run (when this machine lets us) and gets its
+    """realtime.poll_cpus: at real speed CPU 0 idles by polling for the run (when this machine lets us) and gets its
     setting back even when the bench fails; in slow motion it is left alone."""
     from flexrt.rt.process import CPU_RESUME_LATENCY
 
     monkeypatch.setattr(hil, "READY_TIMEOUT", 1.0)
     cfg = load_config(ROOT / "config" / "default.yaml")
-    assert cfg.hil.poll_cpus == (0,)
+    assert cfg.realtime.poll_cpus == (0,)
     f = Path(CPU_RESUME_LATENCY.format(0))
     before = f.read_text() if f.exists() else None
     writable = before is not None and os.access(f, os.W_OK)

@@ -24,7 +24,7 @@ from flexrt.cli import main
 from flexrt.config import from_mapping
 from flexrt.protocol import cia301
 from flexrt.protocol.cia402 import DriveState
-from tests.support.config import CST_DRIVES, REAL_DRIVES, TEST_HIL, real_drive
+from tests.support.config import CST_DRIVES, REAL_DRIVES, TEST_HIL, TEST_REALTIME, TEST_SUPERVISION, real_drive
 from tests.support.drive import Downloads, Serving
 from tests.support.lockstep import drain
 
@@ -38,7 +38,8 @@ def _mapping(name: str, **drive: Any) -> dict[str, Any]:
             "controllers": {"c": {"kind": "cfb_paper", "observer": {"design": {"radius": 400.0}}}},
             "reference": {"kind": "smooth_step", "start": 0.0, "end": 0.5, "t0": 0.0, "rise_time": 0.1},
             "drive": {"eds": str(real_drive(name)), **REAL_DRIVES[name], **drive},
-            "emulator": {"clock": "sync"}, "hil": dict(TEST_HIL)}
+            "emulator": {"clock": "sync"}, "hil": dict(TEST_HIL),
+            "supervision": dict(TEST_SUPERVISION), "realtime": dict(TEST_REALTIME)}
 
 
 class Played:

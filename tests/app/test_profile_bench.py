@@ -50,7 +50,8 @@ def test_each_profile_in_lockstep_equals_the_offline_simulation(tmp_path: Path, 
     # clock's bring-up does not trip
     cfg = dataclasses.replace(base, drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
                               emulator=dataclasses.replace(base.emulator, clock="sync"),
-                              hil=dataclasses.replace(base.hil, duration=LOCKSTEP, realtime=False))
+                              hil=dataclasses.replace(base.hil, duration=LOCKSTEP),
+                              realtime=dataclasses.replace(base.realtime, enabled=False))
     sim = lockstep_equals_sim(cfg, tmp_path).sim  # all of hil.duration = LOCKSTEP
     assert np.abs(sim["u"]).max() > 0.5  # the start-up peak: well inside the profile's torque limits
 

@@ -29,8 +29,9 @@ def test_the_stamps_give_the_drives_latch_instant(tmp_path: Path, source: str, l
     cfg = dataclasses.replace(base, sensing=dataclasses.replace(base.sensing, timestamps=source),
                               drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=1000, pdo_layout=layout),
                               emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200),
-                              hil=dataclasses.replace(base.hil, max_missed=200,  # a loaded host's stalls: not ours
-                                                      controller="design_a"))  # rides out 100 coasted samples
+                              hil=dataclasses.replace(base.hil, controller="design_a"),  # rides out 100 coasted samples
+                              # a loaded host's stalls: not ours
+                              supervision=dataclasses.replace(base.supervision, max_missed=200))
     out = tmp_path / "run"
     res = hil.run_hil(cfg, cfg_path, out, duration=2.0, log=lambda s: None, echo_children=False)
     assert res.exit_codes == {"emulator": 0, "controller": 0}, res.controller_error

@@ -23,9 +23,9 @@ from flexrt.config.tune import TuneConfig
 from flexrt.errors import ConfigError
 
 SHORT = {"duration": 0.02, "metrics": {"window": [0.0, 0.02]}}
-NOT_SIMULATED = ("duration", "hil.", "metrics.", "emulator.", "drive.sdo", "drive.vendor_id", "drive.product_code",
-                 "drive.node_id", "drive.heartbeat", "drive.torque_slope", "drive.quick_stop", "drive.abort_conn",
-                 "tune.")
+NOT_SIMULATED = ("duration", "hil.", "supervision.", "realtime.", "metrics.", "emulator.", "drive.sdo",
+                 "drive.vendor_id", "drive.product_code", "drive.node_id", "drive.heartbeat", "drive.torque_slope",
+                 "drive.quick_stop", "drive.abort_conn", "tune.")
 
 
 def _patterns(tp: Any, pattern: str = "") -> set[str]:

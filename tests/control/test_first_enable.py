@@ -7,7 +7,7 @@
 - all of it in the one ControlStep, so that the bench (the real loop and the emulated drive in lockstep) equals the
   offline simulation sample for sample from an arm found off the reference, and the following-error watchdog sees
   the same shifted reference;
-- leaving ``hil.position_limits`` stops safely (torque 0, 0x06, 0x00, NMT pre-operational).
+- leaving ``supervision.position_limits`` stops safely (torque 0, 0x06, 0x00, NMT pre-operational).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ STEP_REFERENCE = ReferenceConfig(kind="smooth_step", start=0.0, end=1.0, t0=0.5,
 Y0 = 0.8  # [rad] where the arm is found, 0.8 rad from x1d(0) = 0
 
 
-def _config(y0: float = Y0, ramp_in: float | None = 2.0, torque_ramp: float = 0.0, **hil: object) -> RunConfig:
+def _config(y0: float = Y0, ramp_in: float | None = 2.0, torque_ramp: float = 0.0, **supervision: object) -> RunConfig:
     """config/default.yaml with a reference that starts at rest, the true arm at rest at ``y0``."""
     base = load_config(ROOT / "config" / "default.yaml")
     return dataclasses.replace(
@@ -40,7 +40,8 @@ def _config(y0: float = Y0, ramp_in: float | None = 2.0, torque_ramp: float = 0.
         reference=dataclasses.replace(STEP_REFERENCE, ramp_in=ramp_in),
         drive=dataclasses.replace(base.drive, torque_ramp=torque_ramp, heartbeat_timeout_ms=60000),
         emulator=dataclasses.replace(base.emulator, clock="sync"),
-        hil=dataclasses.replace(base.hil, duration=1.0, realtime=False, **hil))
+        hil=dataclasses.replace(base.hil, duration=1.0), realtime=dataclasses.replace(base.realtime, enabled=False),
+        supervision=dataclasses.replace(base.supervision, **supervision))
 
 
 # ---------------------------------------------------------------------------------------------- the shifted reference
@@ -139,7 +140,7 @@ def test_leaving_the_position_limits_stops_safely(tmp_path: Path) -> None:
     cfg = _config(position_limits=(-0.5, 0.9))
     cfg = dataclasses.replace(cfg, reference=dataclasses.replace(cfg.reference, start=Y0, rise_time=0.3))
     records, _ = run_lockstep(cfg, tmp_path, stop=r"^link angle \+0\.90\d rad at t = 0\.\d{3} s outside "
-                                                  r"hil.position_limits \[-0\.5, 0\.9\] rad$")
+                                                  r"supervision.position_limits \[-0\.5, 0\.9\] rad$")
     rec = np.load(records)
     ctl = np.flatnonzero(rec["k"] >= 0)
     y = rec["y"][ctl]

@@ -1,4 +1,4 @@
-"""Recovery after a gap (hil.recovery_step / recovery_samples): while the step coasts and for a while after the
+"""Recovery after a gap (supervision.recovery_step / recovery_samples): while the step coasts and for a while after the
 first new measurement the command moves at most recovery_step per sample, so the observer's first corrections
 make no torque kick; without gaps nothing changes. Lockstep with the real emulated drive, design A, a run of the
 default config whose drive does not answer 12 SYNCs in a row (a 12 ms stall)."""
@@ -20,8 +20,9 @@ GAP_AT, GAP = 1500, 12
 
 def config(recovery_step: float) -> RunConfig:
     cfg = load_config(ROOT / "config" / "default.yaml")
-    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a", max_missed=1000,
-                                                            max_following_error=None, recovery_step=recovery_step))
+    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a"),
+                               supervision=dataclasses.replace(cfg.supervision, max_missed=1000,
+                                                               max_following_error=None, recovery_step=recovery_step))
 
 
 def torque(recovery_step: float, gap: int) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +73,7 @@ def start_up_gap(track_steps: bool) -> Rig:
 
 
 def test_a_gap_inside_the_start_up_transient_is_not_throttled() -> None:
-    """The bound after a gap is the larger of hil.recovery_step and the law's own recent steps: the start-up
+    """The bound after a gap is the larger of supervision.recovery_step and the law's own recent steps: the start-up
     transient goes on as it would have, and the run completes."""
     rig = start_up_gap(True)
     try:

@@ -137,7 +137,8 @@ def test_bringup_failures_name_the_step(make, drive_options: dict[str, Any], mes
 
 
 def test_bringup_sdo_timeout_message(make) -> None:
-    p = make(make_config(hil={"sdo_timeout": 0.1}), sdo=False)  # the drive does not answer SDO (boot-up still comes)
+    # the drive does not answer SDO (boot-up still comes)
+    p = make(make_config(supervision={"sdo_timeout": 0.1}), sdo=False)
     with pytest.raises(BringUpError, match=r"^bring-up step 'read 0x1000 device type': SDO timeout after 0.1 s "
                                            r"\(node 1's heartbeat is on the bus \(pre-operational\) but an SDO "
                                            r"answer did not come: another master busy with it, or its SDO server "
@@ -224,7 +225,7 @@ def test_mode_display_is_polled_until_it_confirms_cst(make) -> None:
 
 
 def test_mode_display_that_never_confirms_fails_after_the_timeout(make) -> None:
-    p = make(make_config(hil={"sdo_timeout": 0.05}))
+    p = make(make_config(supervision={"sdo_timeout": 0.05}))
     reads = _late_mode_display(p, None)
     t0 = time.monotonic()
     with pytest.raises(BringUpError, match=r"^bring-up step 'read 0x6061 mode display': mode 0 0.5 s after 0x6060 = "
@@ -275,7 +276,7 @@ def test_fault_reset_is_opt_in_and_the_drive_leaves_fault(make) -> None:
 
 
 def test_a_fault_that_stays_after_the_reset_fails_in_one_line(make) -> None:
-    p = make(make_config(drive={"fault_reset": True}, hil={"sdo_timeout": 0.05}))
+    p = make(make_config(drive={"fault_reset": True}, supervision={"sdo_timeout": 0.05}))
     _fault_at_bringup(p, again=True)
     with pytest.raises(BringUpError, match=r"^bring-up step 'fault reset': the drive stays in Fault 0.5 s after a "
                                            r"fault reset \(error code 0x2220 over-current; .*before: error code "

@@ -48,7 +48,7 @@ SLOW_CONTROLLER = {"c": {"kind": "cfb_paper", "filter": {"wn": 250.0}, "observer
 def exit_config(**drive: Any) -> RunConfig:
     return make_config(100.0, drive={"heartbeat_ms": 20, "heartbeat_timeout_ms": CONSUMER_MS,
                                      "abort_connection_option": c.ABORT_FAULT, **drive},
-                       hil={"duration": 0.3, "max_following_error": None, "bootup_timeout": 1.0},
+                       hil={"duration": 0.3}, supervision={"max_following_error": None, "bootup_timeout": 1.0},
                        controllers=SLOW_CONTROLLER)
 
 

@@ -215,7 +215,7 @@ def _bench_config(name: str, layout: str) -> RunConfig:
     drive = drive_config(name, drive={"pdo_layout": layout, "heartbeat_timeout_ms": 60000}).drive
     return dataclasses.replace(
         base, drive=drive, emulator=dataclasses.replace(base.emulator, clock="sync"),
-        hil=dataclasses.replace(base.hil, duration=0.5, realtime=False))
+        hil=dataclasses.replace(base.hil, duration=0.5), realtime=dataclasses.replace(base.realtime, enabled=False))
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)

@@ -31,7 +31,7 @@ INTRUSION = 50  # the SYNC number from which the second node acts (control runs 
 
 
 def long_run() -> dict:
-    return {"hil": {"max_missed": 10_000, "max_following_error": None}}
+    return {"supervision": {"max_missed": 10_000, "max_following_error": None}}
 
 
 def test_a_tpdo_ahead_of_the_sync_on_the_bus_is_never_this_cycles_sample(rig_factory) -> None:
@@ -106,12 +106,12 @@ def test_nmt_or_sdo_traffic_to_the_drive_during_control_stops(rig_factory, marks
 
 def test_torque_actual_off_the_command_for_three_cycles_stops(rig_factory) -> None:
     """The drive limits its torque far below what the loop commands (its 0x6072 at 0.5 % of rated, the loop not
-    knowing): the torque actual disagrees beyond hil.torque_actual_band, and after hil.torque_actual_cycles (3)
-    control cycles in a row the loop stops."""
+    knowing): the torque actual disagrees beyond supervision.torque_actual_band, and after
+    supervision.torque_actual_cycles (3) control cycles in a row the loop stops."""
     rig: Rig = rig_factory(make_config(**long_run()), duration=1.0)
     rig.drive.torque.max_permille = 5
     with pytest.raises(SafetyStop, match=r"torque actual [+-]0\.005 N m disagrees with the command .* by more than "
-                                         r"hil.torque_actual_band 0.1 N m for 3 cycles"):
+                                         r"supervision.torque_actual_band 0.1 N m for 3 cycles"):
         rig.loop.run(rig.timer)
     assert rig.loop.cycle.guards.torque.mismatches == 3
     assert rpdos(rig.frames())[-1] == (cia402.CW_QUICK_STOP, 0)
@@ -182,7 +182,8 @@ def test_a_lagging_drives_answer_to_an_earlier_sync_is_refused_by_its_torque_act
     samples, 1 and 3 periods old, in five 20 s runs). After the missed cycle the sample is suspect, and its torque
     actual is exactly that earlier SYNC's torque, not this one's: it is refused (late, missed) and never used."""
     cfg = load_config(ROOT / "config" / "default.yaml")  # design A: the torque changes from one SYNC to the next
-    cfg = dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, max_missed=1000, max_following_error=None))
+    cfg = dataclasses.replace(cfg, supervision=dataclasses.replace(cfg.supervision, max_missed=1000,
+                                                                       max_following_error=None))
     rig = Rig(cfg, duration=2.2, step=build_control_step(cfg, cfg.hil_controller()))
     lags = (800, 1400, 2000)
     answers: dict[int, bytes] = {}

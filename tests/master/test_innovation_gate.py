@@ -1,8 +1,8 @@
-"""The innovation gate (hil.innovation_gate, hil.innovation_growth): a sample whose link angle is off the observer's
-prediction far beyond what the plant can do is not used (at most 2 in a row); the step coasts instead and the row is
-flagged implausible (and missed). A frozen encoder on a moving arm stops the run naming it. Lockstep with the
-real emulated drive and design A (named: the default config's bench controller is robust_link); the drive's link
-encoder is made to glitch once, to keep an offset, or to stick while the arm moves fast."""
+"""The innovation gate (supervision.innovation_gate, supervision.innovation_growth): a sample whose link angle is off
+the observer's prediction far beyond what the plant can do is not used (at most 2 in a row); the step coasts instead and
+the row is flagged implausible (and missed). A frozen encoder on a moving arm stops the run naming it. Lockstep with the
+real emulated drive and design A (named: the default config's bench controller is robust_link); the drive's link encoder
+is made to glitch once, to keep an offset, or to stick while the arm moves fast."""
 
 from __future__ import annotations
 
@@ -27,8 +27,9 @@ STUCK_AT = 6290  # SYNC number: t ~ 6.28 s, where the sine reference moves at ~2
 
 def config(gate: float = 0.02) -> RunConfig:
     cfg = load_config(ROOT / "config" / "default.yaml")
-    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a", max_following_error=None,
-                                                            innovation_gate=gate))
+    return dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a"),
+                               supervision=dataclasses.replace(cfg.supervision, max_following_error=None,
+                                                               innovation_gate=gate))
 
 
 def rig_with_encoder(cfg: RunConfig, duration: float, link: Callable[[int, int], int]) -> Rig:
@@ -77,8 +78,8 @@ def test_without_the_gate_the_glitch_kicks() -> None:
 
 
 def test_a_stuck_encoder_on_a_moving_arm_stops_the_run_naming_it() -> None:
-    """Stuck at ~6 rad/s: the frozen-encoder check stops within hil.frozen_samples (5) samples, before the command
-    reaches the limit."""
+    """Stuck at ~6 rad/s: the frozen-encoder check stops within supervision.frozen_samples (5) samples, before the
+    command reaches the limit."""
     held: dict[str, int] = {}
 
     def stuck(n: int, counts: int) -> int:
@@ -129,7 +130,7 @@ class LateTimer(FakeTimer):
 
 @pytest.mark.parametrize("timestamps", ["none", "sync_send"])
 def test_a_sample_latched_off_the_grid_is_not_used_unless_stamped(timestamps: str) -> None:
-    """SYNCs sent 0.5 ms after their deadline (hil.max_sync_lateness 0.2 ms) at 6 rad/s: the drive latches them
+    """SYNCs sent 0.5 ms after their deadline (supervision.max_sync_lateness 0.2 ms) at 6 rad/s: the drive latches them
     3 mrad off where the observer expects. Without stamps those samples are not used (coasted, flagged), the
     others are; with stamps (the default config's sync_echo falls back to the send stamp on a bus without echo,
     as here) the step refers each to its real instant, and none is refused."""

@@ -319,7 +319,7 @@ def test_persistent_send_failure_stops(rig_factory) -> None:
 def test_heartbeat_loss_stops(rig_factory) -> None:
     """The drive falls silent but the loop is told to wait (many misses allowed): its heartbeat watchdog
     (max(3 x 0x1017, 0x1016) = 0.3 s) ends the run."""
-    rig = rig_factory(make_config(hil={"max_missed": 10_000, "max_following_error": None}), duration=1.0)
+    rig = rig_factory(make_config(supervision={"max_missed": 10_000, "max_following_error": None}), duration=1.0)
     rig.before.append(at(30, lambda: setattr(rig, "silent", True)))
     with pytest.raises(SafetyStop, match=r"no heartbeat from drive node 1 for 0\.3 s"):
         rig.loop.run(rig.timer)
@@ -332,7 +332,7 @@ def test_heartbeat_loss_stops(rig_factory) -> None:
 def test_drive_leaving_nmt_operational_stops(rig_factory) -> None:
     """The drive goes to NMT pre-operational by itself (as its 0x1029 error behaviour would): its PDOs end and its
     heartbeat says so."""
-    rig = rig_factory(make_config(hil={"max_missed": 10_000, "max_following_error": None}), duration=1.0)
+    rig = rig_factory(make_config(supervision={"max_missed": 10_000, "max_following_error": None}), duration=1.0)
     preop = can.Message(arbitration_id=cia301.NMT_ID, data=codec.NMT.pack(cia301.NMT_PRE_OPERATIONAL, 1),
                         is_extended_id=False)
     rig.before.append(at(40, lambda: rig.drive.nmt_effects.on_command(preop, rig.clock())))
@@ -383,8 +383,8 @@ def test_exception_in_the_step_still_stops_safely(rig_factory) -> None:
 
 def test_following_error_beyond_the_limit_stops_safely(rig_factory) -> None:
     """The law drives the arm away from the reference (PD to -0.5 rad while x1d rises to +0.5 rad): past
-    hil.max_following_error the loop stops, and the drive ends at torque 0, shut down."""
-    cfg = make_config(hil={"max_following_error": 0.05})
+    supervision.max_following_error the loop stops, and the drive ends at torque 0, shut down."""
+    cfg = make_config(supervision={"max_following_error": 0.05})
     rig = rig_factory(cfg, duration=0.5, step=PdStep(cfg, target=-0.5))
     with pytest.raises(SafetyStop, match=r"following error -0\.0[5-9]\d rad at t = 0\.\d{3} s, beyond "
                                          r"hil\.max_following_error 0\.05 rad"):

@@ -22,7 +22,7 @@ def wall_clock_config(root: Path) -> RunConfig:
         base,
         drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000),
         emulator=dataclasses.replace(base.emulator, clock="wall"),
-        hil=dataclasses.replace(base.hil, duration=1.2, realtime=False),
+        hil=dataclasses.replace(base.hil, duration=1.2), realtime=dataclasses.replace(base.realtime, enabled=False),
     )
 
 

@@ -40,7 +40,8 @@ def test_off_or_nowhere_says_nothing() -> None:
 
 def test_the_loop_reports_while_it_runs() -> None:
     lines: list[str] = []
-    rig = Rig(make_config(hil={"status_period": 0.1, "max_following_error": None}), duration=0.5, status=lines.append)
+    rig = Rig(make_config(hil={"status_period": 0.1}, supervision={"max_following_error": None}), duration=0.5,
+              status=lines.append)
     try:
         assert rig.loop.run(rig.timer).completed
     finally:

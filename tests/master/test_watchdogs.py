@@ -62,7 +62,7 @@ def test_following_error_beyond_the_limit_or_nan() -> None:
     assert w.following_error(0.05, 0.1, 0.05) is None and w.following_error(-0.05, 0.1, 0.05) is None
     assert w.following_error(10.0, 0.1, None) is None
     assert message(w.following_error(-0.0501, 0.123, 0.05)) == ("following error -0.050 rad at t = 0.123 s, beyond "
-                                                                "hil.max_following_error 0.05 rad")
+                                                                "supervision.max_following_error 0.05 rad")
     assert w.following_error(math.nan, 0.0, 0.5) is not None
 
 

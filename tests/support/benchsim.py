@@ -101,6 +101,6 @@ def sync_bench(base: RunConfig, duration: float = 1.0, controller: str | None = 
         base,
         drive=dataclasses.replace(base.drive, heartbeat_timeout_ms=60000, **drive),
         emulator=dataclasses.replace(base.emulator, clock="sync"),
-        hil=dataclasses.replace(base.hil, duration=duration, realtime=False,
-                                controller=controller or base.hil.controller),
+        hil=dataclasses.replace(base.hil, duration=duration, controller=controller or base.hil.controller),
+        realtime=dataclasses.replace(base.realtime, enabled=False),
     )

@@ -17,7 +17,9 @@ ROOT = Path(__file__).resolve().parents[2]
 DRIVES_DIR = ROOT.parent / "shared" / "drives"  # beside the clone (CI has a copy of shared/ there too)
 
 # short runs, quick bring-up timeouts, no real-time scheduling: what the lockstep and process tests need
-TEST_HIL = {"duration": 0.2, "max_missed": 5, "sdo_timeout": 0.5, "bootup_timeout": 0.5, "realtime": False}
+TEST_HIL = {"duration": 0.2}
+TEST_SUPERVISION = {"max_missed": 5, "sdo_timeout": 0.5, "bootup_timeout": 0.5}
+TEST_REALTIME = {"enabled": False}
 
 # drive section keys per real file: identity ([DeviceInfo]), the link encoder object (INTEGER32, TPDO-mappable
 # where the drive has one), resolutions and torque scale as the file has them
@@ -38,10 +40,11 @@ CST_DRIVES = ("maxon-epos4.eds", "elmo-gold.dcf", "nanotec-c5e.eds")
 
 def make_config(rate_hz: float = 1000.0, *, drive: dict[str, Any] | None = None,
                 emulator: dict[str, Any] | None = None, hil: dict[str, Any] | None = None,
+                supervision: dict[str, Any] | None = None, realtime: dict[str, Any] | None = None,
                 **sections: Any) -> RunConfig:
     """A valid config: one ``cfb_paper`` controller, the emulator on its ``sync`` clock, a smooth-step reference,
-    :data:`TEST_HIL`; ``drive``, ``emulator`` and ``hil`` update those sections, other keyword sections replace
-    theirs."""
+    :data:`TEST_HIL`, :data:`TEST_SUPERVISION`, :data:`TEST_REALTIME`; ``drive``, ``emulator``, ``hil``,
+    ``supervision`` and ``realtime`` update those sections, other keyword sections replace theirs."""
     data: dict[str, Any] = {
         "rate_hz": rate_hz,
         # the filter and observer within Nyquist (pi x rate_hz) at the slow rates some tests run at
@@ -51,6 +54,8 @@ def make_config(rate_hz: float = 1000.0, *, drive: dict[str, Any] | None = None,
         "drive": dict(drive or {}),
         "emulator": {"clock": "sync", **(emulator or {})},
         "hil": {**TEST_HIL, **(hil or {})},
+        "supervision": {**TEST_SUPERVISION, **(supervision or {})},
+        "realtime": {**TEST_REALTIME, **(realtime or {})},
     }
     data.update(sections)
     return from_mapping(data)

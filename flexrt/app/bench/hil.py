@@ -18,15 +18,16 @@ with this process (``PR_SET_PDEATHSIG``: :mod:`flexrt.app.supervision.processes`
 
 Supervision: SIGINT, SIGTERM and SIGHUP reach the controller at once, from the signal handler, as SIGINT (its stop
 sequence puts torque 0 on the bus within a period or two), then everything is stopped as above. A real-time bench
-(``hil.realtime``) holds the machine's bench claim, and every bench its bus's claim
+(``realtime.enabled``) holds the machine's bench claim, and every bench its bus's claim
 (:mod:`flexrt.app.supervision.claims`): a second one refuses in one line (exit 2) before it writes anything. A stop on
 the drive's communication watchdogs right after a host stall is reported as that stall
 (:mod:`flexrt.app.supervision.stalls`).
 
-Placement (only with ``hil.realtime``): the embedded bus server is pinned to ``hil.bus_cpu`` under SCHED_FIFO
-``hil.bus_priority`` before any client connects (its per-client threads inherit both), the emulator to
-``hil.emulator_cpu`` / ``hil.emulator_priority`` right after it starts; the controller pins itself to ``hil.cpu``
-at SCHED_FIFO 80. ``null`` CPU: not pinned; priority 0: normal scheduler; a refusal is noted and the bench goes on.
+Placement (only with ``realtime.enabled``): the embedded bus server is pinned to ``realtime.bus_cpu`` under SCHED_FIFO
+``realtime.bus_priority`` before any client connects (its per-client threads inherit both), the emulator to
+``realtime.emulator_cpu`` / ``realtime.emulator_priority`` right after it starts; the controller pins itself to
+``realtime.cpu`` at SCHED_FIFO 80. ``null`` CPU: not pinned; priority 0: normal scheduler; a refusal is noted and the
+bench goes on.
 """
 
 from __future__ import annotations
@@ -119,7 +120,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
         hil=dataclasses.replace(cfg.hil, duration=duration,
                                 time_scale=cfg.hil.time_scale if time_scale is None else time_scale))
     cfg = validate(cfg)
-    with bench_claim() if cfg.hil.realtime else contextlib.nullcontext():  # BenchBusy: nothing written
+    with bench_claim() if cfg.realtime.enabled else contextlib.nullcontext():  # BenchBusy: nothing written
         return _run_bench(cfg, out_dir, duration, clock, emulator_cmd, log, echo_children, report, controller_args,
                           watch)
 
@@ -147,12 +148,12 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
         log(f"flexrt hil: bus {bus_text}")
         if watch is not None:
             watch.bus_up(resolved.config, resolved.server.pid if resolved.server is not None else None)
-        h = cfg.hil
-        if h.realtime and h.poll_cpus and h.time_scale == 1.0:  # slow motion has no microseconds to win
+        h = cfg.realtime
+        if h.enabled and h.poll_cpus and cfg.hil.time_scale == 1.0:  # slow motion has no microseconds to win
             polling = stack.enter_context(polling_idle(h.poll_cpus, lambda s: log(f"flexrt hil: {s}")))
             if polling:
                 log(f"flexrt hil: CPU {', '.join(map(str, polling))} idle by polling during the run (PM QoS)")
-        if h.realtime and resolved.server is not None and resolved.server.pid is not None:
+        if h.enabled and resolved.server is not None and resolved.server.pid is not None:
             # before any client connects: the per-client threads inherit CPU and policy
             place_process(resolved.server.pid, h.bus_cpu, h.bus_priority, "bus server", log)
         bc = resolved.config
@@ -179,7 +180,7 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
             emulator.ready_line = EMULATOR_READY
             children.append(emulator)
             emulator.start(env)
-            if h.realtime:
+            if h.enabled:
                 place_process(emulator.proc.pid, h.emulator_cpu, h.emulator_priority, "emulator", log)
             emulator.wait_ready(READY_TIMEOUT)
             log(f"flexrt hil: emulator ready (pid {emulator.proc.pid})")

@@ -7,16 +7,16 @@ Each row is one short bench with one fault at control time 1 s (:data:`AT`). Wha
 fault               detected by  detected within [cycles]               then
 =================== ============ ====================================== =========================================
 foreign frames      controller   3 (its stop)                           stop: quick stop then NMT, one line
-torque mismatch     controller   hil.torque_actual_cycles (its stop)    stop, one line
+torque mismatch     controller   supervision.torque_actual_cycles (its stop)    stop, one line
 drive fault (EMCY)  controller   3 (its stop)                           stop, one line
-stall, drop, delay  controller   2 (a missed or late sample counted)    ride through below hil.max_missed and
+stall, drop, delay  controller   2 (a missed or late sample counted)    ride through below supervision.max_missed and
                                                                         the drive's watchdog, else stop within
-                                                                        hil.max_missed + 2
+                                                                        supervision.max_missed + 2
 silence             controller   as stall                               as stall
 duplicate, encoder  -            (the controller cannot tell)           no cycle at rated torque, zero torque at
                                                                         any stop
 controller signal   the drive    emulator.sync_timeout_periods + 2      the drive's own watchdog ramp to 0
-emulator signal     controller   hil.max_missed + 2 (its stop)          stop; a drive that runs again ends at 0
+emulator signal     controller   supervision.max_missed + 2 (its stop)          stop; a drive that runs again ends at 0
 =================== ============ ====================================== =========================================
 
 Every row also needs: records readable to within 100 ms of the fault, no process of the bench left, no cycle at
@@ -94,7 +94,7 @@ class Expect:
 def expectation(fault: Fault, cfg: RunConfig) -> Expect:
     """The expectation for ``fault`` under ``cfg``'s limits (module table)."""
     p: Any = fault.params
-    kind, period, h = fault.kind, cfg.period, cfg.hil
+    kind, period, h = fault.kind, cfg.period, cfg.supervision
     miss_limit = min(h.max_missed, cfg.emulator.sync_timeout_periods)
     if kind in ("foreign_node", "drive_fault"):
         return Expect("controller", FOREIGN_BOUND, True)

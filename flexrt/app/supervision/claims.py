@@ -1,6 +1,6 @@
 """The bench lock and the bus lock: a second bench, or a second master on one bus, refuses in one line.
 
-- **bench** (``flexrt hil`` with ``hil.realtime``): one real-time bench per machine. It sets the machine's PM QoS,
+- **bench** (``flexrt hil`` with ``realtime.enabled``): one real-time bench per machine. It sets the machine's PM QoS,
   pins processes to CPUs and runs them under SCHED_FIFO; two at once starve each other (the first died when the
   second started) and the second's clean-up puts back the first's PM QoS setting as if it were the machine's.
 - **bus** (``flexrt run``, and ``flexrt hil`` for its bus): one master per bus channel (interface and channel).

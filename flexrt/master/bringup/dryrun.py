@@ -137,7 +137,7 @@ def _look(session: DriveSession, watch: _StateWatch, journal: WriteJournal, repo
     try:
         period_ms = sdo.read_var(name, var)
     except BringUpError:  # no SDO in NMT stopped: its heartbeat says so, and pre-operational serves SDO again
-        if watch.next(cfg.hil.bootup_timeout) != cia301.HB_STOPPED:
+        if watch.next(cfg.supervision.bootup_timeout) != cia301.HB_STOPPED:
             raise
         session.node.nmt.send_command(cia301.NMT_PRE_OPERATIONAL)
         sdo.read_var(name, var)
@@ -145,7 +145,7 @@ def _look(session: DriveSession, watch: _StateWatch, journal: WriteJournal, repo
     if period_ms == 0:  # no heartbeat: one for the look (journalled, so restored to 0)
         period_ms = cfg.drive.heartbeat_ms
         sdo.write_var("write 0x1017 producer heartbeat", var, period_ms)
-    state = watch.next(STATE_LOOK_PERIODS * period_ms / 1000.0 + cfg.hil.sdo_timeout)
+    state = watch.next(STATE_LOOK_PERIODS * period_ms / 1000.0 + cfg.supervision.sdo_timeout)
     if state == cia301.HB_BOOTUP:  # just booted: pre-operational (CiA 301)
         state = cia301.HB_PRE_OPERATIONAL
     if state is None:

@@ -51,8 +51,8 @@ SETTLE_SDO_TIMEOUTS = 10  # a state the drive must reach (mode display, fault le
 
 
 def settle_timeout(cfg: RunConfig) -> float:
-    """[s] bring-up waits for the drive to confirm a mode or leave Fault (``hil.sdo_timeout`` based)."""
-    return SETTLE_SDO_TIMEOUTS * cfg.hil.sdo_timeout
+    """[s] bring-up waits for the drive to confirm a mode or leave Fault (``supervision.sdo_timeout`` based)."""
+    return SETTLE_SDO_TIMEOUTS * cfg.supervision.sdo_timeout
 
 
 @dataclass(frozen=True)
@@ -98,11 +98,11 @@ class DriveSession:
         self.watch = BusWatch(self.node_id, sees_all=bus.filters is None)  # why the drive is silent, if it is
         self.network.listeners.append(self.watch)
         self.node = canopen.RemoteNode(self.node_id, self.dictionary.od)
-        self.node.sdo.RESPONSE_TIMEOUT = cfg.hil.sdo_timeout
+        self.node.sdo.RESPONSE_TIMEOUT = cfg.supervision.sdo_timeout
         self.node.sdo.MAX_RETRIES = 1  # canopen counts attempts: one request, no retry
         self.network.add_node(self.node)
         self.dictionary.attach(self.node.sdo.upload)
-        self.sdo = DriveSdo(self.node, self.dictionary, cfg.hil.sdo_timeout, self.watch.cause)
+        self.sdo = DriveSdo(self.node, self.dictionary, cfg.supervision.sdo_timeout, self.watch.cause)
         self.heartbeat: MasterHeartbeat | None = None
         self.started = False
         self.consumer_sub: int | None = None  # armed 0x1016 sub (disarmed on close)
@@ -125,14 +125,14 @@ class DriveSession:
         return info
 
     def reset_communication(self) -> None:
-        """Step 1: NMT reset communication, then the boot-up awaited (``hil.bootup_timeout``)."""
+        """Step 1: NMT reset communication, then the boot-up awaited (``supervision.bootup_timeout``)."""
         cfg, sdo = self.cfg, self.sdo
         self._bootup.clear()
         with sdo.step("NMT reset communication"):
             self.node.nmt.send_command(cia301.NMT_RESET_COMM)
-        if not self._bootup.wait(cfg.hil.bootup_timeout):
+        if not self._bootup.wait(cfg.supervision.bootup_timeout):
             raise sdo.fail("wait for boot-up", f"no boot-up from node {self.node_id} within "
-                           f"{cfg.hil.bootup_timeout:g} s: {self.watch.cause('a boot-up')}")
+                           f"{cfg.supervision.bootup_timeout:g} s: {self.watch.cause('a boot-up')}")
 
     def configure(self, dry: bool = False) -> DriveInfo:
         """Steps 2-8 but the NMT start, on a drive in pre-operational: checks, PDOs, parameters, CST confirmed.

@@ -1,21 +1,21 @@
 """The watchdogs on each control sample, before the step runs on it (pure: no I/O, no allocation on the normal path).
 
-:meth:`ControlGuards.plausible` gates the sample itself first: a link angle off the observer's prediction by more
-than ``hil.innovation_gate`` + ``hil.innovation_growth`` n^2 (n: samples coasted just before) is not used; the cycle
-coasts instead, for at most :data:`GATE_RUN` samples in a row; then the samples are taken with the gate open for
-:data:`REACQUIRE` samples, and the observer re-acquires under the recovery torque bound (a coasting prediction
-drifts off a plant that really is elsewhere). A sample whose SYNC went out later than ``hil.max_sync_lateness``
-after its deadline is refused the same way: the drive latched it off the k T grid the observer assumes, and at
-6 rad/s a 474 us late SYNC made a 3 mrad innovation and a 0.25 N m step, then 0.56 N m; with ``sensing.timestamps`` the
-step uses the sampling instant itself (:mod:`~flexrt.master.cycle.stamps`) and no sample is refused for it. Innovations
-on the bench are ~0.1 mrad (p50) to 2 mrad (max) on a quiet host, up to ~11 mrad on a jittery one (a sample taken
-0.6 ms late at 8 rad/s; 20 mrad by default is above both); an encoder glitch is far beyond, and would kick the
-command. A **frozen encoder** (the same count for ``hil.frozen_samples``
-samples in a row while the observer has the arm moving faster than ``hil.frozen_speed``: at 2^17 counts/rev,
-0.5 rad/s is 10 counts per ms) is a stop. Then, in order: the drive's status (fault bit, Operation enabled), the
-soft position limits (``hil.position_limits``), the following error against the reference the step tracks
-(``hil.max_following_error``; the error also feeds the live status line), the torque actual against the command
-(:class:`~flexrt.master.cycle.torquewatch.TorqueWatch`). The first that fires is the cycle's stop.
+:meth:`ControlGuards.plausible` gates the sample itself first: a link angle off the observer's prediction by more than
+``supervision.innovation_gate`` + ``supervision.innovation_growth`` n^2 (n: samples coasted just before) is not used;
+the cycle coasts instead, for at most :data:`GATE_RUN` samples in a row; then the samples are taken with the gate open
+for :data:`REACQUIRE` samples, and the observer re-acquires under the recovery torque bound (a coasting prediction
+drifts off a plant that really is elsewhere). A sample whose SYNC went out later than ``supervision.max_sync_lateness``
+after its deadline is refused the same way: the drive latched it off the k T grid the observer assumes, and at 6 rad/s a
+474 us late SYNC made a 3 mrad innovation and a 0.25 N m step, then 0.56 N m; with ``sensing.timestamps`` the step uses
+the sampling instant itself (:mod:`~flexrt.master.cycle.stamps`) and no sample is refused for it. Innovations on the
+bench are ~0.1 mrad (p50) to 2 mrad (max) on a quiet host, up to ~11 mrad on a jittery one (a sample taken 0.6 ms late
+at 8 rad/s; 20 mrad by default is above both); an encoder glitch is far beyond, and would kick the command. A **frozen
+encoder** (the same count for ``supervision.frozen_samples`` samples in a row while the observer has the arm moving
+faster than ``supervision.frozen_speed``: at 2^17 counts/rev, 0.5 rad/s is 10 counts per ms) is a stop. Then, in order:
+the drive's status (fault bit, Operation enabled), the soft position limits (``supervision.position_limits``), the
+following error against the reference the step tracks (``supervision.max_following_error``; the error also feeds the
+live status line), the torque actual against the command (:class:`~flexrt.master.cycle.torquewatch.TorqueWatch`). The
+first that fires is the cycle's stop.
 """
 
 from __future__ import annotations
@@ -44,15 +44,15 @@ class ControlGuards:
     def __init__(self, cfg: RunConfig, scaling: Scaling, status: StatusLine) -> None:
         self.cfg = cfg
         self.node_id = cfg.drive.node_id
-        self.position_limits = cfg.hil.position_limits
-        self.max_following_error = cfg.hil.max_following_error
+        self.position_limits = cfg.supervision.position_limits
+        self.max_following_error = cfg.supervision.max_following_error
         self.reference = make_reference(cfg)
         self.status = status
         self.torque = TorqueWatch(cfg, scaling)
-        self.gate = cfg.hil.innovation_gate  # [rad]
-        self.growth = cfg.hil.innovation_growth  # [rad per coasted sample^2]
-        self.frozen_samples = cfg.hil.frozen_samples
-        self.frozen_speed = cfg.hil.frozen_speed  # [rad/s]
+        self.gate = cfg.supervision.innovation_gate  # [rad]
+        self.growth = cfg.supervision.innovation_growth  # [rad per coasted sample^2]
+        self.frozen_samples = cfg.supervision.frozen_samples
+        self.frozen_speed = cfg.supervision.frozen_speed  # [rad/s]
         self._last_y = float("nan")
         self._same = 0  # samples in a row with the same link count
         self._open = 0  # samples left with the gate open (re-acquiring)
@@ -60,7 +60,7 @@ class ControlGuards:
         # master's grid: it latches on the grid however late the SYNC (a real drive latches at reception)
         # nor with time-stamped samples (sensing.timestamps): the step refers each sample to its grid instant
         stamped = stamp_mode(cfg) != "none"
-        self.max_off_grid = math.inf if cfg.emulator.clock == "sync" or stamped else cfg.hil.max_sync_lateness
+        self.max_off_grid = math.inf if cfg.emulator.clock == "sync" or stamped else cfg.supervision.max_sync_lateness
         self.time_scale = cfg.hil.time_scale
         self.off_grid = 0.0  # [s of plant time] how late after its deadline this cycle's SYNC went out
         self.refused_off_grid = 0
@@ -108,7 +108,8 @@ class ControlGuards:
         if self._same + 1 < self.frozen_samples:
             return None
         return Stop(f"link encoder frozen at t = {t:.3f} s: the same count for {self._same + 1} samples while the "
-                    f"observer has the arm moving at {speed:+.2f} rad/s (hil.frozen_samples, hil.frozen_speed)")
+                    f"observer has the arm moving at {speed:+.2f} rad/s (supervision.frozen_samples, "
+                    f"supervision.frozen_speed)")
 
     def start(self, y0: float) -> None:
         """Control starts with the link measured at ``y0`` [rad]."""

@@ -4,7 +4,7 @@
 
 1. :meth:`~ControlCycle.begin` - the wake-up (lateness, skipped periods), the cycle's record row opened;
 2. :meth:`~ControlCycle.read` - the frames left from earlier cycles (never this cycle's sample), SYNC, then the
-   sample's TPDOs until a deadline (``hil.deadline_fraction`` of the period);
+   sample's TPDOs until a deadline (``supervision.deadline_fraction`` of the period);
 3. :meth:`~ControlCycle.update` - the watchdogs on the sample, then the handshake or ``u = step(k, y)``;
 4. :meth:`~ControlCycle.write` - RPDO1, the step's record, the row finished.
 
@@ -88,10 +88,10 @@ class ControlCycle:
         self.node_id = d.node_id
         self.period = cfg.period  # control period [s] (t_k = k T)
         self.wall_period = cfg.period * cfg.hil.time_scale  # cycle period on the wall clock [s]
-        self.window = cfg.hil.deadline_fraction * self.wall_period
+        self.window = cfg.supervision.deadline_fraction * self.wall_period
         self.duration = cfg.hil.duration if duration is None else duration
         self.n_control = max(1, round(self.duration / self.period))
-        self.max_missed, self.enable_timeout = cfg.hil.max_missed, enable_timeout
+        self.max_missed, self.enable_timeout = cfg.supervision.max_missed, enable_timeout
         self.enabler = Enabler(d.node_id, max(1, math.ceil(enable_timeout / self.wall_period)), enable_timeout)
         if heartbeat_timeout is not None and heartbeat_timeout < 0:
             heartbeat_timeout = max(3 * cfg.wall_ms(d.heartbeat_ms), cfg.wall_ms(d.heartbeat_timeout_ms)) / 1000.0

@@ -2,7 +2,7 @@
 
 A CiA 402 drive applies the RPDO1 received before a SYNC at that SYNC (its target torque clamped to +-0x6072), and
 its torque actual (0x6077) in the SYNC's TPDO reports it: measured on a real drive, so within a band. Off by more
-than ``hil.torque_actual_band`` in ``hil.torque_actual_cycles`` control cycles in a row is a stop
+than ``supervision.torque_actual_band`` in ``supervision.torque_actual_cycles`` control cycles in a row is a stop
 (:func:`~flexrt.master.cycle.watchdogs.torque_mismatch`): another node commanding the drive, a drive limiting or not
 following - or a sample that is not this SYNC's (it reports an older command).
 """
@@ -22,8 +22,8 @@ class TorqueWatch:
     :meth:`check` with the sample's torque actual [per-mille]. :attr:`mismatches`: cycles in a row off the band."""
 
     def __init__(self, cfg: RunConfig, scaling: Scaling) -> None:
-        self.band = cfg.hil.torque_actual_band  # [N m]
-        self.cycles = cfg.hil.torque_actual_cycles
+        self.band = cfg.supervision.torque_actual_band  # [N m]
+        self.cycles = cfg.supervision.torque_actual_cycles
         self.scaling = scaling
         self.max_raw = abs(cfg.drive.max_torque_permille)  # the drive clamps its target torque to +-0x6072
         self.mismatches = 0

@@ -63,13 +63,13 @@ def heartbeat_lost(node_id: int, silent_for: float, timeout: float | None) -> St
 
 def consecutive_misses(node_id: int, count: int, limit: int, implausible: int = 0) -> Stop | None:
     """``count`` consecutive cycles without a usable sample (``implausible`` of them off the prediction): a stop
-    from ``limit`` (``hil.max_missed``) on."""
+    from ``limit`` (``supervision.max_missed``) on."""
     if count < limit:
         return None
     if implausible:
         return Stop(f"no usable samples from drive node {node_id} for {count} periods ({implausible} off the "
-                    f"observer's prediction beyond hil.innovation_gate: a stuck or faulty encoder, or samples not of "
-                    f"this SYNC)")
+                    f"observer's prediction beyond supervision.innovation_gate: a stuck or faulty encoder, or samples "
+                    f"not of this SYNC)")
     return Stop(f"no samples from drive node {node_id} for {count} periods")
 
 
@@ -87,10 +87,11 @@ def drive_status(node_id: int, statusword: int) -> Stop | None:
 
 def following_error(error: float, t: float, limit: float | None) -> Stop | None:
     """The link's following error ``error`` = y - x1d [rad] at control time ``t`` [s] beyond ``limit`` [rad]
-    (``hil.max_following_error``; None: not watched). A NaN error is beyond any limit."""
+    (``supervision.max_following_error``; None: not watched). A NaN error is beyond any limit."""
     if limit is None or -limit <= error <= limit:
         return None
-    return Stop(f"following error {error:+.3f} rad at t = {t:.3f} s, beyond hil.max_following_error {limit:g} rad")
+    return Stop(f"following error {error:+.3f} rad at t = {t:.3f} s, beyond supervision.max_following_error "
+                f"{limit:g} rad")
 
 
 def foreign_frame(what: str) -> Stop:
@@ -100,14 +101,14 @@ def foreign_frame(what: str) -> Stop:
 
 def torque_mismatch(count: int, limit: int, actual: float, expected: float, band: float) -> Stop | None:
     """The drive's torque actual (0x6077) ``actual`` [N m] off the command it should be following ``expected``
-    [N m] by more than ``band`` [N m] (``hil.torque_actual_band``) in ``count`` control cycles in a row: a stop
-    from ``limit`` (``hil.torque_actual_cycles``) on. Another node commanding the drive, or a drive limiting or
+    [N m] by more than ``band`` [N m] (``supervision.torque_actual_band``) in ``count`` control cycles in a row: a stop
+    from ``limit`` (``supervision.torque_actual_cycles``) on. Another node commanding the drive, or a drive limiting or
     failing to follow, both look like this."""
     if count < limit:
         return None
     return Stop(f"torque actual {actual:+.3f} N m disagrees with the command {expected:+.3f} N m by more than "
-                f"hil.torque_actual_band {band:g} N m for {count} cycles: another node commanding the drive, or the "
-                f"drive not following", intruder=True)
+                f"supervision.torque_actual_band {band:g} N m for {count} cycles: another node commanding the drive, "
+                f"or the drive not following", intruder=True)
 
 
 def diverged(t: float) -> Stop:
@@ -131,5 +132,5 @@ def position_limit(y: float, t: float, limits: tuple[float, float] | None) -> St
     torque at all, and one that leaves it gets no further command."""
     if limits is None or limits[0] <= y <= limits[1]:
         return None
-    return Stop(f"link angle {y:+.3f} rad at t = {t:.3f} s outside hil.position_limits [{limits[0]:g}, "
+    return Stop(f"link angle {y:+.3f} rad at t = {t:.3f} s outside supervision.position_limits [{limits[0]:g}, "
                 f"{limits[1]:g}] rad")
