@@ -20,54 +20,71 @@ MOTOR_LAYOUTS: tuple[str, ...] = ("compact_dual", "standard")  # the layouts tha
 
 @dataclass(frozen=True)
 class DriveConfig:
-    """What the master expects of the servo drive and writes to it at bring-up (a real drive or the emulator)."""
+    """What the master expects of the servo drive and writes to it at bring-up (a real drive or the emulator).
 
-    node_id: int = 1
-    link_counts_per_rev: int = 2**17
-    motor_counts_per_rev: int = 2**17
-    rated_torque_mNm: int = 1000  # 0x6076
-    max_torque_permille: int = 1000  # 0x6072
-    heartbeat_ms: int = 100  # 0x1017 of the drive; the master's own heartbeat period too
-    heartbeat_timeout_ms: int = 300  # 0x1016: the drive's watch on the master's heartbeat
-    torque_slope_permille_s: int = 10000  # 0x6087: quick-stop ramp to zero [per-mille/s]
-    vendor_id: int = 0x00000F1E  # 0x1018:01, checked at bring-up (a drive's EDS: [DeviceInfo] VendorNumber)
-    product_code: int = 0x00402001  # 0x1018:02 (EDS: ProductNumber)
-    # cyclic TPDOs the master maps (flexrt.master.pdomap)
+    What differs between drives (identity, objects, torque scale, options) a profile in ``config/drives/`` sets
+    (docs/design.md, "Drive profiles").
+    """
+
+    node_id: int = 1  #: the drive's CANopen node id
+    link_counts_per_rev: int = 2**17  #: [counts] the link encoder's counts per revolution
+    motor_counts_per_rev: int = 2**17  #: [counts] the motor encoder's counts per revolution
+    #: [mN m] the rated torque (0x6076): the unit of the torque objects 0x6071 and 0x6077 (per-mille of it)
+    rated_torque_mNm: int = 1000
+    #: [per-mille] the torque limit (0x6072) written to the drive, and flexrt's own clamp of the command
+    max_torque_permille: int = 1000
+    heartbeat_ms: int = 100  #: [ms] the drive's heartbeat period (0x1017); the master's own heartbeat period too
+    heartbeat_timeout_ms: int = 300  #: [ms] the drive's watch on the master's heartbeat (0x1016)
+    torque_slope_permille_s: int = 10000  #: [per-mille/s] the quick stop's ramp of the torque to zero (0x6087)
+    vendor_id: int = 0x00000F1E  #: 0x1018:01, checked at bring-up (a drive's EDS: [DeviceInfo] VendorNumber)
+    product_code: int = 0x00402001  #: 0x1018:02, checked at bring-up (EDS: ProductNumber)
+    #: the cyclic PDOs the master maps: which objects each sample carries (:mod:`flexrt.master.pdomap`)
     pdo_layout: PdoLayout = "compact"
-    # What differs between drives (a profile in config/drives/ sets these; docs/design.md, "Drive profiles"):
-    profile: str | None = None  # a drive profile (YAML mapping of these keys): its values are this section's defaults
-    eds: str | None = None  # the drive's EDS/DCF; None: the emulated drive's own (emulator/flexrt_drive.eds)
-    link_position: ObjectRef = ObjectRef(0x60E4, 1)  # the object carrying the link encoder [counts], INTEGER32
-    link_resolution: ObjectRef | None = ObjectRef(0x60E6, 1)  # its counts per revolution; None: not readable
-    motor_resolution: ObjectRef | None = ObjectRef(0x608F, 1)  # motor counts (sub 1) per revolutions (sub 2)
-    # torque scale: 0x6071/0x6077 are per-mille of the rated torque 0x6076 ("rated_torque"), or of a rated current
-    # ("rated_current": the object `rated_current` [mA] times `torque_constant` [N m/A] must be rated_torque_mNm)
+    #: a drive profile (a YAML mapping of this section's keys): its values are this section's defaults, the keys
+    #: given here win (a path relative to the config's folder)
+    profile: str | None = None
+    #: the drive's EDS/DCF file (a path relative to the config's folder); null: the emulated drive's own
+    #: (emulator/flexrt_drive.eds)
+    eds: str | None = None
+    #: the object carrying the link encoder [counts], INTEGER32
+    link_position: ObjectRef = ObjectRef(0x60E4, 1)
+    #: the object with the link encoder's counts per revolution; null: not readable (``link_counts_per_rev`` is
+    #: taken as configured)
+    link_resolution: ObjectRef | None = ObjectRef(0x60E6, 1)
+    #: the object with the motor's counts (sub 1) per revolutions (sub 2); null: not readable
+    #: (``motor_counts_per_rev`` is taken as configured)
+    motor_resolution: ObjectRef | None = ObjectRef(0x608F, 1)
+    #: torque scale: 0x6071/0x6077 are per-mille of the rated torque 0x6076 ("rated_torque"), or of a rated current
+    #: ("rated_current": the object ``rated_current`` [mA] times ``torque_constant`` [N m/A] must be rated_torque_mNm)
     torque_scale: Literal["rated_torque", "rated_current"] = "rated_torque"
-    rated_current: ObjectRef = ObjectRef(0x6075, 0)  # [mA] (0x6075 motor rated current; Nanotec: 0x203B:1)
-    torque_constant: float | None = None  # [N m/A], with torque_scale: rated_current
-    # with torque_scale: rated_current, the drive's peak current object [mA] where its power stage caps the torque by
-    # it (Nanotec: 0x2031 max motor current, 1000 mA in its file); bring-up checks that it allows
-    # max_torque_permille (peak current / rated current >= max_torque_permille / 1000). None: no such cap
+    #: the object with the rated current [mA], with torque_scale: rated_current (0x6075 motor rated current;
+    #: Nanotec: 0x203B:1)
+    rated_current: ObjectRef = ObjectRef(0x6075, 0)
+    torque_constant: float | None = None  #: [N m/A] the motor's torque constant, with torque_scale: rated_current
+    #: with torque_scale: rated_current, the drive's peak current object [mA] where its power stage caps the torque by
+    #: it (Nanotec: 0x2031 max motor current, 1000 mA in its file); bring-up checks that it allows
+    #: max_torque_permille (peak current / rated current >= max_torque_permille / 1000). null: no such cap
     peak_current: ObjectRef | None = None
-    quick_stop_option: int = 2  # 0x605A: 2 = quick stop ramp (0x6087 in torque mode), then switch on disabled
-    abort_connection_option: int = 3  # 0x6007: 3 = quick stop on a communication loss
-    fault_reset: bool = False  # bring-up resets a drive found in Fault (0x603F / 0x1003 reported either way)
-    # [s] after enable the command is scaled from 0 to 1 over this time (the observer fed the scaled torque); 0: off
-    # (the simulation configs: the reference figures are without it; the drive profiles turn it on)
+    quick_stop_option: int = 2  #: 0x605A: 2 = quick stop ramp (0x6087 in torque mode), then switch on disabled
+    abort_connection_option: int = 3  #: 0x6007: 3 = quick stop on a communication loss
+    fault_reset: bool = False  #: bring-up resets a drive found in Fault (0x603F / 0x1003 reported either way)
+    #: [s] after enable the command is scaled from 0 to 1 over this time (the observer fed the scaled torque); 0: off
+    #: (the simulation configs: the reference figures are without it; the drive profiles turn it on)
     torque_ramp: float = 0.0
-    sdo: tuple[SdoWrite, ...] = ()  # extra writes in pre-operational, after the PDOs, in this order
+    sdo: tuple[SdoWrite, ...] = ()  #: extra SDO writes in pre-operational, after the PDOs, in this order
 
 
 @dataclass(frozen=True)
 class EmulatorConfig:
     """The emulated drive only (a real drive has its own firmware for these): plant clock and watchdogs."""
 
-    clock: Literal["wall", "sync"] = "wall"  # wall: the plant follows time; sync: whole periods of the SYNC grid
-    sync_timeout_periods: int = 20  # no SYNC / no RPDO for this many periods while enabled: EMCY 0x8250
-    # a SYNC whose answer would go out later than this fraction of a period after its slot on the master's SYNC
-    # grid is not answered (counted): a real drive samples at SYNC in hard real time, never answers a backlog
+    clock: Literal["wall", "sync"] = "wall"  #: wall: the plant follows time; sync: whole periods of the SYNC grid
+    #: [periods] no SYNC / no RPDO for this many periods while enabled: EMCY 0x8250, quick stop
+    sync_timeout_periods: int = 20
+    #: a SYNC whose answer would go out later than this fraction of a period after its slot on the master's SYNC
+    #: grid is not answered (counted): a real drive samples at SYNC in hard real time, never answers a backlog
     reply_deadline_fraction: float = 0.5
-    # an extra delay from SYNC reception to the encoder latch (a drive's own sampling jitter); none: at reception
+    #: an extra delay from SYNC reception to the encoder latch (a drive's own sampling jitter); none: at reception
     latch_delay: JitterConfig = field(default_factory=JitterConfig)
 
 
@@ -75,6 +92,8 @@ class EmulatorConfig:
 class BusConfig:
     """Passed to python-can as-is, except interface ``auto`` (vcan0 if up, else an embedded loopback server)."""
 
+    #: the python-can interface (socketcan, virtual, remote, ...); auto: vcan0 if it is up, else an embedded
+    #: python-can-remote loopback server
     interface: str = "auto"
-    channel: str | None = None
-    options: dict[str, Any] = field(default_factory=dict)
+    channel: str | None = None  #: the python-can channel (can0, vcan0, ...); null: the interface's default
+    options: dict[str, Any] = field(default_factory=dict)  #: further keyword arguments to python-can's Bus

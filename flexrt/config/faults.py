@@ -33,70 +33,70 @@ Encoder = Literal["link", "motor"]
 class Stall:
     """The emulator process frozen (its receive loop not run) for ``duration`` [s], as in a host stall."""
 
-    duration: float = 0.012
+    duration: float = 0.012  #: [s] how long the emulator is frozen
 
 
 @dataclass(frozen=True)
 class DropTpdo:
     """Each TPDO sent during ``duration`` [s] is lost with ``probability``."""
 
-    probability: float = 1.0
-    duration: float = 0.005
+    probability: float = 1.0  #: the chance that each TPDO is lost
+    duration: float = 0.005  #: [s] how long TPDOs are dropped
 
 
 @dataclass(frozen=True)
 class DelayTpdo:
     """Each TPDO sent during ``duration`` [s] goes out ``delay`` [s] late, with ``probability``."""
 
-    delay: float = 0.002
-    probability: float = 1.0
-    duration: float = 0.010
+    delay: float = 0.002  #: [s] how late each delayed TPDO goes out
+    probability: float = 1.0  #: the chance that each TPDO is delayed
+    duration: float = 0.010  #: [s] how long TPDOs are delayed
 
 
 @dataclass(frozen=True)
 class DuplicateTpdo:
     """Each TPDO sent during ``duration`` [s] goes out twice, with ``probability``."""
 
-    probability: float = 1.0
-    duration: float = 0.1
+    probability: float = 1.0  #: the chance that each TPDO is sent twice
+    duration: float = 0.1  #: [s] how long TPDOs are duplicated
 
 
 @dataclass(frozen=True)
 class EncoderGlitch:
     """One sample (the TPDOs of one SYNC) carries the encoder ``counts`` off the true value."""
 
-    counts: int = 2000
-    encoder: Encoder = "link"
+    counts: int = 2000  #: [counts] the glitch's offset from the true encoder value
+    encoder: Encoder = "link"  #: which encoder glitches: link or motor
 
 
 @dataclass(frozen=True)
 class EncoderStuck:
     """The encoder's value in the TPDOs stays the one of the fault's first SYNC for ``duration`` [s]."""
 
-    duration: float = 0.1
-    encoder: Encoder = "link"
+    duration: float = 0.1  #: [s] how long the encoder value stays stuck
+    encoder: Encoder = "link"  #: which encoder sticks: link or motor
 
 
 @dataclass(frozen=True)
 class DriveFault:
     """The drive faults as a real one would: EMCY (over-current 0x2310 or encoder 0x7305), Fault reaction, Fault."""
 
-    code: Literal["over_current", "encoder"] = "over_current"
+    code: Literal["over_current", "encoder"] = "over_current"  #: the EMCY: over_current (0x2310) or encoder (0x7305)
 
 
 @dataclass(frozen=True)
 class TorqueMismatch:
     """The drive reports a torque actual (0x6077) ``offset`` [N m] off what it applies, for ``duration`` [s]."""
 
-    offset: float = 0.3
-    duration: float = 0.1
+    offset: float = 0.3  #: [N m] the reported torque actual's offset from the applied torque
+    duration: float = 0.1  #: [s] how long the torque actual is off
 
 
 @dataclass(frozen=True)
 class Silence:
     """The drive sends nothing (TPDOs, heartbeat, EMCY, SDO) for ``duration`` [s]."""
 
-    duration: float = 0.05
+    duration: float = 0.05  #: [s] how long the drive is silent
 
 
 @dataclass(frozen=True)
@@ -108,12 +108,12 @@ class ForeignNode:
     drive, once).
     """
 
-    frame: Literal["rpdo1", "sync", "nmt", "sdo"] = "rpdo1"
-    controlword: int = 0x0F
-    torque: float = 1.0
-    rate_hz: float = 1000.0
-    duration: float = 0.2
-    nmt_command: int = 0x80  # enter pre-operational
+    frame: Literal["rpdo1", "sync", "nmt", "sdo"] = "rpdo1"  #: which frame the foreign node sends (see above)
+    controlword: int = 0x0F  #: rpdo1: the controlword it carries
+    torque: float = 1.0  #: [N m] rpdo1: the target torque it carries
+    rate_hz: float = 1000.0  #: [Hz] rpdo1, sync: how often the frame is sent
+    duration: float = 0.2  #: [s] rpdo1, sync: how long the frames are sent
+    nmt_command: int = 0x80  #: nmt: the NMT command sent to the drive (0x80: enter pre-operational)
 
 
 @dataclass(frozen=True)
@@ -121,9 +121,9 @@ class SignalFault:
     """A signal to one of the bench's processes; after SIGSTOP, SIGCONT ``resume_after`` [s] later (None: never,
     the supervisor then ends the frozen process with SIGKILL when the row ends)."""
 
-    process: Literal["controller", "emulator"] = "controller"
-    signal: Literal["SIGKILL", "SIGSTOP"] = "SIGKILL"
-    resume_after: float | None = 0.2
+    process: Literal["controller", "emulator"] = "controller"  #: the process that receives the signal
+    signal: Literal["SIGKILL", "SIGSTOP"] = "SIGKILL"  #: the signal sent
+    resume_after: float | None = 0.2  #: [s] SIGSTOP: SIGCONT this long after; null: never
 
 
 KINDS = ("stall", "drop_tpdo", "delay_tpdo", "duplicate_tpdo", "encoder_glitch", "encoder_stuck", "drive_fault",
@@ -135,18 +135,18 @@ DRIVE_KINDS = KINDS[:9]  # played inside the emulator process
 class Fault:
     """One fault at control time ``at`` [s]: exactly one of the kind fields is set (its parameters)."""
 
-    at: float = 1.0
-    stall: Stall | None = None
-    drop_tpdo: DropTpdo | None = None
-    delay_tpdo: DelayTpdo | None = None
-    duplicate_tpdo: DuplicateTpdo | None = None
-    encoder_glitch: EncoderGlitch | None = None
-    encoder_stuck: EncoderStuck | None = None
-    drive_fault: DriveFault | None = None
-    torque_mismatch: TorqueMismatch | None = None
-    silence: Silence | None = None
-    foreign_node: ForeignNode | None = None
-    signal: SignalFault | None = None
+    at: float = 1.0  #: [s] control time of the fault, from the drive's brake release
+    stall: Stall | None = None  #: the emulator process frozen (:class:`Stall`)
+    drop_tpdo: DropTpdo | None = None  #: TPDOs lost (:class:`DropTpdo`)
+    delay_tpdo: DelayTpdo | None = None  #: TPDOs late (:class:`DelayTpdo`)
+    duplicate_tpdo: DuplicateTpdo | None = None  #: TPDOs sent twice (:class:`DuplicateTpdo`)
+    encoder_glitch: EncoderGlitch | None = None  #: one sample's encoder value off (:class:`EncoderGlitch`)
+    encoder_stuck: EncoderStuck | None = None  #: an encoder value stuck (:class:`EncoderStuck`)
+    drive_fault: DriveFault | None = None  #: the drive goes to Fault (:class:`DriveFault`)
+    torque_mismatch: TorqueMismatch | None = None  #: the torque actual off what is applied (:class:`TorqueMismatch`)
+    silence: Silence | None = None  #: the drive sends nothing (:class:`Silence`)
+    foreign_node: ForeignNode | None = None  #: another node's frames on the bus (:class:`ForeignNode`)
+    signal: SignalFault | None = None  #: a signal to one of the bench's processes (:class:`SignalFault`)
 
     def __post_init__(self) -> None:
         named = [k for k in KINDS if getattr(self, k) is not None]
@@ -174,14 +174,18 @@ class Fault:
 class CampaignRow:
     """One bench of ``flexrt faults``: ``duration`` [s] of control with ``faults`` played."""
 
-    name: str = "row"
-    duration: float = 2.5
-    faults: tuple[Fault, ...] = ()
+    name: str = "row"  #: the row's name in the fault table and its run folder
+    duration: float = 2.5  #: [s] of control in the row's bench
+    faults: tuple[Fault, ...] = ()  #: the faults played in the row (with ``faults.schedule``'s)
 
 
 @dataclass(frozen=True)
 class FaultsConfig:
+    """The faults played in every bench of the config, and ``flexrt faults``' rows."""
+
+    #: faults played in every bench of this config (``flexrt hil`` and ``flexrt faults``)
     schedule: tuple[Fault, ...] = ()
+    #: ``flexrt faults``: one short bench per row (empty: the standard campaign)
     campaign: tuple[CampaignRow, ...] = ()
 
     def drive_side(self) -> tuple[Fault, ...]:

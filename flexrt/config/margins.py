@@ -26,13 +26,19 @@ Span = tuple[float, float]
 
 @dataclass(frozen=True)
 class MarginsConfig:
-    spread: float = 0.15  # the corners R1-R3 and R5 are checked at (and the nominal plant)
-    gain_nominal: Span | None = (0.5, 2.0)  # R1 at the nominal plant (+/-6 dB)
-    gain_corners: Span | None = (0.7, 1.4)  # R1 at every corner (+/-3 dB)
-    delay_periods: float | None = 3.0  # R2 [periods]
-    min_damping: float | None = 0.1  # R3
-    wide_spread: float | None = 0.30  # R4
-    drive_train: ModeConfig | None = ModeConfig(frequency_ratio=3.0, damping=0.02)  # R5
+    """R1-R5 (module docstring); null turns one off."""
+
+    #: the corners R1-R3 and R5 are checked at: I, J, K, MgL each at nominal x (1 +/- spread), and the nominal plant
+    spread: float = 0.15
+    gain_nominal: Span | None = (0.5, 2.0)  #: R1: the torque gains stable at the nominal plant (+/-6 dB)
+    gain_corners: Span | None = (0.7, 1.4)  #: R1: the torque gains stable at every corner (+/-3 dB)
+    #: [periods] R2: stable for every true transport delay from the designed one up to this
+    delay_periods: float | None = 3.0
+    min_damping: float | None = 0.1  #: R3: every closed-loop mode at least this damping ratio
+    #: R4: stable at every corner of this wider spread (performance is still scored at ``spread``)
+    wide_spread: float | None = 0.30
+    #: R5: stable with this motor-side mode in the plant
+    drive_train: ModeConfig | None = ModeConfig(frequency_ratio=3.0, damping=0.02)
 
 
 MARGINS_BOUNDS: dict[str, str] = {

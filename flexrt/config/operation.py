@@ -31,7 +31,7 @@ class SupervisionConfig:
     deadline_fraction: float = 0.75
     #: [samples] consecutive missed samples before a safe stop
     max_missed: int = 20
-    #: [rad] |y - x1d| beyond this: safe stop (null: off)
+    #: [rad] abs(y - x1d) beyond this: safe stop (null: off)
     max_following_error: float | None = 0.5
     #: [N m] the drive's torque actual (0x6077) off the command it follows by more than this ...
     torque_actual_band: float = 0.1
@@ -90,11 +90,15 @@ class RealtimeConfig:
 
 @dataclass(frozen=True)
 class DivergenceConfig:
-    max_angle: float = 100.0  # |q1|, |q2| beyond this [rad] = diverged
-    max_rate: float = 1.0e4  # |dq1|, |dq2| [rad/s]
-    max_torque: float = 1.0e6  # |control law output| before the torque limit [N m]
+    """When an offline run counts as diverged (it stops there, ``diverged_at`` in its metrics)."""
+
+    max_angle: float = 100.0  #: [rad] abs(q1) or abs(q2) beyond this: diverged
+    max_rate: float = 1.0e4  #: [rad/s] abs(dq1) or abs(dq2) beyond this: diverged
+    max_torque: float = 1.0e6  #: [N m] the control law's output before the torque limit beyond this: diverged
 
 
 @dataclass(frozen=True)
 class MetricsConfig:
-    window: tuple[float, float] = (2.0, 10.0)  # metrics over t in [start, end] [s]
+    """The window the tracking and torque metrics (``metrics.json``) are computed over."""
+
+    window: tuple[float, float] = (2.0, 10.0)  #: [s] metrics over t in [start, end]

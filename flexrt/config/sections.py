@@ -48,26 +48,30 @@ __all__ = [
 
 @dataclass(frozen=True)
 class RunConfig:
-    name: str = "run"
-    rate_hz: float = 1000.0
-    duration: float = 10.0  # offline simulation length [s]
-    plant: PlantConfig = field(default_factory=PlantConfig)
-    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
-    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
-    drive: DriveConfig = field(default_factory=DriveConfig)
-    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
-    sensing: SensingConfig = field(default_factory=SensingConfig)
+    """The whole run configuration: one field per YAML section."""
+
+    name: str = "run"  #: the run's name: it names the run folder (1-64 letters, digits, '.', '_' or '-')
+    rate_hz: float = 1000.0  #: [Hz] the control rate: one SYNC, one sample and one torque per period
+    duration: float = 10.0  #: [s] offline simulation length (``flexrt sim``, ``flexrt check``)
+    plant: PlantConfig = field(default_factory=PlantConfig)  #: the arm: nominal model and true plant
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)  #: the link angle to track
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)  #: the torque disturbance
+    drive: DriveConfig = field(default_factory=DriveConfig)  #: the servo drive, real or emulated
+    emulator: EmulatorConfig = field(default_factory=EmulatorConfig)  #: the emulated drive's own settings
+    sensing: SensingConfig = field(default_factory=SensingConfig)  #: the offline simulation's timing and quantisation
+    #: the controllers by name: each simulated side by side offline; ``hil.controller`` runs on the bus
     controllers: dict[str, ControllerConfig] = field(default_factory=dict)
-    divergence: DivergenceConfig = field(default_factory=DivergenceConfig)
-    metrics: MetricsConfig = field(default_factory=MetricsConfig)
-    bus: BusConfig = field(default_factory=BusConfig)
-    hil: HilConfig = field(default_factory=HilConfig)
+    divergence: DivergenceConfig = field(default_factory=DivergenceConfig)  #: when an offline run has diverged
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)  #: the metrics' time window
+    bus: BusConfig = field(default_factory=BusConfig)  #: the CAN bus
+    hil: HilConfig = field(default_factory=HilConfig)  #: the run on the bus: controller, duration, status, time scale
+    #: what the master watches on the bus: deadlines, watchdogs, limits, recovery, bring-up timeouts
     supervision: SupervisionConfig = field(default_factory=SupervisionConfig)
-    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
-    faults: FaultsConfig = field(default_factory=FaultsConfig)  # flexrt.config.faults
-    identify: IdentifyConfig = field(default_factory=IdentifyConfig)  # flexrt.config.identify
-    tune: TuneConfig = field(default_factory=TuneConfig)  # flexrt tune's search (flexrt.config.tune)
-    margins: MarginsConfig = field(default_factory=MarginsConfig)  # robustness asked of designs (config.margins)
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)  #: real-time scheduling, CPUs and PM QoS
+    faults: FaultsConfig = field(default_factory=FaultsConfig)  #: injected faults (:mod:`flexrt.config.faults`)
+    identify: IdentifyConfig = field(default_factory=IdentifyConfig)  #: ``flexrt identify``'s excitation
+    tune: TuneConfig = field(default_factory=TuneConfig)  #: ``flexrt tune``'s search (:mod:`flexrt.config.tune`)
+    margins: MarginsConfig = field(default_factory=MarginsConfig)  #: the robustness asked of designs (R1-R5)
 
     @property
     def period(self) -> float:

@@ -26,10 +26,10 @@ class ModeConfig:
     the paper's arm), or ``frequency_hz`` when that is given instead; exactly one of the two is set.
     """
 
-    frequency_ratio: float | None = None  # x the nominal joint's free-free frequency
-    frequency_hz: float | None = None  # [Hz]
-    damping: float = 0.02  # damping ratio of the mode
-    inertia_fraction: float = 0.5  # the share of J (drive train) or I (link) beyond the extra spring
+    frequency_ratio: float | None = None  #: the mode's frequency as a multiple of the nominal joint's free-free one
+    frequency_hz: float | None = None  #: [Hz] the mode's frequency (instead of frequency_ratio)
+    damping: float = 0.02  #: damping ratio of the mode
+    inertia_fraction: float = 0.5  #: the share of J (drive train) or I (link) beyond the extra spring
 
 
 TRUE_PLANT_BOUNDS: dict[str, str] = {

@@ -20,23 +20,26 @@ Span = tuple[float, float]
 
 @dataclass(frozen=True)
 class TuneConfig:
-    controller: str | None = None  # the controller tuned (default: the first one of `controllers`)
-    # log-uniform search ranges [low, high]
+    """``flexrt tune``: the searched ranges, the corner plants, the constraint and the sampler (module docstring)."""
+
+    controller: str | None = None  #: the controller tuned (null: the first one of ``controllers``)
+    #: the log-uniform search ranges [low, high] of the gains k1..k4
     k: tuple[Span, Span, Span, Span] = ((5.0, 500.0), (5.0, 500.0), (5.0, 500.0), (5.0, 500.0))
-    kappa: Span = (1.0e-4, 100.0)  # cfb_delta's kappa [1/s^2] (not searched for the other kinds)
-    wn: Span = (100.0, 3000.0)  # command filter natural frequency [rad/s] (not searched for smc)
-    torque_lowpass: Span | None = (100.0, 3000.0)  # [rad/s]; null: kept as configured
-    observer_radius: Span | None = (50.0, 2000.0)  # butterworth pole radius [rad/s]; null: the observer kept
-    structure: bool = True  # also search delay_aware, friction_in_model and (cfb_delta) predictor
-    spread: float = 0.15  # the corner plants: I, J, K, MgL each at nominal x (1 +/- spread)
-    # constraint: the sampled closed loop's spectral radius (worst corner) and the observer's at most this. 0.995
-    # per 1 ms period is a slowest mode decaying with a time constant of 0.2 s: settled well inside the 2 s ramp-in
+    kappa: Span = (1.0e-4, 100.0)  #: [1/s^2] cfb_delta's kappa (not searched for the other kinds)
+    wn: Span = (100.0, 3000.0)  #: [rad/s] the command filter's natural frequency (not searched for smc)
+    torque_lowpass: Span | None = (100.0, 3000.0)  #: [rad/s] the torque low-pass; null: kept as configured
+    observer_radius: Span | None = (50.0, 2000.0)  #: [rad/s] butterworth pole radius; null: the observer kept
+    structure: bool = True  #: also search delay_aware, friction_in_model and (cfb_delta) predictor
+    spread: float = 0.15  #: the corner plants: I, J, K, MgL each at nominal x (1 +/- spread)
+    #: constraint: the sampled closed loop's spectral radius (worst corner) and the observer's at most this. 0.995
+    #: per 1 ms period is a slowest mode decaying with a time constant of 0.2 s: settled well inside the 2 s ramp-in
     max_radius: float = 0.995
-    duration: float | None = None  # [s] of simulation per trial; null: the config's `duration`
+    duration: float | None = None  #: [s] of simulation per trial; null: the config's ``duration``
+    #: the optuna sampler: tpe (multivariate TPE) or nsga2 (NSGA-II)
     sampler: Literal["tpe", "nsga2"] = "tpe"
-    seed: int | None = None  # the sampler's seed (--seed overrides); null: random
-    # another config whose controllers are evaluated the same way, as reference points on the front's plot
-    # (relative to this config's folder)
+    seed: int | None = None  #: the sampler's seed (--seed overrides); null: random
+    #: another config whose controllers are evaluated the same way, as reference points on the front's plot
+    #: (relative to this config's folder)
     compare: str | None = None
 
 

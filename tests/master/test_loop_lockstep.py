@@ -387,7 +387,7 @@ def test_following_error_beyond_the_limit_stops_safely(rig_factory) -> None:
     cfg = make_config(supervision={"max_following_error": 0.05})
     rig = rig_factory(cfg, duration=0.5, step=PdStep(cfg, target=-0.5))
     with pytest.raises(SafetyStop, match=r"following error -0\.0[5-9]\d rad at t = 0\.\d{3} s, beyond "
-                                         r"hil\.max_following_error 0\.05 rad"):
+                                         r"supervision\.max_following_error 0\.05 rad"):
         rig.loop.run(rig.timer)
     assert_row_finished(rig)
     assert_safe_end(rig.frames())

@@ -47,7 +47,7 @@ CLEAR_REASONS = re.compile(
     r"|drive node 1 left NMT operational \(heartbeat: .+\)|drive node 1 left operation enabled: .+"
     r"|drive node 1 reports a fault .+|no samples from drive node 1 for \d+ periods"
     r"|no heartbeat from drive node 1 for .+|CAN error frame on the bus .+"
-    r"|following error [+-]\d\.\d{3} rad at t = \d+\.\d{3} s, beyond hil\.max_following_error .+"
+    r"|following error [+-]\d\.\d{3} rad at t = \d+\.\d{3} s, beyond supervision\.max_following_error .+"
     r"|foreign traffic: .+|torque actual [+-]\d\.\d{3} N m disagrees with the command .+"  # the flood on own IDs
     r"|no usable samples from drive node 1 for \d+ periods .+|link encoder frozen at .+)$")
 
