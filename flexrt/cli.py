@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import os
 import re
 import sys
@@ -17,7 +18,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from flexrt.errors import FlexrtError
 
 # Subcommand modules under flexrt.commands, each with register(subparsers)
-COMMANDS = ("sim", "check", "identify", "tune", "run", "hil", "vcan", "probe", "recover", "faults")
+COMMANDS = ("init", "sim", "check", "identify", "tune", "run", "hil", "vcan", "probe", "recover", "faults")
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -28,8 +29,17 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
+def version() -> str:
+    """The installed distribution's version (package metadata); ``unknown`` for a tree that was never installed."""
+    try:
+        return importlib.metadata.version("flexrt")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="flexrt", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"flexrt {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         try:

@@ -1,8 +1,8 @@
 """Config keys that moved: the old ``hil.X`` keys of the real drive's supervision and the real-time settings.
 
 Supervision and real-time settings serve ``flexrt run`` on a real drive as much as the bench, so they left ``hil:``
-for :class:`~flexrt.config.sections.SupervisionConfig` (``supervision:``) and
-:class:`~flexrt.config.sections.RealtimeConfig` (``realtime:``). A file that still uses an old key loads as if it
+for :class:`~flexrt.config.operation.SupervisionConfig` (``supervision:``) and
+:class:`~flexrt.config.operation.RealtimeConfig` (``realtime:``). A file that still uses an old key loads as if it
 used the new one, with a one-line note on stderr, once per key and process: ``note: my.yaml: hil.cpu is now
 realtime.cpu (the old key still loads)``. Each file of an ``extends:`` chain is renamed on its own, before the
 merge, so that an old key in a file overrides the new key of the file it extends. Giving the old and the new key in
