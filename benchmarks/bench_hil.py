@@ -1,7 +1,7 @@
 """HIL timing benchmark: ``flexrt hil`` at 1 kHz for 20 s and at 2 kHz, timing figures printed.
 
     PYTHONPATH=. python benchmarks/bench_hil.py [--config config/default.yaml] [--duration 20]
-        [--rates 1000 2000] [--deadline-fraction F] [--set hil.KEY=VALUE ...] [--out runs/bench-hil]
+        [--rates 1000 2000] [--deadline-fraction F] [--set SECTION.KEY=VALUE ...] [--out runs/bench-hil]
 
 Prints, per rate: wake lateness and sample-to-command p50 / p99 / p99.9 / max [us], missed %, overruns.
 """
@@ -35,7 +35,7 @@ def main() -> int:
     p.add_argument("--rates", type=float, nargs="+", default=[1000.0, 2000.0])
     p.add_argument("--deadline-fraction", type=float, default=None, help="override supervision.deadline_fraction")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "bench-hil")
-    p.add_argument("--set", action="append", default=[], metavar="hil.KEY=VALUE",
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config entry (YAML value), e.g. --set realtime.bus_cpu=0; repeatable")
     args = p.parse_args()
     rows = []
@@ -43,7 +43,7 @@ def main() -> int:
         data = yaml.safe_load(args.config.read_text())
         data["rate_hz"] = rate
         if args.deadline_fraction is not None:
-            data.setdefault("hil", {})["deadline_fraction"] = args.deadline_fraction
+            data.setdefault("supervision", {})["deadline_fraction"] = args.deadline_fraction
         for item in args.set:
             key, _, value = item.partition("=")
             *parents, leaf = key.split(".")
