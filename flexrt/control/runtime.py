@@ -99,9 +99,9 @@ class ControlStep:
         self.lowpass_a = math.exp(-cc.torque_lowpass * T) if cc.torque_lowpass else 0.0
         self.u_max = self.scaling.max_torque
         self.ramp_rate = T / cfg.drive.torque_ramp if cfg.drive.torque_ramp > 0 else 0.0  # scale per sample
-        self.recovery_step = cfg.hil.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
-        self.recovery_samples = cfg.hil.recovery_samples
-        self.recovery_gap = cfg.hil.recovery_gap  # gaps shorter than this [samples] are not bounded after
+        self.recovery_step = cfg.supervision.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
+        self.recovery_samples = cfg.supervision.recovery_samples
+        self.recovery_gap = cfg.supervision.recovery_gap  # gaps shorter than this [samples] are not bounded after
         self.track_steps = ops is SCALAR  # the bound's memory of recent steps (gaps happen on the bus only)
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
@@ -255,10 +255,10 @@ class ControlStep:
 
 def build_control_step(cfg: RunConfig, name: str, quantise: bool = True) -> ControlStep:
     """The step a real-time loop runs for controller ``name``: torque quantised to the drive's LSB, and the
-    observer's gains for the first sample after a gap made for every gap up to ``hil.max_missed`` periods (longer
+    observer's gains for the first sample after a gap made for every gap up to ``supervision.max_missed`` periods (longer
     gaps take the longest's; docs/design.md "Recovery")."""
     if name not in cfg.controllers:
         raise ConfigError(f"controllers.{name}: no such controller (have: {', '.join(cfg.controllers)})")
     if cfg.controllers[name].true_states:
         raise ConfigError(f"controllers.{name}.true_states: a diagnostic for offline runs only")
-    return ControlStep(cfg, name, quantise, gaps=max(cfg.hil.max_missed, 1))
+    return ControlStep(cfg, name, quantise, gaps=max(cfg.supervision.max_missed, 1))

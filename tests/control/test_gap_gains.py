@@ -54,7 +54,7 @@ def test_the_bus_step_carries_gap_gains_and_restores_the_regular_ones() -> None:
     cfg = load_config(ROOT / "config" / "default.yaml")
     step = build_control_step(cfg, "robust_link")
     obs = step.observer
-    assert obs.gaps == cfg.hil.max_missed
+    assert obs.gaps == cfg.supervision.max_missed
     regular = obs._learn
     step.reset(0.0)
     step(0, 0.0)
