@@ -26,8 +26,9 @@ def test_every_config_key_has_a_description() -> None:
 
 def test_the_key_walk_reaches_every_section_and_its_bounds() -> None:
     keys = {k.path: k for k in configref.config_keys()}
-    for path in ("rate_hz", "drive.link_position", "controllers.*.observer.design.radius", "supervision.position_limits",
-                 "faults.schedule[*].stall.duration", "plant.drive_train.damping", "tune.kappa", "margins.spread"):
+    for path in ("rate_hz", "drive.link_position", "controllers.*.observer.design.radius",
+                 "supervision.position_limits", "faults.schedule[*].stall.duration", "plant.drive_train.damping",
+                 "tune.kappa", "margins.spread"):
         assert path in keys, path
     assert keys["rate_hz"].bound == "[1, 20000] Hz" and keys["rate_hz"].default == "1000"
     assert keys["controllers.*.observer.design.radius"].bound.endswith("rad/s")
