@@ -43,8 +43,9 @@ class DriveConfig:
     #: a drive profile (a YAML mapping of this section's keys): its values are this section's defaults, the keys
     #: given here win (a path relative to the config's folder)
     profile: str | None = None
-    #: the drive's EDS/DCF file (a path relative to the config's folder); null: the emulated drive's own
-    #: (emulator/flexrt_drive.eds)
+    #: your drive's EDS/DCF file (a path relative to the config's folder; offline commands never read it); null:
+    #: bring-up learns the dictionary over SDO, and the emulator plays its own (emulator/flexrt_drive.eds) with the
+    #: objects this section names
     eds: str | None = None
     #: the object carrying the link encoder [counts], INTEGER32
     link_position: ObjectRef = ObjectRef(0x60E4, 1)
