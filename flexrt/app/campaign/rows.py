@@ -3,21 +3,21 @@
 Each row is one short bench with one fault at control time 1 s (:data:`AT`). What a row must show
 (:func:`expectation`) follows from the fault and the configuration's own limits:
 
-=================== ============ ====================================== =========================================
-fault               detected by  detected within [cycles]               then
-=================== ============ ====================================== =========================================
-foreign frames      controller   3 (its stop)                           stop: quick stop then NMT, one line
-torque mismatch     controller   supervision.torque_actual_cycles (its stop)    stop, one line
-drive fault (EMCY)  controller   3 (its stop)                           stop, one line
-stall, drop, delay  controller   2 (a missed or late sample counted)    ride through below supervision.max_missed and
-                                                                        the drive's watchdog, else stop within
-                                                                        supervision.max_missed + 2
-silence             controller   as stall                               as stall
-duplicate, encoder  -            (the controller cannot tell)           no cycle at rated torque, zero torque at
-                                                                        any stop
-controller signal   the drive    emulator.sync_timeout_periods + 2      the drive's own watchdog ramp to 0
-emulator signal     controller   supervision.max_missed + 2 (its stop)          stop; a drive that runs again ends at 0
-=================== ============ ====================================== =========================================
+================== =========== =========================================== ==========================================
+fault              detected by detected within [cycles]                    then
+================== =========== =========================================== ==========================================
+foreign frames     controller  3 (its stop)                                stop: quick stop then NMT, one line
+torque mismatch    controller  supervision.torque_actual_cycles (its stop) stop, one line
+drive fault (EMCY) controller  3 (its stop)                                stop, one line
+stall, drop, delay controller  2 (a missed or late sample counted)         ride through below supervision.max_missed
+                                                                           and the drive's watchdog, else stop within
+                                                                           supervision.max_missed + 2
+silence            controller  as stall                                    as stall
+duplicate, encoder -           (the controller cannot tell)                no cycle at rated torque, zero torque at
+                                                                           any stop
+controller signal  the drive   emulator.sync_timeout_periods + 2           the drive's own watchdog ramp to 0
+emulator signal    controller  supervision.max_missed + 2 (its stop)       stop; a drive that runs again ends at 0
+================== =========== =========================================== ==========================================
 
 Every row also needs: records readable to within 100 ms of the fault, no process of the bench left, no cycle at
 rated torque, zero torque after any reaction (the drive's rows), and no stale sample used within 50 cycles of the
