@@ -15,17 +15,22 @@ from __future__ import annotations
 
 import contextlib
 import json
+import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import yaml
+
+from flexrt.app.bench.recording import start_recorder
 from flexrt.app.supervision.causes import bus_gone, close_bus, collect_failures, name_the_cause
 from flexrt.app.supervision.causes import one_line as _one_line
 from flexrt.app.supervision.claims import BenchBusy, bus_claim
 from flexrt.app.supervision.interrupts import terminate_interrupts
+from flexrt.app.supervision.processes import Child, child_env
 from flexrt.bus.resolve import ResolvedBus, open_bus, resolve_bus
-from flexrt.config import RunConfig
+from flexrt.config import RunConfig, to_mapping
 from flexrt.master.bringup.dryrun import DryRunReport, rehearse
 from flexrt.master.bringup.release import release_drive
 from flexrt.master.bringup.session import DriveSession, bringup_filters
@@ -69,8 +74,13 @@ def dry_run(cfg: RunConfig, bus_cfg: Any = None) -> DryRunReport:
 
 
 def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus_cfg: Any = None,
-            step_factory: StepFactory | None = None, log: Any = None) -> RunOutcome:
+            step_factory: StepFactory | None = None, log: Any = None, mcap: bool = False,
+            live: int | None = None) -> RunOutcome:
     """Resolve the bus, bring up, cycle for ``duration`` [s], stop; records and timing.json always written.
+
+    ``mcap``: a recorder process beside the loop writes ``run.mcap`` from the records' stream
+    (:mod:`flexrt.app.bench.recording`; ``flexrt hil`` runs its own for the whole bench); ``live``: it serves the
+    live view on that port too.
 
     Errors (BringUpError, SafetyStop, BusError, ...) are returned in ``RunOutcome.error`` after the files are
     written; the caller decides how to report them.
@@ -91,6 +101,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
     gone: str | None = None  # why the bus cannot be opened after an error (causes.bus_gone)
     stopped_at: float | None = None  # CLOCK_MONOTONIC when the loop's error reached us
     failed: list[BaseException] = []  # what the clean-up raised (a dead bus's shutdown, ...)
+    recorder: Child | None = None
     with contextlib.ExitStack() as stack:
         stack.push(collect_failures(failed))  # the last to run: no clean-up error escapes before the files are written
         try:
@@ -99,6 +110,8 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             stack.enter_context(bus_claim(resolved.config))  # BenchBusy: another master has this bus
             out_dir.mkdir(parents=True, exist_ok=True)
             say(f"flexrt run: bus {resolved.description}")
+            if mcap:  # before the loop's process goes real-time: the recorder runs at normal priority
+                recorder = _start_recorder(cfg, out_dir, live, say)
             name = cfg.hil_controller()
             step = (step_factory or default_step_factory)(cfg, name)
             step(0, 0.0)  # warm-up (first-call costs), then back to the initial state
@@ -154,10 +167,24 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
     if info is None and session is not None:  # bring-up failed: what it had skipped so far
         notes += [f"drive: {n}" for n in session.sdo.notes]
     rt.notes[:0] = notes
-    timing = write_outputs(cfg, out_dir, loop, result, error, rt, resolved, timer_kind, info, stops)
+    try:
+        timing = write_outputs(cfg, out_dir, loop, result, error, rt, resolved, timer_kind, info, stops)
+    finally:
+        if recorder is not None:  # after the stream's last flush (in write_outputs): run.mcap finished
+            recorder.stop(signal.SIGINT)
     if isinstance(error, KeyboardInterrupt):
         raise error
     return RunOutcome(result, timing, out_dir, error, rt.notes)
+
+
+def _start_recorder(cfg: RunConfig, out_dir: Path, live: int | None, say: Any) -> Child:
+    config = out_dir / "config.yaml"
+    if not config.exists():  # the resolved config, into the recording
+        config.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
+    recorder = start_recorder(out_dir, live, child_env())
+    say(f"flexrt run: recording {out_dir / 'run.mcap'}"
+        + (f", live view on ws://127.0.0.1:{live}" if live is not None else ""))
+    return recorder
 
 
 def _release(cfg: RunConfig, resolved: ResolvedBus, session: DriveSession, notes: list[str], say: Any) -> None:

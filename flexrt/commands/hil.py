@@ -18,6 +18,8 @@ from flexrt.config.overrides import with_flags
 from flexrt.errors import HilError
 from flexrt.model.build import emulated_extra_delay
 
+LIVE_PORT = 8765  # Foxglove's usual port (flexrt.recording.live.DEFAULT_PORT)
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("hil", help="run emulator + controller over CAN (HIL on one machine)",
@@ -29,6 +31,8 @@ def register(subparsers: Any) -> None:
                    help="emulator plant clock (default emulator.clock)")
     p.add_argument("--time-scale", type=float, default=None,
                    help="slow motion: wall period = this x the control period (needs --clock sync)")
+    p.add_argument("--live", type=int, nargs="?", const=LIVE_PORT, default=None, metavar="PORT",
+                   help=f"serve the running bench to Foxglove on ws://127.0.0.1:PORT (default {LIVE_PORT})")
     p.set_defaults(func=handler)
 
 
@@ -48,7 +52,7 @@ def handler(args: argparse.Namespace) -> int:
     with run_folder(out, "--out" if args.out else "run folder"), terminate_interrupts():
         # SIGTERM stops the bench as Ctrl-C does: no child left, the run folder written
         res = run_hil(cfg, Path(args.config), out, duration=args.duration, clock=args.clock,
-                      time_scale=args.time_scale)
+                      time_scale=args.time_scale, live=args.live)
     t = res.timing or {}
     if t:
         frac = t.get("missed_fraction")

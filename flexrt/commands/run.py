@@ -15,6 +15,9 @@ from flexrt.commands.busargs import add_bus_options, bus_of
 from flexrt.commands.outdir import run_folder
 from flexrt.config import load_config
 from flexrt.config.overrides import with_flags
+from flexrt.errors import ConfigError
+
+LIVE_PORT = 8765  # Foxglove's usual port (flexrt.recording.live.DEFAULT_PORT)
 
 
 def register(subparsers: Any) -> None:
@@ -28,6 +31,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--excite", action="store_true",
                    help="play the identification excitation (identify: section) instead of the controller; "
                         "flexrt identify runs it")
+    p.add_argument("--live", type=int, nargs="?", const=LIVE_PORT, default=None, metavar="PORT",
+                   help=f"serve the running loop to Foxglove on ws://127.0.0.1:PORT (default {LIVE_PORT})")
+    p.add_argument("--no-mcap", action="store_true",
+                   help="no run.mcap of its own (flexrt hil records the whole bench)")
     add_bus_options(p)
     p.set_defaults(func=handler)
 
@@ -49,7 +56,13 @@ def handler(args: argparse.Namespace) -> int:
         if failure is not None:
             raise failure
         return 0
+    if args.live is not None and args.no_mcap:
+        raise ConfigError("--live needs the run's recorder: drop --no-mcap")
     out = args.out or Path("runs") / f"{cfg.name}-run"
+    if args.live is not None:
+        from flexrt.app.bench.recording import check_live_port
+
+        check_live_port(args.live)
     from flexrt.app.run import execute, print_summary  # once the input is valid (commands/__init__.py)
     from flexrt.app.supervision.interrupts import terminate_interrupts
     from flexrt.ident.excitestep import excitation_factory
@@ -58,7 +71,8 @@ def handler(args: argparse.Namespace) -> int:
     # the process between the run's clean-up and its files
     with run_folder(out, "--out" if args.out else "run folder"), terminate_interrupts():
         outcome = execute(cfg, out, duration=args.duration, bus_cfg=bus_cfg, log=print,
-                          step_factory=excitation_factory if args.excite else None)
+                          step_factory=excitation_factory if args.excite else None, mcap=not args.no_mcap,
+                          live=args.live)
         print_summary(outcome)
     if outcome.error is not None:
         raise outcome.error

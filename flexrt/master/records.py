@@ -69,6 +69,23 @@ _FLOAT_FIELDS = ("wake_lateness_us", "sample_to_command_us", "compute_us", "y", 
 _NAMES = ("cycle", "k", *_FLOAT_FIELDS, "xhat", "statusword", "controlword", "skipped", "flags")
 ROW = np.dtype([("cycle", "<i8"), ("k", "<i8"), *((f, "<f8") for f in _FLOAT_FIELDS), ("xhat", "<f8", (4,)),
                 ("statusword", "<u2"), ("controlword", "<u2"), ("skipped", "<u4"), ("flags", "u1")])
+DOCS = {  # "[unit] meaning" of each field: the schema comments of the recording's /records channel
+    "cycle": "[-] cycle index since the first SYNC", "k": "[-] control sample index, -1 outside control",
+    "wake_lateness_us": "[us] wake-up time minus the cycle's deadline",
+    "sample_to_command_us": "[us] complete sample's receive stamp to RPDO1 sent; NaN if none",
+    "compute_us": "[us] duration of the control step; NaN if not called", "y": "[rad] link angle (0x60E4:01)",
+    "u": "[N m] torque commanded in this cycle's RPDO1", "dhat": "[N m] lumped disturbance estimate",
+    "q1": "[rad] motor position (0x6064)", "dq1": "[rad/s] motor velocity (0x606C)",
+    "tau_actual": "[N m] torque actual value (0x6077)",
+    "sample_offset_us": "[us] the sample's instant off the k T grid as the step was told",
+    "sync_before": "[s] loop clock (CLOCK_MONOTONIC) just before this cycle's SYNC was sent",
+    "sync_after": "[s] loop clock just after the SYNC was sent", "sync_echo": "[s] the SYNC echo's bus stamp",
+    "xhat": "[rad, rad/s, rad, rad/s] observer estimate q1, dq1, q2, dq2 after the step",
+    "statusword": "[-] 0x6041 from TPDO1 (0 if missed)", "controlword": "[-] 0x6040 sent in RPDO1",
+    "skipped": "[-] whole periods skipped before this cycle",
+    "flags": "[-] bits: 1 missed, 2 overrun, 4 bad frame, 8 enabling, 16 stopping, 32 send failed, 64 late frame, "
+             "128 implausible",
+}
 STREAM_KIND = "records"
 FLUSH_INTERVAL = 0.05  # [s] between two flushes of the stream (the issue allows 100 ms of loss)
 
@@ -168,8 +185,8 @@ class CycleRecords:
 
     def stream_to(self, path: Path, meta: dict[str, Any]) -> None:
         """Stream the rows to ``path`` from now on (``meta`` in its header); ``OSError`` if it cannot be opened."""
-        head = {"period": self.period, "flush_interval": FLUSH_INTERVAL, "opened_monotonic": time.monotonic(),
-                "opened_unix": time.time(), **meta}
+        head = {"period": self.period, "flush_interval": FLUSH_INTERVAL, "docs": DOCS,
+                "opened_monotonic": time.monotonic(), "opened_unix": time.time(), **meta}
         self.stream_writer = StreamWriter(path, ROW, STREAM_KIND, head)
         self._flushed = 0
         self._next_flush = -math.inf

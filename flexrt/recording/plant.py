@@ -57,6 +57,19 @@ ROW = np.dtype([
     ("motor_velocity", "<i4"),
 ])
 
+DOCS = {  # "[unit] meaning" of each field: the schema comments of the recording's /plant channel
+    "kind": "[-] 1 a SYNC was handled, 2 a drive event between SYNCs", "sync": "[-] SYNCs received so far",
+    "wall": "[s] drive clock (CLOCK_MONOTONIC)", "t": "[s] plant time, 0 at the brake release, NaN while it holds",
+    "x": "[rad, rad/s, rad, rad/s] true state q1, dq1, q2, dq2",
+    "modes": "[rad, rad/s, rad, rad/s] unmodelled modes: gearbox angle and rate, tip angle and rate (NaN: none)",
+    "tau": "[N m] motor torque the drive applies", "target_tau": "[N m] target torque 0x6071 last received",
+    "statusword": "[-] 0x6041", "nmt": "[-] NMT state (0x7F pre-operational, 0x05 operational, 0x04 stopped)",
+    "state": "[-] CiA 402 state: " + ", ".join(f"{i} {s.value}" for i, s in enumerate(STATES)),
+    "error_code": "[-] 0x603F, the last EMCY code", "error_register": "[-] 0x1001",
+    "emcys": "[-] EMCY frames sent so far", "link_counts": "[counts] link encoder",
+    "motor_counts": "[counts] 0x6064", "motor_velocity": "[counts/s] 0x606C",
+}
+
 SYNC_KEYS = ("sync", "wall", "t", "x", "tau", "statusword", "nmt", "link_counts", "motor_counts", "motor_velocity")
 TIMELINE_FIELDS = ("kind", "sync", "wall", "t", "tau", "target_tau", "statusword", "nmt", "state", "error_code",
                    "error_register", "emcys")

@@ -149,13 +149,9 @@ class Stream:
     torn_bytes: int
 
 
-def read_stream(path: str | Path) -> Stream:
-    """Read a stream file; a torn last row is ignored. ``StreamError`` (one line) if it is not a readable stream."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise StreamError(f"{path}: cannot read ({e.strerror or e})") from e
+def parse_header(data: bytes, path: str | Path) -> tuple[dict[str, Any], np.dtype, int]:
+    """The header of a stream whose first bytes are ``data``: (header, row dtype, offset of the first row).
+    ``StreamError`` if ``data`` is not (or not yet, for a file being opened) a whole header."""
     start = len(MAGIC) + _LENGTH.size
     if len(data) < start or data[: len(MAGIC)] != MAGIC:
         raise StreamError(f"{path}: not a flexrt stream (no header)")
@@ -171,7 +167,17 @@ def read_stream(path: str | Path) -> Stream:
     dtype = dtype_of(header.get("fields", []))
     if dtype.itemsize != header.get("itemsize"):
         raise StreamError(f"{path}: stream header itemsize {header.get('itemsize')} != {dtype.itemsize} of its fields")
-    body = len(data) - start - length
-    n, torn = divmod(body, dtype.itemsize)
-    rows = np.frombuffer(data, dtype, count=n, offset=start + length)
+    return header, dtype, start + length
+
+
+def read_stream(path: str | Path) -> Stream:
+    """Read a stream file; a torn last row is ignored. ``StreamError`` (one line) if it is not a readable stream."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise StreamError(f"{path}: cannot read ({e.strerror or e})") from e
+    header, dtype, begin = parse_header(data, path)
+    n, torn = divmod(len(data) - begin, dtype.itemsize)
+    rows = np.frombuffer(data, dtype, count=n, offset=begin)
     return Stream(path, str(header.get("kind", "")), dict(header.get("meta") or {}), rows, torn)

@@ -3,9 +3,10 @@
 Each test runs ``flexrt hil config/default.yaml --duration 2`` as a user would, waits until the victim's stream
 on disk shows 0.5 s (emulator) or 1 s (controller) of control, SIGKILLs the victim at a random moment of the next
 50 ms and notes the time (CLOCK_MONOTONIC, the machine's, the clock the emulator's ``wall`` column is on). Then: the
-dead process's ``.npz`` was rebuilt from its stream (said in one line), the records reach to within :data:`LOSS` of
-the kill, the run folder was finished, and after the controller's death the drive's own record shows its watchdog:
-EMCY 0x8250, quick stop, the 0x6087 ramp to zero. A bench that a watchdog stopped before the kill (a stall of a
+dead process's ``.npz`` was rebuilt from the run's recording ``run.mcap`` (said in one line), the records reach to
+within :data:`LOSS` of the kill (the MCAP, read by the ``mcap`` package, to within :data:`MCAP_LOSS`), the run
+folder was finished, and after the controller's death the drive's own record shows its watchdog: EMCY 0x8250, quick
+stop, the 0x6087 ramp to zero. A bench that a watchdog stopped before the kill (a stall of a
 busy host) is run again, :data:`ATTEMPTS` times at most.
 """
 
@@ -26,6 +27,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 from flexrt.config import load_config
 from flexrt.master.records import FLAG_MISSED
@@ -38,6 +41,7 @@ pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the w
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "default.yaml"
 LOSS = 0.2  # [s] the issue allows ~100 ms lost; flushes are every 50 ms, the rest is margin for a busy host
+MCAP_LOSS = 0.1  # [s] the issue's promise for run.mcap: the recorder takes every row the stream had
 KILL_AFTER = 0.5  # [s] of control on disk before the kill
 KILL_CONTROLLER_AFTER = 1.0  # [s]: there design A holds ~0.1 N m (offline: 0.09-0.12 N m over 0.75-1.25 s)
 
@@ -144,18 +148,25 @@ def test_sigkill_of_the_controller_leaves_its_records_and_the_drives_watchdog_ra
     code = bench.finish()
     text = bench.text
     assert code != 0 and "Traceback" not in text, text
-    assert re.search(r"records\.npz missing .*: recovered from records\.stream, \d+ rows to t = ", text), text
+    assert re.search(r"records\.npz missing .*: recovered from run\.mcap, \d+ rows to t = ", text), text
     assert "controller was killed (SIGKILL)" in text
     for name in ("records.npz", "timing.json", "plant.npz", "metrics.json", "timing.png"):
         assert (out / name).exists(), name
     rec, p = npz(out / "records.npz"), npz(out / "plant.npz")
-    assert str(rec["meta"]).find('"recovered": "records.stream"') >= 0
+    assert str(rec["meta"]).find('"recovered": "run.mcap"') >= 0
     # the last recorded cycle: its SYNC as the drive received it (same k as the released plant row's t)
     k_last = int(rec["k"].max())
     j = int(np.nanargmin(np.abs(p["t"] - k_last * cfg.period)))  # wall clock: plant time within a period of k T
     assert abs(p["t"][j] - k_last * cfg.period) < 0.5 * cfg.period
     sync_wall = p["wall"][j]
     assert 0.0 <= killed - sync_wall <= LOSS, (killed - sync_wall, text)
+    # run.mcap as a ROS tool reads it (the mcap package's reader, ROS 2's CDR decoder): the records reach the kill
+    with open(out / "run.mcap", "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        last = [m for _s, _c, _m, m in reader.iter_decoded_messages(topics=["/records"])][-1]
+    stamped = rec["sync_before"][np.isfinite(rec["sync_before"])]
+    assert last.sync_before == stamped[-1] and 0.0 <= killed - last.sync_before <= MCAP_LOSS, \
+        (killed - last.sync_before, text)
     # the drive went on alone: its SYNC watchdog, then the quick stop ramp to zero, all of it in plant.npz
     last_sync = p["wall"][-1]
     assert 0.0 <= killed - last_sync <= 0.05 + 0.05  # the controller's last SYNC: just before the kill
@@ -184,7 +195,7 @@ def test_sigkill_of_the_controller_leaves_its_records_and_the_drives_watchdog_ra
     r = subprocess.run([sys.executable, "-m", "flexrt", "recover", str(out)], cwd=ROOT, env=env, capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0 and r.stderr == "", (r.stdout, r.stderr)
-    assert re.search(r"^flexrt recover: records\.npz missing .*: recovered from records\.stream, \d+ rows", r.stdout,
+    assert re.search(r"^flexrt recover: records\.npz missing .*: recovered from run\.mcap, \d+ rows", r.stdout,
                      re.M), r.stdout
     assert "RMS e1 bench" in r.stdout and (out / "metrics.json").exists()
     assert npz(out / "records.npz")["k"].tobytes() == rec["k"].tobytes()
@@ -200,11 +211,11 @@ def test_sigkill_of_the_emulator_leaves_its_plant_rows(tmp_path: Path) -> None:
     code = bench.finish()
     text = bench.text
     assert code != 0 and "Traceback" not in text, text
-    assert re.search(r"plant\.npz missing .*: recovered from plant\.stream, \d+ rows to t = ", text), text
+    assert re.search(r"plant\.npz missing .*: recovered from run\.mcap, \d+ rows to t = ", text), text
     for name in ("records.npz", "timing.json", "plant.npz", "metrics.json"):
         assert (out / name).exists(), name
     p = npz(out / "plant.npz")
-    assert str(p["meta_recovered"]) == "plant.stream"
+    assert str(p["meta_recovered"]) == "run.mcap"
     assert 0.0 <= killed - p["drive_wall"][-1] <= LOSS, (killed - p["drive_wall"][-1], text)
     assert np.nanmax(p["t"]) >= KILL_AFTER
     # the controller saw the drive go silent (max_missed samples in a row) and stopped by itself, at zero torque

@@ -44,6 +44,7 @@ from typing import Any, Protocol
 
 import yaml
 
+from flexrt.app.bench.recording import check_live_port, start_recorder
 from flexrt.app.bench.recover import recover_run_folder
 from flexrt.app.bench.report import plot_timing
 from flexrt.app.supervision.claims import bench_claim, bus_claim
@@ -92,7 +93,7 @@ def emulator_command(config: Path, interface: str, channel: str | None, record: 
 def controller_command(config: Path, out_dir: Path, interface: str, channel: str | None, duration: float,
                        extra: tuple[str, ...] = ()) -> list[str]:
     cmd = [sys.executable, "-m", "flexrt", "run", str(config), "--out", str(out_dir), "--interface", interface,
-           "--duration", repr(duration), *extra]
+           "--duration", repr(duration), "--no-mcap", *extra]  # the bench's recorder writes the run's MCAP
     if channel is not None:
         cmd += ["--channel", channel]
     return cmd
@@ -101,7 +102,8 @@ def controller_command(config: Path, out_dir: Path, interface: str, channel: str
 def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float | None = None,
             clock: str | None = None, time_scale: float | None = None, emulator_cmd: list[str] | None = None,
             log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True,
-            controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None) -> HilResult:
+            controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None,
+            live: int | None = None) -> HilResult:
     """Run emulator + controller on one bus for ``duration`` [s] of control; see the module docstring.
 
     ``clock`` / ``time_scale`` override ``emulator.clock`` / ``hil.time_scale``; the resolved config is written to
@@ -109,7 +111,8 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     interface/channel are appended as ``--interface I --channel C``. ``report``: the sim-style run folder with
     the offline comparison. ``controller_args``: extra arguments of the controller's ``flexrt run`` (``--excite``:
     the identification excitation instead of the controller). ``watch`` is told the bus and the processes as they
-    come up. Returns exit codes and the run's timing; never leaves a child running.
+    come up. ``live``: serve the live view on that port of 127.0.0.1 (:mod:`flexrt.recording.live`; a taken port is
+    refused before anything runs). Returns exit codes and the run's timing; never leaves a child running.
     """
     out_dir = Path(out_dir)
     log = _one_at_a_time(log)  # the children's echo comes from their output threads: whole lines, never mixed
@@ -119,14 +122,17 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
         hil=dataclasses.replace(cfg.hil, duration=duration,
                                 time_scale=cfg.hil.time_scale if time_scale is None else time_scale))
     cfg = validate(cfg)
+    if live is not None:
+        check_live_port(live)
     with bench_claim() if cfg.hil.realtime else contextlib.nullcontext():  # BenchBusy: nothing written
         return _run_bench(cfg, out_dir, duration, clock, emulator_cmd, log, echo_children, report, controller_args,
-                          watch)
+                          watch, live)
 
 
 def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None, emulator_cmd: list[str] | None,
                log: Callable[[str], None], echo_children: bool, report: bool,
-               controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None) -> HilResult:
+               controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None,
+               live: int | None = None) -> HilResult:
     import can
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -136,6 +142,7 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
     env = child_env()
     codes: dict[str, int | None] = {}
     children: list[Child] = []
+    recorder: Child | None = None
     echo = (lambda s: log(f"  {s}")) if echo_children else None
     bus_text = ""
     interrupted = False
@@ -171,6 +178,10 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
 
         try:
             stack.enter_context(forwarding_interrupts(forward))
+            # the run's MCAP (and the live view): follows the streams and bus.log from before the first row
+            recorder = start_recorder(out_dir, live, env, echo)
+            log(f"flexrt hil: recording {out_dir / 'run.mcap'}"
+                + (f", live view on ws://127.0.0.1:{live}" if live is not None else ""))
             emu_cmd = (list(emulator_cmd) + ["--interface", bc.interface] + (["--channel", bc.channel]
                                                                               if bc.channel is not None else [])
                        if emulator_cmd is not None else
@@ -204,6 +215,8 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
             let_the_drive_react(next((c for c in children if c.name == "controller"), None), cfg, log)
             for child in reversed(children):
                 codes[child.name] = child.stop(signal.SIGINT)
+            if recorder is not None:  # last: it reads what the others flushed, then finishes run.mcap
+                recorder.stop(signal.SIGINT)
     log("flexrt hil: exit codes " + ", ".join(f"{k} {v}" for k, v in codes.items()))
     for line in recover_run_folder(out_dir):  # a process killed before its .npz: the finished form from its stream
         log(f"flexrt hil: {line}")

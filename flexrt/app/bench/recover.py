@@ -1,12 +1,14 @@
-"""A run folder's finished forms rebuilt from the flight recorder's streams, after a process died without them.
+"""A run folder's finished forms rebuilt from its recording, after a process died without them.
 
-The controller streams its records to ``records.stream`` and the emulator its rows to ``plant.stream`` as the run
-goes (:mod:`flexrt.recording.stream`); at a normal end each process also writes the finished ``records.npz`` /
-``plant.npz``. A process killed (SIGKILL, a crash) leaves only its stream. :func:`recover_run_folder` writes each
-missing ``.npz`` from its stream, with the same arrays as the finished form (a torn last row ignored, so up to the
-last flush: at most ~50-100 ms before the process died), and, where the controller wrote neither ``records.npz``
-nor ``timing.json``, a ``timing.json`` of what the records hold, marked ``"recovered"``. It returns one line per
-file it recovered, for the caller to print.
+The run's recording is ``run.mcap`` (:mod:`flexrt.recording.mcaprun`), written as the run goes by the recorder
+process from the controller's ``records.stream`` and the emulator's ``plant.stream`` (:mod:`flexrt.recording.stream`);
+at a normal end each process also writes the finished ``records.npz`` / ``plant.npz``. A process killed (SIGKILL, a
+crash) leaves only its rows in the recording. :func:`recover_run_folder` writes each missing ``.npz`` from
+``run.mcap`` (read with the ``mcap`` package, a file cut by a SIGKILL of the recorder too), or, where the file holds
+no such rows (no recorder ran, or it died first), from the stream, with the same arrays as the finished form (up to
+the last flush: at most ~50-100 ms before the process died), and, where the controller wrote neither
+``records.npz`` nor ``timing.json``, a ``timing.json`` of what the records hold, marked ``"recovered"``. It returns
+one line per file it recovered, for the caller to print.
 """
 
 from __future__ import annotations
@@ -18,30 +20,65 @@ from typing import Any
 import numpy as np
 
 from flexrt.master.records import FLAG_STOPPING, records_from_stream, timing_summary
-from flexrt.recording import plant
+from flexrt.recording import mcaprun, plant
 from flexrt.recording.stream import Stream, StreamError, read_stream
 
 RECORDS, PLANT, TIMING = "records", "plant", "timing.json"
 
 
 def recover_run_folder(out_dir: Path) -> list[str]:
-    """Write each ``.npz`` missing beside its ``.stream`` in ``out_dir``; one line per recovery (or per stream that
-    could not be read). Never raises for a bad stream; a folder without streams gives no lines."""
+    """Write each ``.npz`` missing in ``out_dir`` from ``run.mcap`` or its ``.stream``; one line per recovery (or per
+    source that could not be read). Never raises for a bad file; a folder without recordings gives no lines."""
     lines: list[str] = []
+    recording: mcaprun.RunFile | None = None
     for name, rebuild in ((RECORDS, _records), (PLANT, _plant)):
         npz, stream_path = out_dir / f"{name}.npz", out_dir / f"{name}.stream"
-        if npz.exists() or not stream_path.exists():
+        mcap_path = out_dir / mcaprun.FILE
+        if npz.exists() or not (stream_path.exists() or mcap_path.exists()):
+            continue
+        stream: Stream | None = None
+        if mcap_path.exists():
+            try:
+                recording = recording or mcaprun.read_run(mcap_path)
+                stream = _from_mcap(recording, name)
+            except (OSError, ValueError, KeyError) as e:
+                lines.append(f"{mcap_path.name} unreadable: {e}")
+        if stream is None and stream_path.exists():
+            try:
+                stream = read_stream(stream_path)
+            except (StreamError, OSError) as e:
+                lines.append(f"{npz.name} missing and {stream_path.name} unreadable: {e}")
+                continue
+        if stream is None:
             continue
         try:
-            stream = read_stream(stream_path)
             what = rebuild(stream, out_dir)
-        except (StreamError, OSError, ValueError, KeyError) as e:
-            lines.append(f"{npz.name} missing and {stream_path.name} unreadable: {e}")
+        except (OSError, ValueError, KeyError) as e:
+            lines.append(f"{npz.name} missing and {stream.path.name} unusable: {e}")
             continue
         torn = f", a torn last row of {stream.torn_bytes} B ignored" if stream.torn_bytes else ""
-        lines.append(f"{npz.name} missing (its process did not finish): recovered from {stream_path.name}, "
+        cut = (f" (cut: {recording.torn})" if stream.path.suffix == ".mcap" and recording is not None
+               and recording.torn else "")
+        lines.append(f"{npz.name} missing (its process did not finish): recovered from {stream.path.name}{cut}, "
                      f"{len(stream.rows)} rows{what}{torn}")
     return lines
+
+
+def _from_mcap(recording: mcaprun.RunFile, name: str) -> Stream | None:
+    """The rows of ``records`` or ``plant`` in the recording, as its stream would give them (None: none there)."""
+    path = recording.path
+    if name == RECORDS:
+        rows = recording.rows.get(mcaprun.TOPIC_RECORDS)
+        if rows is None or not len(rows):
+            return None
+        return Stream(path, "records", recording.channel_meta.get(mcaprun.TOPIC_RECORDS, {}), rows, 0)
+    parts = [recording.rows[t] for t in (mcaprun.TOPIC_PLANT, mcaprun.TOPIC_EVENTS) if t in recording.rows]
+    if not parts or not sum(len(p) for p in parts):
+        return None
+    rows = np.concatenate(parts)
+    rows = rows[np.argsort(rows["wall"], kind="stable")]  # SYNC and event rows back in the drive's order
+    meta = recording.channel_meta.get(mcaprun.TOPIC_PLANT) or recording.channel_meta.get(mcaprun.TOPIC_EVENTS, {})
+    return Stream(path, "plant", meta, rows, 0)
 
 
 def _records(stream: Stream, out_dir: Path) -> str:
@@ -50,9 +87,11 @@ def _records(stream: Stream, out_dir: Path) -> str:
     t = rec.nominal_time()
     span = f" to t = {t[-1]:.3f} s" if rec.n else ""
     stopped = bool(rec.n and rec.flags[rec.n - 1] & FLAG_STOPPING)
-    end = (f"the controller process ended without its outputs; records recovered from records.stream{span}"
+    end = (f"the controller process ended without its outputs; records recovered from {stream.path.name}{span}"
            f"{' (in its stop sequence)' if stopped else ''}")
-    meta: dict[str, Any] = {**stream.meta, "recovered": "records.stream", "completed": False, "end": end,
+    source = stream.path.name
+    meta: dict[str, Any] = {**{k: v for k, v in stream.meta.items() if k != "docs"}, "recovered": source,
+                            "completed": False, "end": end,
                             "error": end, "diverged_at": None}
     timing_path = out_dir / TIMING
     also = ""
@@ -66,7 +105,7 @@ def _records(stream: Stream, out_dir: Path) -> str:
 def _plant(stream: Stream, out_dir: Path) -> str:
     rows = stream.rows
     data: dict[str, Any] = plant.npz_arrays(rows)
-    for k, v in {**stream.meta, "recovered": "plant.stream"}.items():
+    for k, v in {**stream.meta, "recovered": stream.path.name}.items():
         data[f"meta_{k}"] = np.asarray(v)
     with open(out_dir / f"{PLANT}.npz", "wb") as f:
         np.savez(f, **data)
