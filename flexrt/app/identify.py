@@ -113,7 +113,7 @@ def _excite(run_cfg: RunConfig, config_path: Path, bench: Path, target: str, log
         return res.controller_error
     from flexrt.app.run import execute
 
-    outcome = execute(run_cfg, bench, duration=duration, step_factory=excitation_factory, log=log)
+    outcome = execute(run_cfg, bench, duration=duration, step_factory=excitation_factory, log=log, mcap=True)
     if outcome.error is not None and not (bench / "records.npz").exists():  # nothing ran: its own error and exit code
         raise outcome.error
     return None if outcome.error is None else str(outcome.error)

@@ -68,6 +68,7 @@ def _outputs(args: argparse.Namespace, cfg: RunConfig, out: Path, mc: _MonteCarl
           f"({time.perf_counter() - t0:.1f} s)")
     print(runfolder.comparison_table(metrics["controllers"]), flush=True)
     runfolder.write_traces(out, traces)
+    _write_mcap(cfg, out, traces)
     if not args.no_plots:
         from flexrt.sim import plots
 
@@ -89,6 +90,30 @@ def _outputs(args: argparse.Namespace, cfg: RunConfig, out: Path, mc: _MonteCarl
     runfolder.write_json(out / "metrics.json", metrics)
     print(f"run folder: {out}")
     return 0
+
+
+def _write_mcap(cfg: RunConfig, out: Path, traces: list[Any]) -> None:
+    """run.mcap of the simulation: one channel ``/sim/<controller>`` of its samples, beside a bench's recording."""
+    import numpy as np
+
+    from flexrt.recording import mcaprun
+    from flexrt.recording.recorder import run_metadata
+    from flexrt.sim.closed_loop import TRACE_DOCS, TRACE_FIELDS
+
+    row = np.dtype([(f, "<f8") for f in TRACE_FIELDS])
+    config = out / "config.yaml"
+    writer = mcaprun.RunWriter(out / mcaprun.FILE, run_metadata(out), config.read_text() if config.exists() else None)
+    try:
+        for tr in traces:
+            rows = np.zeros(tr.n, row)
+            for f in TRACE_FIELDS:
+                rows[f] = tr[f]
+            ch = writer.channel(f"/sim/{tr.name}", row, TRACE_DOCS, {"period": cfg.period, "controller": tr.name,
+                                                                      "diverged_at": tr.diverged_at},
+                                "flexrt_msgs/msg/SimSample")
+            writer.write(ch, rows, np.round(rows["t"] * 1e9).astype(np.int64))
+    finally:
+        writer.close()
 
 
 class _MonteCarlo:

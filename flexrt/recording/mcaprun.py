@@ -13,6 +13,8 @@ topic           schema (``ros2msg``, CDR)        rows
 /drive/events   flexrt_msgs/msg/PlantRow         the drive's rows between SYNCs: a state change, an
                                                  EMCY, a torque change of its own (fault reactions)
 /can            flexrt_msgs/msg/CanFrame         every frame on the bus with the bus's time stamp
+/sim/<law>      flexrt_msgs/msg/SimSample        ``flexrt sim``: each controller's simulated samples
+                                                 (log time: the sample's t from 0)
 =============== ================================ ======================================================
 
 Each schema names every field with its unit in a comment (:mod:`flexrt.recording.cdr`). Each channel's metadata
@@ -74,11 +76,13 @@ class RunWriter:
         self.closed = False
         self._writer.flush()
 
-    def channel(self, topic: str, dtype: np.dtype, docs: dict[str, str], meta: dict[str, Any]) -> Channel:
-        """The channel of ``topic`` (registered at its first use, with its schema and metadata)."""
+    def channel(self, topic: str, dtype: np.dtype, docs: dict[str, str], meta: dict[str, Any],
+                schema_name: str | None = None) -> Channel:
+        """The channel of ``topic`` (registered at its first use, with its schema and metadata); ``schema_name``
+        for a topic not in :data:`SCHEMAS`."""
         ch = self.channels.get(topic)
         if ch is None:
-            name = SCHEMAS[topic]
+            name = schema_name or SCHEMAS[topic]
             sid = self._schemas.get(name)
             if sid is None:
                 sid = self._schemas[name] = self._writer.register_schema(name, "ros2msg",

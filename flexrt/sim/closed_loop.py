@@ -28,6 +28,12 @@ from flexrt.sim.sampling import sample_offsets
 
 TRACE_FIELDS = ("t", "r", "y", "q1", "dq1", "q2", "dq2", "xh1", "xh2", "xh3", "xh4", "u", "u_law",
                 "d_lumped", "d_lumped_hat")
+TRACE_DOCS = {"t": "[s] k T", "r": "[rad] reference", "y": "[rad] link angle the controller read",
+              "q1": "[rad] true motor angle", "dq1": "[rad/s] true motor rate", "q2": "[rad] true link angle",
+              "dq2": "[rad/s] true link rate", "xh1": "[rad] estimate of q1", "xh2": "[rad/s] estimate of dq1",
+              "xh3": "[rad] estimate of q2", "xh4": "[rad/s] estimate of dq2",
+              "u": "[N m] torque command", "u_law": "[N m] unshaped law output",
+              "d_lumped": "[rad/s^2] true lumped disturbance", "d_lumped_hat": "[rad/s^2] its estimate"}
 
 
 @dataclass
