@@ -22,16 +22,24 @@ READY_TIMEOUT = 30.0  # [s] for the recorder to open its file (and its server)
 
 
 def check_live_port(port: int) -> None:
-    """``LiveViewError`` (one line, exit 2) if ``HOST:port`` cannot be served."""
+    """``LiveViewError`` (one line, exit 2) if ``HOST:port`` cannot be served: something listens there (a connect
+    gets through: with SO_REUSEADDR on both sides Linux may even let a second bind and listen through while the
+    first server has clients), or it cannot be bound."""
     if not 0 < port < 65536:
         raise LiveViewError(f"--live: port {port} is not a TCP port (1-65535)")
+    taken = f"--live: {HOST}:{port} is taken"
+    hint = "another live bench or server is on it: pick another port (--live PORT)"
+    with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
+        s.settimeout(1.0)
+        if s.connect_ex((HOST, port)) == 0:
+            raise LiveViewError(f"{taken} ({hint})")
     with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_STREAM)) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((HOST, port))
+            s.listen(1)
         except OSError as e:
-            raise LiveViewError(f"--live: {HOST}:{port} is taken ({e.strerror or e}); another live bench or server "
-                                f"is on it: pick another port (--live PORT)") from e
+            raise LiveViewError(f"{taken} ({e.strerror or e}; {hint})") from e
 
 
 def recorder_command(out_dir: Path, live: int | None) -> list[str]:

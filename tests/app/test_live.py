@@ -1,0 +1,139 @@
+"""The live view with a third-party client: ``flexrt hil --live`` served to @foxglove/ws-protocol's client (node).
+
+One bench with two clients of Foxglove's WebSocket protocol (the npm registry's ``@foxglove/ws-protocol`` over
+``ws``, decoding with ``@foxglove/rosmsg2-serialization``; installed by ``scripts/install-test-deps`` into
+``build/foxglove``): one stays to the end, the other drops its TCP connection mid-run without a close handshake.
+While it runs a second ``--live`` bench on the same port is refused in one line. Then: the bench finished as usual,
+every message the client decoded equals the record of its cycle (and the plant row of its SYNC), and the client got
+at least 95 % of the decimated rows from its first one on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexrt.master.records import ROW
+from flexrt.recording import live, mcaprun
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "config" / "default.yaml"
+CLIENT = ROOT / "tests" / "support" / "foxglove" / "client.js"
+NODE_MODULES = ROOT / "build" / "foxglove" / "node_modules"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1", NODE_PATH=str(NODE_MODULES))
+
+
+def client(port: int, out: Path, *extra: str) -> subprocess.Popen:
+    node = shutil.which("node")
+    assert node is not None and NODE_MODULES.is_dir(), "node and the Foxglove client: run scripts/install-test-deps"
+    return subprocess.Popen([node, str(CLIENT), f"ws://127.0.0.1:{port}", str(out), "--timeout", "150", *extra],
+                            env=env(), stderr=subprocess.PIPE, text=True)
+
+
+def hil(out: Path, port: int, duration: float = 3.0) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration", repr(duration),
+                             "--live", str(port), "--out", str(out)], cwd=ROOT, env=env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def received(path: Path) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    for line in path.read_text().splitlines():
+        m = json.loads(line)
+        out.setdefault(m["topic"], []).append(m)
+    return out
+
+
+def same(got: object, want: np.ndarray) -> bool:
+    a = np.asarray(np.nan if got is None else got, dtype=float)
+    a = np.where(np.equal(a, None), np.nan, a) if a.dtype == object else a
+    return bool(np.array_equal(np.asarray(a, float), np.asarray(want, float), equal_nan=True))
+
+
+@pytest.mark.realtime
+def test_a_foxglove_client_watches_a_bench_and_gets_the_records(tmp_path: Path) -> None:
+    port = free_port()
+    stays, vanishes = client(port, tmp_path / "stays.jsonl"), client(port, tmp_path / "vanishes.jsonl",
+                                                                     "--vanish-after", "0.5")
+    bench = hil(tmp_path / "run", port, duration=6.0)  # long enough for the second bench to start meanwhile
+    try:
+        lines: list[str] = []
+        assert bench.stdout is not None
+        for line in bench.stdout:
+            lines.append(line)
+            if "controller started" in line:
+                break
+        second = subprocess.run([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration", "1", "--live",
+                                 str(port), "--out", str(tmp_path / "second")], cwd=ROOT, env=env(),
+                                capture_output=True, text=True, timeout=120)
+        lines += bench.stdout.readlines()
+        code = bench.wait(120)
+    finally:
+        for p in (bench, stays, vanishes):
+            if p.poll() is None:
+                p.kill()
+    text = "".join(lines)
+    # the second live bench on the port: one line, exit 2, nothing run
+    assert second.returncode == 2 and second.stdout == "" and "Traceback" not in second.stderr, second
+    assert len(second.stderr.strip().splitlines()) == 1 and f"127.0.0.1:{port} is taken" in second.stderr
+    assert not (tmp_path / "second").exists()
+    # the bench: finished, its recording whole, a vanished client nothing to it
+    assert code == 0 and "Traceback" not in text, text
+    assert stays.wait(30) == 0 and vanishes.wait(30) == 0, (stays.stderr.read(), vanishes.stderr.read())
+    run = mcaprun.read_run(tmp_path / "run" / mcaprun.FILE)
+    with np.load(tmp_path / "run" / "records.npz") as z:
+        rec = {k: z[k] for k in z.files}
+    with np.load(tmp_path / "run" / "plant.npz") as z:
+        plant = {k: z[k] for k in z.files}
+    assert run.finished and len(run.rows["/records"]) == len(rec["cycle"])
+    got = received(tmp_path / "stays.jsonl")
+    assert len(received(tmp_path / "vanishes.jsonl").get("/records", [])) > 0
+    # every decoded value equals the record of its cycle
+    by_cycle = {int(c): i for i, c in enumerate(rec["cycle"])}
+    msgs = got["/records"]
+    for m in msgs:
+        i = by_cycle[m["message"]["cycle"]]
+        for name in ROW.names:
+            assert same(m["message"][name], rec[name][i]), (name, m["message"][name], rec[name][i])
+    every = live.decimation(1e-3)
+    cycles = [m["message"]["cycle"] for m in msgs]
+    assert all(c % every == 0 for c in cycles) and cycles == sorted(cycles)
+    wanted = [c for c in rec["cycle"] if c % every == 0 and c >= cycles[0]]
+    assert len(set(cycles)) >= 0.95 * len(wanted), (len(set(cycles)), len(wanted))
+    # and the plant's rows equal the drive's record of their SYNC
+    by_sync = {int(s): i for i, s in enumerate(plant["sync"])}
+    prows = got["/plant"]
+    assert len(prows) > 0.95 * len([s for s in plant["sync"] if s % every == 0 and s >= prows[0]["message"]["sync"]])
+    for m in prows:
+        i = by_sync[m["message"]["sync"]]
+        assert same(m["message"]["x"], plant["x"][i]) and same(m["message"]["tau"], plant["tau"][i])
+
+
+def test_a_taken_live_port_is_one_line_before_anything_runs(tmp_path: Path) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        for cmd in ("hil", "run"):
+            r = subprocess.run([sys.executable, "-m", "flexrt", cmd, str(CONFIG), "--live", str(port), "--out",
+                                str(tmp_path / cmd)], cwd=ROOT, env=env(), capture_output=True, text=True, timeout=120)
+            assert r.returncode == 2 and r.stdout == "" and "Traceback" not in r.stderr, r
+            assert r.stderr.count("\n") == 1 and f"127.0.0.1:{port} is taken" in r.stderr, r.stderr
+            assert not (tmp_path / cmd).exists()
