@@ -17,7 +17,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from flexrt.errors import FlexrtError
 
 # Subcommand modules under flexrt.commands, each with register(subparsers)
-COMMANDS = ("sim", "check", "identify", "tune", "run", "hil", "vcan", "probe", "recover", "faults")
+COMMANDS = ("sim", "check", "identify", "tune", "run", "hil", "vcan", "probe", "recover", "faults", "replay")
 
 
 class OneLineParser(argparse.ArgumentParser):

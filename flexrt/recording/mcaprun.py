@@ -124,6 +124,7 @@ class RunFile:
     rows: dict[str, np.ndarray] = field(default_factory=dict)
     log_ns: dict[str, np.ndarray] = field(default_factory=dict)
     channel_meta: dict[str, dict[str, Any]] = field(default_factory=dict)
+    schemas: dict[str, tuple[str, str]] = field(default_factory=dict)  # topic: (schema name, its .msg text)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     attachments: dict[str, bytes] = field(default_factory=dict)
     finished: bool = False  # it had its footer (the recorder closed it)
@@ -137,14 +138,19 @@ def read_run(path: str | Path) -> RunFile:
 
     out = RunFile(Path(path))
     topics: dict[int, str] = {}
+    schemas: dict[int, tuple[str, str]] = {}
     dtypes: dict[int, np.dtype] = {}
     payloads: dict[int, list[bytes]] = {}
     times: dict[int, list[int]] = {}
     with open(path, "rb") as f:
         try:
             for rec in StreamReader(f, skip_magic=False).records:
-                if isinstance(rec, r.Channel):
+                if isinstance(rec, r.Schema):
+                    schemas[rec.id] = (rec.name, rec.data.decode())
+                elif isinstance(rec, r.Channel):
                     topics[rec.id] = rec.topic
+                    if rec.schema_id in schemas:
+                        out.schemas[rec.topic] = schemas[rec.schema_id]
                     dtypes[rec.id] = cdr.dtype_from(json.loads(rec.metadata["numpy_fields"]))
                     out.channel_meta[rec.topic] = json.loads(rec.metadata.get("stream_meta", "{}"))
                     payloads.setdefault(rec.id, [])

@@ -16,6 +16,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -137,3 +138,35 @@ def test_a_taken_live_port_is_one_line_before_anything_runs(tmp_path: Path) -> N
             assert r.returncode == 2 and r.stdout == "" and "Traceback" not in r.stderr, r
             assert r.stderr.count("\n") == 1 and f"127.0.0.1:{port} is taken" in r.stderr, r.stderr
             assert not (tmp_path / cmd).exists()
+
+
+@pytest.mark.realtime
+def test_flexrt_replay_serves_a_recording_to_a_foxglove_client_at_its_speed(tmp_path: Path) -> None:
+    rows = np.zeros(4000, ROW)  # 4 s of records at 1 kHz
+    rows["cycle"] = np.arange(4000)
+    rows["k"] = np.arange(4000) - 100
+    rows["y"] = np.sin(np.arange(4000) * 1e-3)
+    rows["sample_to_command_us"][::3] = np.nan
+    writer = mcaprun.RunWriter(tmp_path / mcaprun.FILE, {"flexrt_commit": "x"}, None)
+    from flexrt.master.records import DOCS
+
+    writer.write(writer.channel("/records", ROW, DOCS, {"period": 1e-3}), rows,
+                 1_800_000_000_000_000_000 + rows["cycle"].astype(np.int64) * 1_000_000)
+    writer.close()
+    port = free_port()
+    c = client(port, tmp_path / "got.jsonl")
+    start = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "flexrt", "replay", str(tmp_path), "--port", str(port), "--speed", "4",
+                        "--wait", "2"], cwd=ROOT, env=env(), capture_output=True, text=True, timeout=120)
+    took = time.monotonic() - start
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r
+    assert c.wait(30) == 0, c.stderr.read()
+    msgs = received(tmp_path / "got.jsonl")["/records"]
+    every = live.decimation(1e-3)
+    assert [m["message"]["cycle"] for m in msgs] == list(range(0, 4000, every))
+    for m in msgs:
+        i = m["message"]["cycle"]
+        assert same(m["message"]["y"], rows["y"][i]) and same(m["message"]["sample_to_command_us"],
+                                                               rows["sample_to_command_us"][i])
+        assert int(m["log_time"]) == 1_800_000_000_000_000_000 + i * 1_000_000
+    assert took >= 2.0 + 4.0 / 4 - 0.1  # paced: the 4 s at 4 x real time took their second
