@@ -2,11 +2,11 @@
 
 Foxglove (the app, or any client of the protocol) connects to ``ws://127.0.0.1:PORT`` and sees the channels of the
 run's MCAP (:mod:`flexrt.recording.mcaprun`), with the same ``ros2msg`` schemas and CDR messages, the per-SYNC ones
-decimated to :data:`LIVE_HZ` (a screen's rate): ``/records`` and ``/plant`` every ``rate / LIVE_HZ``-th row,
-``/drive/events`` whole, a simulation's ``/sim/<controller>`` every ``rate / LIVE_HZ``-th sample (replayed); the
-bus's frames (``/can``, some 3000 a second) are in the file only. The server is
-foxglove-sdk's, in this (the recorder's) process: a slow client's queue is its own, bounded by the SDK, and a client
-that connects or vanishes changes nothing upstream.
+decimated to :data:`LIVE_HZ` (a screen's rate): ``/records``, ``/tracking`` and ``/plant`` every
+``rate / LIVE_HZ``-th row, a simulation's ``/sim/<controller>`` every ``rate / LIVE_HZ``-th sample (replayed),
+``/drive/events`` whole; the bus's frames (``/can``, some 3000 a second) are in the file only. The server is
+foxglove-sdk's, in the recorder's process: a slow client's queue is its own, bounded by the SDK, and a client that
+connects or vanishes changes nothing upstream.
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ LIVE_HZ = 200.0  # [Hz] the most a live channel carries
 HOST = "127.0.0.1"
 LINGER = 0.3  # [s] between the last rows and the server's stop
 DEFAULT_PORT = 8765  # Foxglove's usual port
-LIVE_TOPICS = (mcaprun.TOPIC_RECORDS, mcaprun.TOPIC_PLANT, mcaprun.TOPIC_EVENTS)
+LIVE_TOPICS = (mcaprun.TOPIC_RECORDS, mcaprun.TOPIC_PLANT, mcaprun.TOPIC_EVENTS, mcaprun.TOPIC_TRACKING)
 SIM_PREFIX = "/sim/"
-_COUNTER = {mcaprun.TOPIC_RECORDS: "cycle", mcaprun.TOPIC_PLANT: "sync"}
+_COUNTER = {mcaprun.TOPIC_RECORDS: "cycle", mcaprun.TOPIC_PLANT: "sync", mcaprun.TOPIC_TRACKING: "cycle"}
 
 
 class LiveViewError(FlexrtError):

@@ -13,6 +13,9 @@ topic           schema (``ros2msg``, CDR)        rows
 /drive/events   flexrt_msgs/msg/PlantRow         the drive's rows between SYNCs: a state change, an
                                                  EMCY, a torque change of its own (fault reactions)
 /can            flexrt_msgs/msg/CanFrame         every frame on the bus with the bus's time stamp
+/tracking       flexrt_msgs/msg/Tracking         per control sample: t = k T, the reference r, the link
+                                                 angle y, the tracking error e = r - y (the recorder
+                                                 computes r from the config, as the bench report does)
 /sim/<law>      flexrt_msgs/msg/SimSample        ``flexrt sim``: each controller's simulated samples
                                                  (log time: the sample's t from 0)
 =============== ================================ ======================================================
@@ -44,8 +47,10 @@ from flexrt.recording import cdr
 FILE = "run.mcap"
 PROFILE = "ros2"
 TOPIC_RECORDS, TOPIC_PLANT, TOPIC_EVENTS, TOPIC_CAN = "/records", "/plant", "/drive/events", "/can"
+TOPIC_TRACKING = "/tracking"
 SCHEMAS = {TOPIC_RECORDS: "flexrt_msgs/msg/CycleRecord", TOPIC_PLANT: "flexrt_msgs/msg/PlantRow",
-           TOPIC_EVENTS: "flexrt_msgs/msg/PlantRow", TOPIC_CAN: "flexrt_msgs/msg/CanFrame"}
+           TOPIC_EVENTS: "flexrt_msgs/msg/PlantRow", TOPIC_CAN: "flexrt_msgs/msg/CanFrame",
+           TOPIC_TRACKING: "flexrt_msgs/msg/Tracking"}
 
 
 @dataclass
@@ -89,7 +94,7 @@ class RunWriter:
                                                                          cdr.schema(dtype, docs).encode())
             cid = self._writer.register_channel(topic, "cdr", sid, {
                 "numpy_fields": json.dumps(cdr.fields_json(dtype)),
-                "stream_meta": json.dumps(meta, default=str)})
+                "stream_meta": json.dumps({k: v for k, v in meta.items() if k != "schema"}, default=str)})
             ch = self.channels[topic] = Channel(cid, dtype)
         return ch
 

@@ -24,13 +24,14 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from importlib import metadata as pkgmeta
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from flexrt.recording import mcaprun, plant
+from flexrt.recording import cdr, mcaprun, plant
 from flexrt.recording.tail import FRAME_DOCS, CandumpTail, StreamTail
 
 READY = "flexrt-recorder: ready"
@@ -67,12 +68,17 @@ def _to_unix_ns(mono: np.ndarray, meta: dict[str, Any]) -> np.ndarray:
     return np.round((mono + offset) * 1e9).astype(np.int64)
 
 
+Derived = tuple[str, np.ndarray, np.ndarray, dict[str, str], dict[str, Any]]  # topic, rows, log ns, docs, meta
+Derive = Callable[[np.ndarray, np.ndarray], list[Derived]]  # records rows and their log times -> more channels
+
+
 class RunRecorder:
     """The run folder's tails and its MCAP writer (None once a write failed: ``error`` says why)."""
 
-    def __init__(self, run_dir: Path, out: Path, log: Any = print) -> None:
+    def __init__(self, run_dir: Path, out: Path, log: Any = print, derive: Derive | None = None) -> None:
         self.run_dir = run_dir
         self.log = log
+        self.derive = derive
         config = run_dir / "config.yaml"
         self.writer: mcaprun.RunWriter | None = mcaprun.RunWriter(
             out, run_metadata(run_dir), config.read_text() if config.exists() else None)
@@ -87,8 +93,11 @@ class RunRecorder:
         got: list[tuple[str, np.ndarray, np.ndarray, dict[str, str], dict[str, Any]]] = []
         rows = self.records.read()
         if rows is not None and len(rows):
-            got.append((mcaprun.TOPIC_RECORDS, rows, self._records_times(rows), self.records.meta.get("docs", {}),
+            ns = self._records_times(rows)
+            got.append((mcaprun.TOPIC_RECORDS, rows, ns, self.records.meta.get("docs", {}),
                         {k: v for k, v in self.records.meta.items() if k != "docs"}))
+            if self.derive is not None:
+                got += self.derive(rows, ns)
         rows = self.plant.read()
         if rows is not None and len(rows):
             ns = _to_unix_ns(rows["wall"], self.plant.meta)
@@ -103,7 +112,7 @@ class RunRecorder:
         if self.writer is not None and got:
             try:
                 for topic, r, ns, docs, meta in got:
-                    self.writer.write(self.writer.channel(topic, r.dtype, docs, meta), r, ns)
+                    self.writer.write(self.writer.channel(topic, r.dtype, docs, meta, meta.get("schema")), r, ns)
                 self.writer.flush()
             except OSError as e:
                 self.error = f"{self.writer.path}: {e.strerror or e}"
@@ -111,7 +120,8 @@ class RunRecorder:
                 self.writer = None
         if live is not None:
             for topic, r, ns, docs, meta in got:
-                live.publish(topic, r, ns, docs, float(meta.get("period", 0.001)))
+                live.publish(topic, r, ns, docs, float(meta.get("period", 0.001)),
+                             (meta["schema"], cdr.schema(r.dtype, docs)) if "schema" in meta else None)
         return sum(len(g[1]) for g in got)
 
     def _records_times(self, rows: np.ndarray) -> np.ndarray:
@@ -140,7 +150,8 @@ class RunRecorder:
                 self.log(f"flexrt-recorder: summary not written: {e.strerror or e}")
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, derive: Callable[[Path], Derive | None] | None = None) -> int:
+    """The process; ``derive(run_dir)``: channels made from the records as they come (``/tracking``), or None."""
     p = argparse.ArgumentParser(prog="python -m flexrt.recording.recorder", description=__doc__)
     p.add_argument("run_dir", type=Path)
     p.add_argument("--live", type=int, default=None, metavar="PORT", help="serve the live view on 127.0.0.1:PORT")
@@ -154,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(s, on_signal)
     say = _say
     try:
-        rec = RunRecorder(args.run_dir, args.run_dir / mcaprun.FILE, say)
+        rec = RunRecorder(args.run_dir, args.run_dir / mcaprun.FILE, say,
+                          derive(args.run_dir) if derive is not None else None)
     except OSError as e:
         say(f"flexrt-recorder: cannot write {args.run_dir / mcaprun.FILE}: {e.strerror or e}")
         return 1

@@ -146,3 +146,27 @@ def test_a_recorder_killed_by_sigkill_leaves_a_file_read_to_within_100_ms(tmp_pa
     assert got.tobytes() == rows[: len(got)].tobytes()
     lost = rows["sync_before"][len(got):]  # handed to the kernel, not yet in the MCAP: of the last 100 ms only
     assert len(got) and (lost > killed - 0.1).all(), (len(got), killed - lost.min(initial=killed))
+
+
+def test_the_shipped_foxglove_layout_plots_fields_the_channels_have() -> None:
+    """config/foxglove/flexrt-layout.json: every message path is a field (and index) of its channel's rows."""
+    import json
+    import re
+
+    from flexrt.app.bench.recording import TRACKING
+
+    rows = {"/records": ROW, "/plant": plant.ROW, "/drive/events": plant.ROW, "/tracking": TRACKING}
+    layout = json.loads((ROOT / "config" / "foxglove" / "flexrt-layout.json").read_text())
+    paths = [p["value"] for c in layout["configById"].values() for p in c.get("paths", [])]
+    paths += [c["topicPath"] for c in layout["configById"].values() if "topicPath" in c]
+    assert len(paths) >= 20
+    for path in paths:
+        m = re.fullmatch(r"(/[a-z/]+?)(?:\.([a-z0-9_]+)(?:\[(\d)\])?)?", path)
+        assert m is not None and m.group(1) in rows, path
+        topic, name, index = m.groups()
+        if name is not None:
+            assert name in rows[topic].names, path
+            shape = rows[topic].fields[name][0].shape
+            assert (index is None) == (shape == ()) and (index is None or int(index) < shape[0]), path
+    panels = set(re.findall(r"[A-Za-z]+![a-z0-9]+", json.dumps(layout["layout"])))
+    assert panels == set(layout["configById"])  # every panel placed, none missing
