@@ -170,3 +170,45 @@ def test_the_shipped_foxglove_layout_plots_fields_the_channels_have() -> None:
             assert (index is None) == (shape == ()) and (index is None or int(index) < shape[0]), path
     panels = set(re.findall(r"[A-Za-z]+![a-z0-9]+", json.dumps(layout["layout"])))
     assert panels == set(layout["configById"])  # every panel placed, none missing
+
+
+@pytest.mark.realtime
+def test_a_full_disk_stops_the_recording_in_one_line_and_the_recorder_goes_on(tmp_path: Path) -> None:
+    """The recorder's file may not grow past 64 kB (RLIMIT_FSIZE, as a full disk): one line, it keeps running, and
+    a stop still ends it with exit 0; what reached the file before stays readable."""
+    import resource
+
+    def limit() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # write() fails with EFBIG instead of killing the process
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64 << 10, 64 << 10))
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    stream = StreamWriter(tmp_path / "records.stream", ROW, "records",
+                          {"period": 1e-3, "opened_monotonic": time.monotonic(), "opened_unix": time.time()})
+    proc = subprocess.Popen([sys.executable, "-m", "flexrt.recording.recorder", str(tmp_path)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, preexec_fn=limit)
+    try:
+        assert proc.stdout is not None
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.strip() == READY:
+                break
+        rows = some_records(3000)
+        for i in range(0, 3000, 100):
+            stream.write(rows[i: i + 100])
+            time.sleep(0.02)
+        time.sleep(0.3)
+        assert proc.poll() is None  # still running
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = "".join(lines) + out
+    assert proc.returncode == 0 and "Traceback" not in text, text
+    stopped = [line for line in text.splitlines() if "recording stopped" in line]
+    assert len(stopped) == 1 and "File too large" in stopped[0], text
+    run = mcaprun.read_run(tmp_path / "run.mcap")
+    got = run.rows.get("/records", np.zeros(0, ROW))
+    assert 0 < len(got) < 3000 and got.tobytes() == rows[: len(got)].tobytes()
