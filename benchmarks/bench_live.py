@@ -40,7 +40,20 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def bench(out: Path, duration: float, live: bool) -> dict:
+BUSY = "another bench is running"
+
+
+def bench(out: Path, duration: float, live: bool, attempts: int = 60) -> dict:
+    """One bench (waiting while someone else's holds the machine's bench claim)."""
+    for _ in range(attempts):
+        row = _bench(out, duration, live)
+        if not row.pop("busy"):
+            return row
+        time.sleep(5.0)
+    raise SystemExit(f"bench_live: the machine's bench claim stayed taken for {5 * attempts} s")
+
+
+def _bench(out: Path, duration: float, live: bool) -> dict:
     env = dict(os.environ, PYTHONPATH=str(ROOT), NODE_PATH=str(NODE_MODULES), OPENBLAS_NUM_THREADS="1")
     shutil.rmtree(out, ignore_errors=True)
     cmd = [sys.executable, "-m", "flexrt", "hil", str(ROOT / "config" / "default.yaml"), "--duration",
@@ -54,11 +67,17 @@ def bench(out: Path, duration: float, live: bool) -> dict:
                                   stderr=subprocess.DEVNULL)
     r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     if client is not None:
-        client.wait(60)
+        try:
+            client.wait(None if r.returncode == 0 else 0.1)  # the server's end ends it
+        except subprocess.TimeoutExpired:
+            client.kill()
+            client.wait()
+    if BUSY in r.stderr + r.stdout:
+        return {"busy": True}
     timing = json.loads((out / "timing.json").read_text()) if (out / "timing.json").exists() else {}
-    row = {"live": live, "code": r.returncode, "missed": timing.get("missed"),
+    row = {"busy": False, "live": live, "code": r.returncode, "missed": timing.get("missed"),
            "p99": (timing.get("sample_to_command_us") or {}).get("p99")}
-    if live:
+    if live and r.returncode == 0:
         got = [json.loads(line)["message"]["cycle"] for line in out.with_suffix(".jsonl").read_text().splitlines()]
         with np.load(out / "records.npz") as z:
             cycles = z["cycle"]
