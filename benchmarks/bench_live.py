@@ -1,6 +1,7 @@
 """The live view's cost to the loop, and the run's MCAP: interleaved default benches with and without ``--live``.
 
     python benchmarks/bench_live.py [--pairs 3] [--duration 20] [--dir runs/bench-live]
+    python benchmarks/bench_live.py --soak 600     # one long live bench: memory and file growth
 
 Runs ``flexrt hil config/default.yaml --duration D`` ``--pairs`` times each way, alternating: plain, then with
 ``--live PORT`` and a subscribed third-party client (``tests/support/foxglove/client.js``: @foxglove/ws-protocol
@@ -9,6 +10,10 @@ samples and the sample-to-command p99 (timing.json), and for the live benches th
 ``/records`` rows the client received from its first one on; then the spread of the plain benches against the
 live ones. Last, for the first bench's ``run.mcap``: its size per second of run (zstd chunks) and the time to open
 it with the ``mcap`` package (summary only, and every message decoded by ROS 2's CDR decoder).
+
+``--soak S``: one bench of S seconds with ``--live`` and a client instead; every second the controller's and the
+recorder's resident memory (VmRSS) and the size of ``run.mcap``: printed each minute, then the RSS change from the
+end of the first minute to the end, and the file's growth rate with its largest departure from a straight line.
 """
 
 from __future__ import annotations
@@ -108,15 +113,81 @@ def mcap_figures(path: Path, duration: float) -> str:
             f"message decoded in {t_all:.2f} s ({n} messages)")
 
 
+def _vmrss(pid: int | None) -> float:
+    """[MB] resident memory of ``pid`` (NaN: gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except (OSError, ValueError):
+        pass
+    return float("nan")
+
+
+def soak(out: Path, duration: float) -> int:
+    import re
+    import threading
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT), NODE_PATH=str(NODE_MODULES), OPENBLAS_NUM_THREADS="1")
+    shutil.rmtree(out, ignore_errors=True)
+    port = free_port()
+    client = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", str(out.with_suffix(".jsonl")),
+                               "--topics", "/records", "--timeout", str(duration + 300)], env=env,
+                              stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(ROOT / "config" / "default.yaml"),
+                             "--duration", repr(duration), "--out", str(out), "--live", str(port)], cwd=ROOT,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    text: list[str] = []
+    threading.Thread(target=lambda: text.extend(proc.stdout or []), daemon=True).start()
+    pids: dict[str, int] = {}
+    samples: list[tuple[float, float, float, float]] = []  # (t since control start, ctl MB, recorder MB, file B)
+    start = None
+    while proc.poll() is None:
+        time.sleep(1.0)
+        joined = "".join(text)
+        m = re.search(r"controller started \(pid (\d+)\)", joined)
+        if m and "controller" not in pids:
+            pids["controller"] = int(m.group(1))
+            start = time.monotonic()
+            rec = subprocess.run(["pgrep", "-f", f"flexrt.app.bench.recording {out}"], capture_output=True,
+                                 text=True).stdout.split()
+            pids["recorder"] = int(rec[0]) if rec else -1
+        if start is None:
+            continue
+        t = time.monotonic() - start
+        mcap = out / "run.mcap"
+        samples.append((t, _vmrss(pids["controller"]), _vmrss(pids["recorder"]),
+                        mcap.stat().st_size if mcap.exists() else float("nan")))
+        if int(t) % 60 == 0 and len(samples) > 1:
+            print(f"t {t:5.0f} s: controller {samples[-1][1]:.1f} MB, recorder {samples[-1][2]:.1f} MB, "
+                  f"run.mcap {samples[-1][3] / 1e6:.1f} MB", flush=True)
+    client.wait(60)
+    a = np.array([s for s in samples if np.isfinite(s[1]) and np.isfinite(s[3])])
+    if len(a) < 70:
+        print("bench_live: the soak bench ended before 70 s of samples:\n" + "".join(text)[-2000:])
+        return 1
+    after = a[a[:, 0] >= 60.0]
+    slope, icpt = np.polyfit(a[:, 0], a[:, 3], 1)
+    dev = np.max(np.abs(a[:, 3] - (slope * a[:, 0] + icpt)))
+    print(f"soak {duration:g} s with --live and a client (exit {proc.returncode}): controller RSS "
+          f"{after[0, 1]:.1f} MB at 1 min -> {after[-1, 1]:.1f} MB at {after[-1, 0]:.0f} s "
+          f"({after[-1, 1] - after[0, 1]:+.1f} MB), recorder {after[0, 2]:.1f} -> {after[-1, 2]:.1f} MB; run.mcap "
+          f"grows {slope / 1e3:.0f} kB/s, at most {dev / 1e3:.0f} kB off a straight line")
+    return 0
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--pairs", type=int, default=3)
     p.add_argument("--duration", type=float, default=20.0)
     p.add_argument("--dir", type=Path, default=ROOT / "runs" / "bench-live")
+    p.add_argument("--soak", type=float, default=None, metavar="S", help="one long live bench instead")
     args = p.parse_args()
     if shutil.which("node") is None or not NODE_MODULES.is_dir():
         print("bench_live: node and the Foxglove client are needed: run scripts/install-test-deps", file=sys.stderr)
         return 2
+    if args.soak is not None:
+        return soak(args.dir / "soak", args.soak)
     rows = []
     for i in range(args.pairs):
         for live in (False, True):

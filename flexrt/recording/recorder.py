@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import getpass
 import platform
+import resource
 import signal
 import socket
 import subprocess
@@ -164,6 +165,7 @@ def main(argv: list[str] | None = None, derive: Callable[[Path], Derive | None] 
     for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(s, on_signal)
     say = _say
+    began = time.monotonic()
     try:
         rec = RunRecorder(args.run_dir, args.run_dir / mcaprun.FILE, say,
                           derive(args.run_dir) if derive is not None else None)
@@ -194,9 +196,11 @@ def main(argv: list[str] | None = None, derive: Callable[[Path], Derive | None] 
         if live is not None:
             live.close()
     counts = {t: c.count for t, c in rec.writer.channels.items()} if rec.writer else {}
+    use = resource.getrusage(resource.RUSAGE_SELF)
     say(f"flexrt-recorder: {args.run_dir / mcaprun.FILE}: " + (", ".join(f"{t} {n}" for t, n in counts.items())
-                                                               or "no messages") + (f"; {rec.error}" if rec.error
-                                                                                    else ""))
+                                                               or "no messages")
+        + f"; CPU {use.ru_utime + use.ru_stime:.2f} s in {time.monotonic() - began:.1f} s"
+        + (f"; {rec.error}" if rec.error else ""))
     return 0
 
 

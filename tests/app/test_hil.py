@@ -20,6 +20,8 @@ from flexrt.bus.loopback import LoopbackServer
 from flexrt.bus.resolve import open_bus, resolve_bus, vcan0_up
 from flexrt.config import BusConfig, load_config, to_mapping
 from flexrt.errors import BusError
+from flexrt.master.records import ROW
+from flexrt.recording import mcaprun
 from tests.support.config import make_config
 from tests.support.pd import PdStep
 
@@ -84,7 +86,7 @@ def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
             assert drive.stdout is not None
             assert drive.stdout.readline().strip() == READY_LINE
             outcome = execute(cfg, tmp_path, duration=1.0, bus_cfg=BusConfig("remote", srv.url),
-                              step_factory=lambda c, n: PdStep(c))
+                              step_factory=lambda c, n: PdStep(c), mcap=True)
         finally:
             drive.terminate()
             rc = drive.wait(20)
@@ -107,6 +109,12 @@ def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
         assert np.array_equal(np.diff(k), 1 + skipped[1:]), (k, skipped)
         assert list(r["controlword"][-3:][:2]) == [0x06, 0x00]
         assert abs(np.nanmean(r["y"][ctl][-20:]) - 0.5) < 0.15
+        # the run's recording, beside the loop (flexrt run's recorder process): every record, bit for bit
+        run = mcaprun.read_run(tmp_path / mcaprun.FILE)
+        assert run.finished and set(run.rows) >= {"/records", "/tracking"}
+        for name in ROW.names:
+            assert np.array_equal(run.rows["/records"][name], r[name], equal_nan=True), name
+        assert "config.yaml" in run.attachments and run.metadata["flexrt"]["python_can"]
     with np.load(plant) as p:  # the drive process's side: it followed the loop through enable, control, stop
         assert int(p["meta_syncs"]) >= 200 and int(p["meta_internal_errors"]) == 0
         assert np.isfinite(p["t"]).sum() >= 150 and p["tau"][-1] == 0.0
