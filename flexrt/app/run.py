@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Any
 
 import yaml
 
-from flexrt.app.bench.recording import start_recorder
+from flexrt.app.bench.recording import start_recorder, stop_recorder
 from flexrt.app.supervision.causes import bus_gone, close_bus, collect_failures, name_the_cause
 from flexrt.app.supervision.causes import one_line as _one_line
 from flexrt.app.supervision.claims import BenchBusy, bus_claim
@@ -171,7 +170,7 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
         timing = write_outputs(cfg, out_dir, loop, result, error, rt, resolved, timer_kind, info, stops)
     finally:
         if recorder is not None:  # after the stream's last flush (in write_outputs): run.mcap finished
-            recorder.stop(signal.SIGINT)
+            stop_recorder(recorder, lambda s: say(f"flexrt run: {s}"))
     if isinstance(error, KeyboardInterrupt):
         raise error
     return RunOutcome(result, timing, out_dir, error, rt.notes)

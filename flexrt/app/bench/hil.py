@@ -44,7 +44,8 @@ from typing import Any, Protocol
 
 import yaml
 
-from flexrt.app.bench.recording import check_live_port, start_recorder
+from flexrt.app.bench.recording import READY_TIMEOUT as RECORDER_READY_TIMEOUT
+from flexrt.app.bench.recording import check_live_port, start_recorder, stop_recorder
 from flexrt.app.bench.recover import recover_run_folder
 from flexrt.app.bench.report import plot_timing
 from flexrt.app.supervision.claims import bench_claim, bus_claim
@@ -178,10 +179,9 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
 
         try:
             stack.enter_context(forwarding_interrupts(forward))
-            # the run's MCAP (and the live view): follows the streams and bus.log from before the first row
-            recorder = start_recorder(out_dir, live, env, echo)
-            log(f"flexrt hil: recording {out_dir / 'run.mcap'}"
-                + (f", live view on ws://127.0.0.1:{live}" if live is not None else ""))
+            # the run's MCAP (and the live view): follows the streams and bus.log from their first byte; comes up
+            # while the emulator does
+            recorder = start_recorder(out_dir, live, env, echo, wait=False)
             emu_cmd = (list(emulator_cmd) + ["--interface", bc.interface] + (["--channel", bc.channel]
                                                                               if bc.channel is not None else [])
                        if emulator_cmd is not None else
@@ -194,6 +194,9 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
                 place_process(emulator.proc.pid, h.emulator_cpu, h.emulator_priority, "emulator", log)
             emulator.wait_ready(READY_TIMEOUT)
             log(f"flexrt hil: emulator ready (pid {emulator.proc.pid})")
+            recorder.wait_ready(RECORDER_READY_TIMEOUT)
+            log(f"flexrt hil: recording {out_dir / 'run.mcap'}"
+                + (f", live view on ws://127.0.0.1:{live}" if live is not None else ""))
             if watch is not None:
                 watch.process_up("emulator", emulator.proc.pid)
             controller = Child("controller", controller_command(config_path, out_dir, bc.interface, bc.channel,
@@ -216,7 +219,7 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
             for child in reversed(children):
                 codes[child.name] = child.stop(signal.SIGINT)
             if recorder is not None:  # last: it reads what the others flushed, then finishes run.mcap
-                recorder.stop(signal.SIGINT)
+                stop_recorder(recorder, lambda s: log(f"flexrt hil: {s}"))
     log("flexrt hil: exit codes " + ", ".join(f"{k} {v}" for k, v in codes.items()))
     for line in recover_run_folder(out_dir):  # a process killed before its .npz: the finished form from its stream
         log(f"flexrt hil: {line}")

@@ -10,6 +10,7 @@ runs (a second ``--live`` bench on the same port, another server).
 from __future__ import annotations
 
 import contextlib
+import signal
 import socket
 import sys
 from collections.abc import Callable
@@ -54,13 +55,24 @@ def recorder_command(out_dir: Path, live: int | None) -> list[str]:
 
 
 def start_recorder(out_dir: Path, live: int | None, env: dict[str, str] | None,
-                   echo: Callable[[str], None] | None = None) -> Child:
-    """The recorder of ``out_dir``, started and ready (``HilError`` if it does not come up)."""
+                   echo: Callable[[str], None] | None = None, wait: bool = True) -> Child:
+    """The recorder of ``out_dir``, started, and ready unless not ``wait`` (then :meth:`Child.wait_ready` with
+    :data:`READY_TIMEOUT` later: it reads the files from their start, whenever it comes up); ``HilError`` if it
+    does not come up."""
     child = Child("recorder", recorder_command(out_dir, live), out_dir / "recorder.log", echo)
     child.ready_line = READY
     child.start(env)
-    child.wait_ready(READY_TIMEOUT)
+    if wait:
+        child.wait_ready(READY_TIMEOUT)
     return child
+
+
+def stop_recorder(recorder: Child, log: Callable[[str], None]) -> int | None:
+    """Stop ``recorder`` (it reads the files' last rows, then finishes run.mcap); a line if it failed."""
+    code = recorder.stop(signal.SIGINT)
+    if code not in (0, None):
+        log(f"recorder ended with exit code {code} (see {recorder.log_path}): run.mcap may be incomplete")
+    return code
 
 
 TRACKING = np.dtype([("cycle", "<i8"), ("k", "<i8"), ("t", "<f8"), ("r", "<f8"), ("y", "<f8"), ("e", "<f8")])
