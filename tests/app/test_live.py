@@ -170,3 +170,16 @@ def test_flexrt_replay_serves_a_recording_to_a_foxglove_client_at_its_speed(tmp_
                                                                rows["sample_to_command_us"][i])
         assert int(m["log_time"]) == 1_800_000_000_000_000_000 + i * 1_000_000
     assert took >= 2.0 + 4.0 / 4 - 0.1  # paced: the 4 s at 4 x real time took their second
+
+
+@pytest.mark.parametrize("args, says", [
+    (["{tmp}/nothing"], "no run.mcap"),
+    (["{tmp}", "--speed", "0"], "--speed: 0 is not a positive factor"),
+    (["{tmp}", "--port", "70000"], "port 70000 is not a TCP port"),
+])
+def test_replay_bad_input_is_one_line(tmp_path: Path, args: list[str], says: str) -> None:
+    writer = mcaprun.RunWriter(tmp_path / mcaprun.FILE, {}, None)
+    writer.close()
+    r = subprocess.run([sys.executable, "-m", "flexrt", "replay", *(a.format(tmp=tmp_path) for a in args)], cwd=ROOT,
+                       env=env(), capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stdout == "" and r.stderr.count("\n") == 1 and says in r.stderr, r

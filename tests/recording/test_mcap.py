@@ -212,3 +212,22 @@ def test_a_full_disk_stops_the_recording_in_one_line_and_the_recorder_goes_on(tm
     run = mcaprun.read_run(tmp_path / "run.mcap")
     got = run.rows.get("/records", np.zeros(0, ROW))
     assert 0 < len(got) < 3000 and got.tobytes() == rows[: len(got)].tobytes()
+
+
+def test_a_simulation_writes_its_samples_to_run_mcap(tmp_path: Path) -> None:
+    """``flexrt sim``'s run.mcap: a /sim/<controller> channel per controller, its samples equal to the trace."""
+
+    from flexrt.commands.sim import _write_mcap
+    from flexrt.config import load_config
+    from flexrt.sim.closed_loop import TRACE_FIELDS, simulate
+
+    cfg = load_config(ROOT / "config" / "default.yaml")
+    name = next(iter(cfg.controllers))
+    tr = simulate(cfg, name)
+    _write_mcap(cfg, tmp_path, [tr])
+    with open(tmp_path / "run.mcap", "rb") as f:
+        decoded = [(c.topic, m) for _, c, _, m in make_reader(f, decoder_factories=[DecoderFactory()])
+                   .iter_decoded_messages()]
+    assert {t for t, _ in decoded} == {f"/sim/{name}"} and len(decoded) == tr.n
+    for field in TRACE_FIELDS:
+        assert np.array_equal([getattr(m, field) for _, m in decoded], tr[field], equal_nan=True), field
