@@ -163,16 +163,18 @@ def soak(out: Path, duration: float) -> int:
                   f"run.mcap {samples[-1][3] / 1e6:.1f} MB", flush=True)
     client.wait(60)
     a = np.array([s for s in samples if np.isfinite(s[1]) and np.isfinite(s[3])])
-    if len(a) < 70:
-        print("bench_live: the soak bench ended before 70 s of samples:\n" + "".join(text)[-2000:])
+    if len(a) < 20:
+        print("bench_live: the soak bench ended before 20 s of samples:\n" + "".join(text)[-2000:])
         return 1
-    after = a[a[:, 0] >= 60.0]
+    base = min(60.0, 0.25 * a[-1, 0])  # the RSS after the first minute (a shorter bench: its first quarter)
+    after = a[a[:, 0] >= base]
     slope, icpt = np.polyfit(a[:, 0], a[:, 3], 1)
     dev = np.max(np.abs(a[:, 3] - (slope * a[:, 0] + icpt)))
+    end = "".join(text).strip().splitlines()[-1] if proc.returncode else "completed"
     print(f"soak {duration:g} s with --live and a client (exit {proc.returncode}): controller RSS "
-          f"{after[0, 1]:.1f} MB at 1 min -> {after[-1, 1]:.1f} MB at {after[-1, 0]:.0f} s "
+          f"{after[0, 1]:.1f} MB at {after[0, 0]:.0f} s -> {after[-1, 1]:.1f} MB at {after[-1, 0]:.0f} s "
           f"({after[-1, 1] - after[0, 1]:+.1f} MB), recorder {after[0, 2]:.1f} -> {after[-1, 2]:.1f} MB; run.mcap "
-          f"grows {slope / 1e3:.0f} kB/s, at most {dev / 1e3:.0f} kB off a straight line")
+          f"grows {slope / 1e3:.0f} kB/s, at most {dev / 1e3:.0f} kB off a straight line ({end})")
     return 0
 
 
