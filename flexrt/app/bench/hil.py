@@ -6,11 +6,12 @@ Flow of :func:`run_hil`:
 2. the bus log ``DIR/bus.log`` (candump -L, every frame, bring-up SDO included): on the embedded loopback server it
    is written inside the server process (:mod:`flexrt.bus.loopback`; no extra websocket client, which would slow
    every frame's fan-out); on socketcan and configured buses by a ``can.Logger`` on a Bus of its own here;
-3. start the emulator ``python -m emulator CONFIG --interface I --channel C --record DIR/plant.npz [--clock M]``
-   and wait for its ``flexrt-emulator: ready`` line;
+3. start the recorder (``DIR/run.mcap`` from the streams and the bus log as they grow, and with ``--live`` the live
+   view: :mod:`flexrt.app.bench.recording`), and the emulator ``python -m emulator CONFIG --interface I --channel C
+   --record DIR/plant.npz [--clock M]``, and wait for their ready lines;
 4. start the controller ``python -m flexrt run CONFIG --out DIR --interface I --channel C --duration S`` and wait;
-5. stop everything (controller, emulator: SIGINT to the process group, then SIGTERM/SIGKILL after timeouts; the
-   logger; the server), on every path including Ctrl-C: no orphan processes;
+5. stop everything (controller, emulator, then the recorder, which finishes run.mcap: SIGINT to the process group,
+   then SIGTERM/SIGKILL after timeouts; the logger; the server), on every path including Ctrl-C: no orphan processes;
 6. ``timing.png`` from the records, and :func:`finish_run_folder` (the offline simulation beside the bench run).
 
 Every child runs in its own process group (``start_new_session``) with its output in ``DIR/<name>.log``, and dies
