@@ -18,7 +18,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from flexrt.errors import FlexrtError
 
 # Subcommand modules under flexrt.commands, each with register(subparsers)
-COMMANDS = ("init", "sim", "check", "identify", "tune", "run", "hil", "vcan", "probe", "recover", "faults")
+COMMANDS = ("init", "sim", "check", "identify", "tune", "run", "hil", "vcan", "probe", "recover", "faults",
+            "replay")
 
 
 class OneLineParser(argparse.ArgumentParser):

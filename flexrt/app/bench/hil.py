@@ -6,11 +6,12 @@ Flow of :func:`run_hil`:
 2. the bus log ``DIR/bus.log`` (candump -L, every frame, bring-up SDO included): on the embedded loopback server it
    is written inside the server process (:mod:`flexrt.bus.loopback`; no extra websocket client, which would slow
    every frame's fan-out); on socketcan and configured buses by a ``can.Logger`` on a Bus of its own here;
-3. start the emulator ``python -m emulator CONFIG --interface I --channel C --record DIR/plant.npz [--clock M]``
-   and wait for its ``flexrt-emulator: ready`` line;
+3. start the recorder (``DIR/run.mcap`` from the streams and the bus log as they grow, and with ``--live`` the live
+   view: :mod:`flexrt.app.bench.recording`), and the emulator ``python -m emulator CONFIG --interface I --channel C
+   --record DIR/plant.npz [--clock M]``, and wait for their ready lines;
 4. start the controller ``python -m flexrt run CONFIG --out DIR --interface I --channel C --duration S`` and wait;
-5. stop everything (controller, emulator: SIGINT to the process group, then SIGTERM/SIGKILL after timeouts; the
-   logger; the server), on every path including Ctrl-C: no orphan processes;
+5. stop everything (controller, emulator, then the recorder, which finishes run.mcap: SIGINT to the process group,
+   then SIGTERM/SIGKILL after timeouts; the logger; the server), on every path including Ctrl-C: no orphan processes;
 6. ``timing.png`` from the records, and :func:`finish_run_folder` (the offline simulation beside the bench run).
 
 Every child runs in its own process group (``start_new_session``) with its output in ``DIR/<name>.log``, and dies
@@ -45,6 +46,8 @@ from typing import Any, Protocol
 
 import yaml
 
+from flexrt.app.bench.recording import READY_TIMEOUT as RECORDER_READY_TIMEOUT
+from flexrt.app.bench.recording import check_live_port, start_recorder, stop_recorder
 from flexrt.app.bench.recover import recover_run_folder
 from flexrt.app.bench.report import plot_timing
 from flexrt.app.supervision.claims import bench_claim, bus_claim
@@ -93,7 +96,7 @@ def emulator_command(config: Path, interface: str, channel: str | None, record: 
 def controller_command(config: Path, out_dir: Path, interface: str, channel: str | None, duration: float,
                        extra: tuple[str, ...] = ()) -> list[str]:
     cmd = [sys.executable, "-m", "flexrt", "run", str(config), "--out", str(out_dir), "--interface", interface,
-           "--duration", repr(duration), *extra]
+           "--duration", repr(duration), "--no-mcap", *extra]  # the bench's recorder writes the run's MCAP
     if channel is not None:
         cmd += ["--channel", channel]
     return cmd
@@ -102,7 +105,8 @@ def controller_command(config: Path, out_dir: Path, interface: str, channel: str
 def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float | None = None,
             clock: str | None = None, time_scale: float | None = None, emulator_cmd: list[str] | None = None,
             log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True,
-            controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None) -> HilResult:
+            controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None,
+            live: int | None = None) -> HilResult:
     """Run emulator + controller on one bus for ``duration`` [s] of control; see the module docstring.
 
     ``clock`` / ``time_scale`` override ``emulator.clock`` / ``hil.time_scale``; the resolved config is written to
@@ -110,7 +114,8 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
     interface/channel are appended as ``--interface I --channel C``. ``report``: the sim-style run folder with
     the offline comparison. ``controller_args``: extra arguments of the controller's ``flexrt run`` (``--excite``:
     the identification excitation instead of the controller). ``watch`` is told the bus and the processes as they
-    come up. Returns exit codes and the run's timing; never leaves a child running.
+    come up. ``live``: serve the live view on that port of 127.0.0.1 (:mod:`flexrt.recording.live`; a taken port is
+    refused before anything runs). Returns exit codes and the run's timing; never leaves a child running.
     """
     out_dir = Path(out_dir)
     log = _one_at_a_time(log)  # the children's echo comes from their output threads: whole lines, never mixed
@@ -120,14 +125,17 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
         hil=dataclasses.replace(cfg.hil, duration=duration,
                                 time_scale=cfg.hil.time_scale if time_scale is None else time_scale))
     cfg = validate(cfg)
+    if live is not None:
+        check_live_port(live)
     with bench_claim() if cfg.realtime.enabled else contextlib.nullcontext():  # BenchBusy: nothing written
         return _run_bench(cfg, out_dir, duration, clock, emulator_cmd, log, echo_children, report, controller_args,
-                          watch)
+                          watch, live)
 
 
 def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None, emulator_cmd: list[str] | None,
                log: Callable[[str], None], echo_children: bool, report: bool,
-               controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None) -> HilResult:
+               controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None,
+               live: int | None = None) -> HilResult:
     import can
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -137,6 +145,7 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
     env = child_env()
     codes: dict[str, int | None] = {}
     children: list[Child] = []
+    recorder: Child | None = None
     echo = (lambda s: log(f"  {s}")) if echo_children else None
     bus_text = ""
     interrupted = False
@@ -172,6 +181,9 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
 
         try:
             stack.enter_context(forwarding_interrupts(forward))
+            # the run's MCAP (and the live view): follows the streams and bus.log from their first byte; comes up
+            # while the emulator does
+            recorder = start_recorder(out_dir, live, env, echo, wait=False)
             emu_cmd = (list(emulator_cmd) + ["--interface", bc.interface] + (["--channel", bc.channel]
                                                                               if bc.channel is not None else [])
                        if emulator_cmd is not None else
@@ -184,6 +196,9 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
                 place_process(emulator.proc.pid, h.emulator_cpu, h.emulator_priority, "emulator", log)
             emulator.wait_ready(READY_TIMEOUT)
             log(f"flexrt hil: emulator ready (pid {emulator.proc.pid})")
+            recorder.wait_ready(RECORDER_READY_TIMEOUT)
+            log(f"flexrt hil: recording {out_dir / 'run.mcap'}"
+                + (f", live view on ws://127.0.0.1:{live}" if live is not None else ""))
             if watch is not None:
                 watch.process_up("emulator", emulator.proc.pid)
             controller = Child("controller", controller_command(config_path, out_dir, bc.interface, bc.channel,
@@ -205,6 +220,8 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
             let_the_drive_react(next((c for c in children if c.name == "controller"), None), cfg, log)
             for child in reversed(children):
                 codes[child.name] = child.stop(signal.SIGINT)
+            if recorder is not None:  # last: it reads what the others flushed, then finishes run.mcap
+                stop_recorder(recorder, lambda s: log(f"flexrt hil: {s}"))
     log("flexrt hil: exit codes " + ", ".join(f"{k} {v}" for k, v in codes.items()))
     for line in recover_run_folder(out_dir):  # a process killed before its .npz: the finished form from its stream
         log(f"flexrt hil: {line}")
