@@ -19,7 +19,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -34,12 +33,10 @@ from flexrt.config import load_config
 from flexrt.master.records import FLAG_MISSED
 from flexrt.protocol import cia301, cia402
 from flexrt.recording import plant
-from flexrt.recording.stream import StreamError, read_stream
+from tests.support.hilproc import CONFIG, ROOT, HilProcess
 
 pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
 
-ROOT = Path(__file__).resolve().parents[2]
-CONFIG = ROOT / "config" / "default.yaml"
 LOSS = 0.2  # [s] the issue allows ~100 ms lost; flushes are every 50 ms, the rest is margin for a busy host
 MCAP_LOSS = 0.1  # [s] the issue's promise for run.mcap: the recorder takes every row the stream had
 KILL_AFTER = 0.5  # [s] of control on disk before the kill
@@ -47,92 +44,23 @@ KILL_CONTROLLER_AFTER = 1.0  # [s]: there design A holds ~0.1 N m (offline: 0.09
 
 
 ATTEMPTS = 3  # benches, when one is stopped by a watchdog (a host stall) before the kill
-BUSY = "another bench is running"
-BUSY_WAIT = 180.0  # [s] a bench of someone else's on this machine: wait for it (one real-time bench at a time)
 
 
-def killed_mid_run(out: Path, victim: str, stream: str, done: Callable[[np.ndarray], bool]) -> tuple[Bench, float]:
+def killed_mid_run(out: Path, victim: str, stream: str,
+                   done: Callable[[np.ndarray], bool]) -> tuple[HilProcess, float]:
     """A bench whose ``victim`` was SIGKILLed once ``stream`` was ``done``, and the kill time [s, monotonic]. A bench
     that a watchdog stopped before (a stall of this busy host) is not what is tested here: it is run again."""
     for _ in range(ATTEMPTS):
-        bench = start_bench(out)
-        if bench.wait_for(stream, done):
-            return bench, bench.kill(victim)
+        bench = HilProcess(out, 2.0)
+        if bench.wait_rows(stream, done, timeout=90.0):
+            pid = bench.pid(victim)
+            assert pid is not None, bench.text
+            time.sleep(random.uniform(0.0, 0.06))  # a random moment of the next flush interval (one was just seen)
+            os.kill(pid, signal.SIGKILL)
+            return bench, time.monotonic()
         bench.finish()
         shutil.rmtree(out, ignore_errors=True)
-    raise AssertionError(f"{ATTEMPTS} benches stopped by themselves before the kill:\n{bench.text}")
-
-
-def start_bench(out: Path) -> Bench:
-    """A bench that got the machine's bench claim (retried while another bench runs)."""
-    end = time.monotonic() + BUSY_WAIT
-    while True:
-        bench = Bench(out)
-        while bench.proc.poll() is None and "flexrt hil: bus" not in bench.text:  # the claim comes before the bus
-            time.sleep(0.05)
-        if bench.proc.poll() is None or BUSY not in bench.text or time.monotonic() > end:
-            return bench
-        bench.finish()
-        time.sleep(2.0)
-
-
-class Bench:
-    """``flexrt hil`` in a subprocess; its output lines collected by a thread, the processes' pids from them."""
-
-    def __init__(self, out: Path) -> None:
-        env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-        self.out = out
-        self.proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration", "2",
-                                      "--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line)
-
-    @property
-    def text(self) -> str:
-        return "".join(self.lines)
-
-    def pid(self, who: str) -> int | None:
-        m = re.search(rf"{who} (?:ready|started) \(pid (\d+)\)", self.text)
-        return int(m.group(1)) if m else None
-
-    def wait_for(self, stream: str, done: Callable[[np.ndarray], bool], timeout: float = 90.0) -> bool:
-        """Until the rows of ``stream`` on disk are ``done``: True; False if the bench ended by itself before."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if self.proc.poll() is not None:
-                return False
-            try:
-                s = read_stream(self.out / stream)
-                if len(s.rows) and done(s.rows):
-                    return True
-            except (StreamError, FileNotFoundError):
-                pass
-            time.sleep(0.01)
-        raise AssertionError(f"{stream} never showed the control wanted:\n{self.text}")
-
-    def kill(self, who: str) -> float:
-        """SIGKILL ``who`` at a random moment of the next flush interval (the wait saw a flush just now)."""
-        pid = self.pid(who)
-        assert pid is not None, self.text
-        time.sleep(random.uniform(0.0, 0.06))
-        os.kill(pid, signal.SIGKILL)
-        return time.monotonic()
-
-    def finish(self) -> int:
-        try:
-            code = self.proc.wait(120)
-        finally:
-            if self.proc.poll() is None:
-                self.proc.kill()
-        self._reader.join(5)
-        return code
+    raise AssertionError(f"{ATTEMPTS} benches stopped by themselves before the kill:\n{bench.text}{bench.err}")
 
 
 def npz(path: Path) -> dict[str, np.ndarray]:
@@ -146,7 +74,7 @@ def test_sigkill_of_the_controller_leaves_its_records_and_the_drives_watchdog_ra
     bench, killed = killed_mid_run(out, "controller", "records.stream",
                                    lambda r: r["k"].max() * cfg.period >= KILL_CONTROLLER_AFTER)
     code = bench.finish()
-    text = bench.text
+    text = bench.text + bench.err
     assert code != 0 and "Traceback" not in text, text
     assert re.search(r"records\.npz missing .*: recovered from run\.mcap, \d+ rows to t = ", text), text
     assert "controller was killed (SIGKILL)" in text
@@ -209,7 +137,7 @@ def test_sigkill_of_the_emulator_leaves_its_plant_rows(tmp_path: Path) -> None:
 
     bench, killed = killed_mid_run(out, "emulator", "plant.stream", half_a_second)
     code = bench.finish()
-    text = bench.text
+    text = bench.text + bench.err
     assert code != 0 and "Traceback" not in text, text
     assert re.search(r"plant\.npz missing .*: recovered from run\.mcap, \d+ rows to t = ", text), text
     for name in ("records.npz", "timing.json", "plant.npz", "metrics.json"):

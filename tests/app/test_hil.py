@@ -23,19 +23,12 @@ from flexrt.errors import BusError
 from flexrt.master.records import ROW
 from flexrt.recording import mcaprun
 from tests.support.config import make_config
+from tests.support.hilproc import HilProcess, pid_alive
 from tests.support.pd import PdStep
 
 pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def test_open_bus_errors_are_one_line() -> None:
@@ -62,8 +55,7 @@ def test_auto_resolves_to_a_loopback_server_and_stops_it() -> None:
         assert m is not None and m.arbitration_id == 0x123
         a.shutdown()
         b.shutdown()
-    assert not _alive(pid) or subprocess.run(["ps", "-o", "stat=", "-p", str(pid)], capture_output=True,
-                                             text=True).stdout.strip().startswith("Z")
+    assert not pid_alive(pid)  # gone, or a zombie: ended
 
 
 def test_run_across_processes_through_the_loopback_bus(tmp_path: Path) -> None:
@@ -136,7 +128,7 @@ def test_hil_never_leaves_a_child_behind(tmp_path: Path, monkeypatch: pytest.Mon
     with pytest.raises(hil.HilError, match=r"emulator not ready after 1 s"):
         hil.run_hil(cfg, ROOT / "config" / "default.yaml", tmp_path, duration=1.0, echo_children=False,
                     emulator_cmd=[sys.executable, "-c", "import time; time.sleep(60)"], log=lambda s: None)
-    assert pids and not any(_alive(p) for p in pids)
+    assert pids and not any(pid_alive(p) for p in pids)
 
 
 def test_hil_real_time_run(tmp_path: Path) -> None:
@@ -177,33 +169,22 @@ def test_hil_real_time_run(tmp_path: Path) -> None:
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
 def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Path, signame: str) -> None:
     """SIGINT to `flexrt hil` mid-run (what Ctrl-C in a terminal sends), or SIGTERM (`kill`): exit 130 with one
-    line, no traceback,
-    no process left; the controller's stop sequence ran (torque 0, then 0x06 and 0x00) and the run folder holds
-    the records and the comparison with the offline simulation of what was run."""
+    line, no traceback, no process left; the controller's stop sequence ran (torque 0, then 0x06 and 0x00) and the
+    run folder holds the records and the comparison with the offline simulation of what was run."""
     import re
     import signal
-    import time
 
     out = tmp_path / "run"
-    env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(ROOT / "config" / "default.yaml"),
-                             "--duration", "20", "--out", str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    lines: list[str] = []
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        lines.append(line)
-        if "controller started" in line:
-            break
-    time.sleep(2.5)  # bring-up (~0.5 s), then control
-    proc.send_signal(getattr(signal, signame))
-    rest, err = proc.communicate(timeout=60)
-    text = "".join(lines) + rest
+    bench = HilProcess(out, 20.0)
+    assert bench.in_control(1.0), bench.text + bench.err
+    bench.proc.send_signal(getattr(signal, signame))
+    bench.finish(60)
+    proc, text, err = bench.proc, bench.text, bench.err
     assert proc.returncode == 130, (text, err)
     assert "Traceback" not in err and "Traceback" not in text
     assert err.strip().splitlines()[-1].startswith("flexrt hil: interrupted; stopped by SIGINT")
     pids = [int(p) for p in re.findall(r"pid (\d+)", text)]
-    assert len(pids) >= 2 and not any(_alive(p) for p in pids)  # bus server, emulator, controller
+    assert len(pids) >= 2 and not any(pid_alive(p) for p in pids)  # bus server, emulator, controller
     rec = np.load(out / "records.npz")
     ctl = rec["k"] >= 0
     assert 500 < ctl.sum() < 19000

@@ -24,9 +24,8 @@ import pytest
 
 from flexrt.master.records import ROW
 from flexrt.recording import live, mcaprun
+from tests.support.hilproc import CONFIG, ROOT, HilProcess
 
-ROOT = Path(__file__).resolve().parents[2]
-CONFIG = ROOT / "config" / "default.yaml"
 CLIENT = ROOT / "tests" / "support" / "foxglove" / "client.js"
 NODE_MODULES = ROOT / "build" / "foxglove" / "node_modules"
 
@@ -48,12 +47,6 @@ def client(port: int, out: Path, *extra: str) -> subprocess.Popen:
                             env=env(), stderr=subprocess.PIPE, text=True)
 
 
-def hil(out: Path, port: int, duration: float = 3.0) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration", repr(duration),
-                             "--live", str(port), "--out", str(out)], cwd=ROOT, env=env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-
-
 def received(path: Path) -> dict[str, list[dict]]:
     out: dict[str, list[dict]] = {}
     for line in path.read_text().splitlines():
@@ -73,24 +66,18 @@ def test_a_foxglove_client_watches_a_bench_and_gets_the_records(tmp_path: Path) 
     port = free_port()
     stays, vanishes = client(port, tmp_path / "stays.jsonl"), client(port, tmp_path / "vanishes.jsonl",
                                                                      "--vanish-after", "0.5")
-    bench = hil(tmp_path / "run", port, duration=6.0)  # long enough for the second bench to start meanwhile
+    bench = HilProcess(tmp_path / "run", 6.0, "--live", str(port))  # long enough for a second bench meanwhile
     try:
-        lines: list[str] = []
-        assert bench.stdout is not None
-        for line in bench.stdout:
-            lines.append(line)
-            if "controller started" in line:
-                break
+        assert bench.wait_line("controller started"), bench.text + bench.err
         second = subprocess.run([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration", "1", "--live",
                                  str(port), "--out", str(tmp_path / "second")], cwd=ROOT, env=env(),
                                 capture_output=True, text=True, timeout=120)
-        lines += bench.stdout.readlines()
-        code = bench.wait(120)
+        code = bench.finish()
     finally:
-        for p in (bench, stays, vanishes):
+        for p in (bench.proc, stays, vanishes):
             if p.poll() is None:
                 p.kill()
-    text = "".join(lines)
+    text = bench.text + bench.err
     # the second live bench on the port: one line, exit 2, nothing run
     assert second.returncode == 2 and second.stdout == "" and "Traceback" not in second.stderr, second
     assert len(second.stderr.strip().splitlines()) == 1 and f"127.0.0.1:{port} is taken" in second.stderr

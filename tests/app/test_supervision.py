@@ -25,24 +25,12 @@ from flexrt.app.supervision.stalls import controller_stall, explain_stop
 from flexrt.errors import BusError
 from flexrt.master.records import FLAG_STOPPING
 from flexrt.rt.process import CPU_RESUME_LATENCY
+from tests.support.config import ROOT
+from tests.support.hilproc import CONFIG, ENV, PIDS, HilProcess, pid_alive
 
 pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
 
-ROOT = Path(__file__).resolve().parents[2]
-CONFIG = ROOT / "config" / "default.yaml"
-ENV = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
 NODE = 1  # drive.node_id of config/default.yaml
-BUSY_WAIT = 300.0  # [s] a bench of someone else's on this machine is waited for this long
-
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (ProcessLookupError, OSError):
-        return False
-    return state != "Z"  # a zombie has ended; its new parent reaps it
 
 
 def _descendants(pid: int) -> set[int]:
@@ -75,55 +63,6 @@ def _fallback_handlers() -> Iterator[None]:
 def _nothing_in(folder: Path) -> bool:
     """No such folder, or an empty one (the command may create its output folder before the bench refuses)."""
     return not folder.exists() or not any(folder.iterdir())
-
-
-class Bench:
-    """`flexrt hil config/default.yaml` as a user starts it; its output lines, read up to the controller's start."""
-
-    def __init__(self, out: Path, duration: float = 20.0, *extra: str) -> None:
-        end = time.monotonic() + BUSY_WAIT
-        while True:
-            self.proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration",
-                                          repr(duration), "--out", str(out), *extra], cwd=ROOT, env=ENV,
-                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            self.lines: list[str] = []
-            assert self.proc.stdout is not None and self.proc.stderr is not None
-            for line in self.proc.stdout:
-                self.lines.append(line)
-                if "controller started" in line:
-                    break
-            text = "".join(self.lines)
-            if "controller started" in text:
-                break
-            err = self.proc.stderr.read()
-            self.proc.wait(10)
-            # another bench on this machine (someone else's test): the lock says so; wait for it, as a user would
-            assert "another bench is running" in err and time.monotonic() < end, (text, err)
-            time.sleep(1.0)
-        patterns = {"hub": r"pid (\d+)\)\n", "emulator": r"ready \(pid (\d+)",
-                    "controller": r"controller started \(pid (\d+)"}
-        self.pid = {name: int(m.group(1)) for name, pat in patterns.items() if (m := re.search(pat, text))}
-
-    def in_control(self, after: float = 0.5) -> None:
-        """Read the output on until the drive is up (a busy host may still be importing at a fixed delay), then
-        ``after`` [s] more of control."""
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line)
-            if "flexrt run: drive node" in line:
-                break
-        time.sleep(after)
-
-    def running(self) -> bool:
-        """Still running (else the bench ended by itself before the test acted: its output says why)."""
-        if self.proc.poll() is None and all(_alive(p) for p in self.pid.values()):
-            return True
-        code, text, err = self.finish()
-        pytest.fail(f"the bench ended before the test acted (exit {code}): {err or text}")
-
-    def finish(self, timeout: float = 90.0) -> tuple[int, str, str]:
-        rest, err = self.proc.communicate(timeout=timeout)
-        return self.proc.returncode, "".join(self.lines) + rest, err
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
@@ -212,12 +151,11 @@ def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
     delays = []
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         out = tmp_path / sig.name
-        bench = Bench(out)
-        bench.in_control(1.0)
-        assert bench.running()
+        bench = HilProcess(out)
+        assert bench.in_control(1.0) and bench.alive(), bench.text + bench.err
         t_signal = time.time()
         bench.proc.send_signal(sig)
-        code, text, err = bench.finish()
+        code, text, err = bench.finish(), bench.text, bench.err
         assert code == 130, (sig.name, text, err)
         assert "Traceback" not in text + err and err.strip().splitlines()[-1].startswith("flexrt hil: interrupted")
         zero = torque_zero_after(out / "bus.log", NODE, t_signal)
@@ -237,17 +175,17 @@ def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: 
     qos = Path(CPU_RESUME_LATENCY.format(0))
     before = qos.read_text() if qos.exists() else None
     out = tmp_path / "run"
-    bench = Bench(out)
-    bench.in_control(1.0)
-    assert bench.running()
+    bench = HilProcess(out)
+    assert bench.in_control(1.0) and bench.alive(), bench.text + bench.err
     children = _descendants(bench.proc.pid)
-    assert set(bench.pid.values()) <= children and len(children) >= 3, (bench.pid, children)
+    pids = {who: bench.pid(who) for who in PIDS}
+    assert set(pids.values()) <= children and len(children) >= 3, (pids, children)
     bench.proc.kill()
     bench.proc.wait(10)
     end = time.monotonic() + 5.0
-    while time.monotonic() < end and any(_alive(p) for p in children):
+    while time.monotonic() < end and any(pid_alive(p) for p in children):
         time.sleep(0.05)
-    assert not [p for p in children if _alive(p)]
+    assert not [p for p in children if pid_alive(p)]
     if before is not None:
         assert qos.read_text() == before
     # the controller's own exit path ran to its end: its stop sequence (torque 0) is in records.npz, timing.json
@@ -262,13 +200,14 @@ def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: 
 def test_a_second_bench_refuses_and_the_first_runs_on(tmp_path: Path) -> None:
     """While a bench runs, a second `flexrt hil` and a `flexrt run` on the first one's bus refuse in one line
     naming the first's pid, exit 2, and write nothing; the first completes undisturbed."""
-    first = Bench(tmp_path / "first", 4.0)
+    first = HilProcess(tmp_path / "first", 4.0)
+    assert first.wait_line("controller started"), first.text + first.err
     second = subprocess.run([sys.executable, "-m", "flexrt", "hil", str(CONFIG), "--duration", "1", "--out",
                              str(tmp_path / "second")], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
     assert second.returncode == 2, (second.stdout, second.stderr)
     assert second.stderr.count("\n") == 1 and f"pid {first.proc.pid}" in second.stderr, second.stderr
     assert _nothing_in(tmp_path / "second")
-    url = re.search(r"bus (remote:)?(ws://[0-9.:]+/)", "".join(first.lines))
+    url = re.search(r"bus (remote:)?(ws://[0-9.:]+/)", first.text)
     assert url is not None
     master = subprocess.run([sys.executable, "-m", "flexrt", "run", str(CONFIG), "--interface", "remote",
                              "--channel", url.group(2), "--duration", "1", "--out", str(tmp_path / "master")],
@@ -276,8 +215,7 @@ def test_a_second_bench_refuses_and_the_first_runs_on(tmp_path: Path) -> None:
     assert master.returncode == 2, (master.stdout, master.stderr)
     assert master.stderr.count("\n") == 1 and f"pid {first.proc.pid}" in master.stderr, master.stderr
     assert _nothing_in(tmp_path / "master")
-    code, text, err = first.finish()
-    assert code == 0, (text, err)
+    assert first.finish() == 0, (first.text, first.err)
     timing = json.loads((tmp_path / "first" / "timing.json").read_text())
     assert timing["completed"] and timing["cycles"] + timing["skipped_periods"] == 4000
 
@@ -286,11 +224,11 @@ def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(t
     """The embedded hub killed under a running controller: the controller exits with BusError's code in one line
     (no traceback anywhere in the bench's output), after writing records.npz and timing.json."""
     out = tmp_path / "run"
-    bench = Bench(out)
-    bench.in_control(1.0)
-    assert bench.running()
-    os.kill(bench.pid["hub"], signal.SIGKILL)
-    code, text, err = bench.finish()
+    bench = HilProcess(out)
+    assert bench.in_control(1.0) and bench.alive(), bench.text + bench.err
+    os.kill(bench.pid("hub"), signal.SIGKILL)
+    bench.finish()
+    text, err = bench.text, bench.err
     assert "Traceback" not in text + err + (out / "controller.log").read_text()
     assert f"controller {BusError.exit_code}" in text, text
     lines = err.strip().splitlines()
@@ -307,17 +245,18 @@ def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
     drive's would, and the one-line message says it was a host stall, how long, and that both processes were
     frozen."""
     out = tmp_path / "run"
-    bench = Bench(out)
-    bench.in_control(1.0)
-    assert bench.running()
-    for p in bench.pid.values():
+    bench = HilProcess(out)
+    assert bench.in_control(1.0) and bench.alive(), bench.text + bench.err
+    pids = {who: bench.pid(who) for who in PIDS}
+    for p in pids.values():
         os.kill(p, signal.SIGSTOP)
-    time.sleep(0.060)
+    time.sleep(0.060)  # the stall itself
     for name in ("hub", "emulator"):
-        os.kill(bench.pid[name], signal.SIGCONT)
+        os.kill(pids[name], signal.SIGCONT)
     time.sleep(0.020)  # time for the drive to take its turn first, on a busy host too
-    os.kill(bench.pid["controller"], signal.SIGCONT)
-    code, text, err = bench.finish()
+    os.kill(pids["controller"], signal.SIGCONT)
+    bench.finish()
+    text, err = bench.text, bench.err
     m = re.search(r"host stall of (\d+) ms at t=([0-9.]+) s: both processes were frozen; see README 'Real-time' "
                   r"\(EMCY from drive node 1: code 0x8250", err)
     assert m is not None, (text, err)
