@@ -84,6 +84,19 @@ class BenchWatcher(Protocol):
     def process_up(self, name: str, pid: int) -> None: ...  # "emulator" (listening), then "controller" (started)
 
 
+class Unwatched:
+    """The bench with nobody beside it: told everything, does nothing."""
+
+    def bus_up(self, bus: BusConfig, server_pid: int | None) -> None:
+        pass
+
+    def process_up(self, name: str, pid: int) -> None:
+        pass
+
+
+UNWATCHED = Unwatched()
+
+
 def emulator_command(config: Path, interface: str, channel: str | None, record: Path, clock: str | None) -> list[str]:
     cmd = [sys.executable, "-m", "emulator", str(config), "--interface", interface, "--record", str(record)]
     if channel is not None:
@@ -105,7 +118,7 @@ def controller_command(config: Path, out_dir: Path, interface: str, channel: str
 def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float | None = None,
             clock: str | None = None, time_scale: float | None = None, emulator_cmd: list[str] | None = None,
             log: Callable[[str], None] = print, echo_children: bool = True, report: bool = True,
-            controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None,
+            controller_args: tuple[str, ...] = (), watch: BenchWatcher = UNWATCHED,
             live: int | None = None) -> HilResult:
     """Run emulator + controller on one bus for ``duration`` [s] of control; see the module docstring.
 
@@ -134,7 +147,7 @@ def run_hil(cfg: RunConfig, config_path: Path, out_dir: Path, *, duration: float
 
 def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None, emulator_cmd: list[str] | None,
                log: Callable[[str], None], echo_children: bool, report: bool,
-               controller_args: tuple[str, ...] = (), watch: BenchWatcher | None = None,
+               controller_args: tuple[str, ...] = (), watch: BenchWatcher = UNWATCHED,
                live: int | None = None) -> HilResult:
     import can
 
@@ -155,8 +168,7 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
         bus_text = resolved.description
         stack.enter_context(bus_claim(resolved.config))  # the controller, our child, runs under it
         log(f"flexrt hil: bus {bus_text}")
-        if watch is not None:
-            watch.bus_up(resolved.config, resolved.server.pid if resolved.server is not None else None)
+        watch.bus_up(resolved.config, resolved.server.pid if resolved.server is not None else None)
         h = cfg.realtime
         if h.enabled and h.poll_cpus and cfg.hil.time_scale == 1.0:  # slow motion has no microseconds to win
             polling = stack.enter_context(polling_idle(h.poll_cpus, lambda s: log(f"flexrt hil: {s}")))
@@ -199,16 +211,14 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
             recorder.wait_ready(RECORDER_READY_TIMEOUT)
             log(f"flexrt hil: recording {out_dir / 'run.mcap'}"
                 + (f", live view on ws://127.0.0.1:{live}" if live is not None else ""))
-            if watch is not None:
-                watch.process_up("emulator", emulator.proc.pid)
+            watch.process_up("emulator", emulator.proc.pid)
             controller = Child("controller", controller_command(config_path, out_dir, bc.interface, bc.channel,
                                                                 duration, controller_args),
                                out_dir / "controller.log", echo)
             children.append(controller)
             controller.start(env)
             log(f"flexrt hil: controller started (pid {controller.proc.pid}), {duration:g} s of control")
-            if watch is not None:
-                watch.process_up("controller", controller.proc.pid)
+            watch.process_up("controller", controller.proc.pid)
             code = controller.wait(duration * cfg.hil.time_scale + BRINGUP_MARGIN)
             if code is None:
                 log("flexrt hil: controller did not finish in time; stopping it")
