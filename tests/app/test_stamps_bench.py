@@ -22,8 +22,8 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_the_stamps_give_the_drives_latch_instant(tmp_path: Path, source: str, layout: str) -> None:
     """2 s of the default bench with ``sensing.timestamps`` ``sync_echo`` (the SYNC echo's bus stamp) or ``drive``
     (the emulated drive's 0x1013 in TPDO2): the offsets the step used match the true latch's offsets from the grid
-    (measured: ~1 us std; 20 us at the 95th percentile is a loaded host's margin), the send stamp is the worse source (it misses the bus's
-    path), and the run completes."""
+    (measured: ~1 us std; 20 us at the 95th percentile is a loaded host's margin), the send stamp is the worse
+    source (it misses the bus's path), and the run completes."""
     cfg_path = ROOT / "config" / "default.yaml"
     base = load_config(cfg_path)
     cfg = dataclasses.replace(base, sensing=dataclasses.replace(base.sensing, timestamps=source),
