@@ -24,9 +24,16 @@ logger = logging.getLogger(__name__)
 
 
 def _cell(text: str) -> str:
-    """Plain text as one reST table cell: markup characters escaped (a word ending in ``_`` is no reference)."""
+    """Text as one reST table cell: its ``literals`` kept as literals, every other markup character escaped (a word
+    ending in ``_`` is no reference)."""
+    parts = re.split(r"(``[^`]+``)", text)
+    return "".join(part if part.startswith("``") and part.endswith("``") and len(part) > 4 else _escaped(part)
+                   for part in parts) or " "
+
+
+def _escaped(text: str) -> str:
     text = text.replace("\\", "\\\\").replace("|", "\\|").replace("*", "\\*").replace("`", "\\`")
-    return re.sub(r"_(?=\W|$)", r"\\_", text) or " "
+    return re.sub(r"_(?=\W|$)", r"\\_", text)
 
 
 def _list_table(header: list[str], rows: list[list[str]], widths: str) -> list[str]:
