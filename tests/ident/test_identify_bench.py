@@ -46,7 +46,8 @@ def _config(root: Path, tmp: Path, perturbation: dict[str, float], **identify_kw
 
 
 def _identify(cfg, path: Path, out: Path) -> dict:
-    """identify(), again after a run a host stall cut short (the reason is in run_error). However much it fitted:
+    """identify(), again after a run a host stall cut short (the reason is in run_error) or thinned by missing more
+    than :data:`MISSED_SHARE` of its samples (the run's own count). However much it fitted:
     CI saw one stopped after 4 s or more whose fit was honest (I, K, MgL 12-13 % off with 12 % std, so not
     "identified") but short of the tolerance this test holds a full run to."""
     for attempt in range(ATTEMPTS):
@@ -56,9 +57,21 @@ def _identify(cfg, path: Path, out: Path) -> dict:
             if attempt + 1 < ATTEMPTS and data_lost(str(e), "emulator"):  # identify's own re-runs did not suffice
                 continue
             raise
-        if res.run_error is None or not data_lost(res.run_error, "emulator"):
+        if res.run_error is not None and data_lost(res.run_error, "emulator"):
+            continue
+        if _missed_share(res.summary) <= MISSED_SHARE:
             return res.summary
     return res.summary
+
+
+MISSED_SHARE = 0.01  # a run that missed more of its samples than this was thinned by the host, not by identify
+
+
+def _missed_share(summary: dict) -> float:
+    """The share of the excitation's samples the run itself reports missed (a busy host's gaps: CI saw 1.7 % in a
+    completed run, its fit 3.6-4 % off where clean runs are within 3 %)."""
+    ex = summary["excitation"]
+    return summary["missed_samples"] / max(1.0, ex["seconds_used"] * ex["rate_hz"])
 
 
 def _longest(tmp: Path, name: str) -> Path:
