@@ -31,7 +31,10 @@ def test_the_stamps_give_the_drives_latch_instant(tmp_path: Path, source: str, l
                               emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200),
                               hil=dataclasses.replace(base.hil, controller="design_a"),  # rides out 100 coasted samples
                               # a loaded host's stalls: not ours
-                              supervision=dataclasses.replace(base.supervision, max_missed=200))
+                              # (and the start-up transient's following error after such a stall: what this
+                              # test measures is the stamps)
+                              supervision=dataclasses.replace(base.supervision, max_missed=200,
+                                                              max_following_error=None))
     out = tmp_path / "run"
     res = hil.run_hil(cfg, cfg_path, out, duration=2.0, log=lambda s: None, echo_children=False)
     assert res.exit_codes == {"emulator": 0, "controller": 0}, res.controller_error
