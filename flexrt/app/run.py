@@ -160,7 +160,8 @@ def execute(cfg: RunConfig, out_dir: Path, *, duration: float | None = None, bus
             notes.append(f"clean-up: {_one_line(e) or type(e).__name__}")
     if isinstance(error, BenchBusy):
         raise error
-    error, stops = name_the_cause(cfg, loop, error, first_deadline, gone, stopped_at)
+    hub = resolved is not None and resolved.config.interface == "remote"
+    error, stops = name_the_cause(cfg, loop, error, first_deadline, gone, stopped_at, hub)
     if loop is not None and loop.records.stream_error:
         notes.append(f"flight recorder stopped: {loop.records.stream_error}")
     if info is None and session is not None:  # bring-up failed: what it had skipped so far

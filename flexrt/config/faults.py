@@ -121,7 +121,8 @@ class SignalFault:
     """A signal to one of the bench's processes; after SIGSTOP, SIGCONT ``resume_after`` [s] later (None: never,
     the supervisor then ends the frozen process with SIGKILL when the row ends)."""
 
-    process: Literal["controller", "emulator"] = "controller"  #: the process that receives the signal
+    #: the process that receives the signal (bus: the embedded loopback hub of ``flexrt hil``)
+    process: Literal["controller", "emulator", "bus"] = "controller"
     signal: Literal["SIGKILL", "SIGSTOP"] = "SIGKILL"  #: the signal sent
     resume_after: float | None = 0.2  #: [s] SIGSTOP: SIGCONT this long after; null: never
 

@@ -34,6 +34,12 @@ MISSING = {  # row -> what the controller cannot do (issue 9 item 1: freshness w
 ROWS = standard_rows()
 
 
+def before_its_fault(measured: dict) -> bool:  # type: ignore[type-arg]
+    """The bench ended before its fault took effect (never injected, or the controller's records end before it:
+    a signal to the emulator still goes out after that)."""
+    return not measured["injected"] or (measured.get("records_end_before_fault_ms") or 0.0) > 0.0
+
+
 @pytest.mark.parametrize("row", [pytest.param(r, id=r.name, marks=[pytest.mark.xfail(reason=MISSING[r.name],
                                                                                     strict=True)]
                                               if r.name in MISSING else []) for r in ROWS])
@@ -47,7 +53,7 @@ def test_campaign_row(row, tmp_path: Path) -> None:  # type: ignore[no-untyped-d
         # watchdog: on this VM kind the bus needs up to 8+ periods after the stall to deliver fresh samples again (CI,
         # 2026-12-24)
         slow = result["expect"].endswith("rides through") and "samples from drive node" in reaction
-        if not slow and (result["measured"]["injected"] or "host stall" not in reaction):
+        if not slow and (not before_its_fault(result["measured"]) or "host stall" not in reaction):
             break
         # the bench ended before its fault took effect, stopped by the host (a busy CI machine): the row measured
         # nothing, so it runs again; any other end before the fault fails below with its reaction named
@@ -68,7 +74,7 @@ def test_the_command_writes_the_table_and_exits_2_on_a_wrong_row(tmp_path: Path)
         run = subprocess.run([sys.executable, "-m", "flexrt", "faults", str(CONFIG), "--only", "foreign_sdo", "--out",
                               str(out)], capture_output=True, text=True, timeout=120)
         rows = json.loads((out / "faults.json").read_text())["rows"]
-        if rows[0]["measured"]["injected"] or "host stall" not in str(rows[0]["reaction"]):
+        if not before_its_fault(rows[0]["measured"]) or "host stall" not in str(rows[0]["reaction"]):
             break
     assert run.returncode == 0, run.stdout + run.stderr
     assert [r["name"] for r in rows] == ["foreign_sdo"] and rows[0]["verdict"] == "pass"

@@ -23,7 +23,7 @@ from flexrt.errors import BusError
 from flexrt.master.records import ROW
 from flexrt.recording import mcaprun
 from tests.support.config import make_config
-from tests.support.hilproc import HilProcess, pid_alive
+from tests.support.hilproc import in_control_after_stalls, pid_alive
 from tests.support.pd import PdStep
 
 pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
@@ -174,9 +174,8 @@ def test_ctrl_c_on_flexrt_hil_stops_safely_and_keeps_the_run_folder(tmp_path: Pa
     import re
     import signal
 
-    out = tmp_path / "run"
-    bench = HilProcess(out, 20.0)
-    assert bench.in_control(1.0), bench.text + bench.err
+    bench = in_control_after_stalls(tmp_path / "run")
+    out = bench.out
     bench.proc.send_signal(getattr(signal, signame))
     bench.finish(60)
     proc, text, err = bench.proc, bench.text, bench.err

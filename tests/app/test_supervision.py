@@ -21,12 +21,12 @@ import pytest
 
 from benchmarks.stoplatency import torque_zero_after
 from flexrt.app.supervision.interrupts import Terminated, forwarding_interrupts, terminate_interrupts
-from flexrt.app.supervision.stalls import controller_stall, explain_stop
+from flexrt.app.supervision.stalls import BUS_FROZEN, bus_stall, controller_stall, explain_stop, stall_record
 from flexrt.errors import BusError
 from flexrt.master.records import FLAG_STOPPING
 from flexrt.rt.process import CPU_RESUME_LATENCY
 from tests.support.config import ROOT
-from tests.support.hilproc import CONFIG, ENV, PIDS, HilProcess, pid_alive
+from tests.support.hilproc import CONFIG, ENV, PIDS, HilProcess, in_control_after_stalls, pid_alive
 
 pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
 
@@ -144,6 +144,31 @@ def test_a_stall_is_found_in_the_wake_ups_or_inside_the_stopping_cycle() -> None
     assert explain_stop(only_drive, [gap], "following error +0.6 rad") == "following error +0.6 rad"
 
 
+def test_a_bus_stall_is_the_run_of_periods_whose_own_syncs_never_came_back() -> None:
+    """The bus server's side of a host stall, from the records' SYNC echoes (1 kHz, control from cycle 100): the
+    hub echoed every SYNC until cycle 1000, then none for the 21 periods before the stop sequence. A run that
+    never saw an echo (a bus that does not echo), an echo in the last period, or a gap shorter than MIN_STALL is
+    none; a stop with its bus stall keeps who was frozen for the bench's verdict."""
+    rec = _records(1021)
+    rec["sync_echo"] = np.arange(1024, dtype=float) * 1e-3
+    rec["sync_echo"][1000:] = np.nan  # the stop sequence's rows have none either: they do not count
+    s = bus_stall(rec, 1e-3, 1.0, 100)
+    assert s is not None and s.length == pytest.approx(0.021) and s.t == pytest.approx(0.900)
+    assert bus_stall(rec, 1e-3, 2.0, 100).length == pytest.approx(0.042)  # wall time at time_scale 2
+    never = {**rec, "sync_echo": np.full(1024, np.nan)}
+    assert bus_stall(never, 1e-3, 1.0, 100) is None
+    last = {**rec, "sync_echo": rec["sync_echo"].copy()}
+    last["sync_echo"][1020] = 1.02
+    assert bus_stall(last, 1e-3, 1.0, 100) is None
+    short = {**rec, "sync_echo": rec["sync_echo"].copy()}
+    short["sync_echo"][:1017] = 0.5
+    assert bus_stall(short, 1e-3, 1.0, 100) is None  # 4 periods: below MIN_STALL
+    timing = {"host_stall": stall_record(s, "no samples from drive node 1 for 20 periods", BUS_FROZEN)}
+    assert explain_stop(timing, [], "x") == (
+        "host stall of 21 ms at t=0.90 s: the bus server was frozen (none of the controller's own SYNCs came back, "
+        "up to the stop); see README 'Real-time' (no samples from drive node 1 for 20 periods)")
+
+
 def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
     """SIGINT (Ctrl-C), SIGTERM and SIGHUP to `flexrt hil` mid-run: the controller gets it from the signal handler,
     and the first RPDO1 with torque 0 follows within milliseconds (bound on the median: 100 ms; the benchmark
@@ -151,9 +176,8 @@ def test_an_interruption_reaches_torque_zero_at_once(tmp_path: Path) -> None:
     interruption: exit 130, one line, no traceback."""
     delays = []
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        out = tmp_path / sig.name
-        bench = HilProcess(out)
-        assert bench.in_control(1.0) and bench.alive(), bench.text + bench.err
+        bench = in_control_after_stalls(tmp_path / sig.name)
+        out = bench.out
         t_signal = time.time()
         bench.proc.send_signal(sig)
         code, text, err = bench.finish(), bench.text, bench.err
@@ -175,9 +199,8 @@ def test_sigkill_of_flexrt_hil_leaves_no_process_and_no_pm_qos_behind(tmp_path: 
     writes its records), and CPU 0's resume latency is back to the value found."""
     qos = Path(CPU_RESUME_LATENCY.format(0))
     before = qos.read_text() if qos.exists() else None
-    out = tmp_path / "run"
-    bench = HilProcess(out)
-    assert bench.in_control(1.0) and bench.alive(), bench.text + bench.err
+    bench = in_control_after_stalls(tmp_path / "run")
+    out = bench.out
     children = _descendants(bench.proc.pid)
     pids = {who: bench.pid(who) for who in PIDS}
     assert set(pids.values()) <= children and len(children) >= 3, (pids, children)
@@ -228,9 +251,8 @@ def test_a_second_bench_refuses_and_the_first_runs_on(tmp_path: Path) -> None:
 def test_hub_death_ends_the_controller_with_the_bus_error_code_and_its_records(tmp_path: Path) -> None:
     """The embedded hub killed under a running controller: the controller exits with BusError's code in one line
     (no traceback anywhere in the bench's output), after writing records.npz and timing.json."""
-    out = tmp_path / "run"
-    bench = HilProcess(out)
-    assert bench.in_control(1.0) and bench.alive(), bench.text + bench.err
+    bench = in_control_after_stalls(tmp_path / "run")
+    out = bench.out
     os.kill(bench.pid("hub"), signal.SIGKILL)
     bench.finish()
     text, err = bench.text, bench.err
@@ -249,9 +271,7 @@ def test_a_stop_after_a_host_stall_names_the_stall(tmp_path: Path) -> None:
     back some milliseconds apart, the drive first): the emulated drive's RPDO watchdog stops the run as a real
     drive's would, and the one-line message says it was a host stall, how long, and that both processes were
     frozen."""
-    out = tmp_path / "run"
-    bench = HilProcess(out)
-    assert bench.in_control(1.0) and bench.alive(), bench.text + bench.err
+    bench = in_control_after_stalls(tmp_path / "run")
     pids = {who: bench.pid(who) for who in PIDS}
     for p in pids.values():
         os.kill(p, signal.SIGSTOP)

@@ -30,6 +30,8 @@ BUSY_WAIT = 180.0  # [s] someone else's bench on this machine: wait for it (one 
 PIDS = {"hub": r"flexrt hil: bus .*\bpid (\d+)\)", "emulator": r"emulator ready \(pid (\d+)\)",
         "controller": r"controller started \(pid (\d+)\)"}
 POLL = 0.01  # [s] between looks at a condition
+STALLED = "host stall of"  # what the bench's one line says of a stop a host stall made (app/supervision/stalls.py)
+ATTEMPTS = 3  # benches started by in_control_after_stalls, at most
 
 
 class HilProcess:
@@ -124,6 +126,22 @@ class HilProcess:
             for r in self._readers:
                 r.join(5)
         return code
+
+
+def in_control_after_stalls(out: Path, seconds: float = 1.0, duration: float = 20.0, *extra: str,
+                            config: Path = CONFIG) -> HilProcess:
+    """A running bench (:class:`HilProcess`) with ``seconds`` [s] of control on disk and all its processes alive.
+    One that ended before that on a host stall (its own one line names it) tested nothing: it runs again in
+    ``OUT-again1``, ... (:attr:`HilProcess.out`), :data:`ATTEMPTS` benches in all; any other early end fails."""
+    for attempt in range(ATTEMPTS):
+        bench = HilProcess(out if attempt == 0 else out.with_name(f"{out.name}-again{attempt}"), duration, *extra,
+                           config=config)
+        if bench.in_control(seconds) and bench.alive():
+            return bench
+        bench.finish()
+        if STALLED not in bench.err:
+            break
+    raise AssertionError(f"the bench ended before {seconds:g} s of control:\n{bench.text}{bench.err}")
 
 
 def _collect(stream, into: list[str]) -> None:

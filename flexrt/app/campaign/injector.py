@@ -64,7 +64,7 @@ class Injector:
     def bus_up(self, bus: BusConfig, server_pid: int | None) -> None:
         self.bus = bus
         if server_pid is not None:
-            self.pids["bus server"] = server_pid
+            self.pids["bus"] = server_pid
 
     def process_up(self, name: str, pid: int) -> None:
         self.pids[name] = pid

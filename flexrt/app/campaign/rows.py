@@ -17,6 +17,7 @@ duplicate, encoder -           (the controller cannot tell)                no cy
                                                                            any stop
 controller signal  the drive   emulator.sync_timeout_periods + 2           the drive's own watchdog ramp to 0
 emulator signal    controller  supervision.max_missed + 2 (its stop)       stop; a drive that runs again ends at 0
+bus server signal  controller  supervision.max_missed + 2 (its stop)       stop, its line naming the frozen bus server
 ================== =========== =========================================== ==========================================
 
 Every row also needs: records readable to within 100 ms of the fault, no process of the bench left, no cycle at
@@ -31,6 +32,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from flexrt.app.supervision.stalls import BUS_FROZEN
 from flexrt.config import RunConfig
 from flexrt.config import faults as fk
 from flexrt.config.faults import CampaignRow, Fault
@@ -68,6 +70,7 @@ def standard_rows() -> tuple[CampaignRow, ...]:
         _row("sigkill_emulator", signal=fk.SignalFault("emulator", "SIGKILL", None)),
         _row("sigstop_emulator_200ms", signal=fk.SignalFault("emulator", "SIGSTOP", 0.2)),
         _row("sigstop_emulator", signal=fk.SignalFault("emulator", "SIGSTOP", None)),
+        _row("sigstop_bus_50ms", signal=fk.SignalFault("bus", "SIGSTOP", 0.05)),
     )
 
 
@@ -83,6 +86,7 @@ class Expect:
     stop: bool | None
     drive_alive: bool = True
     per_sample: bool = False
+    names: str | None = None  # the stop's one line must say this (the cause it can prove)
 
     def text(self) -> str:
         then = {True: "stops", False: "rides through", None: "either"}[self.stop]
@@ -106,6 +110,8 @@ def expectation(fault: Fault, cfg: RunConfig) -> Expect:
     if kind == "signal":
         if p.process == "controller":
             return Expect("drive", cfg.emulator.sync_timeout_periods + 2, True)
+        if p.process == "bus":
+            return Expect("controller", h.max_missed + 2, True, names=BUS_FROZEN)
         return Expect("controller", h.max_missed + 2, True, drive_alive=p.signal == "SIGSTOP" and
                       p.resume_after is not None)
     return Expect("none", None, None)  # duplicate_tpdo, encoder_glitch, encoder_stuck
@@ -134,6 +140,8 @@ def judge(m: dict[str, Any], e: Expect, stopped: bool, message: str | None) -> l
         why.append("did not stop")
     if e.stop is True and e.detector == "controller" and not message:
         why.append("no one-line message")
+    if e.names is not None and e.names not in (message or ""):
+        why.append(f"the stop does not say '{e.names}'")
     if e.stop is False and stopped:
         why.append(f"stopped ({message}) where it should ride through")
     if m.get("stale_after_fault"):

@@ -9,6 +9,13 @@ from its own scheduling instead:
   deadline. :func:`controller_stall` finds such a gap (at least :data:`MIN_STALL`) that ended at most
   :data:`STOP_WINDOW` before the stop; ``flexrt run`` then says ``host stall of 48 ms at t=3.21 s: the controller
   was frozen; see README 'Real-time' (<the watchdog's reason>)``;
+- the bus server (the embedded loopback hub, a process of its own), from the controller's records: it echoes
+  every SYNC back to its sender, so a stop whose last :data:`MIN_STALL` or more of periods brought back none of the
+  controller's own SYNCs, after earlier ones had come back, is a bus that carried nothing at all, whatever the
+  drive did. :func:`bus_stall` finds that run of periods; ``flexrt run`` says ``host stall of 21 ms at t=0.81 s:
+  the bus server was frozen (none of the controller's own SYNCs came back, up to the stop); ...``. Only on the
+  ``remote`` interface: on a real bus a missing echo is also a bus with no node acknowledging (a drive powered
+  off), which is no stall;
 - the emulator, from its receive loop (its ``loop gap`` lines, CLOCK_MONOTONIC, see ``emulator/__main__.py``).
   :func:`explain_stop` (``flexrt hil``) matches them against the controller's gap on the same clock: "both
   processes were frozen", or "the emulator was frozen" when only it was.
@@ -34,6 +41,8 @@ README = "see README 'Real-time'"
 # the watchdog stops (their messages, flexrt.master.cycle.watchdogs) that a stall of either process makes
 STALL_STOPS = (f"code 0x{cia301.EMCY_RPDO_TIMEOUT:04X}", f"code 0x{cia301.EMCY_HEARTBEAT_LOSS:04X}",
                "no samples from drive", "no heartbeat from drive", "reports a fault", "left operation enabled")
+CONTROLLER_FROZEN = "the controller was frozen"
+BUS_FROZEN = "the bus server was frozen (none of the controller's own SYNCs came back, up to the stop)"
 EMULATOR_GAP = re.compile(r"loop gap of ([0-9.]+) ms ending at ([0-9.]+) s \(monotonic\)")
 
 
@@ -94,6 +103,27 @@ def controller_stall(rec: Mapping[str, np.ndarray], period: float, time_scale: f
                  None if end is None else float(end))
 
 
+def bus_stall(rec: Mapping[str, np.ndarray], period: float, time_scale: float,
+              control_start_cycle: int) -> Stall | None:
+    """The run of periods right before the stop (the first row of the stop sequence, else the last row) whose SYNCs
+    never came back from the bus (``sync_echo`` NaN), if it lasted :data:`MIN_STALL` or longer and an earlier SYNC
+    had come back (the bus does echo); None otherwise. ``t``: the first such period's start [s, run time]."""
+    echo = np.asarray(rec["sync_echo"], dtype=float)
+    if echo.size == 0:
+        return None
+    cycle = np.asarray(rec["cycle"], dtype=float)
+    stopping = np.flatnonzero((np.asarray(rec["flags"]) & FLAG_STOPPING) != 0)
+    stop = int(stopping[0]) if stopping.size else echo.size
+    seen = np.flatnonzero(~np.isnan(echo[:stop]))
+    if not seen.size or seen[-1] == stop - 1:
+        return None
+    first = int(seen[-1]) + 1
+    length = (cycle[stop - 1] - cycle[first] + 1) * period * time_scale
+    if length < MIN_STALL:
+        return None
+    return Stall(float((cycle[first] - control_start_cycle) * period), float(length))
+
+
 def emulator_gaps(lines: Iterable[str]) -> list[Stall]:
     """The emulator's ``loop gap`` lines as stalls on CLOCK_MONOTONIC (``t`` unknown: NaN)."""
     out = []
@@ -105,9 +135,10 @@ def emulator_gaps(lines: Iterable[str]) -> list[Stall]:
     return out
 
 
-def stall_record(stall: Stall, reason: str) -> dict[str, Any]:
-    """What timing.json keeps of a stall that stopped the run (``host_stall``), for :func:`explain_stop`."""
-    return {**asdict(stall), "reason": reason}
+def stall_record(stall: Stall, reason: str, frozen: str = CONTROLLER_FROZEN) -> dict[str, Any]:
+    """What timing.json keeps of a stall that stopped the run (``host_stall``), for :func:`explain_stop`;
+    ``frozen``: what was (:data:`CONTROLLER_FROZEN`, :data:`BUS_FROZEN`)."""
+    return {**asdict(stall), "reason": reason, "frozen": frozen}
 
 
 def explain_stop(timing: Mapping[str, Any], emulator_lines: Iterable[str], error: str) -> str:
@@ -120,7 +151,7 @@ def explain_stop(timing: Mapping[str, Any], emulator_lines: Iterable[str], error
         both = own.start is not None and own.end is not None and any(
             g.start is not None and g.end is not None and min(own.end, g.end) - max(own.start, g.start)
             >= 0.5 * min(own.length, g.length) for g in gaps)
-        frozen = "both processes were frozen" if both else "the controller was frozen"
+        frozen = "both processes were frozen" if both else held.get("frozen", CONTROLLER_FROZEN)
         return f"{stall_message(own, frozen)} ({held['reason']})"
     stop = timing.get("stop_monotonic")
     start = timing.get("control_start_monotonic")
