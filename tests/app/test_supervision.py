@@ -165,7 +165,7 @@ def test_a_bus_stall_is_the_run_of_periods_whose_own_syncs_never_came_back() -> 
     assert bus_stall(short, 1e-3, 1.0, 100) is None  # 4 periods: below MIN_STALL
     timing = {"host_stall": stall_record(s, "no samples from drive node 1 for 20 periods", BUS_FROZEN)}
     assert explain_stop(timing, [], "x") == (
-        "host stall of 21 ms at t=0.90 s: the bus server was frozen (none of the controller's own SYNCs came back, "
+        "host stall of 21 ms at t=0.90 s: the bus was frozen (none of the controller's own SYNCs came back, "
         "up to the stop); see README 'Real-time' (no samples from drive node 1 for 20 periods)")
 
 

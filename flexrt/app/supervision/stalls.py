@@ -9,12 +9,12 @@ from its own scheduling instead:
   deadline. :func:`controller_stall` finds such a gap (at least :data:`MIN_STALL`) that ended at most
   :data:`STOP_WINDOW` before the stop; ``flexrt run`` then says ``host stall of 48 ms at t=3.21 s: the controller
   was frozen; see README 'Real-time' (<the watchdog's reason>)``;
-- the bus server (the embedded loopback hub, a process of its own), from the controller's records: it echoes
-  every SYNC back to its sender, so a stop whose last :data:`MIN_STALL` or more of periods brought back none of the
-  controller's own SYNCs, after earlier ones had come back, is a bus that carried nothing at all, whatever the
-  drive did. :func:`bus_stall` finds that run of periods; ``flexrt run`` says ``host stall of 21 ms at t=0.81 s:
-  the bus server was frozen (none of the controller's own SYNCs came back, up to the stop); ...``. Only on the
-  ``remote`` interface: on a real bus a missing echo is also a bus with no node acknowledging (a drive powered
+- the bus (the embedded loopback hub, a process of its own, and its connections), from the controller's records:
+  the hub echoes every SYNC back to its sender, so a stop whose last :data:`MIN_STALL` or more of periods brought
+  back none of the controller's own SYNCs, after earlier ones had come back, is a bus that carried nothing at all,
+  whatever the drive did. :func:`bus_stall` finds that run of periods; ``flexrt run`` says ``host stall of 21 ms
+  at t=0.81 s: the bus was frozen (none of the controller's own SYNCs came back, up to the stop); ...``. Only on
+  the ``remote`` interface: on a real bus a missing echo is also a bus with no node acknowledging (a drive powered
   off), which is no stall;
 - the emulator, from its receive loop (its ``loop gap`` lines, CLOCK_MONOTONIC, see ``emulator/__main__.py``).
   :func:`explain_stop` (``flexrt hil``) matches them against the controller's gap on the same clock: "both
@@ -42,7 +42,7 @@ README = "see README 'Real-time'"
 STALL_STOPS = (f"code 0x{cia301.EMCY_RPDO_TIMEOUT:04X}", f"code 0x{cia301.EMCY_HEARTBEAT_LOSS:04X}",
                "no samples from drive", "no heartbeat from drive", "reports a fault", "left operation enabled")
 CONTROLLER_FROZEN = "the controller was frozen"
-BUS_FROZEN = "the bus server was frozen (none of the controller's own SYNCs came back, up to the stop)"
+BUS_FROZEN = "the bus was frozen (none of the controller's own SYNCs came back, up to the stop)"
 EMULATOR_GAP = re.compile(r"loop gap of ([0-9.]+) ms ending at ([0-9.]+) s \(monotonic\)")
 
 
