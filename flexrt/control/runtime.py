@@ -115,6 +115,8 @@ class ControlStep:
         the observer from :func:`rest_state` there and the reference shifted to start there (``reference.ramp_in``).
         None: the observer from ``plant.initial_state``, the reference as configured."""
         self.reference = make_reference(self.run_cfg, y0)
+        self._ref_k = -1  # the sample whose reference _ref is (scalar runs: each sample's evaluated once)
+        self._ref: tuple[Any, ...] = ()
         self.observer.reset(self.x0 if y0 is None else rest_state(self.params, y0))
         self.law.reset()
         self.u_prev: Any = 0.0  # the command of the previous sample (acting now when delay = 1)
@@ -142,6 +144,23 @@ class ControlStep:
         encoders (``uses_motor``; None there: the observer's own prediction, no correction from it).
         """
         return self._advance(k, y, x_true, d_true, True, motor)
+
+    def reference_at(self, k: int) -> tuple[float, ...]:
+        """The reference this step tracks at sample k (x1d and its four derivatives at t_k = k T), as the loop's
+        following-error watchdog reads it before the step runs: the one the step evaluated for that sample already
+        (the predictor's law ran on sample k's reference at sample k - 1), else evaluated now and kept for the
+        step. Each sample's reference is evaluated once."""
+        if k != self._ref_k:
+            self._ref_k, self._ref = k, self.reference(k * self.T)
+        return self._ref
+
+    def _reference(self, k: int, t: Any) -> tuple[Any, ...]:
+        """Sample k's reference at instant ``t`` for the law (traced runs: evaluated on every call)."""
+        if not self.track_steps:
+            return self.reference(t)
+        if k != self._ref_k:
+            self._ref_k, self._ref = k, self.reference(t)
+        return self._ref
 
     def coast(self, k: int) -> None:
         """Period k passed with no SYNC at all (the loop overran and skipped it): nothing is sent.
@@ -189,9 +208,9 @@ class ControlStep:
             r, x1, xs = self.reference(t), y, x_true
         elif self.predictor:
             xs = obs.xh
-            r, x1 = self.reference(t + self.T), xs[0]
+            r, x1 = self._reference(k + 1, t + self.T), xs[0]
         else:
-            r, x1, xs = self.reference(t), y, prior
+            r, x1, xs = self._reference(k, t), y, prior
         d1, d2 = d_true if d_true is not None else (obs.d1_hat, obs.d2_hat)
         u = self.law(r, x1, xs, d1, d2)
         self.u_law = u

@@ -108,6 +108,10 @@ class ExcitationStep:
     def predicted_link(self) -> float:
         return math.nan  # no observer: samples are not gated
 
+    def reference_at(self, k: int) -> tuple[float, ...]:
+        """The hold's reference at sample k (what the master's following-error watchdog measures against)."""
+        return self.reference(k * self.T)
+
     def gain(self, k: int) -> float:
         """The excitation's weight at sample k: 1, ramped to 0 over GUARD_RAMP once the guard has tripped."""
         if self.tripped_at is None:

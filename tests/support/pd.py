@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from flexrt.config import RunConfig
+from flexrt.model.build import make_reference
 
 PD_GAINS = (40.0, 2.0)  # [N m/rad], [N m s/rad]
 
@@ -17,10 +18,12 @@ class PdStep:
 
     def __init__(self, cfg: RunConfig, name: str = "pd", target: float = 0.5) -> None:
         self.T = cfg.period
+        self.cfg = cfg
         self.target = target
         self.reset()
 
     def reset(self, y0: float | None = None) -> None:
+        self.reference = make_reference(self.cfg, y0)  # what the loop's following-error watchdog measures against
         self.y_prev: float | None = None
         self.xhat = (0.0, 0.0, 0.0, 0.0)
         self.dhat = 0.0
@@ -31,6 +34,9 @@ class PdStep:
 
     def diverged(self) -> bool:
         return not all(math.isfinite(v) for v in self.xhat)
+
+    def reference_at(self, k: int) -> tuple[float, ...]:
+        return self.reference(k * self.T)
 
     def predicted_link(self) -> float:
         return math.nan  # no observer: its samples are not gated

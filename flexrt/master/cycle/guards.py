@@ -13,8 +13,9 @@ at 8 rad/s; 20 mrad by default is above both); an encoder glitch is far beyond, 
 encoder** (the same count for ``supervision.frozen_samples`` samples in a row while the observer has the arm moving
 faster than ``supervision.frozen_speed``: at 2^17 counts/rev, 0.5 rad/s is 10 counts per ms) is a stop. Then, in order:
 the drive's status (fault bit, Operation enabled), the soft position limits (``supervision.position_limits``), the
-following error against the reference the step tracks (``supervision.max_following_error``; the error also feeds the
-live status line), the torque actual against the command (:class:`~flexrt.master.cycle.torquewatch.TorqueWatch`). The
+following error against the reference the step tracks (``supervision.max_following_error``, against the step's own
+reference of the sample, :meth:`~flexrt.master.cycle.law.ControlLaw.reference_at`; the error also feeds the live
+status line), the torque actual against the command (:class:`~flexrt.master.cycle.torquewatch.TorqueWatch`). The
 first that fires is the cycle's stop.
 """
 
@@ -30,7 +31,6 @@ from flexrt.master.cycle.status import StatusLine
 from flexrt.master.cycle.torquewatch import TorqueWatch
 from flexrt.master.cycle.watchdogs import Stop
 from flexrt.master.records import FLAG_IMPLAUSIBLE, FLAG_LATE_FRAME
-from flexrt.model.build import make_reference
 from flexrt.model.scaling import Scaling
 
 GATE_RUN = 2  # samples refused in a row at most, then taken ...
@@ -38,15 +38,13 @@ REACQUIRE = 50  # ... with the gate open for this many samples: the observer re-
 
 
 class ControlGuards:
-    """The per-sample watchdogs of the loop driving ``cfg.drive``; :meth:`start` at control start (the reference
-    then starts from the measured link angle, as the step's does)."""
+    """The per-sample watchdogs of the loop driving ``cfg.drive``."""
 
     def __init__(self, cfg: RunConfig, scaling: Scaling, status: StatusLine) -> None:
         self.cfg = cfg
         self.node_id = cfg.drive.node_id
         self.position_limits = cfg.supervision.position_limits
         self.max_following_error = cfg.supervision.max_following_error
-        self.reference = make_reference(cfg)
         self.status = status
         self.torque = TorqueWatch(cfg, scaling)
         self.gate = cfg.supervision.innovation_gate  # [rad]
@@ -111,13 +109,10 @@ class ControlGuards:
                     f"observer has the arm moving at {speed:+.2f} rad/s (supervision.frozen_samples, "
                     f"supervision.frozen_speed)")
 
-    def start(self, y0: float) -> None:
-        """Control starts with the link measured at ``y0`` [rad]."""
-        self.reference = make_reference(self.cfg, y0)
-
-    def check(self, t: float, statusword: int, y: float, torque_actual_raw: int, speed: float) -> Stop | None:
+    def check(self, t: float, statusword: int, y: float, torque_actual_raw: int, speed: float,
+              x1d: float) -> Stop | None:
         """The sample of control time ``t`` [s]: statusword, link angle ``y`` [rad], torque actual [per-mille];
-        ``speed`` [rad/s]: the observer's link speed."""
+        ``speed`` [rad/s]: the observer's link speed; ``x1d`` [rad]: the reference the step tracks there."""
         stop = watchdogs.drive_status(self.node_id, statusword)
         if stop is not None:
             return stop
@@ -127,7 +122,7 @@ class ControlGuards:
         stop = watchdogs.position_limit(y, t, self.position_limits)
         if stop is not None:
             return stop
-        e1 = y - self.reference(t)[0]
+        e1 = y - x1d
         self.status.add(e1)
         limit = self.max_following_error
         if limit is not None:

@@ -32,5 +32,9 @@ class ControlLaw(Protocol):
 
     def predicted_link(self) -> float: ...  # the link angle [rad] it predicts for its next sample (NaN: none)
 
+    # the reference it tracks at sample k: x1d(t_k) and its derivatives [rad, rad/s, ...], evaluated once per sample
+    # (the loop's following-error watchdog reads it before the step runs on the sample)
+    def reference_at(self, k: int) -> Sequence[float]: ...
+
 
 StepFactory = Callable[[RunConfig, str], ControlLaw]  # (config, controller name) -> a fresh step

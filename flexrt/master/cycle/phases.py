@@ -227,7 +227,6 @@ class ControlCycle:
             self.records.control_start_cycle = self.index
             self._flags &= ~FLAG_ENABLING
             self.step.reset(y)
-            self.guards.start(y)
             return None
         self.torque_raw = 0
         self.sending = True
@@ -236,7 +235,9 @@ class ControlCycle:
     def _control(self, statusword: int, y: float) -> Stop | None:
         """``u = step(k, y)`` for RPDO1, behind the per-sample watchdogs (:mod:`flexrt.master.cycle.guards`)."""
         k = self.k = self.index - self._k0_cycle
-        stop = self.guards.check(k * self.period, statusword, y, self.inbox.sample.values[pdomap.TQ], self.step.xhat[1])
+        step = self.step
+        stop = self.guards.check(k * self.period, statusword, y, self.inbox.sample.values[pdomap.TQ], step.xhat[1],
+                                 step.reference_at(k)[0])
         if stop is not None:
             return stop
         offset = self.step.sample_offset = self.stamps.of_cycle(k, self.outbox, self.inbox)  # [s] off k T
