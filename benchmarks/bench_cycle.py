@@ -1,6 +1,6 @@
 """Master cycle figures: one control cycle (begin, read, update, write) on an in-memory bus.
 
-    python benchmarks/bench_cycle.py [--cycles 20000] [--layout compact standard]
+    python benchmarks/bench_cycle.py [--cycles 20000] [--layout compact standard] [--page docs/results/performance.md]
 
 The bus echoes the loop's own frames (as ``receive_own_messages`` does: the sample starts at the SYNC's echo),
 answers every SYNC at once with the layout's TPDOs from prebuilt, reused frames, reports as torque actual the
@@ -8,6 +8,7 @@ torque of the last RPDO1 (as the drive does, so the plausibility watchdog holds)
 state with the emulator's pure state machine, so the figures are the loop's own work (plus the control
 step: the shipped ``design_a``, and a zero law for the loop alone). Also printed: the Python heap's growth over the
 measured cycles (tracemalloc), which must stay at zero for a hot path that allocates nothing lasting.
+``--page`` writes the figures (:func:`cycle_table`) as the results page's ``cycle`` block (:mod:`results_page`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import time
 import tracemalloc
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -36,6 +38,19 @@ from flexrt.model.build import drive_scaling  # noqa: E402
 from flexrt.protocol import cia301, codec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
+
+
+def cycle_table(rows: list[tuple[str, str, list[float], int]]) -> str:
+    """The ``cycle`` block's table: per (layout, law, sorted cycle times [us], heap growth [B]) the median, p99 and
+    max of one cycle and the heap's growth over as many more cycles."""
+    lines = ["| PDO layout | law | cycle median [us] | p99 [us] | max [us] | heap growth over as many more cycles |",
+             "|---|---|---|---|---|---|"]
+    for layout, law, ts, growth in rows:
+        lines.append(f"| {layout} | {law} | {statistics.median(ts):.2f} | {ts[int(0.99 * len(ts))]:.2f} "
+                     f"| {ts[-1]:.2f} | {growth} B over {len(ts)} |")
+    return "\n".join(lines)
 
 
 class CannedDrive(can.BusABC):
@@ -95,12 +110,17 @@ class ZeroStep:
 
     xhat = (0.0, 0.0, 0.0, 0.0)
     dhat = 0.0
+    uses_motor = False
+    REFERENCE = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def reset(self, y0: float | None = None) -> None:
         pass
 
-    def __call__(self, k: int, y: float | None) -> float:
+    def __call__(self, k: int, y: float | None, motor: float | None = None) -> float:
         return 0.0
+
+    def reference_at(self, k: int) -> tuple[float, ...]:
+        return self.REFERENCE
 
     def coast(self, k: int) -> None:
         pass
@@ -112,7 +132,7 @@ class ZeroStep:
         return math.nan
 
 
-def bench(cfg, step, layout: str, cycles: int) -> tuple[list[float], int]:
+def bench(cfg: Any, step: Any, layout: str, cycles: int) -> tuple[list[float], int]:
     """Per-cycle times [us] over ``cycles`` control cycles, then the heap growth [B] over as many more."""
     cfg = dataclasses.replace(cfg, drive=dataclasses.replace(cfg.drive, pdo_layout=layout),
                               supervision=dataclasses.replace(cfg.supervision, max_following_error=None))
@@ -151,14 +171,29 @@ def main() -> int:
     ap.add_argument("--config", default=str(ROOT / "config" / "default.yaml"))
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--layout", nargs="+", default=["compact", "standard"])
+    ap.add_argument("--page", type=Path, help="write the figures into this results page's 'cycle' block")
     args = ap.parse_args()
     cfg = load_config(args.config)
+    start = load_average()
+    rows: list[tuple[str, str, list[float], int]] = []
     print("== one control cycle (begin_cycle + send_sync + collect + command), in-memory bus, us")
     for layout in args.layout:
         for name, step in (("zero law", ZeroStep()), ("design_a", build_control_step(cfg, "design_a"))):
             ts, growth = bench(cfg, step, layout, args.cycles)
+            rows.append((layout, name, ts, growth))
             print(f"  {layout:<8} {name:<9} median {statistics.median(ts):6.2f}  p99 {ts[int(0.99 * len(ts))]:6.2f}"
                   f"  max {ts[-1]:7.2f}   heap growth over {len(ts)} more cycles: {growth} B")
+    if args.page is not None:
+        text = block(cycle_table(rows), command_line("benchmarks/bench_cycle.py", sys.argv[1:]),
+                     machine((start, load_average())),
+                     "One control cycle: begin, read, update, write, on the in-memory drive; the zero law is the loop "
+                     "alone, design_a the loop with the shipped control step.")
+        try:
+            write_block(args.page, "cycle", text)
+        except PageError as e:
+            print(f"bench_cycle: {e}", file=sys.stderr)
+            return 2
+        say_written(args.page, "cycle")
     return 0
 
 

@@ -1,16 +1,22 @@
 """HIL timing benchmark: ``flexrt hil`` at 1 kHz for 20 s and at 2 kHz, timing figures printed.
 
     PYTHONPATH=. python benchmarks/bench_hil.py [--config config/default.yaml] [--duration 20]
-        [--rates 1000 2000] [--deadline-fraction F] [--set SECTION.KEY=VALUE ...] [--out runs/bench-hil]
+        [--rates 1000 2000] [--runs 1] [--deadline-fraction F] [--set SECTION.KEY=VALUE ...] [--out runs/bench-hil]
+        [--page docs/results/bench.md]
 
-Prints, per rate: wake lateness and sample-to-command p50 / p99 / p99.9 / max [us], missed %, overruns.
+Prints, per run: wake lateness and sample-to-command p50 / p99 / p99.9 / max [us], missed %, overruns, and the
+RMS tracking error against the offline simulation of the same run. With ``--runs N`` each rate runs N times, and
+a summary table gives each rate's ranges over its runs; ``--page`` writes that table into the results page's
+``timing`` block (:mod:`results_page`: date, commit, machine and load, this command).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -21,6 +27,18 @@ from flexrt.app.bench.hil import run_hil  # noqa: E402
 from flexrt.app.bench.report import describe  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from results_page import (  # noqa: E402
+    PageError,
+    block,
+    command_line,
+    load_average,
+    machine,
+    require_block,
+    say_written,
+    write_block,
+)
+
 
 def fmt(s: dict | None) -> str:
     if not s or s.get("p50") is None:
@@ -28,18 +46,60 @@ def fmt(s: dict | None) -> str:
     return f"{s['p50']:8.1f} {s['p99']:8.1f} {s['p999']:8.1f} {s['max']:8.1f}"
 
 
+def _range(values: list[float], digits: int = 0) -> str:
+    """``lo-hi`` of the finite values (one value: itself; none: -)."""
+    v = sorted(x for x in values if x is not None and math.isfinite(x))
+    if not v:
+        return "-"
+    lo, hi = f"{v[0]:.{digits}f}", f"{v[-1]:.{digits}f}"
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
+def summary_table(rows: list[tuple[float, Any]], duration: float) -> str:
+    """One line per rate, each cell the range over that rate's runs (p50 / p99 in us)."""
+    lines = ["| rate | runs | completed | missed | wake lateness p50 / p99 [us] | sample-to-command p50 / p99 [us] "
+             "| RMS e1 vs offline |", "|---|---|---|---|---|---|---|"]
+    for rate in dict.fromkeys(r for r, _ in rows):
+        runs = [res for r, res in rows if r == rate]
+        timing = [res.timing or {} for res in runs]
+        done = sum(1 for t in timing if t.get("completed"))
+        ends = [f"{t.get('end')}" for t in timing if not t.get("completed")]
+        completed = f"{done} of {len(runs)}" + (f" (others: {'; '.join(ends)})" if ends else "")
+
+        def pct(key: str, tl: list[dict[str, Any]] = timing) -> tuple[list[Any], list[Any]]:
+            return [(t.get(key) or {}).get("p50") for t in tl], [(t.get(key) or {}).get("p99") for t in tl]
+
+        wake, s2c = pct("wake_lateness_us"), pct("sample_to_command_us")
+        missed = [100 * t["missed_fraction"] for t in timing if t.get("missed_fraction") is not None]
+        rel = [100 * res.summary["rms_e1_relative_difference"] for res in runs
+               if res.summary and res.summary.get("rms_e1_relative_difference") is not None]
+        lines.append(f"| {rate / 1000:g} kHz, {duration:g} s | {len(runs)} | {completed} | {_range(missed, 3)} % "
+                     f"| {_range(wake[0])} / {_range(wake[1])} | {_range(s2c[0])} / {_range(s2c[1])} "
+                     f"| {_range(rel, 1)} % |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", type=Path, default=ROOT / "config" / "default.yaml")
     p.add_argument("--duration", type=float, default=20.0, help="seconds of control per rate")
     p.add_argument("--rates", type=float, nargs="+", default=[1000.0, 2000.0])
+    p.add_argument("--runs", type=int, default=1, help="benches per rate")
+    p.add_argument("--page", type=Path, help="write the summary into this results page's 'timing' block")
     p.add_argument("--deadline-fraction", type=float, default=None, help="override supervision.deadline_fraction")
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "bench-hil")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config entry (YAML value), e.g. --set realtime.bus_cpu=0; repeatable")
     args = p.parse_args()
+    if args.page is not None:
+        try:
+            require_block(args.page, "timing")
+        except PageError as e:
+            print(f"bench_hil: {e}", file=sys.stderr)
+            return 2
     rows = []
-    for rate in args.rates:
+    start = load_average()
+    for rate, run in ((r, n) for r in args.rates for n in range(args.runs)):
         data = yaml.safe_load(args.config.read_text())
         data["rate_hz"] = rate
         if args.deadline_fraction is not None:
@@ -51,7 +111,7 @@ def main() -> int:
             for part in parents:
                 node = node.setdefault(part, {})
             node[leaf] = yaml.safe_load(value)
-        out = args.out / f"{rate:g}Hz"
+        out = args.out / (f"{rate:g}Hz" + (f"-{run + 1}" if args.runs > 1 else ""))
         out.mkdir(parents=True, exist_ok=True)
         cfg_path = out / "config.yaml"
         cfg_path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -72,6 +132,17 @@ def main() -> int:
     print()
     for rate, res in rows:
         print(f"{rate:6g} Hz: {describe(res.summary) if res.summary else 'no run folder comparison'}")
+    table = summary_table(rows, args.duration)
+    print()
+    print(table)
+    if args.page is not None:
+        text = block(table, command_line("benchmarks/bench_hil.py", sys.argv[1:]), machine((start, load_average())))
+        try:
+            write_block(args.page, "timing", text)
+        except PageError as e:
+            print(f"bench_hil: {e}", file=sys.stderr)
+            return 2
+        say_written(args.page, "timing")
     return 0
 
 

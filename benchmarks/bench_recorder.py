@@ -1,6 +1,7 @@
 """Flight recorder figures: the cost of one flush, and the control cycle with and without the records streamed.
 
     python benchmarks/bench_recorder.py [--cycles 20000] [--dir runs/bench-recorder]
+                                        [--page docs/results/performance.md]
 
 1. One flush of :class:`~flexrt.master.records.CycleRecords` (the rows of 50 cycles, ``FLUSH_INTERVAL`` at 1 kHz:
    one ``os.write`` of a slice of the preallocated rows) and of the emulator's :class:`~emulator.record.Recorder`
@@ -8,6 +9,8 @@
 2. One control cycle as :meth:`ControlLoop.run` runs it (begin_cycle, send_sync, collect, command, then the
    recorder's ``stream(now)``) on bench_cycle.py's in-memory drive, design_a law, compact layout: streaming on and
    off, alternated in blocks in one process; the Python heap's growth over as many more cycles, streaming off and on.
+
+``--page`` writes the figures (:func:`recorder_table`) as the results page's ``recorder`` block (:mod:`results_page`).
 """
 
 from __future__ import annotations
@@ -21,11 +24,13 @@ import sys
 import time
 import tracemalloc
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_cycle import CannedDrive  # noqa: E402
+from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
 
 from emulator.record import Recorder  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
@@ -41,6 +46,25 @@ ROOT = Path(__file__).resolve().parents[1]
 def stats(us: list[float]) -> str:
     s = sorted(us)
     return f"median {statistics.median(s):7.2f}  p99 {s[int(0.99 * len(s))]:7.2f}  max {s[-1]:8.2f} us"
+
+
+def _cells(us: list[float]) -> str:
+    s = sorted(us)
+    return f"{statistics.median(s):.2f} | {s[int(0.99 * len(s))]:.2f} | {s[-1]:.2f}"
+
+
+def recorder_table(flush: dict[str, tuple[int, list[float]]], cycles: dict[bool, list[float]],
+                   growth: dict[bool, int], grown_over: int) -> str:
+    """The ``recorder`` block's table: one flush per recorder (``flush``: what -> (bytes a flush, times [us])), one
+    cycle with streaming off and on (times [us]), and the heap's growth [B] over ``grown_over`` more cycles."""
+    lines = ["| what | median [us] | p99 [us] | max [us] | heap growth |", "|---|---|---|---|---|"]
+    for what, (size, ts) in flush.items():
+        lines.append(f"| one flush of the {what} ({size / 1000:.3g} kB) | {_cells(ts)} | |")
+    for on in (False, True):
+        if on in cycles:
+            lines.append(f"| one cycle as `run` runs it, streaming {'on' if on else 'off'} | {_cells(cycles[on])} "
+                         f"| {growth[on]} B over {grown_over} cycles |")
+    return "\n".join(lines)
 
 
 def flush_costs(folder: Path, flushes: int, rows: int) -> tuple[list[float], list[float]]:
@@ -75,7 +99,7 @@ def flush_costs(folder: Path, flushes: int, rows: int) -> tuple[list[float], lis
     return ctl, drive
 
 
-def cycle_times(cfg, folder: Path, cycles: int, block: int = 1000) -> tuple[list[float], list[float], dict]:
+def cycle_times(cfg: Any, folder: Path, cycles: int, block: int = 1000) -> tuple[list[float], list[float], dict]:
     """Per-cycle times [us] with streaming off / on (alternating blocks of ``block`` cycles), then the heap growth
     [B] over ``cycles`` more with it off and on (the second of two runs each: the first has first-time costs).
     The recorder sees 1 kHz time (a flush every 50 cycles, as on the bench), whatever the speed the cycles run at."""
@@ -135,9 +159,11 @@ def main() -> int:
     ap.add_argument("--cycles", type=int, default=20000)
     ap.add_argument("--flushes", type=int, default=2000)
     ap.add_argument("--dir", type=Path, default=ROOT / "runs" / "bench-recorder")
+    ap.add_argument("--page", type=Path, help="write the figures into this results page's 'recorder' block")
     args = ap.parse_args()
     args.dir.mkdir(parents=True, exist_ok=True)
     cfg = load_config(args.config)
+    start = load_average()
     rows = round(FLUSH_INTERVAL / cfg.period)
     print(f"== one flush of {rows} rows ({FLUSH_INTERVAL * 1e3:g} ms at {cfg.rate_hz:g} Hz) into {args.dir}")
     ctl, drive = flush_costs(args.dir, args.flushes, rows)
@@ -149,6 +175,21 @@ def main() -> int:
     print(f"  streaming on    {stats(on)}   ({len(on) // rows} flushes among them)")
     print(f"  heap growth over {args.cycles} more cycles (second of two runs each): streaming off {growth[False]} B, "
           f"on {growth[True]} B")
+    if args.page is not None:
+        table = recorder_table({f"controller's records, {rows} rows": (rows * ROW.itemsize, ctl),
+                                f"emulator's rows, {rows} rows": (rows * plant.ROW.itemsize, drive)},
+                               {False: off, True: on}, growth, args.cycles)
+        text = block(table, command_line("benchmarks/bench_recorder.py", sys.argv[1:]),
+                     machine((start, load_average())),
+                     f"A cycle: design_a, compact layout, the in-memory drive of bench_cycle.py; streaming off and "
+                     f"on alternate in blocks of 1000 cycles, a flush every {rows} cycles; the heap's growth is the "
+                     "second of two runs each.")
+        try:
+            write_block(args.page, "recorder", text)
+        except PageError as e:
+            print(f"bench_recorder: {e}", file=sys.stderr)
+            return 2
+        say_written(args.page, "recorder")
     return 0
 
 

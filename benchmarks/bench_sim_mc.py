@@ -1,7 +1,7 @@
 """The whole ``flexrt sim CONFIG --monte-carlo N`` command as a user times it, and where its time goes.
 
     python benchmarks/bench_sim_mc.py [--config config/default.yaml] [--mc 200] [--repeat 5] [--cold 1] [--phases]
-                                      [--flexrt CMD [--flexrt CMD2]]
+                                      [--flexrt CMD [--flexrt CMD2]] [--page docs/results/performance.md]
 
 Each run is a fresh process (``.venv/bin/flexrt sim ... --out <tmp>``), timed from outside: wall time, and CPU
 time (user + sys of the child, all threads). Warm: the numba kernel cache (``~/.cache/flexrt/kernels``) holds
@@ -10,7 +10,8 @@ every kernel is compiled. Medians and minima over the repeats are printed with t
 shared 2-core machine the wall time follows the other jobs' load (wall >= CPU / 2 at best), the CPU time much
 less. ``--phases`` also runs each part once in this process, one after the other on one thread (CPU seconds):
 imports, nominal simulations, trace files, plots, and the Monte Carlo batch split into its preparation (sample 0,
-trace, tables, kernel load) and its compiled loop.
+trace, tables, kernel load) and its compiled loop. ``--page`` writes the figures (:func:`sim_mc_table`) as the
+results page's ``sim-mc`` block (:mod:`results_page`: date, commit, machine and its load, this command).
 """
 
 from __future__ import annotations
@@ -28,6 +29,35 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 FLEXRT = [str(ROOT / ".venv" / "bin" / "flexrt")]  # this checkout's
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
+
+TARGET_WALL, TARGET_PLANTS = 5.0, 200  # [s] the target for the whole command with --monte-carlo 200
+
+#: one series: (label, command, wall times [s], CPU times [s])
+Series = list[tuple[str, str, list[float], list[float]]]
+
+
+def _shown(cmd: str) -> str:
+    """A flexrt command as the page shows it: relative to this checkout when inside it."""
+    try:
+        return str(Path(cmd).resolve().relative_to(ROOT))
+    except ValueError:
+        return cmd
+
+
+def sim_mc_table(series: Series, phases: list[tuple[str, float, float]]) -> str:
+    """The ``sim-mc`` block's tables: per series and command, the runs' wall and CPU time [s] (best, median);
+    and, when measured, the parts one after the other on one thread (``phases``: what, CPU [s], wall [s])."""
+    lines = ["| kernel cache | command | runs | wall best / median [s] | CPU best / median [s] |",
+             "|---|---|---|---|---|"]
+    for label, cmd, w, c in series:
+        lines.append(f"| {label} | `{_shown(cmd)}` | {len(w)} | {min(w):.2f} / {statistics.median(w):.2f} "
+                     f"| {min(c):.2f} / {statistics.median(c):.2f} |")
+    if phases:
+        lines += ["", "| part (one thread, warm cache) | CPU [s] | wall [s] |", "|---|---|---|"]
+        lines += [f"| {what} | {cpu:.2f} | {wall:.2f} |" for what, cpu, wall in phases]
+    return "\n".join(lines)
 
 
 def _load() -> str:
@@ -53,7 +83,8 @@ def _run_once(cmd: list[str], config: str, mc: int, env: dict[str, str]) -> tupl
         shutil.rmtree(out, ignore_errors=True)
 
 
-def _series(label: str, cmds: list[list[str]], config: str, mc: int, repeat: int, cold: bool) -> str:
+def _series(label: str, cmds: list[list[str]], config: str, mc: int, repeat: int, cold: bool,
+            into: Series | None = None) -> str:
     """``repeat`` runs of each command, interleaved (A B A B ...) so that each sees the same host load."""
     walls: list[list[float]] = [[] for _ in cmds]
     cpus: list[list[float]] = [[] for _ in cmds]
@@ -75,6 +106,8 @@ def _series(label: str, cmds: list[list[str]], config: str, mc: int, repeat: int
             stdout = stdout or out
     print(f"== {label}: {repeat} run(s) each; {_load()} (at the end)")
     for cmd, w, c in zip(cmds, walls, cpus, strict=True):
+        if into is not None:
+            into.append((label.removesuffix(" kernel cache"), cmd[0], w, c))
         print(f"  {cmd[0]}")
         runs = ", ".join(f"{x:.2f}" for x in w)
         print(f"    wall median {statistics.median(w):.2f} s, min {min(w):.2f} s (runs: {runs})")
@@ -82,12 +115,15 @@ def _series(label: str, cmds: list[list[str]], config: str, mc: int, repeat: int
     return stdout
 
 
-def _phases(config: str, mc: int) -> None:
+def _phases(config: str, mc: int) -> list[tuple[str, float, float]]:
+    """Each part once, one after the other: (what, CPU [s], wall [s])."""
     c = time.process_time()
     t = time.perf_counter()
+    laps: list[tuple[str, float, float]] = []
 
     def lap(what: str) -> None:
         nonlocal c, t
+        laps.append((what, time.process_time() - c, time.perf_counter() - t))
         print(f"  {what:<44} CPU {time.process_time() - c:5.2f} s  wall {time.perf_counter() - t:5.2f} s")
         c, t = time.process_time(), time.perf_counter()
 
@@ -123,6 +159,7 @@ def _phases(config: str, mc: int) -> None:
         lap("Monte Carlo histogram")
     finally:
         shutil.rmtree(out, ignore_errors=True)
+    return laps
 
 
 def main() -> int:
@@ -135,20 +172,40 @@ def main() -> int:
     ap.add_argument("--flexrt", action="append",
                     help="a flexrt command to time (default: this checkout's .venv/bin/flexrt); give it more than once "
                          "to compare checkouts, e.g. another worktree's .venv/bin/flexrt: their runs interleave")
+    ap.add_argument("--page", type=Path, help="write the figures into this results page's 'sim-mc' block")
     args = ap.parse_args()
     cmds = [[c] for c in args.flexrt] if args.flexrt else [FLEXRT]
+    start = load_average()
+    series: Series = []
     print(f"flexrt sim {args.config} --monte-carlo {args.mc}, the whole command in a fresh process")
     if args.cold:
-        _series("cold kernel cache", cmds, args.config, args.mc, args.cold, cold=True)
+        _series("cold kernel cache", cmds, args.config, args.mc, args.cold, cold=True, into=series)
     for cmd in cmds:
         _run_once(cmd, args.config, args.mc, dict(os.environ))  # fills the cache for the warm runs
-    stdout = _series("warm kernel cache", cmds, args.config, args.mc, args.repeat, cold=False)
+    stdout = _series("warm kernel cache", cmds, args.config, args.mc, args.repeat, cold=False, into=series)
     for line in stdout.splitlines():
         if "stable" in line:
             print("  " + line.strip())
+    phases: list[tuple[str, float, float]] = []
     if args.phases:
         print(f"== the parts, one after the other on one thread (warm cache); {_load()}")
-        _phases(args.config, args.mc)
+        phases = _phases(args.config, args.mc)
+    if args.page is not None:
+        table = sim_mc_table(series, phases)
+        after = f"`flexrt sim {_shown(args.config)} --monte-carlo {args.mc}`, each run a fresh process."
+        warm = [w for label, _, ws, _ in series if label == "warm" for w in ws]
+        if args.mc == TARGET_PLANTS and warm:
+            best = min(warm)
+            after += (f" Best warm wall time {best:.1f} s against the {TARGET_WALL:g} s target: "
+                      f"{'met' if best <= TARGET_WALL else 'not met'}.")
+        text = block(table, command_line("benchmarks/bench_sim_mc.py", sys.argv[1:]),
+                     machine((start, load_average())), after)
+        try:
+            write_block(args.page, "sim-mc", text)
+        except PageError as e:
+            print(f"bench_sim_mc: {e}", file=sys.stderr)
+            return 2
+        say_written(args.page, "sim-mc")
     return 0
 
 

@@ -1,7 +1,8 @@
 """Commissioning, end to end on the emulator: identify, then tune, then check, then the bench.
 
     python benchmarks/commission.py [--out runs/commission] [--trials 150] [--workers 2] [--pick max-tv 2.4]
-                                    [--config config/default.yaml] [--reuse]
+                                    [--config config/default.yaml] [--reuse] [--duration S]
+                                    [--page docs/results/commissioning.md]
 
 The emulated arm plays the config's true plant (``plant.perturbation``, P15 for config/default.yaml) throughout;
 the controller side never sees it:
@@ -15,7 +16,9 @@ the controller side never sees it:
    that makes I, J, K and MgL the original truth (this script knows it because it plays the arm; the friction
    the emulator plays is the identified one, within ~2 % of the original). ``flexrt hil bench.yaml`` runs it.
 
-Prints each step's figures and the bench's tracking against the tuned simulation (issue 10's target: within 10 %).
+Prints each step's figures and the bench's tracking against the tuned simulation (issue 10's target: within 10 %),
+then the table of the steps (:func:`commission_table`); ``--page`` writes it as the results page's ``commission``
+block (:mod:`results_page`: date, commit, machine and load, this command, the wall time).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import argparse
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -33,11 +37,26 @@ ROOT = Path(__file__).resolve().parents[1]
 FLEXRT = [sys.executable, "-m", "flexrt"]
 AXES = ("I", "J", "K", "MgL")
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from results_page import (  # noqa: E402 - the benchmarks folder is not a package
+    PageError,
+    block,
+    command_line,
+    load_average,
+    machine,
+    say_written,
+    write_block,
+)
 
-def _run(args: list[str], log: Path) -> int:
+
+def _run(args: list[str], log: Path, stdout: Path | None = None) -> int:
+    """``flexrt ...``; its output to ``log`` (``stdout``: its standard output alone there, the rest to ``log``)."""
     print("$ flexrt " + " ".join(args[3:]), flush=True)
     with open(log, "w") as f:
-        return subprocess.run(args, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT).returncode
+        if stdout is None:
+            return subprocess.run(args, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT).returncode
+        with open(stdout, "w") as g:
+            return subprocess.run(args, cwd=ROOT, stdout=g, stderr=f).returncode
 
 
 def _mgl(plant: dict[str, Any]) -> float:
@@ -51,7 +70,56 @@ def truth(plant: dict[str, Any]) -> dict[str, float]:
     return {a: nominal[a] * (1.0 + float(p.get(a, 0.0))) for a in AXES}
 
 
-def main() -> int:
+def _corner(corner: dict[str, float]) -> str:
+    return ", ".join(f"{a} {100 * v:+.0f}" for a, v in corner.items()) + " %" if corner else "-"
+
+
+def commission_table(r: dict[str, Any]) -> str:
+    """The steps' figures, from what :func:`main` gathered (``r``; a step that did not run: none of its keys)."""
+    lines = ["| step | result |", "|---|---|"]
+    if "identified" in r:
+        exc = r.get("excitation") or {}
+        lines.append(f"| identify ({_g(exc.get('seconds_used'))} s of excitation, {exc.get('runs', '?')} run(s)) | "
+                     + ", ".join(f"{a} {100 * (r['identified'][a] / r['truth'][a] - 1):+.2f} %" for a in AXES) + " |")
+    if "study" in r:
+        st = r["study"]
+        pick = st["picked"]
+        fig = pick.get("figures") or {}
+        lines.append(f"| tune, {st['trials'].get('complete', 0)} trials, {len(st.get('ran_now') or [])} workers | "
+                     f"{st.get('feasible')} feasible, front of {st.get('front_size')}; picked trial {pick['trial']} "
+                     f"({st.get('pick')}): RMS e1 {1e3 * pick['rms_e1']:.3f} mrad at TV {pick['tv']:.3f} N m/s, "
+                     f"worst-corner radius {_g(fig.get('radius_worst'))} |")
+    elif "tune_error" in r:
+        lines.append(f"| tune | {r['tune_error']} |")
+    if "check" in r:
+        c = r["check"]
+        cl = c.get("closed_loop_radius") or {}
+        lines.append(f"| check | observer {_g(c.get('observer_radius'))}, loop {_g(cl.get('nominal'))} nominal / "
+                     f"{_g(cl.get('worst_corner'))} worst corner ({_corner(c.get('worst_corner') or {})}): "
+                     f"{'stable' if c.get('stable') else 'NOT stable'} |")
+    if "sim" in r:
+        lines.append(f"| sim, identified model | {1e3 * r['sim']['rms_e1']:.3f} mrad, TV {r['sim']['tv_tau']:.3f} "
+                     f"N m/s |")
+    if "hil" in r:
+        h, t = r["hil"], r.get("timing") or {}
+        end = "" if t.get("completed") else f"; ended: {t.get('end') or t.get('error')}"
+        lines.append(f"| hil, the true arm ({_g(r.get('duration'))} s) | {1e3 * h['rms_e1_bench']:.3f} mrad (offline "
+                     f"on the true arm {1e3 * h['rms_e1_offline']:.3f}), {t.get('missed')} of {t.get('cycles')} "
+                     f"samples missed{end} |")
+        if "sim" in r:
+            rel = h["rms_e1_bench"] / r["sim"]["rms_e1"] - 1.0
+            lines.append(f"| **bench vs the tuned simulation** | **{100 * rel:+.1f} %** (target: within 10 %) |")
+    return "\n".join(lines)
+
+
+def _g(v: Any) -> str:
+    if v is None:
+        return "-"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", type=Path, default=ROOT / "config" / "default.yaml")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "commission")
@@ -61,7 +129,30 @@ def main() -> int:
     ap.add_argument("--pick", nargs="+", default=["max-tv", "2.4"], help="flexrt tune's --pick (default max-tv 2.4)")
     ap.add_argument("--reuse", action="store_true", help="keep an earlier identification in --out (the tune study "
                     "resumes by itself)")
-    args = ap.parse_args()
+    ap.add_argument("--duration", type=float, default=None, help="seconds of the bench (flexrt hil --duration; "
+                    "default: the config's)")
+    ap.add_argument("--page", type=Path, help="write the table into this results page's 'commission' block")
+    args = ap.parse_args(argv)
+    start, t0 = load_average(), time.monotonic()
+    gathered: dict[str, Any] = {}
+    code = steps(args, gathered)
+    table = commission_table(gathered)
+    print(table)
+    if args.page is not None:
+        wall = time.monotonic() - t0
+        after = f"{int(wall // 60)} min {wall % 60:.0f} s in all" + ("." if code == 0 else "; a step failed (exit 1).")
+        text = block(table, command_line("benchmarks/commission.py", argv), machine((start, load_average())), after)
+        try:
+            write_block(args.page, "commission", text)
+        except PageError as e:
+            print(f"commission: {e}", file=sys.stderr)
+            return 2
+        say_written(args.page, "commission")
+    return code
+
+
+def steps(args: argparse.Namespace, r: dict[str, Any]) -> int:
+    """The sequence; each step's figures into ``r`` as it goes (what :func:`commission_table` shows)."""
     out = args.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
     original = yaml.safe_load(args.config.read_text())
@@ -73,6 +164,9 @@ def main() -> int:
                     out / "identify.log")
     ident = yaml.safe_load((out / "ident" / "identified.yaml").read_text())["plant"]
     found = {"I": ident["I"], "J": ident["J"], "K": ident["K"], "MgL": _mgl(ident)}
+    r.update(identified=found, truth=true)
+    if (out / "ident" / "identify.json").exists():
+        r["excitation"] = json.loads((out / "ident" / "identify.json").read_text()).get("excitation")
     print(f"identify (exit {code}): " + ", ".join(f"{a} {100 * (found[a] / true[a] - 1):+.2f} %" for a in AXES))
 
     model = dict(original, name="commission-model", plant={**ident, "perturbation": {}},
@@ -86,23 +180,29 @@ def main() -> int:
     tuned_path = out / "tune" / "tuned.yaml"
     print(f"tune (exit {code}): " + " / ".join((out / "tune.log").read_text().strip().splitlines()[-3:]))
     if code != 0 or not tuned_path.exists():
+        r["tune_error"] = f"exit {code}, see {out / 'tune.log'}"
         return 1
+    r["study"] = json.loads((out / "tune" / "study.json").read_text())
 
-    code = _run([*FLEXRT, "check", str(tuned_path), "--json"], out / "check.log")
-    print(f"check (exit {code}): " + " ".join((out / "check.log").read_text().split())[:300])
+    code = _run([*FLEXRT, "check", str(tuned_path), "--json"], out / "check.log", out / "check.json")
+    print(f"check (exit {code}): " + " ".join((out / "check.json").read_text().split())[:300])
     code = _run([*FLEXRT, "sim", str(tuned_path), "--out", str(out / "sim")], out / "sim.log")
     tuned = yaml.safe_load(tuned_path.read_text())
     name = tuned["hil"]["controller"]
     sim = json.loads((out / "sim" / "metrics.json").read_text())["controllers"][name]
+    r["sim"] = sim
+    r["check"] = json.loads((out / "check.json").read_text())["controllers"][name]
     print(f"sim (exit {code}): {name} on the identified model: RMS e1 {1e3 * sim['rms_e1']:.3f} mrad, "
           f"TV {sim['tv_tau']:.3f} N m/s")
 
     bench = dict(tuned, name="commission-bench")
     bench["plant"] = {**tuned["plant"], "perturbation": {a: true[a] / found[a] - 1.0 for a in AXES}}
     (out / "bench.yaml").write_text(yaml.safe_dump(bench, sort_keys=False))
-    code = _run([*FLEXRT, "hil", str(out / "bench.yaml"), "--out", str(out / "hil")], out / "hil.log")
+    seconds = [] if args.duration is None else ["--duration", f"{args.duration:g}"]
+    code = _run([*FLEXRT, "hil", str(out / "bench.yaml"), "--out", str(out / "hil"), *seconds], out / "hil.log")
     cmp = json.loads((out / "hil" / "metrics.json").read_text())["comparison"]
     t = json.loads((out / "hil" / "timing.json").read_text())
+    r.update(hil=cmp, timing=t, duration=t["cycles"] * t["period_s"] if t.get("period_s") else None)
     rel = cmp["rms_e1_bench"] / sim["rms_e1"] - 1.0
     print(f"hil (exit {code}): RMS e1 bench {1e3 * cmp['rms_e1_bench']:.3f} mrad, offline on the true arm "
           f"{1e3 * cmp['rms_e1_offline']:.3f} mrad; missed {t['missed']} of {t['cycles']}")

@@ -3,6 +3,7 @@ drive or sensing changed.
 
     python benchmarks/margins_table.py [--config config/default.yaml] [--controllers design_a,design_e,smc]
                                        [--simulated-limits smc] [--json]
+    python benchmarks/margins_table.py --shipped [--page docs/results/designs.md]
 
 Every row is computed with flexrt's own API, on the config's true plant (P15 in config/default.yaml) at its rate and
 CAN timing:
@@ -25,6 +26,12 @@ the design, then bisection to :data:`LIMIT_TOL`), marked "(simulated)".
 
 Prints a Markdown table and the command, date, commit and host it was computed with. The test
 (tests/sim/test_margins_table.py) checks a few key rows through this module's functions.
+
+``--shipped`` (implied by ``--page``) prints the condensed table of the shipped designs instead (default
+:data:`SHIPPED` of the config, at its rate on its true plant): R1-R5 of the config's ``margins:`` section
+(:func:`flexrt.sim.robustness.requirements`), the linearised loop's gain and delay margins on the true plant, the
+tuning trial's (:func:`flexrt.sim.trial.run_trial`) worst RMS e1 over the 16 +/-15 % corners and the torque TV on
+the true plant. ``--page`` writes it as the results page's ``margins`` block (:mod:`results_page`).
 """
 
 from __future__ import annotations
@@ -59,7 +66,11 @@ from flexrt.sim.instability import drive_clamp, judge  # noqa: E402
 from flexrt.sim.linearloop import Controller, linear_controller, linear_loop  # noqa: E402
 from flexrt.sim.margins import margins, modes, radius  # noqa: E402
 from flexrt.sim.metrics import trace_metrics  # noqa: E402
-from flexrt.sim.trial import corner_factors  # noqa: E402
+from flexrt.sim.robustness import requirements  # noqa: E402
+from flexrt.sim.trial import corner_factors, run_trial  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from results_page import DETERMINISTIC, PageError, block, command_line, say_written, write_block  # noqa: E402
 
 CONTROLLERS = ("design_a", "design_e", "smc")
 SPREAD = 0.15  # the corners of the least-damped mode (flexrt check's)
@@ -71,6 +82,9 @@ MAX_DELAY_SCAN = 20.0  # [periods]
 DRIVE_TRAIN = ModeConfig(frequency_ratio=3.0, damping=0.02, inertia_fraction=0.5)
 COARSE = {"link_counts_per_rev": 1 << 14, "motor_counts_per_rev": 4096}
 NOISE = 2.0  # [counts] std on each encoder
+SHIPPED = ("robust_link", "robust_dual", "design_a", "design_e")  # the condensed table's rows, in this order
+LABELS = {"robust_link": "robust_link (link encoder)", "robust_dual": "robust_dual (both encoders)",
+          "design_a": "design A (reference)", "design_e": "design E (two encoders, reference)"}
 
 
 # -- config variants -----------------------------------------------------------------------------------------------
@@ -283,6 +297,65 @@ def markdown(cfg: RunConfig, res: dict[str, dict[str, Any]]) -> str:
     return "\n".join([head, sep, *(f"| {label} | " + " | ".join(c) + " |" for label, c in rows)])
 
 
+# -- the condensed table of the shipped designs ----------------------------------------------------------------
+
+def shipped_figures(cfg: RunConfig, name: str) -> dict[str, Any]:
+    """One row of the condensed table: the requirements missed (of those the config's ``margins:`` turns on), the
+    true plant's gain margins [dB] and delay margin [periods] of the linearised loop, the worst RMS e1 [rad] over
+    the trial's 16 corners (inf: a plant of the trial unstable) and the torque TV [N m/s] on the true plant."""
+    ctrl = linear_controller(cfg, name)
+    req = requirements(cfg, name, ctrl=ctrl)
+    gain, delay = _true_gain_delay(cfg)
+    m = margins(linear_loop(cfg, name, true_params(cfg), ctrl), gain, delay)
+    tr = run_trial(cfg, name)
+    return {"requirements": len(req), "missed": [r.name for r in req if not r.met], "gain_db": m["gain_db"],
+            "delay_margin": m["delay_margin"],
+            "worst_corner_rms_e1": float(max(tr.rms_e1[1:])) if tr.all_stable else math.inf,
+            "tv_tau": float(tr.tv[0])}
+
+
+def _sig(v: float, digits: int) -> str:
+    """``v`` to ``digits`` significant digits, trailing zeros kept (2.40, 0.634, 140)."""
+    return f"{v:#.{digits}g}".rstrip(".")
+
+
+def _shipped_db(v: float | None) -> str:
+    if v is None or not math.isfinite(v):
+        return "none"
+    return ("+" if v > 0 else "") + _sig(v, 2)
+
+
+def shipped_table(rows: dict[str, dict[str, Any]], rate_hz: float, plant: str, labels: dict[str, str]) -> str:
+    """The condensed Markdown table: one line per design of ``rows`` (:func:`shipped_figures`), named by
+    ``labels`` (the name itself when absent)."""
+    rate = f"{rate_hz / 1000:g} kHz" if rate_hz >= 1000 else f"{rate_hz:g} Hz"
+    lines = [f"| design ({rate}, {plant}) | R1-R5 | gain margin down / up | delay margin | worst +/-15 % corner RMS e1 "
+             "| TV |", "|---|---|---|---|---|---|"]
+    for name, f in rows.items():
+        missed = f["missed"]
+        verdict = ("met" if not missed else "all five missed" if len(missed) == f["requirements"] == 5
+                   else "missed " + " ".join(missed))
+        g = f["gain_db"] or [None, None]
+        dm = f["delay_margin"]
+        delay = "none" if dm is None else (f"{_sig(dm, 3)} periods" if math.isfinite(dm) else "> 20 periods")
+        worst = f["worst_corner_rms_e1"]
+        corner = f"{_sig(1e3 * worst, 3)} mrad" if math.isfinite(worst) else "a corner unstable"
+        lines.append(f"| {labels.get(name, name)} | {verdict} | {_shipped_db(g[0])} / {_shipped_db(g[1])} dB "
+                     f"| {delay} | {corner} | {_sig(f['tv_tau'], 3)} N m/s |")
+    return "\n".join(lines)
+
+
+P15 = {"I": 0.15, "J": -0.15, "K": -0.15, "MgL": 0.15}  # the docs' "P15" true plant (config/default.yaml's)
+
+
+def plant_label(cfg: RunConfig) -> str:
+    """The true plant as the docs name it: P15, or its deltas."""
+    d = {k: cfg.plant.perturbation.get(k, 0.0) for k in P15}
+    if all(math.isclose(d[k], v) for k, v in P15.items()):
+        return "P15"
+    return " ".join(f"{k} {v:+.0%}" for k, v in d.items())
+
+
 def provenance(argv: list[str], script: str = "benchmarks/margins_table.py") -> list[str]:
     """The command, date, commit and host lines a results table is printed with."""
     try:
@@ -304,12 +377,18 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=str(ROOT / "config" / "default.yaml"))
-    ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    ap.add_argument("--controllers", help=f"comma-separated (default {','.join(CONTROLLERS)}; with --shipped "
+                                          f"{','.join(SHIPPED)})")
     ap.add_argument("--simulated-limits", default="smc", help="controllers to scan in simulation ('' for none)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON after the table")
+    ap.add_argument("--shipped", action="store_true",
+                    help=f"the condensed table of the shipped designs ({','.join(SHIPPED)}; --controllers to change)")
+    ap.add_argument("--page", type=Path, help="write the condensed table into this results page's 'margins' block")
     args = ap.parse_args(argv)
     cfg = load_config(args.config)
-    names = [n for n in args.controllers.split(",") if n]
+    if args.shipped or args.page is not None:
+        return shipped_main(cfg, args.controllers or ",".join(SHIPPED), args.page, argv)
+    names = [n for n in (args.controllers or ",".join(CONTROLLERS)).split(",") if n]
     limits_for = [n for n in args.simulated_limits.split(",") if n]
     t0 = time.perf_counter()
     res = compute(cfg, names, limits_for, progress=lambda s: print(s, file=sys.stderr, flush=True))
@@ -332,6 +411,29 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wall time: {time.perf_counter() - t0:.0f} s")
     if args.json:
         print(json.dumps(res, indent=1, default=str))
+    return 0
+
+
+def shipped_main(cfg: RunConfig, controllers: str, page: Path | None, argv: list[str]) -> int:
+    names = [n for n in controllers.split(",") if n]
+    missing = [n for n in names if n not in cfg.controllers]
+    if missing:
+        print(f"margins_table: no controller {', '.join(missing)} in {cfg.name}", file=sys.stderr)
+        return 2
+    rows = {}
+    for name in names:
+        t0 = time.perf_counter()
+        rows[name] = shipped_figures(cfg, name)
+        print(f"{name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    table = shipped_table(rows, cfg.rate_hz, plant_label(cfg), LABELS)
+    print(table)
+    if page is not None:
+        try:
+            write_block(page, "margins", block(table, command_line("benchmarks/margins_table.py", argv), DETERMINISTIC))
+        except PageError as e:
+            print(f"margins_table: {e}", file=sys.stderr)
+            return 2
+        say_written(page, "margins")
     return 0
 
 

@@ -3,6 +3,7 @@ that drive's published file (issue 8's "Done when").
 
     PYTHONPATH=. python benchmarks/profile_bench.py [--profiles maxon-epos4 elmo-gold nanotec-c5e technosoft-ipos]
         [--duration 10] [--runs 2] [--out runs/profile-bench] [--set drive.KEY=VALUE ...]
+        [--page docs/results/bench.md]
 
 Per profile: a config from ``config/default.yaml`` with ``drive.profile: <config/drives/NAME.yaml>`` plus what only
 the profile's user can supply (:data:`USER_KEYS`: the drive's file, here the published one in ``../shared/drives/``,
@@ -16,7 +17,9 @@ Prints per profile: probe exit, each run's exit and how it ended, RMS e1 of the 
 (the run folder's ``metrics.json``: ``comparison``) and missed samples, and the machine's load. The Technosoft
 iPOS (no cyclic synchronous torque, no profile) is probed and run (``flexrt run``) with its file named in
 ``drive.eds``: both must exit 2 naming the missing CST in one line. Exit 0 when every profile met its
-target (probe 0, every run completed, |RMS e1 bench / offline - 1| <= ``--tolerance``), 1 otherwise.
+target (probe 0, every run completed, |RMS e1 bench / offline - 1| <= ``--tolerance``), 1 otherwise. ``--page``
+writes the table (:func:`profile_table`) as the results page's ``profiles`` block (:mod:`results_page`: date,
+commit, machine and load, this command).
 """
 
 from __future__ import annotations
@@ -41,6 +44,17 @@ sys.path.insert(0, str(ROOT))
 from flexrt.app.bench.hil import EMULATOR_READY, READY_TIMEOUT  # noqa: E402
 from flexrt.app.supervision.processes import Child, child_env  # noqa: E402
 from flexrt.bus.loopback import LoopbackServer  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from results_page import (  # noqa: E402 - the benchmarks folder is not a package
+    PageError,
+    block,
+    command_line,
+    load_average,
+    machine,
+    say_written,
+    write_block,
+)
 
 DRIVES = ROOT.parent / "shared" / "drives"
 CST = "cyclic synchronous torque not supported"
@@ -162,6 +176,10 @@ def _mrad(x: float | None) -> str:
     return "-" if x is None else f"{x * 1e3:.3f}"
 
 
+def _mrad_cell(x: float | None) -> str:
+    return "-" if x is None else f"{_mrad(x)} mrad"
+
+
 def _missed(r: dict[str, Any]) -> str:
     if r.get("missed") is None:
         return "-"
@@ -173,7 +191,25 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{x * 100:+.1f} %"
 
 
-def main() -> int:
+def profile_table(rows: list[Row]) -> str:
+    """One line per run of each profile (a refused profile: one line, its probe's exit and verdict)."""
+    lines = ["| profile | probe | run | exit / end | RMS e1 bench | offline | difference | missed (skipped periods) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        probe_cell = f"{row.probe}" if row.probe is not None else "failed"
+        if not row.runs:
+            verdict = row.probe_line.replace("|", "\\|")
+            lines.append(f"| {row.profile} | {probe_cell}: {verdict} | - | - | - | - | - | - |")
+        for i, r in enumerate(row.runs):
+            end = str(r["end"]).replace("|", "/")
+            lines.append(f"| {row.profile if i == 0 else ''} | {probe_cell if i == 0 else ''} | {i + 1} "
+                         f"| {r['exit']} / {end} | {_mrad_cell(r['rms_bench'])} | {_mrad_cell(r['rms_offline'])} "
+                         f"| {_pct(r['rel'])} | {_missed(r)} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--profiles", nargs="+", default=list(PROFILES), choices=PROFILES)
     p.add_argument("--duration", type=float, default=10.0, help="seconds of control per run")
@@ -182,7 +218,9 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "profile-bench")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config entry of every profile's config (YAML value); repeatable")
-    args = p.parse_args()
+    p.add_argument("--page", type=Path, help="write the table into this results page's 'profiles' block")
+    args = p.parse_args(argv)
+    start = load_average()
     out = args.out.resolve()
     rows: list[Row] = []
     ok = True
@@ -209,17 +247,32 @@ def main() -> int:
     load = os.getloadavg()
     print(f"\nload average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {args.duration:g} s at 1 kHz per run, "
           f"tolerance {args.tolerance:.0%}")
-    print("| profile | probe | run | exit / end | RMS e1 bench | offline | difference | missed (skipped periods) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for row in rows:
-        if not row.runs:
-            print(f"| {row.profile} | {row.probe}: {row.probe_line} | - | - | - | - | - | - |")
-        for i, r in enumerate(row.runs):
-            print(f"| {row.profile} | {row.probe if i == 0 else ''} | {i + 1} | {r['exit']} / {r['end']} | "
-                  f"{_mrad(r['rms_bench'])} mrad | {_mrad(r['rms_offline'])} mrad | {_pct(r['rel'])} | "
-                  f"{_missed(r)} |")
+    table = profile_table(rows)
+    print(table)
     (out / "summary.json").write_text(json.dumps([row.__dict__ for row in rows], indent=1))
+    if args.page is not None:
+        after = (f"{args.duration:g} s at {_rate(out, rows)} per run, {args.runs} in a row per profile; "
+                 f"{'every profile met' if ok else 'not every profile met'} its target (probe 0, every run completed, "
+                 f"RMS e1 within {100 * args.tolerance:g} % of offline"
+                 + ("; the iPOS refused in one line)." if any(n in NO_PROFILE for n in args.profiles) else ")."))
+        text = block(table, command_line("benchmarks/profile_bench.py", argv), machine((start, load_average())),
+                     after)
+        try:
+            write_block(args.page, "profiles", text)
+        except PageError as e:
+            print(f"profile_bench: {e}", file=sys.stderr)
+            return 2
+        say_written(args.page, "profiles")
     return 0 if ok else 1
+
+
+def _rate(out: Path, rows: list[Row]) -> str:
+    """The control rate of the profiles' configs (``config/default.yaml``'s unless ``--set rate_hz``)."""
+    for row in rows:
+        path = out / row.profile / f"{row.profile}.yaml"
+        if path.exists():
+            return f"{float(yaml.safe_load(path.read_text()).get('rate_hz', 1000.0)) / 1000:g} kHz"
+    return "the config's rate"
 
 
 if __name__ == "__main__":

@@ -1,11 +1,15 @@
 """The figures README.md and the docs site quote, recomputed: each quoted number must be the computed value
 rounded to the digits it shows (4.82 stands for [4.815, 4.825]).
 
-    python benchmarks/reference_figures.py [--no-mc]
+    python benchmarks/reference_figures.py [--no-mc] [--page docs/results/reference.md]
 
 prints every quoted figure beside the value its command computes and exits 1 if any has drifted. The host tier
 (``tests/sim/test_reference_figures.py``) checks the same list except the 200-plant Monte Carlo (~12 s), which
 only this script recomputes. Figures measured on a machine (wall times, bus latencies) are not listed.
+
+``--page`` first writes the results page's two tables from the same sources, as its blocks ``shipped`` (the
+shipped designs on the P15 plant, :func:`shipped_table`) and ``paper`` (against the paper's own figures,
+:func:`paper_table`), then checks every quoted figure as above.
 """
 
 from __future__ import annotations
@@ -38,6 +42,9 @@ from flexrt.sim.instability import drive_clamp  # noqa: E402
 from flexrt.sim.metrics import trace_metrics  # noqa: E402
 from flexrt.sim.montecarlo import run_monte_carlo  # noqa: E402
 from flexrt.sim.stability import check  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from results_page import DETERMINISTIC, PageError, block, command_line, say_written, write_block  # noqa: E402
 
 Runs = tuple[dict[str, Trace], dict[str, dict[str, Any]]]
 
@@ -223,6 +230,83 @@ FIGURES: tuple[Figure, ...] = (
 )
 
 
+# -- the results page's tables (docs/results/reference.md) ----------------------------------------------------------
+
+#: /work/shared/docs/control-design.md's own figures for the cases of :func:`paper_table` (quoted, as printed there)
+PAPER = {"section5-cfb": "4.55 mrad, TV 0.15", "section5-smc": "17.2, 31.1, 267",
+         "ideal": "4.81 / 9.36, 0.0949, 0.150", "quantised": "4.80 / 9.53, 0.0950, 2.45", "monte-carlo": "100 % stable"}
+PAPER_SECTION5_RMS_E1 = 4.55  # [mrad] the paper's section-5 CFB figure (PAPER["section5-cfb"])
+ALLOWED_GAP = 5.0  # [%] the issue's tolerance on the section-5 case
+
+
+def sig(v: float, digits: int = 3) -> str:
+    """``v`` to ``digits`` significant digits, trailing zeros kept (2.40, 0.0950, 140)."""
+    text = f"{v:#.{digits}g}"
+    return text if "e" in text else text.rstrip(".")
+
+
+def _row(metrics: list[float]) -> str:
+    rms, peak, tau, tv = metrics
+    return f"{sig(rms)} mrad | {sig(peak)} mrad | {sig(tau)} N m | {sig(tv)} N m/s"
+
+
+def shipped_table(default: dict[str, list[float]], paper_diverged_at: float | None, mc: list[float]) -> str:
+    """The shipped designs on the P15 plant: ``default`` maps robust_link, design_a, design_e and smc to their
+    [RMS e1 mrad, max e1 mrad, RMS tau N m, TV N m/s] (:meth:`Sources.row`); the paper's design's divergence
+    time [s] (None: it did not diverge); ``mc``: design A's [% stable, p50 mrad, max mrad] over 200 plants."""
+    paper = "does not diverge" if paper_diverged_at is None else f"diverges at {paper_diverged_at:g} s"
+    return "\n".join([
+        "| | RMS e1 | max e1 | RMS tau | torque TV | command |", "|---|---|---|---|---|---|",
+        f"| robust_link (the bench's) | {_row(default['robust_link'])} | `flexrt sim config/default.yaml` |",
+        f"| design A (reference) | {_row(default['design_a'])} | same |",
+        f"| design E (two encoders) | {_row(default['design_e'])} | same (\"Two encoders\") |",
+        f"| sliding-mode baseline | {_row(default['smc'])} | same |",
+        f"| paper as printed | {paper} | | | | `flexrt sim config/paper.yaml` |",
+        f"| design A, 200 plants +/-15 % | {mc[0]:g} % stable, p50 {sig(mc[1])}, max {sig(mc[2])} mrad | | | | "
+        "`--monte-carlo 200` |"])
+
+
+def paper_table(section5_cfb: list[float], section5_smc: list[float], ideal: list[float], quantised: list[float],
+                mc: list[float]) -> tuple[str, str]:
+    """flexrt beside the paper's own figures (:data:`PAPER`), and the line under the table (the section-5 gap):
+    ``section5_cfb`` [RMS e1 mrad, TV], ``section5_smc`` [RMS e1, max e1 mrad, TV], ``ideal`` and ``quantised``
+    design A's [RMS e1, max e1 mrad, RMS tau N m, TV], ``mc`` as in :func:`shipped_table`."""
+    def full(m: list[float]) -> str:
+        return f"{sig(m[0])} / {sig(m[1])} mrad, {sig(m[2])} N m, TV {sig(m[3])}"
+
+    table = "\n".join([
+        "| case | flexrt | control-design.md |", "|---|---|---|",
+        f"| CFB-delta + ESO 1300, ideal sensing, no delay | {sig(section5_cfb[0])} mrad, TV {sig(section5_cfb[1])} "
+        f"| {PAPER['section5-cfb']} |",
+        f"| SMC (sign), same | {sig(section5_smc[0], 4)} mrad, {sig(section5_smc[1])} max, TV {sig(section5_smc[2])} "
+        f"| {PAPER['section5-smc']} |",
+        f"| design A ideal, one-period delay | {full(ideal)} | {PAPER['ideal']} |",
+        f"| design A, 2^17 counts/rev + 1 mN m LSB | {full(quantised)} | {PAPER['quantised']} |",
+        f"| Monte Carlo 200 plants +/-15 % (design A) | {mc[0]:g} % stable, RMS e1 p50 {sig(mc[1])} mrad, "
+        f"max {sig(mc[2])} | {PAPER['monte-carlo']} |"])
+    gap = 100 * abs(section5_cfb[0] - PAPER_SECTION5_RMS_E1) / PAPER_SECTION5_RMS_E1
+    after = (f"The section-5 case's RMS e1 is {gap:.1f} % from the paper's, "
+             f"{'within' if gap <= ALLOWED_GAP else 'beyond'} the {ALLOWED_GAP:g} % the issue allows.")
+    return table, after
+
+
+def write_page(page: Path, sources: Sources, argv: list[str]) -> None:
+    """Blocks ``shipped`` and ``paper`` of ``page``, from ``sources`` (:class:`PageError` if a block's markers are
+    missing)."""
+    command = command_line("benchmarks/reference_figures.py", argv)
+    default = {n: sources.row("default_runs", n) for n in ("robust_link", "design_a", "design_e", "smc")}
+    paper = sources.paper_runs[1]["paper_cfb"]
+    diverged = paper["diverged_at"] if paper["diverged"] else None
+    mc = sources.mc_row()
+    write_block(page, "shipped", block(shipped_table(default, diverged, mc), command, DETERMINISTIC))
+    say_written(page, "shipped")
+    table, after = paper_table(sources.row("section5_metrics", "cfb", ("rms_e1", "tv_tau")),
+                               sources.row("section5_metrics", "smc", ("rms_e1", "max_e1", "tv_tau")),
+                               sources.row("ideal_metrics", "design_a"), default["design_a"], mc)
+    write_block(page, "paper", block(table, command, DETERMINISTIC, after))
+    say_written(page, "paper")
+
+
 def doc_text(root: Path, doc: str) -> str:
     """The text a figure is looked for in: ``README.md`` means its "Results" section, ``README.md:all`` the whole
     file, ``docs`` every Markdown page of the docs site (the build's output aside); other documents whole."""
@@ -268,8 +352,18 @@ def compare(fig: Figure, sources: Sources, root: Path = ROOT) -> list[tuple[str,
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-mc", action="store_true", help="skip the 200-plant Monte Carlo figures")
+    ap.add_argument("--page", type=Path, help="write the tables into this results page's 'shipped' and 'paper' blocks")
     args = ap.parse_args()
+    if args.page is not None and args.no_mc:
+        print("reference_figures: --page needs the Monte Carlo (its tables quote it): drop --no-mc", file=sys.stderr)
+        return 2
     sources = Sources()
+    if args.page is not None:
+        try:
+            write_page(args.page, sources, sys.argv[1:])
+        except PageError as e:
+            print(f"reference_figures: {e}", file=sys.stderr)
+            return 2
     drifted = 0
     for fig in FIGURES:
         if fig.slow and args.no_mc:

@@ -3,7 +3,7 @@ stamps do to the estimate errors and the torque TV, bench against offline (issue
 
     PYTHONPATH=. python benchmarks/stamp_bench.py RUN_DIR [RUN_DIR ...]   (grouped by name: <variant>-<i>)
     PYTHONPATH=. python benchmarks/stamp_bench.py --bench 3 [--duration 20] [--out runs/stamp-bench]
-        [--variants none,sync_send,sync_echo,none+delay,sync_echo+delay]
+        [--variants none,sync_send,sync_echo,none+delay,sync_echo+delay] [--page docs/results/bench.md]
 
 ``--bench N`` first runs N benches (``flexrt hil``) of each variant of ``config/default.yaml``, one after the
 other: ``sensing.timestamps`` = the variant's name (``drive``: with ``drive.pdo_layout: compact_stamped``), ``+delay``
@@ -17,6 +17,10 @@ receive stamp on the emulator's ``time.monotonic``, the same clock as the loop's
 delta_stamp - delta_true [us] (the grid origin's error included), which is what the observer sees. Then the
 bench / offline ratios of rms_err_x2..x4, rms_err_lumped_d, tv_tau and rms_e1 (``metrics.json``). With several
 runs of a variant, the median of each figure.
+
+Two tables follow (:func:`source_table`, :func:`ratio_table`): the offset error each stamped variant's step was
+told, and each variant's bench / offline ratios; ``--page`` writes both as the results page's ``stamps`` block
+(:mod:`results_page`: date, commit, machine and load, this command).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -35,6 +40,15 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.results_page import (  # noqa: E402
+    PageError,
+    block,
+    command_line,
+    load_average,
+    machine,
+    say_written,
+    write_block,
+)
 from benchmarks.stampcheck import SOURCES, stamp_errors  # noqa: E402
 from flexrt.config import load_config, to_mapping  # noqa: E402
 
@@ -62,7 +76,10 @@ def variant_config(variant: str, folder: Path) -> Path:
     return path
 
 
-def bench(n: int, duration: float, out: Path, variants: list[str]) -> dict[str, list[Path]]:
+def bench(n: int, duration: float, out: Path, variants: list[str],
+          stopped: dict[str, int] | None = None) -> dict[str, list[Path]]:
+    """N completed runs of each variant (a slot is given up after :data:`ATTEMPTS` stopped runs); ``stopped``
+    counts, per variant, the runs that did not complete."""
     out.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "XDG_RUNTIME_DIR": os.environ.get("XDG_RUNTIME_DIR") or tempfile.mkdtemp()}
     runs: dict[str, list[Path]] = {v: [] for v in variants}
@@ -76,6 +93,8 @@ def bench(n: int, duration: float, out: Path, variants: list[str]) -> dict[str, 
                 if completed(run):
                     runs[v].append(run)
                     break
+                if stopped is not None:
+                    stopped[v] = stopped.get(v, 0) + 1
     return runs
 
 
@@ -102,24 +121,116 @@ def report(label: str, runs: list[Path]) -> None:
     print(f"  bench/offline (median): {line}")
 
 
-def main() -> None:
+def label(variant: str) -> str:
+    """A variant's row name: its stamp source and whether the extra latch delay is played."""
+    stamps, _, delay = variant.partition("+")
+    name = {"none": "no stamps", "sync_echo": "`sync_echo` (default)"}.get(stamps, f"`{stamps}`")
+    return f"{name}, extra latch delay U(0, 100 us)" if delay else name
+
+
+WHAT = {"sync_send": "the loop's clock just after `bus.send(SYNC)`",
+        "sync_echo": "the bus stamp of the SYNC's own echo (`receive_own_messages`)",
+        "drive": "the drive's own 0x1013 stamp of its latch (TPDO2 of `drive.pdo_layout: compact_stamped`)"}
+
+
+def source_table(errors: dict[str, list[dict[str, dict[str, float]]]]) -> str:
+    """Per stamped variant (``errors``: variant -> each run's :func:`stamp_errors`), the error of the offsets its
+    step was told against the true ones (``told``): the medians over the runs of its mean, its std and its
+    interquartile std (:func:`benchmarks.stampcheck._spread`: the spread without the host's rare stalls)."""
+    lines = ["| `sensing.timestamps` | extra latch delay | what it is | runs | offset error the step gets: "
+             "mean / std / iqr-std [us] |", "|---|---|---|---|---|"]
+    for variant, errs in errors.items():
+        stamps, _, delay = variant.partition("+")
+        told = [e["told"] for e in errs if "told" in e]
+        if stamps == "none" or not told:
+            continue
+        med = {k: float(np.median([t[k] for t in told])) for k in ("mean", "offset_std", "iqr_std")}
+        lines.append(f"| `{stamps}` | {'U(0, 100 us)' if delay else 'none'} | {WHAT.get(stamps, '')} | {len(told)} "
+                     f"| {med['mean']:.1f} / {med['offset_std']:.1f} / {med['iqr_std']:.1f} |")
+    return "\n".join(lines)
+
+
+def figures(run: Path) -> dict[str, Any]:
+    """A completed run's bench / offline ratios (:func:`ratios`) and its absolute figures: ``bench`` and
+    ``offline``, each the controller's metrics."""
+    m = json.loads((run / "metrics.json").read_text())
+    return {"ratios": ratios(run), "bench": next(iter(m["controllers"].values())),
+            "offline": next(iter(m["offline"].values()))}
+
+
+def ratio_table(groups: dict[str, list[dict[str, Any]]], stopped: dict[str, int] | None = None) -> str:
+    """One row per variant (``groups``: variant -> each completed run's :func:`figures`): the medians of the bench
+    / offline ratios; torque TV also in N m/s; ``stopped``: runs of the variant a stall ended (not counted)."""
+    stopped = stopped or {}
+    lines = ["| bench | runs (stopped) | rms_err_x2 | rms_err_x3 | rms_err_x4 | rms_err_lumped_d | torque TV "
+             "| RMS e1 |", "|---|---|---|---|---|---|---|---|"]
+    for variant, figs in groups.items():
+        if not figs:
+            lines.append(f"| {label(variant)} | 0 ({stopped.get(variant, 0)}) | - | - | - | - | - | - |")
+            continue
+
+        def med(key: str, fs: list[dict[str, Any]] = figs) -> str:
+            vals = [f["ratios"][key] for f in fs if key in f["ratios"]]
+            return f"{np.median(vals):.2f}x" if vals else "-"
+
+        tv = float(np.median([f["bench"]["tv_tau"] for f in figs]))
+        lines.append(f"| {label(variant)} | {len(figs)} ({stopped.get(variant, 0)}) | {med('rms_err_x2')} "
+                     f"| {med('rms_err_x3')} | {med('rms_err_x4')} | {med('rms_err_lumped_d')} "
+                     f"| {med('tv_tau')} ({tv:.2f} N m/s) | {med('rms_e1')} |")
+    return "\n".join(lines)
+
+
+def offline_line(groups: dict[str, list[dict[str, Any]]]) -> str:
+    """The offline run's absolute figures (medians over every run: each run's offline simulation of its config)."""
+    off = [f["offline"] for figs in groups.values() for f in figs]
+    if not off:
+        return "No run completed."
+
+    def med(key: str) -> float:
+        return float(np.median([o[key] for o in off if o.get(key) is not None]))
+
+    return (f"Offline (each run's `flexrt sim` of its config; medians): rms_err_x2 {med('rms_err_x2'):.4f} rad/s, "
+            f"x4 {med('rms_err_x4'):.4f} rad/s, lumped {med('rms_err_lumped_d'):.2f} rad/s^2, TV "
+            f"{med('tv_tau'):.2f} N m/s, RMS e1 {1e3 * med('rms_e1'):.2f} mrad.")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="*", type=Path)
     ap.add_argument("--bench", type=int, default=0)
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--out", type=Path, default=Path("runs/stamp-bench"))
     ap.add_argument("--variants", default="none,sync_send,sync_echo,none+delay,sync_echo+delay")
-    a = ap.parse_args()
+    ap.add_argument("--page", type=Path, help="write the two tables into this results page's 'stamps' block")
+    a = ap.parse_args(argv)
+    start = load_average()
     groups: dict[str, list[Path]] = {}
     for r in a.runs:  # run folders named <variant>-<i> (as --bench writes them) are reported by variant
         if completed(r):
             groups.setdefault(r.name.rsplit("-", 1)[0], []).append(r)
+    stopped: dict[str, int] = {}
     if a.bench:
-        groups.update(bench(a.bench, a.duration, a.out, a.variants.split(",")))
-    for label, runs in groups.items():
+        groups.update(bench(a.bench, a.duration, a.out, a.variants.split(","), stopped))
+    for name, runs in groups.items():
         if runs:
-            report(label, runs)
+            report(name, runs)
+    figs = {v: [figures(r) for r in runs] for v, runs in groups.items()}
+    tables = source_table({v: [stamp_errors(r) for r in runs] for v, runs in groups.items()}) + "\n\n" + \
+        ratio_table(figs, stopped)
+    print()
+    print(tables)
+    if a.page is not None:
+        text = block(tables, command_line("benchmarks/stamp_bench.py", argv), machine((start, load_average())),
+                     offline_line(figs))
+        try:
+            write_block(a.page, "stamps", text)
+        except PageError as e:
+            print(f"stamp_bench: {e}", file=sys.stderr)
+            return 2
+        say_written(a.page, "stamps")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -94,7 +94,9 @@ def drive() -> Iterator[Drive]:
 def test_two_runs_back_to_back_both_succeed(drive: Drive, tmp_path: Path) -> None:
     for i in range(2):
         outcome = drive.run(tmp_path / f"run{i}")
-        assert outcome.error is None and outcome.result.completed, outcome.error
+        # the drive's own counters say which of its watchdogs fired, if one did (CI saw run 0 find the drive in
+        # fault at enabling once, with the host loaded by other work)
+        assert outcome.error is None and outcome.result.completed, (outcome.error, drive.node.counters)
         # bring-up skips nothing on the emulator's own dictionary: no note of the run about it
         assert not [n for n in outcome.notes if n.startswith("drive: ")], outcome.notes
         drive.assert_safe()  # includes GAP: an armed consumer would have faulted the drive by now
