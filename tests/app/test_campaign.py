@@ -21,6 +21,7 @@ import pytest
 from flexrt.app.campaign.rows import standard_rows
 from flexrt.app.campaign.runner import LiveStatus, run_row
 from flexrt.config import load_config
+from tests.support.hilproc import host_made
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "config" / "default.yaml"
@@ -53,7 +54,7 @@ def test_campaign_row(row, tmp_path: Path) -> None:  # type: ignore[no-untyped-d
         # watchdog: on this VM kind the bus needs up to 8+ periods after the stall to deliver fresh samples again (CI,
         # 2026-12-24)
         slow = result["expect"].endswith("rides through") and "samples from drive node" in reaction
-        if not slow and (not before_its_fault(result["measured"]) or "host stall" not in reaction):
+        if not slow and (not before_its_fault(result["measured"]) or not host_made(reaction)):
             break
         # the bench ended before its fault took effect, stopped by the host (a busy CI machine): the row measured
         # nothing, so it runs again; any other end before the fault fails below with its reaction named
@@ -74,7 +75,7 @@ def test_the_command_writes_the_table_and_exits_2_on_a_wrong_row(tmp_path: Path)
         run = subprocess.run([sys.executable, "-m", "flexrt", "faults", str(CONFIG), "--only", "foreign_sdo", "--out",
                               str(out)], capture_output=True, text=True, timeout=120)
         rows = json.loads((out / "faults.json").read_text())["rows"]
-        if not before_its_fault(rows[0]["measured"]) or "host stall" not in str(rows[0]["reaction"]):
+        if not before_its_fault(rows[0]["measured"]) or not host_made(str(rows[0]["reaction"])):
             break
     assert run.returncode == 0, run.stdout + run.stderr
     assert [r["name"] for r in rows] == ["foreign_sdo"] and rows[0]["verdict"] == "pass"

@@ -142,6 +142,10 @@ def test_a_stall_is_found_in_the_wake_ups_or_inside_the_stopping_cycle() -> None
     assert explain_stop(only_drive, [gap], "no samples from drive node 1 for 20 periods").startswith(
         "host stall of 58 ms at t=1.00 s: the emulator was frozen")
     assert explain_stop(only_drive, [gap], "following error +0.6 rad") == "following error +0.6 rad"
+    late = "no samples from drive node 1 for 20 periods (19 of them ...: the drive answers late)"
+    assert explain_stop(only_drive, [], late) == (  # no process frozen: on the bench, the emulator was too slow
+        f"host too slow: the emulated drive's answers came after the deadline; see README 'Real-time' ({late})")
+    assert explain_stop(only_drive, [gap], late).startswith("host stall of 58 ms at t=1.00 s: the emulator was frozen")
 
 
 def test_a_bus_stall_is_the_run_of_periods_whose_own_syncs_never_came_back() -> None:

@@ -46,6 +46,9 @@ def test_heartbeat_loss_beyond_the_timeout_only() -> None:
 def test_consecutive_misses_from_the_limit_on() -> None:
     assert w.consecutive_misses(1, 4, 5) is None
     assert message(w.consecutive_misses(1, 5, 5)) == "no samples from drive node 1 for 5 periods"
+    assert message(w.consecutive_misses(1, 20, 20, late=19, deadline_fraction=0.75)) == (
+        "no samples from drive node 1 for 20 periods (19 of them brought an earlier sample's frames after its "
+        "deadline, 0.75 T: the drive answers late)")
 
 
 def test_drive_status_in_control() -> None:

@@ -30,7 +30,9 @@ BUSY_WAIT = 180.0  # [s] someone else's bench on this machine: wait for it (one 
 PIDS = {"hub": r"flexrt hil: bus .*\bpid (\d+)\)", "emulator": r"emulator ready \(pid (\d+)\)",
         "controller": r"controller started \(pid (\d+)\)"}
 POLL = 0.01  # [s] between looks at a condition
-STALLED = "host stall of"  # what the bench's one line says of a stop a host stall made (app/supervision/stalls.py)
+# what the bench's one line says of a stop the host made: a stall, or an emulated drive too slow for it
+# (flexrt/app/supervision/stalls.py)
+STALLED = ("host stall of", "host too slow")
 ATTEMPTS = 3  # benches started by in_control_after_stalls, at most
 
 
@@ -128,6 +130,11 @@ class HilProcess:
         return code
 
 
+def host_made(reaction: str) -> bool:
+    """The bench's stop line names the host as its cause (:data:`STALLED`)."""
+    return any(s in reaction for s in STALLED)
+
+
 def in_control_after_stalls(out: Path, seconds: float = 1.0, duration: float = 20.0, *extra: str,
                             config: Path = CONFIG) -> HilProcess:
     """A running bench (:class:`HilProcess`) with ``seconds`` [s] of control on disk and all its processes alive.
@@ -139,7 +146,7 @@ def in_control_after_stalls(out: Path, seconds: float = 1.0, duration: float = 2
         if bench.in_control(seconds) and bench.alive():
             return bench
         bench.finish()
-        if STALLED not in bench.err:
+        if not host_made(bench.err):
             break
     raise AssertionError(f"the bench ended before {seconds:g} s of control:\n{bench.text}{bench.err}")
 

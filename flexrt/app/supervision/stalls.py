@@ -20,6 +20,10 @@ from its own scheduling instead:
   :func:`explain_stop` (``flexrt hil``) matches them against the controller's gap on the same clock: "both
   processes were frozen", or "the emulator was frozen" when only it was.
 
+A miss stop in which the drive's frames did come, but each after its deadline (the controller counts them:
+"... the drive answers late"), with no process frozen, is on the bench an emulated drive too slow for the period on
+this host (:data:`HOST_SLOW`); on a real drive it stays what it says.
+
 The drive's reaction stays a real drive's: nothing here makes a watchdog lenient, it only names the cause.
 """
 
@@ -32,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from flexrt.master.cycle.watchdogs import LATE_ANSWERS
 from flexrt.master.records import FLAG_STOPPING
 from flexrt.protocol import cia301
 
@@ -42,6 +47,9 @@ README = "see README 'Real-time'"
 STALL_STOPS = (f"code 0x{cia301.EMCY_RPDO_TIMEOUT:04X}", f"code 0x{cia301.EMCY_HEARTBEAT_LOSS:04X}",
                "no samples from drive", "no heartbeat from drive", "reports a fault", "left operation enabled")
 CONTROLLER_FROZEN = "the controller was frozen"
+# a miss stop whose samples came, but after the deadline, while no process was frozen: on the bench the emulated
+# drive (a Python process sharing the bus server's CPU) was too slow for the period on this host
+HOST_SLOW = "host too slow: the emulated drive's answers came after the deadline"
 BUS_FROZEN = "the bus was frozen (none of the controller's own SYNCs came back, up to the stop)"
 EMULATOR_GAP = re.compile(r"loop gap of ([0-9.]+) ms ending at ([0-9.]+) s \(monotonic\)")
 
@@ -161,7 +169,7 @@ def explain_stop(timing: Mapping[str, Any], emulator_lines: Iterable[str], error
     near = [g for g in gaps if g.start is not None and g.end is not None
             and g.start <= stop + MIN_STALL and g.end >= stop - STOP_WINDOW]
     if not near:
-        return error
+        return f"{HOST_SLOW}; {README} ({error})" if LATE_ANSWERS in error else error
     g = max(near, key=lambda s: s.length)
     assert g.start is not None
     return f"{stall_message(Stall((g.start - start) / scale, g.length), 'the emulator was frozen')} ({error})"

@@ -46,6 +46,7 @@ from flexrt.master.cycle.status import StatusLine
 from flexrt.master.cycle.watchdogs import Stop
 from flexrt.master.records import (
     FLAG_ENABLING,
+    FLAG_LATE_FRAME,
     FLAG_MISSED,
     FLAG_OVERRUN,
     FLAG_STOPPING,
@@ -88,7 +89,8 @@ class ControlCycle:
         self.node_id = d.node_id
         self.period = cfg.period  # control period [s] (t_k = k T)
         self.wall_period = cfg.period * cfg.hil.time_scale  # cycle period on the wall clock [s]
-        self.window = cfg.supervision.deadline_fraction * self.wall_period
+        self.deadline_fraction = cfg.supervision.deadline_fraction
+        self.window = self.deadline_fraction * self.wall_period
         self.duration = cfg.hil.duration if duration is None else duration
         self.n_control = max(1, round(self.duration / self.period))
         self.max_missed, self.enable_timeout = cfg.supervision.max_missed, enable_timeout
@@ -118,6 +120,7 @@ class ControlCycle:
         self._offset = self._t0 = self._t1 = 0.0
         self.missed = self.consecutive_missed = self.overruns = self.skipped = 0
         self.implausible = self.implausible_run = 0  # samples off the prediction (all, in a row), not used
+        self.late_run = 0  # cycles of the present run of misses in which an earlier sample's frames came late
         self.diverged_at: float | None = None  # [s] control time at which the step diverged (run stopped)
         self.end_reason = ""
 
@@ -183,7 +186,7 @@ class ControlCycle:
             self.implausible, self.implausible_run = self.implausible + 1, self.implausible_run + 1
             self._flags |= refused
             return self._coast(i)  # not used: the step coasts, as for a missed sample
-        self.consecutive_missed = self.implausible_run = 0
+        self.consecutive_missed = self.implausible_run = self.late_run = 0
         if self.phase is Phase.ENABLING:
             stop = self._enable(sw, y)
             if stop is not None or self.phase is not Phase.CONTROL:
@@ -272,9 +275,11 @@ class ControlCycle:
         self.missed += 1
         self.consecutive_missed += 1
         self._flags |= FLAG_MISSED
+        if self.inbox.flags & FLAG_LATE_FRAME:
+            self.late_run += 1
         if self.phase is not Phase.STOPPING:
             stop = watchdogs.consecutive_misses(self.node_id, self.consecutive_missed, self.max_missed,
-                                                self.implausible_run)
+                                                self.implausible_run, self.late_run, self.deadline_fraction)
             if stop is not None:
                 self.sending = True  # the held command still goes out
                 return stop

@@ -61,15 +61,23 @@ def heartbeat_lost(node_id: int, silent_for: float, timeout: float | None) -> St
     return Stop(f"no heartbeat from drive node {node_id} for {timeout:g} s")
 
 
-def consecutive_misses(node_id: int, count: int, limit: int, implausible: int = 0) -> Stop | None:
-    """``count`` consecutive cycles without a usable sample (``implausible`` of them off the prediction): a stop
-    from ``limit`` (``supervision.max_missed``) on."""
+LATE_ANSWERS = "the drive answers late"  # what a miss stop with late frames says (app/supervision/stalls.py)
+
+
+def consecutive_misses(node_id: int, count: int, limit: int, implausible: int = 0, late: int = 0,
+                       deadline_fraction: float = 0.0) -> Stop | None:
+    """``count`` consecutive cycles without a usable sample (``implausible`` of them off the prediction; in ``late``
+    of them an earlier sample's frames arrived after its deadline, ``deadline_fraction`` of a period): a stop from
+    ``limit`` (``supervision.max_missed``) on."""
     if count < limit:
         return None
     if implausible:
         return Stop(f"no usable samples from drive node {node_id} for {count} periods ({implausible} off the "
                     f"observer's prediction beyond supervision.innovation_gate: a stuck or faulty encoder, or samples "
                     f"not of this SYNC)")
+    if late:
+        return Stop(f"no samples from drive node {node_id} for {count} periods ({late} of them brought an earlier "
+                    f"sample's frames after its deadline, {deadline_fraction:g} T: {LATE_ANSWERS})")
     return Stop(f"no samples from drive node {node_id} for {count} periods")
 
 
