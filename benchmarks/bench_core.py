@@ -26,7 +26,7 @@ from flexrt.sim.montecarlo import run_monte_carlo  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
+from results_page import block, command_line, load_average, machine, publish  # noqa: E402
 
 
 def core_table(steps: dict[str, list[float]], sims: dict[tuple[str, int], float], mc: tuple[int, float, int, float]
@@ -106,12 +106,8 @@ def main() -> int:
     if args.page is not None:
         text = block(table, command_line("benchmarks/bench_core.py", sys.argv[1:]), machine((start, load_average())),
                      after)
-        try:
-            write_block(args.page, "core", text)
-        except PageError as e:
-            print(f"bench_core: {e}", file=sys.stderr)
+        if not publish(args.page, "core", text, "bench_core"):
             return 2
-        say_written(args.page, "core")
     return 0
 
 

@@ -39,7 +39,7 @@ from flexrt.protocol import cia301, codec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
+from results_page import block, command_line, load_average, machine, publish  # noqa: E402
 
 
 def cycle_table(rows: list[tuple[str, str, list[float], int]]) -> str:
@@ -188,12 +188,8 @@ def main() -> int:
                      machine((start, load_average())),
                      "One control cycle: begin, read, update, write, on the in-memory drive; the zero law is the loop "
                      "alone, design_a the loop with the shipped control step.")
-        try:
-            write_block(args.page, "cycle", text)
-        except PageError as e:
-            print(f"bench_cycle: {e}", file=sys.stderr)
+        if not publish(args.page, "cycle", text, "bench_cycle"):
             return 2
-        say_written(args.page, "cycle")
     return 0
 
 

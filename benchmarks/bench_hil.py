@@ -29,14 +29,12 @@ from flexrt.config import load_config  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from results_page import (  # noqa: E402
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    require_block,
-    say_written,
-    write_block,
+    preflight,
+    publish,
 )
 
 
@@ -91,12 +89,8 @@ def main() -> int:
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config entry (YAML value), e.g. --set realtime.bus_cpu=0; repeatable")
     args = p.parse_args()
-    if args.page is not None:
-        try:
-            require_block(args.page, "timing")
-        except PageError as e:
-            print(f"bench_hil: {e}", file=sys.stderr)
-            return 2
+    if args.page is not None and not preflight(args.page, "timing", "bench_hil"):
+        return 2
     rows = []
     start = load_average()
     for rate, run in ((r, n) for r in args.rates for n in range(args.runs)):
@@ -137,12 +131,8 @@ def main() -> int:
     print(table)
     if args.page is not None:
         text = block(table, command_line("benchmarks/bench_hil.py", sys.argv[1:]), machine((start, load_average())))
-        try:
-            write_block(args.page, "timing", text)
-        except PageError as e:
-            print(f"bench_hil: {e}", file=sys.stderr)
+        if not publish(args.page, "timing", text, "bench_hil"):
             return 2
-        say_written(args.page, "timing")
     return 0
 
 

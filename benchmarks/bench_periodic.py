@@ -30,7 +30,7 @@ import can  # noqa: E402
 from flexrt.bus.loopback import LoopbackServer  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
+from results_page import block, command_line, load_average, machine, publish  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -121,12 +121,8 @@ def main() -> int:
     if args.page is not None:
         text = block(periodic_table(runs), command_line("benchmarks/bench_periodic.py", sys.argv[1:]),
                      machine((start, load_average())))
-        try:
-            write_block(args.page, "periodic", text)
-        except PageError as e:
-            print(f"bench_periodic: {e}", file=sys.stderr)
+        if not publish(args.page, "periodic", text, "bench_periodic"):
             return 2
-        say_written(args.page, "periodic")
     return 0
 
 

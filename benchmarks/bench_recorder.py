@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_cycle import CannedDrive  # noqa: E402
-from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
+from results_page import block, command_line, load_average, machine, publish  # noqa: E402
 
 from emulator.record import Recorder  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
@@ -184,12 +184,8 @@ def main() -> int:
                      f"A cycle: design_a, compact layout, the in-memory drive of bench_cycle.py; streaming off and "
                      f"on alternate in blocks of 1000 cycles, a flush every {rows} cycles; the heap's growth is the "
                      "second of two runs each.")
-        try:
-            write_block(args.page, "recorder", text)
-        except PageError as e:
-            print(f"bench_recorder: {e}", file=sys.stderr)
+        if not publish(args.page, "recorder", text, "bench_recorder"):
             return 2
-        say_written(args.page, "recorder")
     return 0
 
 

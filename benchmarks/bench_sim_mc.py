@@ -30,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 FLEXRT = [str(ROOT / ".venv" / "bin" / "flexrt")]  # this checkout's
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
+from results_page import block, command_line, load_average, machine, publish  # noqa: E402
 
 TARGET_WALL, TARGET_PLANTS = 5.0, 200  # [s] the target for the whole command with --monte-carlo 200
 
@@ -200,12 +200,8 @@ def main() -> int:
                       f"{'met' if best <= TARGET_WALL else 'not met'}.")
         text = block(table, command_line("benchmarks/bench_sim_mc.py", sys.argv[1:]),
                      machine((start, load_average())), after)
-        try:
-            write_block(args.page, "sim-mc", text)
-        except PageError as e:
-            print(f"bench_sim_mc: {e}", file=sys.stderr)
+        if not publish(args.page, "sim-mc", text, "bench_sim_mc"):
             return 2
-        say_written(args.page, "sim-mc")
     return 0
 
 

@@ -28,13 +28,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.results_page import (  # noqa: E402
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    say_written,
-    write_block,
+    publish,
 )
 from benchmarks.stoplatency import torque_zero_after  # noqa: E402
 from flexrt.config import load_config  # noqa: E402
@@ -130,12 +128,8 @@ def main() -> int:
                      machine((start, load_average())),
                      "Signal: `time.time()` just before `kill`; torque 0: the hub's receive stamp of the first RPDO1 "
                      "with torque 0 in `bus.log` (the same clock); SIGINT and SIGTERM alternate.")
-        try:
-            write_block(args.page, "stop-latency", text)
-        except PageError as e:
-            print(f"bench_stop_latency: {e}", file=sys.stderr)
+        if not publish(args.page, "stop-latency", text, "bench_stop_latency"):
             return 2
-        say_written(args.page, "stop-latency")
     return 0
 
 

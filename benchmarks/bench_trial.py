@@ -35,7 +35,7 @@ from flexrt.sim.trial import run_trial  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from results_page import PageError, block, command_line, load_average, machine, say_written, write_block  # noqa: E402
+from results_page import block, command_line, load_average, machine, publish  # noqa: E402
 
 
 def _spread(values: list[float], digits: int) -> str:
@@ -156,12 +156,8 @@ def main() -> int:
     print(table)
     if args.page is not None:
         text = block(table, command_line("benchmarks/bench_trial.py", sys.argv[1:]), machine((start, load_average())))
-        try:
-            write_block(args.page, "trial", text)
-        except PageError as e:
-            print(f"bench_trial: {e}", file=sys.stderr)
+        if not publish(args.page, "trial", text, "bench_trial"):
             return 2
-        say_written(args.page, "trial")
     return 0
 
 

@@ -39,13 +39,11 @@ AXES = ("I", "J", "K", "MgL")
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from results_page import (  # noqa: E402 - the benchmarks folder is not a package
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    say_written,
-    write_block,
+    publish,
 )
 
 
@@ -142,12 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         wall = time.monotonic() - t0
         after = f"{int(wall // 60)} min {wall % 60:.0f} s in all" + ("." if code == 0 else "; a step failed (exit 1).")
         text = block(table, command_line("benchmarks/commission.py", argv), machine((start, load_average())), after)
-        try:
-            write_block(args.page, "commission", text)
-        except PageError as e:
-            print(f"commission: {e}", file=sys.stderr)
+        if not publish(args.page, "commission", text, "commission"):
             return 2
-        say_written(args.page, "commission")
     return code
 
 

@@ -19,14 +19,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_page import (  # noqa: E402 - the benchmarks folder is not a package
     ROOT,
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    require_block,
-    say_written,
-    write_block,
+    preflight,
+    publish,
 )
 
 
@@ -37,12 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "faults")
     p.add_argument("--page", type=Path, help="write the table into this results page's 'campaign' block")
     args = p.parse_args(argv)
-    if args.page is not None:
-        try:
-            require_block(args.page, "campaign")
-        except PageError as e:
-            print(f"fault_campaign: {e}", file=sys.stderr)
-            return 2
+    if args.page is not None and not preflight(args.page, "campaign", "fault_campaign"):
+        return 2
     start = load_average()
     run = subprocess.run([sys.executable, "-m", "flexrt", "faults", str(args.config), "--out", str(args.out)],
                          cwd=ROOT, text=True, capture_output=True)
@@ -60,12 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.page is not None:
         text = block(table, command_line("benchmarks/fault_campaign.py", argv),
                      machine((start, load_average())), after)
-        try:
-            write_block(args.page, "campaign", text)
-        except PageError as e:
-            print(f"fault_campaign: {e}", file=sys.stderr)
+        if not publish(args.page, "campaign", text, "fault_campaign"):
             return 2
-        say_written(args.page, "campaign")
     return run.returncode  # 1 when a row failed: the page says which
 
 

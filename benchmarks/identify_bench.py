@@ -24,13 +24,11 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_page import (  # noqa: E402 - the benchmarks folder is not a package
     ROOT,
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    say_written,
-    write_block,
+    publish,
 )
 
 sys.path.insert(0, str(ROOT))
@@ -132,12 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.page is not None:
         text = block(table, command_line("benchmarks/identify_bench.py", argv), machine((start, load_average())),
                      after)
-        try:
-            write_block(args.page, "identify", text)
-        except PageError as e:
-            print(f"identify_bench: {e}", file=sys.stderr)
+        if not publish(args.page, "identify", text, "identify_bench"):
             return 2
-        say_written(args.page, "identify")
     return code
 
 

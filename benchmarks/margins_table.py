@@ -70,7 +70,7 @@ from flexrt.sim.robustness import requirements  # noqa: E402
 from flexrt.sim.trial import corner_factors, run_trial  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from results_page import DETERMINISTIC, PageError, block, command_line, say_written, write_block  # noqa: E402
+from results_page import DETERMINISTIC, block, command_line, publish  # noqa: E402
 
 CONTROLLERS = ("design_a", "design_e", "smc")
 SPREAD = 0.15  # the corners of the least-damped mode (flexrt check's)
@@ -427,13 +427,9 @@ def shipped_main(cfg: RunConfig, controllers: str, page: Path | None, argv: list
         print(f"{name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     table = shipped_table(rows, cfg.rate_hz, plant_label(cfg), LABELS)
     print(table)
-    if page is not None:
-        try:
-            write_block(page, "margins", block(table, command_line("benchmarks/margins_table.py", argv), DETERMINISTIC))
-        except PageError as e:
-            print(f"margins_table: {e}", file=sys.stderr)
-            return 2
-        say_written(page, "margins")
+    text = block(table, command_line("benchmarks/margins_table.py", argv), DETERMINISTIC)
+    if page is not None and not publish(page, "margins", text, "margins_table"):
+        return 2
     return 0
 
 

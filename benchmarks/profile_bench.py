@@ -47,13 +47,11 @@ from flexrt.bus.loopback import LoopbackServer  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from results_page import (  # noqa: E402 - the benchmarks folder is not a package
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    say_written,
-    write_block,
+    publish,
 )
 
 DRIVES = ROOT.parent / "shared" / "drives"
@@ -257,12 +255,8 @@ def main(argv: list[str] | None = None) -> int:
                  + ("; the iPOS refused in one line)." if any(n in NO_PROFILE for n in args.profiles) else ")."))
         text = block(table, command_line("benchmarks/profile_bench.py", argv), machine((start, load_average())),
                      after)
-        try:
-            write_block(args.page, "profiles", text)
-        except PageError as e:
-            print(f"profile_bench: {e}", file=sys.stderr)
+        if not publish(args.page, "profiles", text, "profile_bench"):
             return 2
-        say_written(args.page, "profiles")
     return 0 if ok else 1
 
 

@@ -111,3 +111,26 @@ def command_line(script: str, argv: list[str]) -> str:
 
 def say_written(page: Path, name: str) -> None:
     print(f"{page}: block '{name}' written", file=sys.stderr)
+
+
+def preflight(page: Path, name: str, prog: str) -> bool:
+    """Before measuring: ``page`` can take block ``name`` (:func:`require_block`); else a one-line error naming
+    ``prog`` and False (the script exits 2)."""
+    try:
+        require_block(page, name)
+    except PageError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return False
+    return True
+
+
+def publish(page: Path, name: str, text: str, prog: str) -> bool:
+    """Write block ``name`` of ``page`` (:func:`write_block`) and say so; else a one-line error naming ``prog``
+    and False (the script exits 2)."""
+    try:
+        write_block(page, name, text)
+    except PageError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return False
+    say_written(page, name)
+    return True

@@ -42,13 +42,11 @@ from flexrt.model.build import drive_scaling  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from results_page import (  # noqa: E402 - the benchmarks folder is not a package
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    say_written,
-    write_block,
+    publish,
 )
 
 AFTER_GAP = 5  # rows after a gap whose torque steps are checked
@@ -156,12 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         unread = len(runs) - len(checks)
         after = f"{unread} of {len(runs)} run folders unreadable (a bench that wrote none)." if unread else ""
         text = block(table, command_line("benchmarks/stale_check.py", argv), machine((start, load_average())), after)
-        try:
-            write_block(args.page, "stale", text)
-        except PageError as e:
-            print(f"stale_check: {e}", file=sys.stderr)
+        if not publish(args.page, "stale", text, "stale_check"):
             return 2
-        say_written(args.page, "stale")
     return 0
 
 

@@ -41,13 +41,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.results_page import (  # noqa: E402
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    say_written,
-    write_block,
+    publish,
 )
 from benchmarks.stampcheck import SOURCES, stamp_errors  # noqa: E402
 from flexrt.config import load_config, to_mapping  # noqa: E402
@@ -223,12 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.page is not None:
         text = block(tables, command_line("benchmarks/stamp_bench.py", argv), machine((start, load_average())),
                      offline_line(figs))
-        try:
-            write_block(a.page, "stamps", text)
-        except PageError as e:
-            print(f"stamp_bench: {e}", file=sys.stderr)
+        if not publish(a.page, "stamps", text, "stamp_bench"):
             return 2
-        say_written(a.page, "stamps")
     return 0
 
 

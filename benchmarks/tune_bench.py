@@ -26,13 +26,11 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_page import (  # noqa: E402 - the benchmarks folder is not a package
     ROOT,
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    say_written,
-    write_block,
+    publish,
 )
 
 FLEXRT = [sys.executable, "-m", "flexrt"]
@@ -144,12 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     print(after)
     if args.page is not None:
         text = block(table, command_line("benchmarks/tune_bench.py", argv), machine((start, load_average())), after)
-        try:
-            write_block(args.page, "tune", text)
-        except PageError as e:
-            print(f"tune_bench: {e}", file=sys.stderr)
+        if not publish(args.page, "tune", text, "tune_bench"):
             return 2
-        say_written(args.page, "tune")
     return 0
 
 

@@ -23,13 +23,11 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from results_page import (  # noqa: E402 - the benchmarks folder is not a package
     ROOT,
-    PageError,
     block,
     command_line,
     load_average,
     machine,
-    say_written,
-    write_block,
+    publish,
 )
 
 CONFIGS = (Path("config/two_encoder.yaml"), Path("config/two_encoder_500hz.yaml"))
@@ -107,12 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     print(table)
     if args.page is not None:
         text = block(table, command_line("benchmarks/two_encoder_bench.py", argv), machine((start, load_average())))
-        try:
-            write_block(args.page, "two-encoder", text)
-        except PageError as e:
-            print(f"two_encoder_bench: {e}", file=sys.stderr)
+        if not publish(args.page, "two-encoder", text, "two_encoder_bench"):
             return 2
-        say_written(args.page, "two-encoder")
     return 0 if all(f["end"] == "completed" for _, f in rows) else 1
 
 

@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from results_page import PageError, block, write_block  # noqa: E402
+from results_page import PageError, block, preflight, publish, write_block  # noqa: E402
 
 BLOCK = re.compile(r"<!-- measured: ([\w-]+) -->\n(.*?)<!-- /measured: \1 -->", re.S)
 REGENERATE = re.compile(r"\*\*Regenerate\*\* `(?:[A-Z]+=\S+ )*(?:\S*python\S* )(benchmarks/\w+\.py)")
@@ -42,7 +42,7 @@ def test_a_page_without_the_markers_is_refused_by_name(tmp_path: Path) -> None:
 
 def test_every_measured_block_is_written_by_the_script_its_note_names() -> None:
     """Each block of docs/results says how to regenerate it, with a script of benchmarks/ that writes that very
-    block (its name in the script's source, beside a call of write_block)."""
+    block (its name in the script's source, beside a call of publish or write_block)."""
     blocks = [(p.name, name, inner) for p in sorted((ROOT / "docs" / "results").glob("*.md"))
               for name, inner in BLOCK.findall(p.read_text())]
     assert {(page, name) for page, name, _ in blocks} >= {("faults.md", "campaign"), ("bench.md", "timing")}
@@ -50,4 +50,16 @@ def test_every_measured_block_is_written_by_the_script_its_note_names() -> None:
         m = REGENERATE.search(inner)
         assert m is not None, (page, name, "no 'Regenerate' command naming a benchmarks/ script")
         source = (ROOT / m.group(1)).read_text()
-        assert "write_block(" in source and f'"{name}"' in source, (page, name, m.group(1))
+        assert ("write_block(" in source or "publish(" in source) and f'"{name}"' in source, (page, name, m.group(1))
+
+
+def test_a_script_checks_its_page_before_measuring_and_says_one_line_when_it_cannot_write(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    page = tmp_path / "p.md"
+    page.write_text("<!-- measured: a -->\n<!-- /measured: a -->\n")
+    assert preflight(page, "a", "x_bench") and not preflight(page, "b", "x_bench")
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"x_bench: {page}: no '<!-- measured: b -->' ... '<!-- /measured: b -->' pair (exactly one needed)"]
+    assert publish(page, "a", "| t |", "x_bench") and "| t |" in page.read_text()
+    assert not publish(tmp_path / "gone.md", "a", "| t |", "x_bench")
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith(f"x_bench: {tmp_path / 'gone.md'}: ")
