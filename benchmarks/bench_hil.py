@@ -44,25 +44,29 @@ def fmt(s: dict | None) -> str:
     return f"{s['p50']:8.1f} {s['p99']:8.1f} {s['p999']:8.1f} {s['max']:8.1f}"
 
 
-def _range(values: list[float], digits: int = 0) -> str:
-    """``lo-hi`` of the finite values (one value: itself; none: -)."""
+def _range(values: list[float], digits: int = 0, signed: bool = False) -> str:
+    """``lo to hi`` of the finite values (one value: itself; none: -); ``signed``: with their signs."""
     v = sorted(x for x in values if x is not None and math.isfinite(x))
     if not v:
         return "-"
-    lo, hi = f"{v[0]:.{digits}f}", f"{v[-1]:.{digits}f}"
-    return lo if lo == hi else f"{lo}-{hi}"
+    fmt = f"{{:{'+' if signed else ''}.{digits}f}}"
+    lo, hi = fmt.format(v[0]), fmt.format(v[-1])
+    return lo if lo == hi else f"{lo} to {hi}"
 
 
-def summary_table(rows: list[tuple[float, Any]], duration: float) -> str:
-    """One line per rate, each cell the range over that rate's runs (p50 / p99 in us)."""
+def summary_table(rows: list[tuple[float, Any]], duration: float) -> tuple[str, str]:
+    """One line per rate, each cell the range over that rate's runs (p50 / p99 in us); and the lines that say how
+    each run that did not complete ended."""
     lines = ["| rate | runs | completed | missed | wake lateness p50 / p99 [us] | sample-to-command p50 / p99 [us] "
              "| RMS e1 vs offline |", "|---|---|---|---|---|---|---|"]
+    ends: list[str] = []
     for rate in dict.fromkeys(r for r, _ in rows):
         runs = [res for r, res in rows if r == rate]
         timing = [res.timing or {} for res in runs]
         done = sum(1 for t in timing if t.get("completed"))
-        ends = [f"{t.get('end')}" for t in timing if not t.get("completed")]
-        completed = f"{done} of {len(runs)}" + (f" (others: {'; '.join(ends)})" if ends else "")
+        ends += [f"- {rate / 1000:g} kHz run {i + 1}: {t.get('end')}" for i, t in enumerate(timing)
+                 if not t.get("completed")]
+        completed = f"{done} of {len(runs)}"
 
         def pct(key: str, tl: list[dict[str, Any]] = timing) -> tuple[list[Any], list[Any]]:
             return [(t.get(key) or {}).get("p50") for t in tl], [(t.get(key) or {}).get("p99") for t in tl]
@@ -73,8 +77,8 @@ def summary_table(rows: list[tuple[float, Any]], duration: float) -> str:
                if res.summary and res.summary.get("rms_e1_relative_difference") is not None]
         lines.append(f"| {rate / 1000:g} kHz, {duration:g} s | {len(runs)} | {completed} | {_range(missed, 3)} % "
                      f"| {_range(wake[0])} / {_range(wake[1])} | {_range(s2c[0])} / {_range(s2c[1])} "
-                     f"| {_range(rel, 1)} % |")
-    return "\n".join(lines)
+                     f"| {_range(rel, 1, signed=True)} % |")
+    return "\n".join(lines), ("Runs that did not complete, and how they ended:\n\n" + "\n".join(ends)) if ends else ""
 
 
 def main() -> int:
@@ -126,11 +130,13 @@ def main() -> int:
     print()
     for rate, res in rows:
         print(f"{rate:6g} Hz: {describe(res.summary) if res.summary else 'no run folder comparison'}")
-    table = summary_table(rows, args.duration)
+    table, ends = summary_table(rows, args.duration)
     print()
     print(table)
+    print(ends)
     if args.page is not None:
-        text = block(table, command_line("benchmarks/bench_hil.py", sys.argv[1:]), machine((start, load_average())))
+        text = block(table, command_line("benchmarks/bench_hil.py", sys.argv[1:]), machine((start, load_average())),
+                     ends)
         if not publish(args.page, "timing", text, "bench_hil"):
             return 2
     return 0
