@@ -85,9 +85,11 @@ def identify(cfg: RunConfig, config_path: Path, out: Path, *, target: Literal["e
             if pieces:
                 break
             raise IdentifyError(f"the excitation run wrote no records ({error or 'see ' + str(bench)})")
-        pieces.append(usable(controller_view(run_cfg), bench / "records.npz", error))
-        left -= pieces[-1].used / run_cfg.rate_hz
-        if error is None or pieces[-1].tripped_at is not None or not data_lost(error, target) or left < MIN_RUN:
+        piece = usable(controller_view(run_cfg), bench / "records.npz", error)
+        if piece.used or not pieces:  # a later run stopped before its excitation adds nothing to the fit
+            pieces.append(piece)
+        left -= piece.used / run_cfg.rate_hz
+        if error is None or piece.tripped_at is not None or not data_lost(error, target) or left < MIN_RUN:
             break
         log(f"flexrt identify: {error}; {left:.1f} s of excitation left: another run")
     summary = fit_pieces(pieces, out)

@@ -55,7 +55,8 @@ def load_run(path: Path, cfg: RunConfig, start: int, stop: int) -> Excitation:
     scaling = drive_scaling(cfg)
     applied = np.asarray(scaling.quantise_torque(uu, ARRAY), dtype=float)
     sl = slice(start, max(start, stop))
-    gap = np.convolve(missing.astype(float), np.ones(2 * GAP_GUARD + 1), mode="same") > 0
+    gap = (np.convolve(missing.astype(float), np.ones(2 * GAP_GUARD + 1), mode="same") > 0 if missing.size
+           else np.zeros(0, dtype=bool))  # a run stopped before control: no samples at all
     data = Data(cfg.rate_hz, yy[sl], qq[sl], applied[sl])
     saturated = np.abs(applied[sl]) >= scaling.max_torque * (1.0 - 1e-9)
     return Excitation(data, gap[sl], start * cfg.period, saturated, int(missing[sl].sum()))

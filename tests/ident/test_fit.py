@@ -103,3 +103,17 @@ def test_a_bad_identify_section_is_a_config_error(root: Path, change: dict, mess
     cfg = load_config(root / "config" / "default.yaml")
     with pytest.raises(ConfigError, match=re.escape(message)):
         validate(dataclasses.replace(cfg, identify=dataclasses.replace(IdentifyConfig(), **change)))
+
+
+def test_a_run_stopped_before_control_is_an_empty_excitation_not_an_error(tmp_path: Path) -> None:
+    """CI: a second excitation run stopped on missed samples before control began; its records hold only
+    bring-up rows (k = -1). They load as no samples, and add nothing to the fit."""
+    from flexrt.ident.data import load_run
+
+    cfg = load_config(Path(__file__).resolve().parents[2] / "config" / "default.yaml")
+    n = 30
+    path = tmp_path / "records.npz"
+    np.savez(path, k=np.full(n, -1), y=np.full(n, np.nan), q1=np.full(n, np.nan), u=np.zeros(n),
+             wake_lateness_us=np.zeros(n))
+    ex = load_run(path, cfg, 0, 1000)
+    assert ex.data.y.size == 0 and ex.gap.size == 0 and ex.missing == 0

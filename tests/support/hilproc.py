@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flexrt.app.supervision.stalls import is_stall_stop
 from flexrt.config import load_config
 from flexrt.recording.stream import StreamError, read_stream
 from tests.support.config import ROOT
@@ -131,8 +132,11 @@ class HilProcess:
 
 
 def host_made(reaction: str) -> bool:
-    """The bench's stop line names the host as its cause (:data:`STALLED`)."""
-    return any(s in reaction for s in STALLED)
+    """The bench's stop line names the host as its cause (:data:`STALLED`), or is a stop of the lost-communication
+    kind (missed samples, the drive's RPDO or heartbeat watchdog: :func:`~flexrt.app.supervision.stalls.is_stall_stop`),
+    which on this shared 2-core host also comes from a bus server or emulated drive slowed down without a freeze
+    that either could prove (CI: the emulator got 33 SYNCs too late to answer them, 2026-12-24)."""
+    return any(s in reaction for s in STALLED) or is_stall_stop(reaction)
 
 
 def in_control_after_stalls(out: Path, seconds: float = 1.0, duration: float = 20.0, *extra: str,
