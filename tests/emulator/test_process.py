@@ -172,11 +172,13 @@ def test_process_plays_the_eds_option(tmp_path: Path, remote_server: str) -> Non
     assert proc.returncode == 0, err
 
 
-@pytest.mark.parametrize(("eds", "message"), [
-    ("nowhere.eds", "--eds: no such file: nowhere.eds"),
-    (str(real_drive("technosoft-ipos.eds")), "drive.link_position: 0x60E4:1 is not an object of technosoft-ipos.eds"),
+@pytest.mark.parametrize(("eds", "vendor", "message"), [
+    ("nowhere.eds", False, "--eds: no such file: nowhere.eds"),
+    ("technosoft-ipos.eds", True, "drive.link_position: 0x60E4:1 is not an object of technosoft-ipos.eds"),
 ])
-def test_process_eds_errors_exit_2(tmp_path: Path, eds: str, message: str) -> None:
+def test_process_eds_errors_exit_2(tmp_path: Path, eds: str, vendor: bool, message: str) -> None:
+    if vendor:  # looked up when the test runs: without shared/ beside the clone only this case is skipped
+        eds = str(real_drive(eds))
     cfg = tmp_path / "run.yaml"
     cfg.write_text(CONFIG)
     proc = subprocess.run([sys.executable, "-m", "emulator", str(cfg), "--interface", "virtual", "--eds", eds],
