@@ -45,7 +45,8 @@ SAFETY_STOP_EXIT = 4
 CLEAR_REASONS = re.compile(
     r"^(completed|EMCY from drive node 1: code 0x[0-9A-F]{4} \(.+\), error register 0x[0-9A-F]{2}"
     r"|drive node 1 left NMT operational \(heartbeat: .+\)|drive node 1 left operation enabled: .+"
-    r"|drive node 1 reports a fault .+|no samples from drive node 1 for \d+ periods"
+    r"|drive node 1 reports a fault .+|no samples from drive node 1 for \d+ periods( \(.+\))?"
+    r"|host stall of \d+ ms at t=\d+\.\d\d s: .+"  # the flood loads the VM: a stall it names (CI, 2026-12-24)
     r"|no heartbeat from drive node 1 for .+|CAN error frame on the bus .+"
     r"|following error [+-]\d\.\d{3} rad at t = \d+\.\d{3} s, beyond supervision\.max_following_error .+"
     r"|foreign traffic: .+|torque actual [+-]\d\.\d{3} N m disagrees with the command .+"  # the flood on own IDs
