@@ -154,7 +154,12 @@ def flood_run(need_vcan: None, tmp_path_factory: pytest.TempPathFactory) -> Run:
         with cangen("-I", f"{RPDO1:X}", "-L", "3", "-D", "r", "-n", str(FLOOD_RPDO1), "-g", "5"):
             pass
 
-    return _run(out, 0.5, during)
+    for attempt in range(3):  # a flood run a host stall ended early measured too little (CI, 2026-12-24: 18 samples)
+        run = _run(out if attempt == 0 else out_dir(tmp_path_factory, f"flood-again{attempt}"), 0.5, during)
+        end = str(run.timing.get("end") or "")
+        if not (end.startswith("host stall") or "no samples from drive" in end):
+            break
+    return run
 
 
 def test_flood_no_crash_safe_end_complete_records(flood_run: Run) -> None:
