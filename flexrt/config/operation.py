@@ -42,8 +42,9 @@ class SupervisionConfig:
     recovery_step: float = 0.01
     #: [samples] how long after the first new measurement the command stays bounded by ``recovery_step``
     recovery_samples: int = 20
-    #: [samples] shorter gaps are not bounded after (their kick is within the law's own steps)
-    recovery_gap: int = 2
+    #: [samples] shorter gaps are not bounded after when their next sample is within ``innovation_gate`` of the
+    #: prediction (their kick is within the law's own steps)
+    recovery_gap: int = 8
     #: [rad] a sample whose link angle is off the observer's prediction by more than innovation_gate +
     #: innovation_growth x n^2 (n: samples coasted before it) is not used: coasted, counted as missed
     innovation_gate: float = 0.02

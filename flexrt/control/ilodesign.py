@@ -183,8 +183,9 @@ def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGai
     two. Where (n + 1) periods nearly alias an oscillatory mode of F (the joint's resonance: (n + 1) theta within
     ``ALIASED`` of a multiple of pi, the pathological sampling of that pair) the mode is barely observable across
     the gap, the placement needs a gain that turns the model's error into a kick, and the regular gains are kept
-    (design A: n = 12 at 1 kHz). Defined where learning is on whole channels (``mu1`` diagonal, of 0 and 1, as every
-    design has); other raw gains keep ``g`` after every gap.
+    (design A: n = 12 at 1 kHz); so they are where the placement fails (two encoders, gaps of ~200 periods and
+    more: F^n has lost the modes the pair must see). Defined where learning is on whole channels (``mu1``
+    diagonal, of 0 and 1, as every design has); other raw gains keep ``g`` after every gap.
     """
     d = np.diag(g.mu1)
     if not (np.array_equal(g.mu1, np.diag(d)) and np.all((d == 0.0) | (d == 1.0))):
@@ -208,18 +209,26 @@ def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGai
             continue
         zt = z ** (n + 1)
         A, Hn = np.linalg.matrix_power(F, n + 1), H @ np.linalg.matrix_power(F, n)
-        if m == 1:
-            K = _ackermann(A, Hn, zt)
-        else:
-            from scipy.signal import place_poles
-
-            with warnings.catch_warnings():  # as in place_ilo2: the poles are exact when it stops short
-                warnings.simplefilter("ignore", UserWarning)
-                K = place_poles(A.T, Hn.T, _conjugate_exact(zt), method="YT", maxiter=20).gain_matrix.T
+        try:
+            K = _placed(A, Hn, zt, m)
+        except (ValueError, np.linalg.LinAlgError):  # numerically unobservable over so long a gap: as aliased
+            out.append(g)
+            continue
         mu2_n = E @ K[4:, :]
         L_n = np.linalg.solve(Gam, K[:4, :]) - mu2_n
         out.append(IloGains(L_n.reshape(g.L.shape), g.mu1.copy(), mu2_n.reshape(g.mu2.shape)))
     return tuple(out)
+
+
+def _placed(A: np.ndarray, H: np.ndarray, z: np.ndarray, outputs: int) -> np.ndarray:
+    """The gain K with eig(A - K H) = z: Ackermann for one output, scipy's robust placement for two."""
+    if outputs == 1:
+        return _ackermann(A, H, z)
+    from scipy.signal import place_poles
+
+    with warnings.catch_warnings():  # as in place_ilo2: the poles are exact when it stops short
+        warnings.simplefilter("ignore", UserWarning)
+        return place_poles(A.T, H.T, _conjugate_exact(z), method="YT", maxiter=20).gain_matrix.T
 
 
 def _ackermann(F: np.ndarray, H: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -32,6 +32,7 @@ from flexrt.model.plant import PlantParams
 from flexrt.model.scaling import Scaling
 from flexrt.ops import SCALAR, Ops
 
+GAP_GAINS_MAX = 50  # [periods] gaps with gains of their own: each costs a placement at start (~30 ms)
 STEP_PEAK_DECAY = 0.98  # per sample: the bound after a gap remembers the law's steps of the last ~50 samples
 
 def observer_gains(cc: ControllerConfig, params: PlantParams, T: float) -> IloGains:
@@ -102,6 +103,7 @@ class ControlStep:
         self.recovery_step = cfg.supervision.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
         self.recovery_samples = cfg.supervision.recovery_samples
         self.recovery_gap = cfg.supervision.recovery_gap  # gaps shorter than this [samples] are not bounded after
+        self.recovery_jump = cfg.supervision.innovation_gate  # [rad] ... unless their next sample is this far off
         self.track_steps = ops is SCALAR  # the bound's memory of recent steps (gaps happen on the bus only)
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
@@ -187,10 +189,11 @@ class ControlStep:
             self.recovering = self.recovery_samples
             self.recovery_budget = 2 * self.recovery_samples
         elif self.coasting:  # the first measurement after a gap: the bounded rate goes on for recovery_samples,
-            self.coasting = False  # unless the gap was too short to drift (its first correction makes no kick)
-            self.after_gap = True  # and never ends a recovery a longer gap before it started
-            obs.use_gap(self.gap)  # its correction has the gains made for a gap of this length
-            if self.gap < self.recovery_gap and not self.gap_in_recovery:
+            self.coasting = False  # unless the gap was too short to drift and the sample is near the prediction
+            self.after_gap = True  # (its first correction makes no kick), and never ends a recovery a longer gap
+            obs.use_gap(self.gap)  # before it started; its correction has the gains made for a gap of this length
+            if (self.gap < self.recovery_gap and not self.gap_in_recovery
+                    and abs(y - prior[0]) <= self.recovery_jump):
                 self.recovering = 0
         offset = self.sample_offset if y is not None and command else 0.0  # a coasted period has no instant
         if y is None:
@@ -274,10 +277,11 @@ class ControlStep:
 
 def build_control_step(cfg: RunConfig, name: str, quantise: bool = True) -> ControlStep:
     """The step a real-time loop runs for controller ``name``: torque quantised to the drive's LSB, and the
-    observer's gains for the first sample after a gap made for every gap up to ``supervision.max_missed`` periods
-    (longer gaps take the longest's; docs/explanation/freshness.md, "The observer after a gap")."""
+    observer's gains for the first sample after a gap made for every gap up to ``supervision.max_missed`` periods,
+    at most :data:`GAP_GAINS_MAX` (longer gaps take the longest's; docs/explanation/freshness.md, "The observer after
+    a gap")."""
     if name not in cfg.controllers:
         raise ConfigError(f"controllers.{name}: no such controller (have: {', '.join(cfg.controllers)})")
     if cfg.controllers[name].true_states:
         raise ConfigError(f"controllers.{name}.true_states: a diagnostic for offline runs only")
-    return ControlStep(cfg, name, quantise, gaps=max(cfg.supervision.max_missed, 1))
+    return ControlStep(cfg, name, quantise, gaps=min(max(cfg.supervision.max_missed, 1), GAP_GAINS_MAX))

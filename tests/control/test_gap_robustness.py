@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from flexrt.config import RunConfig, load_config
@@ -50,3 +51,36 @@ def _starved(config: str, controller: str) -> tuple[bool, str]:
 def test_every_shipped_design_rides_through_a_starved_start(config: str, controller: str) -> None:
     completed, reason = _starved(config, controller)
     assert completed, reason
+
+
+def _random_loss(config: str, controller: str, share: float, seed: int) -> tuple[bool, str, int]:
+    base = load_config(ROOT / "config" / config)
+    cfg: RunConfig = dataclasses.replace(base, hil=dataclasses.replace(base.hil, controller=controller))
+    rng = np.random.default_rng(seed)
+    rig = Rig(cfg, duration=2.0, step=build_control_step(cfg, controller))
+    rig.lost_syncs = {n for n in range(1, 2200) if rng.random() < share}
+    try:
+        try:
+            result = rig.loop.run(rig.timer)
+        except Exception as e:  # noqa: BLE001 - the stop is the answer
+            return False, str(e), rig.loop.missed
+        return result.completed, result.reason, rig.loop.missed
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize(("share", "seed"), [(0.2, 1), (0.3, 2)])
+@pytest.mark.parametrize(("config", "controller"), [("default.yaml", "design_a"), ("default.yaml", "robust_link"),
+                                                   ("two_encoder.yaml", "design_e"),
+                                                   ("two_encoder.yaml", "robust_dual")])
+def test_every_shipped_design_rides_through_random_sample_loss(config: str, controller: str, share: float,
+                                                              seed: int) -> None:
+    """A drive whose answers miss the deadline at random, 20 or 30 % of them (a bench on a slow host: compact_dual
+    at 1 kHz, 2026-12-24, missed 7-72 % and robust_dual left the reference by 0.5 rad within 0.3 s). With the
+    torque bound after every gap of 2 or more (``recovery_gap`` 2, before) the bound was on most of the time, a rate
+    limit inside the loop: robust_dual stopped on its following error with the second pattern, design E with the
+    first. Gaps shorter than 8 now make no kick the bound is for (their largest step after is 4-15 mN m against the
+    law's own 4-8: docs/explanation/freshness.md, "Recovery after a gap")."""
+    completed, reason, missed = _random_loss(config, controller, share, seed)
+    assert completed, reason
+    assert missed >= 0.8 * share * 2000  # the pattern was played: most of 2 s of samples lost at that share

@@ -62,9 +62,10 @@ def test_after_a_12_sample_gap_no_step_exceeds_the_bound(runs) -> None:
 def start_up_gap(track_steps: bool) -> Rig:
     """Three SYNCs unanswered inside design A's start-up transient (control sample ~7-9, the law stepping by
     ~0.3 N m a sample; the robust designs' torque low-pass keeps theirs below any bound), with the following-error
-    watchdog on (0.5 rad)."""
+    watchdog on (0.5 rad) and gaps of 3 bounded after (``recovery_gap`` 3; the default 8 leaves them alone)."""
     cfg = load_config(ROOT / "config" / "default.yaml")
-    cfg = dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a"))
+    cfg = dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a"),
+                              supervision=dataclasses.replace(cfg.supervision, recovery_gap=3))  # a 3-gap is bounded
     step = build_control_step(cfg, cfg.hil_controller())
     step.track_steps = track_steps  # type: ignore[attr-defined]
     rig = Rig(cfg, duration=0.5, step=step)
