@@ -34,7 +34,7 @@ from results_page import block, command_line, load_average, machine, preflight, 
 
 from flexrt.config import RunConfig, load_config  # noqa: E402
 from flexrt.control.runtime import build_control_step  # noqa: E402
-from tests.support.rig import Rig  # noqa: E402 - the lockstep rig the tests use
+from tests.support.rig import run_with_losses  # noqa: E402 - the lockstep rig the tests use
 
 DESIGNS = (("default.yaml", "design_a"), ("default.yaml", "robust_link"), ("two_encoder.yaml", "design_e"),
            ("two_encoder.yaml", "robust_dual"))
@@ -51,16 +51,10 @@ def _config(config: str, controller: str, **supervision: object) -> RunConfig:
 def kick(config: str, controller: str, gap: int) -> float:
     """The largest command step [N m] around a gap of ``gap`` unanswered SYNCs, unbounded (0: no gap)."""
     cfg = _config(config, controller, max_missed=40, max_following_error=None, recovery_step=100.0)
-    rig = Rig(cfg, duration=(GAP_AT + gap + WINDOW + 50) * cfg.period, step=build_control_step(cfg, controller))
-    rig.lost_syncs = set(range(GAP_AT, GAP_AT + gap))
-    try:
-        rig.loop.run(rig.timer)
-        rec = rig.loop.records
-        k, u = rec.k[: rec.n].copy(), rec.u[: rec.n].copy()
-    finally:
-        rig.close()
-    i = int(np.flatnonzero(k == GAP_AT - 1)[0])
-    return float(np.abs(np.diff(u[i - 1: i + gap + WINDOW])).max())
+    run = run_with_losses(cfg, build_control_step(cfg, controller), (GAP_AT + gap + WINDOW + 50) * cfg.period,
+                          range(GAP_AT, GAP_AT + gap))
+    i = int(np.flatnonzero(run.k == GAP_AT - 1)[0])
+    return float(np.abs(np.diff(run.u[i - 1: i + gap + WINDOW])).max())
 
 
 def survives(config: str, controller: str, share: float, seed: int, recovery_gap: int | None) -> bool:
@@ -68,14 +62,8 @@ def survives(config: str, controller: str, share: float, seed: int, recovery_gap
     over = {} if recovery_gap is None else {"recovery_gap": recovery_gap}
     cfg = _config(config, controller, **over)
     rng = np.random.default_rng(seed)
-    rig = Rig(cfg, duration=2.0, step=build_control_step(cfg, controller))
-    rig.lost_syncs = {n for n in range(1, 2200) if rng.random() < share}
-    try:
-        return bool(rig.loop.run(rig.timer).completed)
-    except Exception:  # noqa: BLE001 - a safety stop is the answer
-        return False
-    finally:
-        rig.close()
+    lost = {n for n in range(1, 2200) if rng.random() < share}
+    return run_with_losses(cfg, build_control_step(cfg, controller), 2.0, lost).completed
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,8 +19,7 @@ import pytest
 from flexrt.config import RunConfig, load_config
 from flexrt.control.runtime import build_control_step
 from tests.support.config import ROOT
-from tests.support.lockstep import FakeTimer
-from tests.support.rig import Rig
+from tests.support.rig import run_with_losses
 
 # timer wait number -> periods lost before it; SYNC numbers the drive never answered (1 = the loop's first)
 SKIPPED = {2: 1, 112: 1, 119: 1, 120: 1, 122: 1, 124: 1, 125: 1, 126: 2, 141: 1, 142: 1, 143: 2, 146: 2, 148: 2,
@@ -31,18 +30,10 @@ LOST = {1, 2, 109, 110, 112, 113, 120, 124, 125, 133, 143, 146, 148, 150, 151, 1
 def _starved(config: str, controller: str) -> tuple[bool, str]:
     base = load_config(ROOT / "config" / config)
     cfg: RunConfig = dataclasses.replace(base, hil=dataclasses.replace(base.hil, controller=controller))
-    rig = Rig(cfg, duration=1.0, step=build_control_step(cfg, controller))
-    rig.lost_syncs = set(LOST)
-    rig.timer = FakeTimer(cfg.period, rig.clock, dict(SKIPPED))
-    try:
-        try:
-            result = rig.loop.run(rig.timer)
-        except Exception as e:  # noqa: BLE001 - the stop is the answer
-            return False, str(e)
-        assert rig.loop.missed >= len(LOST) and rig.loop.skipped == sum(SKIPPED.values())  # the pattern was played
-        return result.completed, result.reason
-    finally:
-        rig.close()
+    run = run_with_losses(cfg, build_control_step(cfg, controller), 1.0, LOST, SKIPPED)
+    if run.completed:
+        assert run.missed >= len(LOST) and run.skipped == sum(SKIPPED.values())  # the pattern was played
+    return run.completed, run.reason
 
 
 @pytest.mark.parametrize(("config", "controller"), [("default.yaml", "design_a"), ("default.yaml", "robust_link"),
@@ -57,16 +48,9 @@ def _random_loss(config: str, controller: str, share: float, seed: int) -> tuple
     base = load_config(ROOT / "config" / config)
     cfg: RunConfig = dataclasses.replace(base, hil=dataclasses.replace(base.hil, controller=controller))
     rng = np.random.default_rng(seed)
-    rig = Rig(cfg, duration=2.0, step=build_control_step(cfg, controller))
-    rig.lost_syncs = {n for n in range(1, 2200) if rng.random() < share}
-    try:
-        try:
-            result = rig.loop.run(rig.timer)
-        except Exception as e:  # noqa: BLE001 - the stop is the answer
-            return False, str(e), rig.loop.missed
-        return result.completed, result.reason, rig.loop.missed
-    finally:
-        rig.close()
+    run = run_with_losses(cfg, build_control_step(cfg, controller), 2.0,
+                          {n for n in range(1, 2200) if rng.random() < share})
+    return run.completed, run.reason, run.missed
 
 
 @pytest.mark.parametrize(("share", "seed"), [(0.2, 1), (0.3, 2)])

@@ -13,7 +13,7 @@ import pytest
 from flexrt.config import RunConfig, load_config
 from flexrt.control.runtime import build_control_step
 from tests.support.config import ROOT
-from tests.support.rig import Rig
+from tests.support.rig import Rig, run_with_losses
 
 GAP_AT, GAP = 1500, 12
 
@@ -27,14 +27,8 @@ def config(recovery_step: float) -> RunConfig:
 
 def torque(recovery_step: float, gap: int) -> tuple[np.ndarray, np.ndarray]:
     cfg = config(recovery_step)
-    rig = Rig(cfg, duration=2.0, step=build_control_step(cfg, cfg.hil_controller()))
-    rig.lost_syncs = set(range(GAP_AT, GAP_AT + gap))
-    try:
-        rig.loop.run(rig.timer)
-        rec = rig.loop.records
-        return rec.k[: rec.n].copy(), rec.u[: rec.n].copy()
-    finally:
-        rig.close()
+    run = run_with_losses(cfg, build_control_step(cfg, cfg.hil_controller()), 2.0, range(GAP_AT, GAP_AT + gap))
+    return run.k, run.u
 
 
 def steps_after_gap(k: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -100,13 +94,7 @@ def test_a_one_sample_gap_inside_a_recovery_does_not_end_it() -> None:
     its bound (a 1-sample gap alone needs none, but this one must not cancel the longer gap's; on a busy host such
     gap sequences walked the torque to its limit)."""
     cfg = config(0.01)
-    rig = Rig(cfg, duration=2.0, step=build_control_step(cfg, cfg.hil_controller()))
-    rig.lost_syncs = set(range(GAP_AT, GAP_AT + GAP)) | {GAP_AT + GAP + 3}
-    try:
-        rig.loop.run(rig.timer)
-        rec = rig.loop.records
-        k, u = rec.k[: rec.n].copy(), rec.u[: rec.n].copy()
-    finally:
-        rig.close()
-    steps = steps_after_gap(k, u)
+    run = run_with_losses(cfg, build_control_step(cfg, cfg.hil_controller()), 2.0,
+                          {*range(GAP_AT, GAP_AT + GAP), GAP_AT + GAP + 3})
+    steps = steps_after_gap(run.k, run.u)
     assert steps.max() <= 0.01 + 1e-3 + 1e-12, steps.max()

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
 
 import can
 import numpy as np
@@ -111,3 +112,37 @@ class Rig:
 
 def at(n: int, action: Callable[[], object]) -> Hook:
     return lambda sync: action() if sync == n else None
+
+
+@dataclass
+class LossRun:
+    """How one rig run with unanswered SYNCs went (:func:`run_with_losses`)."""
+
+    completed: bool
+    reason: str  # the run's end, or the message of the safety stop that ended it
+    missed: int
+    skipped: int
+    k: np.ndarray  # the rows' sample index (-1 before control)
+    u: np.ndarray  # [N m] the rows' commands
+
+
+def run_with_losses(cfg: RunConfig, step: ControlLaw, duration: float, lost: Iterable[int],
+                    skipped: Mapping[int, int] | None = None) -> LossRun:
+    """One rig run of ``duration`` [s] whose drive never answers the SYNCs numbered in ``lost`` (1 = the loop's
+    first), and whose timer loses ``skipped[n]`` periods before its wait n: how it ended (a safety stop is an
+    answer, not an error), its counts and its commands."""
+    rig = Rig(cfg, duration=duration, step=step)
+    rig.lost_syncs = set(lost)
+    if skipped:
+        rig.timer = FakeTimer(cfg.period, rig.clock, dict(skipped))
+    try:
+        try:
+            result = rig.loop.run(rig.timer)
+            completed, reason = result.completed, result.reason
+        except Exception as e:  # noqa: BLE001 - the stop is the answer
+            completed, reason = False, str(e)
+        rec = rig.loop.records
+        return LossRun(completed, reason, rig.loop.missed, rig.loop.skipped, rec.k[: rec.n].copy(),
+                       rec.u[: rec.n].copy())
+    finally:
+        rig.close()
