@@ -8,7 +8,11 @@ beside it, :mod:`emulator.record`), readable after a SIGKILL. Exit codes: 2 conf
 Host stalls: a gap in the process's own scheduling (wall time between two turns of the receive loop beyond the
 longest wait, less the CPU time the turn used) of :data:`GAP_NOTE` or more is said in one line,
 ``flexrt-emulator: loop gap of 48.1 ms ending at 1234.567890 s (monotonic)``. CLOCK_MONOTONIC is the machine's,
-so the supervisor can tell whether the controller was frozen over the same interval.
+so the supervisor can tell whether the controller was frozen over the same interval. So is a run of
+:data:`LATE_NOTE` or more SYNCs in a row the drive got too late to answer (a newer SYNC already waiting, or past
+``emulator.reply_deadline_fraction``: :meth:`emulator.syncclock.SyncClock.too_late`), when an answered SYNC ends
+it or the process ends inside it: ``flexrt-emulator: 25 SYNCs in a row reached the drive too late to answer, the
+last at 1234.567890 s (monotonic)`` (:class:`LateRun`).
 """
 
 from __future__ import annotations
@@ -36,6 +40,33 @@ READY_LINE = "flexrt-emulator: ready"
 POLL_TIMEOUT = 0.005  # [s] longest wait in the receive loop (timers and the stop flag are checked this often)
 GAP_NOTE = 0.010  # [s] a scheduling gap of the receive loop this long or longer is said (a host stall)
 GAP_LINE = "flexrt-emulator: loop gap of {ms:.1f} ms ending at {end:.6f} s (monotonic)"
+LATE_NOTE = 3  # SYNCs in a row too late to answer: a run this long or longer is said
+LATE_LINE = ("flexrt-emulator: {n} SYNCs in a row reached the drive too late to answer, the last at {end:.6f} s "
+             "(monotonic)")
+
+
+class LateRun:
+    """Follows the drive's counts of SYNCs (``syncs``) and of those too late to answer (``unanswered_syncs``) after
+    each turn of the receive loop; :meth:`update` returns the line of a run of :data:`LATE_NOTE` or more that an
+    answered SYNC ended, :meth:`close` that of a run still open."""
+
+    def __init__(self) -> None:
+        self.syncs = self.late = self.run = 0
+        self.end = 0.0  # [s, CLOCK_MONOTONIC] the turn that brought the run's last late SYNC
+
+    def update(self, syncs: int, late: int, now: float) -> str | None:
+        new_syncs, new_late = syncs - self.syncs, late - self.late
+        self.syncs, self.late = syncs, late
+        line = None
+        if new_syncs > new_late and self.run:  # a SYNC of this turn was answered: the run before it ends
+            line = self.close()
+        if new_late:
+            self.run, self.end = self.run + new_late, now
+        return line
+
+    def close(self) -> str | None:
+        n, self.run = self.run, 0
+        return LATE_LINE.format(n=n, end=self.end) if n >= LATE_NOTE else None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -110,6 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         signal.signal(sig, on_signal)
     rc = 0
     drive: DriveNode | None = None
+    late = LateRun()
     try:
         player = FaultPlayer(cfg.faults.drive_side(), bus)  # faults.schedule (emulator.faultplayer); none: bus as is
         drive = DriveNode(cfg, player.bus, clock_mode=args.clock, node_id=args.node_id, eds=eds)
@@ -121,12 +153,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         gc.freeze()  # start-up objects never scanned again: no multi-ms full collections in the loop
         print(READY_LINE, flush=True)
         wall, cpu = time.monotonic(), time.thread_time()
+        counts = drive.counters
         while not stop:
             player.poll(POLL_TIMEOUT)
             now, used = time.monotonic(), time.thread_time()
             gap = (now - wall) - (used - cpu) - POLL_TIMEOUT  # neither waiting nor running: not scheduled
             if gap >= GAP_NOTE:
                 print(GAP_LINE.format(ms=gap * 1e3, end=now), flush=True)
+            ended = late.update(counts.syncs, counts.unanswered_syncs, now)
+            if ended is not None:
+                print(ended, flush=True)
             wall, cpu = now, used
     except ConfigError as e:
         print(f"flexrt-emulator: {e}", file=sys.stderr)
@@ -135,6 +171,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"flexrt-emulator: bus error: {e}", file=sys.stderr)
         rc = BusError.exit_code
     finally:
+        open_run = late.close()
+        if open_run is not None:  # the run went on up to the end (the master stopped inside it)
+            print(open_run, flush=True)
         if drive is not None:
             drive.shutdown()
             if drive.recorder is not None:

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from benchmarks.stoplatency import torque_zero_after
+from emulator.__main__ import LATE_LINE
 from flexrt.app.supervision.interrupts import Terminated, forwarding_interrupts, terminate_interrupts
 from flexrt.app.supervision.stalls import BUS_FROZEN, bus_stall, controller_stall, explain_stop, stall_record
 from flexrt.errors import BusError
@@ -146,6 +147,14 @@ def test_a_stall_is_found_in_the_wake_ups_or_inside_the_stopping_cycle() -> None
     assert explain_stop(only_drive, [], late) == (  # no process frozen: on the bench, the emulator was too slow
         f"host too slow: the emulated drive's answers came after the deadline; see README 'Real-time' ({late})")
     assert explain_stop(only_drive, [gap], late).startswith("host stall of 58 ms at t=1.00 s: the emulator was frozen")
+    plain = "no samples from drive node 1 for 20 periods"
+    behind = LATE_LINE.format(n=25, end=first + 1.021)  # the emulator's own line (emulator/__main__.py)
+    assert explain_stop(only_drive, [behind], plain) == (  # the drive dropped them: too late to answer
+        f"host too slow: the emulated drive got 25 SYNCs in a row too late to answer them; see README 'Real-time' "
+        f"({plain})")
+    earlier = LATE_LINE.format(n=25, end=first + 0.5)
+    assert explain_stop(only_drive, [earlier], plain) == plain  # a run that ended long before the stop: not it
+    assert explain_stop(only_drive, [behind], "following error +0.6 rad") == "following error +0.6 rad"
 
 
 def test_a_bus_stall_is_the_run_of_periods_whose_own_syncs_never_came_back() -> None:

@@ -78,3 +78,20 @@ def test_frames_read_ahead_come_out_first_and_in_order() -> None:
         tx.shutdown()
         rx.shutdown()
 
+
+
+def test_a_run_of_unanswered_syncs_is_said_once_when_it_ends() -> None:
+    """The process's line for SYNCs too late to answer (emulator.__main__.LateRun, fed the drive's counts after each
+    turn of its receive loop): a run of 3 or more is said when an answered SYNC ends it, with its length and the
+    time of its last late SYNC; a shorter run is not; a run still open is said when the process ends."""
+    from emulator.__main__ import LATE_LINE, LateRun
+
+    late = LateRun()
+    turns = [(1, 0), (2, 1), (3, 2), (4, 3), (5, 4), (6, 4), (7, 5), (8, 6), (9, 6), (10, 7), (11, 8), (12, 9)]
+    said = [(t, line) for t, (syncs, unanswered) in enumerate(turns)
+            if (line := late.update(syncs, unanswered, 100.0 + t)) is not None]
+    assert said == [(5, LATE_LINE.format(n=4, end=104.0))]  # the 2-SYNC run of turns 6-7 is too short to say
+    assert late.close() == LATE_LINE.format(n=3, end=111.0)  # turns 9-11, open at the end
+    assert late.close() is None
+    batch = LateRun()  # a turn that handled several SYNCs, some answered: the run before it ends there
+    assert batch.update(3, 3, 1.0) is None and batch.update(6, 4, 2.0) == LATE_LINE.format(n=3, end=1.0)

@@ -22,7 +22,9 @@ from its own scheduling instead:
 
 A miss stop in which the drive's frames did come, but each after its deadline (the controller counts them:
 "... the drive answers late"), with no process frozen, is on the bench an emulated drive too slow for the period on
-this host (:data:`HOST_SLOW`); on a real drive it stays what it says.
+this host (:data:`HOST_SLOW`); so is a lost-communication stop inside a run of SYNCs the emulator got too late to
+answer at all (its ``too late to answer`` line, :data:`EMULATOR_LATE`: :data:`HOST_BEHIND`). On a real drive the
+stop stays what it says.
 
 The drive's reaction stays a real drive's: nothing here makes a watchdog lenient, it only names the cause.
 """
@@ -52,6 +54,10 @@ CONTROLLER_FROZEN = "the controller was frozen"
 HOST_SLOW = "host too slow: the emulated drive's answers came after the deadline"
 BUS_FROZEN = "the bus was frozen (none of the controller's own SYNCs came back, up to the stop)"
 EMULATOR_GAP = re.compile(r"loop gap of ([0-9.]+) ms ending at ([0-9.]+) s \(monotonic\)")
+# a lost-communication stop inside a run of SYNCs the emulated drive got too late to answer (emulator/__main__.py)
+HOST_BEHIND = "host too slow: the emulated drive got {n} SYNCs in a row too late to answer them"
+EMULATOR_LATE = re.compile(r"(\d+) SYNCs in a row reached the drive too late to answer, the last at ([0-9.]+) s "
+                           r"\(monotonic\)")
 
 
 @dataclass(frozen=True)
@@ -152,7 +158,8 @@ def stall_record(stall: Stall, reason: str, frozen: str = CONTROLLER_FROZEN) -> 
 def explain_stop(timing: Mapping[str, Any], emulator_lines: Iterable[str], error: str) -> str:
     """The bench's one-line reason for the controller's stop: the controller's own when it was no stall of either
     process; else the stall, naming which processes were frozen over it."""
-    gaps = emulator_gaps(emulator_lines)
+    lines = list(emulator_lines)
+    gaps = emulator_gaps(lines)
     held = timing.get("host_stall")
     if held:
         own = Stall(held["t"], held["length"], held.get("start"), held.get("end"))
@@ -169,7 +176,11 @@ def explain_stop(timing: Mapping[str, Any], emulator_lines: Iterable[str], error
     near = [g for g in gaps if g.start is not None and g.end is not None
             and g.start <= stop + MIN_STALL and g.end >= stop - STOP_WINDOW]
     if not near:
-        return f"{HOST_SLOW}; {README} ({error})" if LATE_ANSWERS in error else error
+        if LATE_ANSWERS in error:
+            return f"{HOST_SLOW}; {README} ({error})"
+        behind = [int(m.group(1)) for m in map(EMULATOR_LATE.search, lines) if m is not None
+                  and stop - STOP_WINDOW <= float(m.group(2)) <= stop + STOP_WINDOW]
+        return f"{HOST_BEHIND.format(n=max(behind))}; {README} ({error})" if behind else error
     g = max(near, key=lambda s: s.length)
     assert g.start is not None
     return f"{stall_message(Stall((g.start - start) / scale, g.length), 'the emulator was frozen')} ({error})"
