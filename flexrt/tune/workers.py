@@ -12,7 +12,7 @@ import signal
 import socket
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -21,6 +21,8 @@ from flexrt.rt.sighandlers import handling
 from flexrt.tune import space
 from flexrt.tune.objective import asked_margins, evaluate
 from flexrt.tune.study import Job, StudyError, counted, open_study
+
+READY_TIMEOUT = 120.0  # [s] the longest the first trial waits for the other local workers to open the study
 
 
 class _Interruption:
@@ -69,9 +71,12 @@ def _interruptible() -> Iterator[_Interruption]:
         yield flag
 
 
-def work(job: Job, create: bool = True) -> int:
-    """Run trials until the study holds ``job.target`` counted trials; returns how many this worker ran."""
+def work(job: Job, create: bool = True, ready: Callable[[], None] | None = None) -> int:
+    """Run trials until the study holds ``job.target`` counted trials; returns how many this worker ran.
+    ``ready``: called once the study is open, before the first trial."""
     study = open_study(job, create)
+    if ready is not None:
+        ready()
     cfg, name, tune = job.cfg, job.controller, job.cfg.tune
     cc = cfg.controllers[name]
     label = f"{socket.gethostname()}:{os.getpid()}"
@@ -110,7 +115,7 @@ def work(job: Job, create: bool = True) -> int:
 
 def _child(job: Job, out: Any) -> None:
     try:
-        out.put(("ok", work(job, create=False)))
+        out.put(("ok", work(job, create=False, ready=lambda: out.put(("ready", job.worker)))))
     except KeyboardInterrupt:
         out.put(("interrupted", 0))
     except FlexrtError as e:
@@ -131,8 +136,9 @@ def run_workers(job: Job, workers: int) -> list[int]:
     for p in procs:
         p.start()
     try:
+        early = _ready(queue, procs)  # all start together: this process's imports are done, a child's take seconds
         ran = [work(job, create=False)]
-        results = _results(queue, procs)
+        results = _results(queue, procs, early)
     finally:
         for p in procs:
             p.join(timeout=60)
@@ -149,22 +155,49 @@ def run_workers(job: Job, workers: int) -> list[int]:
     return ran + [int(r[1]) if r[0] == "ok" else 0 for r in results]
 
 
-def _results(queue: Any, procs: list[Any]) -> list[tuple[str, Any]]:
-    """Each worker process's ``(outcome, value)``; a process that ended without one (killed: SIGKILL, the OOM
-    killer) gives ``("died", "exit code N" or "signal N")`` instead of leaving this wait hanging."""
+def _ready(queue: Any, procs: list[Any], timeout: float = READY_TIMEOUT) -> list[tuple[str, Any]]:
+    """Wait until every worker process has its study open (its ``("ready", i)``) or has ended, at most ``timeout``
+    [s]; the outcomes of those that ended meanwhile (for :func:`_results`)."""
     import queue as queues
 
-    results: list[tuple[str, Any]] = []
+    ended: list[tuple[str, Any]] = []
+    ready = 0
+    deadline = time.monotonic() + timeout
+    while ready + len(ended) < len(procs) and time.monotonic() < deadline:
+        try:
+            kind, value = queue.get(timeout=0.5)
+        except queues.Empty:
+            if all(p.exitcode is not None for p in procs):  # gone without a word: _results says how
+                break
+            continue
+        if kind == "ready":
+            ready += 1
+        else:
+            ended.append((kind, value))
+    return ended
+
+
+def _results(queue: Any, procs: list[Any], early: list[tuple[str, Any]] | None = None) -> list[tuple[str, Any]]:
+    """Each worker process's ``(outcome, value)`` (``early``: those :func:`_ready` got already); a process that
+    ended without one (killed: SIGKILL, the OOM killer) gives ``("died", "exit code N" or "signal N")`` instead of
+    leaving this wait hanging. A late ``ready`` is skipped."""
+    import queue as queues
+
+    results: list[tuple[str, Any]] = list(early or [])
     while len(results) < len(procs):
         try:
-            results.append(queue.get(timeout=0.5))
+            got = queue.get(timeout=0.5)
+            if got[0] != "ready":
+                results.append(got)
             continue
         except queues.Empty:
             pass
         if all(p.exitcode is not None for p in procs):  # all gone: what they sent is in the pipe by now
             try:
                 while len(results) < len(procs):
-                    results.append(queue.get(timeout=1.0))
+                    got = queue.get(timeout=1.0)
+                    if got[0] != "ready":
+                        results.append(got)
             except queues.Empty:
                 codes = [p.exitcode for p in procs]
                 dead = [f"signal {-c}" if c < 0 else f"exit code {c}" for c in codes if c != 0]

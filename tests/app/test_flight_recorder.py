@@ -46,10 +46,16 @@ KILL_CONTROLLER_AFTER = 1.0  # [s]: there design A holds ~0.1 N m (offline: 0.09
 ATTEMPTS = 3  # benches, when one is stopped by a watchdog (a host stall) before the kill
 
 
+OWN_RECORDS = re.compile(r"^\s*-> \S*records\.npz", re.M)  # flexrt run wrote its records itself: it had stopped
+
+
 def killed_mid_run(out: Path, victim: str, stream: str,
-                   done: Callable[[np.ndarray], bool]) -> tuple[HilProcess, float]:
-    """A bench whose ``victim`` was SIGKILLed once ``stream`` was ``done``, and the kill time [s, monotonic]. A bench
-    that a watchdog stopped before (a stall of this busy host) is not what is tested here: it is run again."""
+                   done: Callable[[np.ndarray], bool]) -> tuple[HilProcess, float, int]:
+    """A finished bench whose ``victim`` was SIGKILLed once ``stream`` was ``done``, the kill time [s, monotonic]
+    and the bench's exit code. A bench that a watchdog stopped before (a stall of this busy host) is not what is
+    tested here: it is run again; so is one whose controller, the victim, had already stopped by itself when the
+    kill came (CI: a 16 ms emulator stall stopped it at t = 1.00 s, the moment the test killed it, and it had
+    written its own records)."""
     for _ in range(ATTEMPTS):
         bench = HilProcess(out, 2.0)
         if bench.wait_rows(stream, done, timeout=90.0):
@@ -57,8 +63,12 @@ def killed_mid_run(out: Path, victim: str, stream: str,
             assert pid is not None, bench.text
             time.sleep(random.uniform(0.0, 0.06))  # a random moment of the next flush interval (one was just seen)
             os.kill(pid, signal.SIGKILL)
-            return bench, time.monotonic()
-        bench.finish()
+            killed = time.monotonic()
+            code = bench.finish()
+            if not (victim == "controller" and OWN_RECORDS.search(bench.text + bench.err)):
+                return bench, killed, code
+        else:
+            bench.finish()
         shutil.rmtree(out, ignore_errors=True)
     raise AssertionError(f"{ATTEMPTS} benches stopped by themselves before the kill:\n{bench.text}{bench.err}")
 
@@ -71,9 +81,8 @@ def npz(path: Path) -> dict[str, np.ndarray]:
 def test_sigkill_of_the_controller_leaves_its_records_and_the_drives_watchdog_ramp(tmp_path: Path) -> None:
     cfg = load_config(CONFIG)
     out = tmp_path / "run"
-    bench, killed = killed_mid_run(out, "controller", "records.stream",
-                                   lambda r: r["k"].max() * cfg.period >= KILL_CONTROLLER_AFTER)
-    code = bench.finish()
+    bench, killed, code = killed_mid_run(out, "controller", "records.stream",
+                                         lambda r: r["k"].max() * cfg.period >= KILL_CONTROLLER_AFTER)
     text = bench.text + bench.err
     assert code != 0 and "Traceback" not in text, text
     assert re.search(r"records\.npz missing .*: recovered from run\.mcap, \d+ rows to t = ", text), text
@@ -135,8 +144,7 @@ def test_sigkill_of_the_emulator_leaves_its_plant_rows(tmp_path: Path) -> None:
     def half_a_second(rows: np.ndarray) -> bool:
         return np.nanmax(rows["t"][rows["kind"] == plant.KIND_SYNC], initial=-1.0) >= KILL_AFTER
 
-    bench, killed = killed_mid_run(out, "emulator", "plant.stream", half_a_second)
-    code = bench.finish()
+    bench, killed, code = killed_mid_run(out, "emulator", "plant.stream", half_a_second)
     text = bench.text + bench.err
     assert code != 0 and "Traceback" not in text, text
     assert re.search(r"plant\.npz missing .*: recovered from run\.mcap, \d+ rows to t = ", text), text
