@@ -39,6 +39,7 @@ import json
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -152,6 +153,7 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
     import can
 
     out_dir.mkdir(parents=True, exist_ok=True)
+    begun = time.time()  # files older than this are an earlier run's
     config_path = out_dir / "config.yaml"
     config_path.write_text(yaml.safe_dump(to_mapping(cfg), sort_keys=False))
     config_path = config_path.resolve()
@@ -227,7 +229,8 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
             log("flexrt hil: interrupted; stopping the controller first (its stop sequence zeroes the torque)")
         finally:
             # controller first (its stop sequence zeroes the torque), then the drive, then logger and server
-            let_the_drive_react(next((c for c in children if c.name == "controller"), None), cfg, log)
+            let_the_drive_react(next((c for c in children if c.name == "controller"), None), cfg, log,
+                                stopped=_written_since(out_dir / "timing.json", begun))
             for child in reversed(children):
                 codes[child.name] = child.stop(signal.SIGINT)
             if recorder is not None:  # last: it reads what the others flushed, then finishes run.mcap
@@ -247,6 +250,14 @@ def _run_bench(cfg: RunConfig, out_dir: Path, duration: float, clock: str | None
     if timing is not None and ctrl_error is not None:
         ctrl_error = explain_stop(timing, children[0].lines if children else [], ctrl_error)
     return HilResult(bus_text, codes, out_dir, timing, summary, ctrl_error, interrupted)
+
+
+def _written_since(path: Path, t: float) -> bool:
+    """``path`` exists and was written at or after ``t`` [s, time.time()]."""
+    try:
+        return path.stat().st_mtime >= t
+    except OSError:
+        return False
 
 
 def _one_at_a_time(log: Callable[[str], None]) -> Callable[[str], None]:

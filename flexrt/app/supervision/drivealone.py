@@ -28,10 +28,13 @@ def reaction_time(cfg: RunConfig) -> float:
     return min(watchdog + ramp + MARGIN, LONGEST)
 
 
-def let_the_drive_react(controller: Child | None, cfg: RunConfig, log: Callable[[str], None]) -> None:
+def let_the_drive_react(controller: Child | None, cfg: RunConfig, log: Callable[[str], None],
+                        stopped: bool = False) -> None:
     """If ``controller`` was killed by a signal: say so in one line and leave the drive alone for
     :func:`reaction_time`. Otherwise (it ended by itself, its stop sequence ran; or it still runs) return at once.
-    Never raises: an interruption during the wait only ends it (the caller stops the processes next)."""
+    ``stopped``: the controller had finished its stop sequence before the signal (its ``timing.json``, written
+    after it, is there): said so, and no wait. Never raises: an interruption during the wait only ends it (the
+    caller stops the processes next)."""
     proc = controller.proc if controller is not None else None
     code = proc.poll() if proc is not None else None
     if code is None or code >= 0:
@@ -40,6 +43,9 @@ def let_the_drive_react(controller: Child | None, cfg: RunConfig, log: Callable[
         name = signal.Signals(-code).name
     except ValueError:
         name = f"signal {-code}"
+    if stopped:
+        log(f"flexrt hil: the controller was killed ({name}) after its own stop sequence (its records were written)")
+        return
     wait = reaction_time(cfg)
     log(f"flexrt hil: the controller was killed ({name}), no stop sequence: the drive is left to its own watchdogs "
         f"for {wait:.2f} s before the bench stops it")
