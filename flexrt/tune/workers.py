@@ -156,22 +156,22 @@ def run_workers(job: Job, workers: int) -> list[int]:
 
 
 def _ready(queue: Any, procs: list[Any], timeout: float = READY_TIMEOUT) -> list[tuple[str, Any]]:
-    """Wait until every worker process has its study open (its ``("ready", i)``) or has ended, at most ``timeout``
-    [s]; the outcomes of those that ended meanwhile (for :func:`_results`)."""
+    """Wait until every worker process (worker i + 1 is ``procs[i]``) has its study open (its ``("ready", i + 1)``)
+    or has ended, at most ``timeout`` [s]; the outcomes that came meanwhile (for :func:`_results`)."""
     import queue as queues
 
     ended: list[tuple[str, Any]] = []
-    ready = 0
+    ready: set[int] = set()
     deadline = time.monotonic() + timeout
-    while ready + len(ended) < len(procs) and time.monotonic() < deadline:
+    while time.monotonic() < deadline:
+        if all(i + 1 in ready or p.exitcode is not None for i, p in enumerate(procs)):
+            break
         try:
             kind, value = queue.get(timeout=0.5)
         except queues.Empty:
-            if all(p.exitcode is not None for p in procs):  # gone without a word: _results says how
-                break
             continue
         if kind == "ready":
-            ready += 1
+            ready.add(int(value))
         else:
             ended.append((kind, value))
     return ended
