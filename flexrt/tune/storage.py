@@ -86,13 +86,35 @@ def _rdb(url: str, scheme: str) -> Any:
         try:
             with warnings.catch_warnings():  # the heartbeat is "experimental" (since Optuna 2.9)
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                return optuna.storages.RDBStorage(url, engine_kwargs={"pool_pre_ping": True}, **heartbeat)
+                storage = optuna.storages.RDBStorage(url, engine_kwargs={"pool_pre_ping": True}, **heartbeat)
+            if scheme.startswith("sqlite"):
+                _serialised(storage.engine)
+            return storage
         except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError, sqlalchemy.exc.OperationalError) as e:
             collided = isinstance(e, sqlalchemy.exc.IntegrityError) or "already exists" in str(e)
             if not collided or attempt == CREATE_RETRIES - 1:
                 raise
             time.sleep(0.2 * (attempt + 1))
     raise AssertionError("unreachable")
+
+
+def _serialised(engine: Any) -> None:
+    """Every transaction on this SQLite engine takes the database's write lock when it begins (``BEGIN
+    IMMEDIATE``). Python's sqlite3 runs a transaction's first SELECT outside it, so two processes could both read
+    an enqueued trial as WAITING and both take it (Optuna's pop of the trial queue reads, then writes): CI saw two
+    workers run the same start point, the second failing with "Cannot tell a COMPLETE trial". Connections opened
+    before (the tables' creation) are closed, so that every connection from now on has the hooks."""
+    from sqlalchemy import event
+
+    @event.listens_for(engine, "connect")
+    def _connect(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.isolation_level = None  # the driver's own implicit BEGIN off: the hook below begins
+
+    @event.listens_for(engine, "begin")
+    def _begin(connection: Any) -> None:
+        connection.exec_driver_sql("BEGIN IMMEDIATE")
+
+    engine.dispose()
 
 
 def _retry() -> Any:

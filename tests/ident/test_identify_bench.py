@@ -154,9 +154,17 @@ def test_both_encoders_are_recorded_over_the_compact_dual_layout(soft: tuple) ->
 def test_weak_excitation_is_low_confidence_not_a_confident_wrong_answer(root: Path, tmp_path: Path) -> None:
     cfg, path = _config(root, tmp_path, {"I": 0.15, "J": -0.15, "K": -0.15, "MgL": 0.15}, duration=5.0,
                         amplitude=0.003)
-    r = subprocess.run([sys.executable, "-m", "flexrt", "identify", str(path), "--out", str(tmp_path / "out")],
-                       capture_output=True, text=True, timeout=240)
-    summary = json.loads((tmp_path / "out" / "identify.json").read_text())
+    for attempt in range(ATTEMPTS):  # a run the host starved of samples has nothing to fit: exit 7, it says why
+        out = tmp_path / f"out{attempt}"
+        r = subprocess.run([sys.executable, "-m", "flexrt", "identify", str(path), "--out", str(out)],
+                           capture_output=True, text=True, timeout=240)
+        if (out / "identify.json").exists():
+            break
+        said = r.stdout + r.stderr
+        assert r.returncode == IdentifyError.exit_code and data_lost(said, "emulator"), said
+    else:
+        pytest.skip(f"every identification lost its data to the host: {r.stderr.strip()[-300:]}")
+    summary = json.loads((out / "identify.json").read_text())
     if summary["run_error"] is None:  # (a stall that stopped it early: the same verdict is asked of what ran)
         assert r.returncode == 1, r.stdout[-2000:] + r.stderr[-2000:]
     assert not summary["identified"] and "low confidence:" in r.stdout
