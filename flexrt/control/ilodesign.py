@@ -167,6 +167,7 @@ def place_ilo2(c: Coefficients, T: float, poles_s: np.ndarray) -> IloGains:
 
 
 ALIASED = 0.1  # |sin((n + 1) theta)| below this: a mode of angle theta per period is nearly aliased after n + 1
+GAP_GAIN_LIMIT = 2.0  # a gap's gain at most this many times the regular one's (:func:`gain_size`): beyond, a kick
 
 
 def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGains, ...]:
@@ -184,8 +185,12 @@ def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGai
     ``ALIASED`` of a multiple of pi, the pathological sampling of that pair) the mode is barely observable across
     the gap, the placement needs a gain that turns the model's error into a kick, and the regular gains are kept
     (design A: n = 12 at 1 kHz); so they are where the placement fails (two encoders, gaps of ~200 periods and
-    more: F^n has lost the modes the pair must see). Defined where learning is on whole channels (``mu1``
-    diagonal, of 0 and 1, as every design has); other raw gains keep ``g`` after every gap.
+    more: F^n has lost the modes the pair must see), and where the placed gain is more than :data:`GAP_GAIN_LIMIT`
+    times the regular one in :func:`gain_size`. That last rule catches the gap lengths beside an aliased one, whose
+    sine is above ``ALIASED`` but whose placement still needs a gain 10-100 times the regular (design A at n = 24,
+    26, 50, 52: an innovation of 85 mrad after 51 coasted periods moved the angle estimate by 5 rad). Defined where
+    learning is on whole channels (``mu1`` diagonal, of 0 and 1, as every design has); other raw gains keep ``g``
+    after every gap.
     """
     d = np.diag(g.mu1)
     if not (np.array_equal(g.mu1, np.diag(d)) and np.all((d == 0.0) | (d == 1.0))):
@@ -200,7 +205,11 @@ def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGai
     H = np.zeros((m, 4 + n_l))
     H[:, :4] = C_ROW if m == 1 else C_TWO
     L, mu2 = g.L.reshape(4, m), g.mu2.reshape(4, m)
-    z = np.linalg.eigvals(F - np.vstack([Gam @ (L + mu2), E.T @ mu2]) @ H)
+    K0 = np.vstack([Gam @ (L + mu2), E.T @ mu2])
+    z = np.linalg.eigvals(F - K0 @ H)
+    weights = np.array([1.0, T, 1.0, T])
+    weights = np.concatenate([weights, T * weights[d == 1.0]])
+    largest = GAP_GAIN_LIMIT * gain_size(K0, weights)
     angles = [abs(np.angle(v)) for v in np.linalg.eigvals(F) if abs(v.imag) > 1e-9]  # F's oscillatory modes
     out = [g]
     for n in range(1, gaps + 1):
@@ -214,10 +223,20 @@ def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGai
         except (ValueError, np.linalg.LinAlgError):  # numerically unobservable over so long a gap: as aliased
             out.append(g)
             continue
+        if gain_size(K, weights) > largest:  # beside an aliased length: the placement's gain is a kick
+            out.append(g)
+            continue
         mu2_n = E @ K[4:, :]
         L_n = np.linalg.solve(Gam, K[:4, :]) - mu2_n
         out.append(IloGains(L_n.reshape(g.L.shape), g.mu1.copy(), mu2_n.reshape(g.mu2.shape)))
     return tuple(out)
+
+
+def gain_size(K: np.ndarray, weights: np.ndarray) -> float:
+    """How far a correction with the error system's gain ``K`` moves the estimate per radian of innovation: the
+    Frobenius norm of K with each row weighted as what it moves within one period (angles 1, rates T, a learned
+    channel T times its state's weight: ``weights``)."""
+    return float(np.linalg.norm(weights[:, None] * K))
 
 
 def _placed(A: np.ndarray, H: np.ndarray, z: np.ndarray, outputs: int) -> np.ndarray:

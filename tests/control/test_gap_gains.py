@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from flexrt.config import load_config
-from flexrt.control.ilodesign import ALIASED, IloGains, error_system, gap_gains
+from flexrt.control.ilodesign import ALIASED, GAP_GAIN_LIMIT, IloGains, error_system, gain_size, gap_gains, linear_part
+from flexrt.control.linear import zoh
 from flexrt.control.runtime import build_control_step, observer_gains
 from flexrt.model.build import nominal_params
 from tests.support.config import ROOT
@@ -44,9 +45,13 @@ def test_a_gap_and_its_correction_decay_as_n_plus_one_samples(config: str, contr
         if any(abs(np.sin((n + 1) * a)) < ALIASED for a in angles):  # the joint's mode aliased: regular gains
             assert after[n] is g
             continue
+        if after[n] is g:  # beside an aliased length, a placement whose gain is a kick (test_no_gap_gain_is_a_kick)
+            continue
         placed += 1
         assert _radius(error_system(c, T, after[n]) @ Fn) == pytest.approx(rho ** (n + 1), rel=1e-4, abs=1e-9)
-    assert placed >= GAPS - 2  # at 1 kHz the joint's resonance aliases at one gap length (n = 12), not more
+    # at 1 kHz the joint's resonance aliases at one gap length (n = 12), and robust_dual's placements at 10 and 14
+    # are more than twice its regular gain
+    assert placed >= GAPS - 3
     assert nominal_worst > 1.0  # the one-period gains after a gap: the error grows (why gap gains exist)
 
 
@@ -79,3 +84,32 @@ def test_raw_gains_not_on_whole_channels_keep_their_gains_after_a_gap() -> None:
     g = observer_gains(cfg.controllers["design_a"], params, T)
     mixed = IloGains(g.L, g.mu1 * 0.5, g.mu2)
     assert all(a is mixed for a in gap_gains(params.coefficients(), T, mixed, 3))
+
+
+def _gain(c, T: float, g: IloGains) -> np.ndarray:
+    """The error system's gain of the observer gains ``g`` (angles, rates, learned channels) and its row weights."""
+    _, Gam = zoh(linear_part(c), np.eye(4), T)
+    d = np.diag(g.mu1) == 1.0
+    E = np.eye(4)[:, d]
+    L, mu2 = g.L.reshape(4, g.outputs), g.mu2.reshape(4, g.outputs)
+    w = np.array([1.0, T, 1.0, T])
+    return np.vstack([Gam @ (L + mu2), E.T @ mu2]), np.concatenate([w, T * w[d]])
+
+
+@pytest.mark.parametrize(("config", "controller"), SHIPPED)
+def test_no_gap_gain_is_a_kick(config: str, controller: str) -> None:
+    """Beside an aliased gap length the placement needs gains 10-100 times the regular (design A at n = 24, 26, 50,
+    52: a CI bench's 85 mrad innovation after 51 coasted periods moved the angle estimate by 5 rad and the run
+    diverged); no gap's gain is larger than GAP_GAIN_LIMIT times the regular one, and the lengths that would be keep
+    the regular gains."""
+    cfg = load_config(ROOT / "config" / config)
+    params, T = nominal_params(cfg), cfg.period
+    c = params.coefficients()
+    g = observer_gains(cfg.controllers[controller], params, T)
+    K0, w = _gain(c, T, g)
+    after = gap_gains(c, T, g, 60)
+    sizes = [gain_size(_gain(c, T, a)[0], w) / gain_size(K0, w) for a in after]
+    assert max(sizes) <= GAP_GAIN_LIMIT
+    kept = [n for n, a in enumerate(after) if n and a is g]
+    assert 50 in kept and 12 in kept  # the sizes of those lengths' placements (above 10 for all four designs)
+    assert len(kept) <= len(after) // 4  # a rule for the lengths beside aliasing: most gaps keep gains of their own

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import selectors
 import signal
 import socket
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 
 from emulator import EDS_PATH
-from emulator.__main__ import GAP_LINE, READY_LINE
+from emulator.__main__ import GAP_LINE, LATE_LINE, READY_LINE
 from flexrt.protocol import cia301
 from tests.support.config import real_drive
 
@@ -123,9 +124,10 @@ def test_process_serves_sdo_and_writes_record_on_signal(tmp_path: Path, remote_s
             proc.wait()
     assert proc.returncode == 0, err
     assert "Traceback" not in err
-    # nothing on stdout after the ready line (read above) but the notes of host stalls a busy host makes
-    gap = GAP_LINE.split("{")[0]
-    assert [line for line in out.splitlines() if not line.startswith(gap)] == [], out
+    # nothing on stdout after the ready line (read above) but the notes a busy host makes: its stalls, and runs of
+    # SYNCs that reached the drive too late to answer (CI: 4-5 of this test's 5, the hub behind on a loaded host)
+    notes = [re.compile(re.sub(r"\\\{[^}]*\\\}", "[0-9.]+", re.escape(line)) + "$") for line in (GAP_LINE, LATE_LINE)]
+    assert [line for line in out.splitlines() if not any(n.match(line) for n in notes)] == [], out
     with np.load(record) as z:
         assert z["x"].shape[1] == 4
         assert int(z["meta_syncs"]) == 5 and int(z["meta_node_id"]) == 3
