@@ -49,10 +49,6 @@ class Ilo:
         self.two = gains.outputs == 2  # link and motor measured (fixed at construction: no branch per sample)
         # the correction's maps, for the regular gains and (entry n) for the first sample after n coasted periods
         self._corrections = tuple(self._compiled(g) for g in (gains, *after_gap[1:]))
-        # a gap longer than the longest designed: the longest one's own gains (a long gap's correction is small; the
-        # regular gains' is large, and the longest entry may be the regular gains, beside an aliased length)
-        own = [i for i, g in enumerate(after_gap) if i and g is not gains]
-        self._beyond = self._corrections[own[-1]] if own else self._corrections[0]
         self._learn, self._inject, self._L = self._corrections[0]
         self.y_motor: Any = 0.0  # the motor angle of the next sample [rad] (two encoders; set before update)
         self.reset()
@@ -69,11 +65,11 @@ class Ilo:
         return len(self._corrections) - 1
 
     def use_gap(self, n: int) -> None:
-        """Correct the next sample with the gains for one after ``n`` coasted periods (beyond the longest designed,
-        the longest gains of its own); 0: the regular gains. A coasted update corrects nothing, so it is the same
-        with any of them."""
+        """Correct the next sample with the gains for one after ``n`` coasted periods; 0, or a gap longer than the
+        longest designed: the regular gains (docs/explanation/freshness.md, "The observer after a gap"). A coasted
+        update corrects nothing, so it is the same with any of them."""
         c = self._corrections
-        self._learn, self._inject, self._L = c[n] if n < len(c) else self._beyond
+        self._learn, self._inject, self._L = c[n] if n < len(c) else c[0]
 
     def reset(self, x0: tuple[Any, ...] = (0.0, 0.0, 0.0, 0.0)) -> None:
         self.xh: tuple[Any, ...] = tuple(x0)

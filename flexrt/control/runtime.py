@@ -278,8 +278,8 @@ class ControlStep:
 def build_control_step(cfg: RunConfig, name: str, quantise: bool = True) -> ControlStep:
     """The step a real-time loop runs for controller ``name``: torque quantised to the drive's LSB, and the
     observer's gains for the first sample after a gap made for every gap up to ``supervision.max_missed`` periods,
-    at most :data:`GAP_GAINS_MAX` (longer gaps take the longest's; docs/explanation/freshness.md, "The observer after
-    a gap")."""
+    at most :data:`GAP_GAINS_MAX` (longer gaps take the regular gains; docs/explanation/freshness.md, "The observer
+    after a gap")."""
     if name not in cfg.controllers:
         raise ConfigError(f"controllers.{name}: no such controller (have: {', '.join(cfg.controllers)})")
     if cfg.controllers[name].true_states:

@@ -11,11 +11,35 @@ import pytest
 
 import flexrt.app.bench.hil as hil
 from benchmarks.stampcheck import latch_per_row, stamp_errors
-from flexrt.config import load_config
+from flexrt.config import RunConfig, load_config
+from flexrt.master.records import FLAG_MISSED
 
 pytestmark = pytest.mark.realtime  # the real-time tier: real processes on the wall clock
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+STARVED = 0.5  # a run that stopped with this share of its control cycles missed or more: the host starved it
+ATTEMPTS = 3
+
+
+def _completed_run(cfg: RunConfig, cfg_path: Path, tmp_path: Path) -> Path:
+    """The folder of a 2 s bench that completed. A run that stopped after most of its samples came too late (a
+    loaded host: CI, 52 missed in a row in the start-up transient, then a diverged stop) is run again, and when
+    all of :data:`ATTEMPTS` were starved the test is skipped with the counts; any other stop fails it."""
+    starved = []
+    for attempt in range(ATTEMPTS):
+        out = tmp_path / f"run{attempt}"
+        res = hil.run_hil(cfg, cfg_path, out, duration=2.0, log=lambda s: None, echo_children=False)
+        if res.exit_codes == {"emulator": 0, "controller": 0}:
+            return out
+        with np.load(out / "records.npz") as r:
+            control = r["k"] >= 0
+            missed = int(np.count_nonzero(control & ((r["flags"] & FLAG_MISSED) != 0)))
+            cycles = int(np.count_nonzero(control))
+        assert res.exit_codes["emulator"] == 0 and missed >= STARVED * cycles, (res.controller_error, missed, cycles)
+        starved.append(f"{missed} of {cycles} samples missed, then: {res.controller_error}")
+    pytest.skip(f"the host starved every bench: {'; '.join(starved)}")
 
 
 @pytest.mark.parametrize(("source", "layout"), [("sync_echo", "compact"), ("drive", "compact_stamped")])
@@ -35,9 +59,7 @@ def test_the_stamps_give_the_drives_latch_instant(tmp_path: Path, source: str, l
                               # test measures is the stamps)
                               supervision=dataclasses.replace(base.supervision, max_missed=200,
                                                               max_following_error=None))
-    out = tmp_path / "run"
-    res = hil.run_hil(cfg, cfg_path, out, duration=2.0, log=lambda s: None, echo_children=False)
-    assert res.exit_codes == {"emulator": 0, "controller": 0}, res.controller_error
+    out = _completed_run(cfg, cfg_path, tmp_path)
     err = stamp_errors(out)
     assert err["told"]["n"] > 1000  # half the samples at least: the rest missed on a busy host, counted
     assert err["told"]["offset_std"] < 20.0, err

@@ -68,3 +68,19 @@ def test_every_shipped_design_rides_through_random_sample_loss(config: str, cont
     completed, reason, missed = _random_loss(config, controller, share, seed)
     assert completed, reason
     assert missed >= 0.8 * share * 2000  # the pattern was played: most of 2 s of samples lost at that share
+
+
+@pytest.mark.parametrize("controller", ["design_a", "robust_link"])
+def test_a_long_gap_in_the_transient_is_ridden_through(controller: str) -> None:
+    """51 SYNCs unanswered in the start-up transient, with ``supervision.max_missed`` 200 (a CI bench's stamp test:
+    its first sample after the gap was 85 mrad off the prediction). The gains of the 50-sample gap, used beyond it,
+    were 135 times design A's regular gain, and both designs diverged just after the gap; now a gap beyond the
+    longest designed, and a length whose placed gain is a kick, take the regular gains, and the run completes."""
+    base = load_config(ROOT / "config" / "default.yaml")
+    cfg = dataclasses.replace(base, hil=dataclasses.replace(base.hil, controller=controller),
+                              supervision=dataclasses.replace(base.supervision, max_missed=200,
+                                                              max_following_error=None),
+                              emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200))
+    run = run_with_losses(cfg, build_control_step(cfg, controller), 0.4, range(40, 91))
+    assert run.completed, run.reason
+    assert run.missed >= 51
