@@ -26,6 +26,7 @@ from flexrt.control.divergence import beyond_bounds
 from flexrt.control.ilodesign import IloGains, design_ilo, design_ilo2, design_poles, gap_gains
 from flexrt.control.laws import CommandFilteredBackstepping, SlidingModeBackstepping
 from flexrt.control.observer import Ilo
+from flexrt.control.recovery import GapRecovery
 from flexrt.errors import ConfigError
 from flexrt.model.build import Reference, drive_scaling, make_reference, max_disturbance, nominal_params
 from flexrt.model.plant import PlantParams
@@ -33,7 +34,6 @@ from flexrt.model.scaling import Scaling
 from flexrt.ops import SCALAR, Ops
 
 GAP_GAINS_MAX = 50  # [periods] gaps with gains of their own: each costs a placement at start (~30 ms)
-STEP_PEAK_DECAY = 0.98  # per sample: the bound after a gap remembers the law's steps of the last ~50 samples
 
 def observer_gains(cc: ControllerConfig, params: PlantParams, T: float) -> IloGains:
     """Raw gains from the config, or the pole-placement design for this sample period."""
@@ -100,11 +100,8 @@ class ControlStep:
         self.lowpass_a = math.exp(-cc.torque_lowpass * T) if cc.torque_lowpass else 0.0
         self.u_max = self.scaling.max_torque
         self.ramp_rate = T / cfg.drive.torque_ramp if cfg.drive.torque_ramp > 0 else 0.0  # scale per sample
-        self.recovery_step = cfg.supervision.recovery_step  # [N m per sample] after a gap (docs/design.md "Recovery")
-        self.recovery_samples = cfg.supervision.recovery_samples
-        self.recovery_gap = cfg.supervision.recovery_gap  # gaps shorter than this [samples] are not bounded after
-        self.recovery_jump = cfg.supervision.innovation_gate  # [rad] ... unless their next sample is this far off
-        self.track_steps = ops is SCALAR  # the bound's memory of recent steps (gaps happen on the bus only)
+        self.track_steps = ops is SCALAR  # scalar runs: each sample's reference evaluated once (traced: every call)
+        self.recovery = GapRecovery(cfg.supervision, self.track_steps)  # the torque bound after a gap
         self.x0 = tuple(cfg.plant.initial_state)
         self.divergence = cfg.divergence
         # [s] the next sample's real instant minus k T (time-stamped samples, docs/design.md): set by the caller
@@ -127,14 +124,7 @@ class ControlStep:
         self.u_law: Any = 0.0  # unshaped law output of the last step
         self.xhat: tuple[Any, ...] = self.observer.xh  # estimate of x(t_k) before the update
         self.dhat: Any = 0.0
-        self.coasting = False  # a sample or a period was missed since the last measurement
-        self.recovering = 0  # samples left with the torque rate bounded (after a gap)
-        self.recovery_budget = 0  # samples the bound may still last
-        self.gap = 0  # samples coasted in the last gap
-        self.step_peak = 0.0  # [N m] the largest recent step of the command (decaying by STEP_PEAK_DECAY a sample)
-        self.gap_step = self.recovery_step  # [N m] the bound of the present gap
-        self.gap_in_recovery = False  # the present gap began while a recovery was under way
-        self.after_gap = False  # this measurement is the first after a gap (its step is no measure of the law's)
+        self.recovery.reset()
 
     def __call__(self, k: int, y: Any, x_true: tuple[Any, ...] | None = None,
                  d_true: tuple[Any, Any] | None = None, motor: Any = None) -> Any:
@@ -176,25 +166,12 @@ class ControlStep:
 
     def _advance(self, k: int, y: Any, x_true: tuple[Any, ...] | None, d_true: tuple[Any, Any] | None,
                  command: bool, motor: Any = None) -> Any:
-        obs = self.observer
+        obs, rec = self.observer, self.recovery
         prior = obs.xh
         if y is None or not command:
-            if not self.coasting:  # the gap begins: the bound is the larger of recovery_step and the law's recent
-                self.gap = 0  # steps (a start-up transient must not be throttled by a gap inside it); a gap inside
-                self.gap_in_recovery = self.recovering > 0  # a recovery keeps that recovery's bound
-                if not self.gap_in_recovery:
-                    self.gap_step = max(self.recovery_step, self.step_peak)
-            self.coasting = True
-            self.gap += 1
-            self.recovering = self.recovery_samples
-            self.recovery_budget = 2 * self.recovery_samples
-        elif self.coasting:  # the first measurement after a gap: the bounded rate goes on for recovery_samples,
-            self.coasting = False  # unless the gap was too short to drift and the sample is near the prediction
-            self.after_gap = True  # (its first correction makes no kick), and never ends a recovery a longer gap
-            obs.use_gap(self.gap)  # before it started; its correction has the gains made for a gap of this length
-            if (self.gap < self.recovery_gap and not self.gap_in_recovery
-                    and abs(y - prior[0]) <= self.recovery_jump):
-                self.recovering = 0
+            rec.coasted()
+        elif rec.coasting:  # the first measurement after a gap: corrected with the gains made for its length
+            obs.use_gap(rec.resumed(y, prior[0]))
         offset = self.sample_offset if y is not None and command else 0.0  # a coasted period has no instant
         if y is None:
             y = prior[0]
@@ -221,14 +198,8 @@ class ControlStep:
             u = self.u_f = self.lowpass_a * self.u_f + (1.0 - self.lowpass_a) * u
         ops = self.ops
         u = ops.clip(u, -self.u_max, self.u_max)
-        if self.recovering and command:  # re-acquiring after a gap: no torque kick from the first corrections
-            step = self.gap_step
-            bounded = ops.clip(u, self.u_prev - step, self.u_prev + step)
-            if not self.coasting:  # counts down on samples the bound did not bite, at most 2x as long
-                self.recovery_budget -= 1
-                if bounded == u or self.recovery_budget <= 0:
-                    self.recovering -= 1
-            u = bounded
+        if rec.recovering and command:  # re-acquiring after a gap: no torque kick from the first corrections
+            u = rec.bound(u, self.u_prev, ops)
         if self.ramp_rate and k * self.ramp_rate < 1.0:  # the enable ramp: 0 at k = 0, 1 from torque_ramp on
             u = u * (k * self.ramp_rate)
         if self.quantise:
@@ -237,15 +208,10 @@ class ControlStep:
             acting = u if command else self.u_acting
             obs.update(y, acting, offset)
             self.u_acting = acting
-        if self.after_gap:
+        if rec.after_gap:
             obs.use_gap(0)
         if command:
-            if self.track_steps and not self.coasting:  # the law's recent largest step, decaying (scalar runs),
-                # undisturbed steps only: not a correction after a gap nor a bounded recovery (a kick counted here
-                # widened the next gap's bound, and a few short gaps walked the torque to its limit on a busy host)
-                undisturbed = not (self.recovering or self.after_gap)
-                self.step_peak = max(abs(u - self.u_prev) if undisturbed else 0.0, STEP_PEAK_DECAY * self.step_peak)
-            self.after_gap = False
+            rec.commanded(u, self.u_prev)
             self.xhat = prior if offset == 0.0 else obs.moved(prior, offset, self.u_acting)  # x at the sample's instant
             self.u_prev = u
             self.dhat = obs.lumped_hat()

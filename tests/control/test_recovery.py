@@ -61,7 +61,7 @@ def start_up_gap(track_steps: bool) -> Rig:
     cfg = dataclasses.replace(cfg, hil=dataclasses.replace(cfg.hil, controller="design_a"),
                               supervision=dataclasses.replace(cfg.supervision, recovery_gap=3))  # a 3-gap is bounded
     step = build_control_step(cfg, cfg.hil_controller())
-    step.track_steps = track_steps  # type: ignore[attr-defined]
+    step.recovery.track_steps = track_steps  # type: ignore[attr-defined]
     rig = Rig(cfg, duration=0.5, step=step)
     rig.lost_syncs = {11, 12, 13}
     return rig
