@@ -1,7 +1,7 @@
 """The live view's cost to the loop, and the run's MCAP: interleaved default benches with and without ``--live``.
 
-    python benchmarks/bench_live.py [--pairs 3] [--duration 20] [--dir runs/bench-live]
-    python benchmarks/bench_live.py --soak 600     # one long live bench: memory and file growth
+    python benchmarks/bench_live.py [--pairs 3] [--duration 20] [--dir runs/bench-live] [--page PAGE]
+    python benchmarks/bench_live.py --soak 600 [--page PAGE]    # one long live bench: memory and file growth
 
 Runs ``flexrt hil config/default.yaml --duration D`` ``--pairs`` times each way, alternating: plain, then with
 ``--live PORT`` and a subscribed third-party client (``tests/support/foxglove/client.js``: @foxglove/ws-protocol
@@ -14,6 +14,9 @@ it with the ``mcap`` package (summary only, and every message decoded by ROS 2's
 ``--soak S``: one bench of S seconds with ``--live`` and a client instead; every second the controller's and the
 recorder's resident memory (VmRSS) and the size of ``run.mcap``: printed each minute, then the RSS change from the
 end of the first minute to the end, and the file's growth rate with its largest departure from a straight line.
+
+``--page``: the tables go into that results page's ``live`` block (pairs) or ``live-soak`` block (soak)
+(:mod:`results_page`).
 """
 
 from __future__ import annotations
@@ -35,6 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CLIENT = ROOT / "tests" / "support" / "foxglove" / "client.js"
 NODE_MODULES = ROOT / "build" / "foxglove" / "node_modules"
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from results_page import block, command_line, load_average, machine, preflight, publish  # noqa: E402
 
 from flexrt.recording.live import decimation  # noqa: E402
 
@@ -124,7 +130,8 @@ def _vmrss(pid: int | None) -> float:
     return float("nan")
 
 
-def soak(out: Path, duration: float) -> int:
+def soak(out: Path, duration: float, lines: list[str]) -> int:
+    """One live bench of ``duration`` [s] with a client; appends its per-minute table and summary to ``lines``."""
     import re
     import threading
 
@@ -141,6 +148,7 @@ def soak(out: Path, duration: float) -> int:
     threading.Thread(target=lambda: text.extend(proc.stdout or []), daemon=True).start()
     pids: dict[str, int] = {}
     samples: list[tuple[float, float, float, float]] = []  # (t since control start, ctl MB, recorder MB, file B)
+    minute: list[tuple[float, float, float, float]] = []  # the sample of each whole minute
     start = None
     while proc.poll() is None:
         time.sleep(1.0)
@@ -159,6 +167,7 @@ def soak(out: Path, duration: float) -> int:
         samples.append((t, _vmrss(pids["controller"]), _vmrss(pids["recorder"]),
                         mcap.stat().st_size if mcap.exists() else float("nan")))
         if int(t) % 60 == 0 and len(samples) > 1:
+            minute.append(samples[-1])
             print(f"t {t:5.0f} s: controller {samples[-1][1]:.1f} MB, recorder {samples[-1][2]:.1f} MB, "
                   f"run.mcap {samples[-1][3] / 1e6:.1f} MB", flush=True)
     client.wait(60)
@@ -171,10 +180,14 @@ def soak(out: Path, duration: float) -> int:
     slope, icpt = np.polyfit(a[:, 0], a[:, 3], 1)
     dev = np.max(np.abs(a[:, 3] - (slope * a[:, 0] + icpt)))
     end = "".join(text).strip().splitlines()[-1] if proc.returncode else "completed"
-    print(f"soak {duration:g} s with --live and a client (exit {proc.returncode}): controller RSS "
-          f"{after[0, 1]:.1f} MB at {after[0, 0]:.0f} s -> {after[-1, 1]:.1f} MB at {after[-1, 0]:.0f} s "
-          f"({after[-1, 1] - after[0, 1]:+.1f} MB), recorder {after[0, 2]:.1f} -> {after[-1, 2]:.1f} MB; run.mcap "
-          f"grows {slope / 1e3:.0f} kB/s, at most {dev / 1e3:.0f} kB off a straight line ({end})")
+    summary = (f"soak {duration:g} s with --live and a client (exit {proc.returncode}): controller RSS "
+               f"{after[0, 1]:.1f} MB at {after[0, 0]:.0f} s -> {after[-1, 1]:.1f} MB at {after[-1, 0]:.0f} s "
+               f"({after[-1, 1] - after[0, 1]:+.1f} MB), recorder {after[0, 2]:.1f} -> {after[-1, 2]:.1f} MB; "
+               f"run.mcap grows {slope / 1e3:.0f} kB/s, at most {dev / 1e3:.0f} kB off a straight line ({end})")
+    print(summary)
+    lines += ["| t [s] | controller RSS [MB] | recorder RSS [MB] | run.mcap [MB] |", "|---|---|---|---|"]
+    lines += [f"| {t:.0f} | {c:.1f} | {r:.1f} | {b / 1e6:.1f} |" for t, c, r, b in [*minute, tuple(a[-1])]]
+    lines += ["", summary + "."]
     return 0
 
 
@@ -184,12 +197,30 @@ def main() -> int:
     p.add_argument("--duration", type=float, default=20.0)
     p.add_argument("--dir", type=Path, default=ROOT / "runs" / "bench-live")
     p.add_argument("--soak", type=float, default=None, metavar="S", help="one long live bench instead")
-    args = p.parse_args()
+    p.add_argument("--page", type=Path, help="write the tables into this results page's 'live' block ('live-soak' "
+                   "with --soak)")
+    argv = sys.argv[1:]
+    args = p.parse_args(argv)
+    name = "live" if args.soak is None else "live-soak"
     if shutil.which("node") is None or not NODE_MODULES.is_dir():
         print("bench_live: node and the Foxglove client are needed: run scripts/install-test-deps", file=sys.stderr)
         return 2
-    if args.soak is not None:
-        return soak(args.dir / "soak", args.soak)
+    if args.page is not None and not preflight(args.page, name, "bench_live"):
+        return 2
+    start, lines = load_average(), []
+    code = soak(args.dir / "soak", args.soak, lines) if args.soak is not None else pairs(args, lines)
+    if code == 0 and args.page is not None:
+        text = block("\n".join(lines), command_line("benchmarks/bench_live.py", argv), machine((start,
+                                                                                               load_average())))
+        if not publish(args.page, name, text, "bench_live"):
+            return 2
+    return code
+
+
+def pairs(args: argparse.Namespace, lines: list[str]) -> int:
+    """``--pairs`` interleaved benches each way; appends the per-bench table and the summary lines to ``lines``."""
+    lines += ["| bench | exit | missed | sample-to-command p99 [us] | client's share of the decimated rows |",
+              "|---|---|---|---|---|"]
     rows = []
     for i in range(args.pairs):
         for live in (False, True):
@@ -198,17 +229,27 @@ def main() -> int:
             share = f", client got {100 * row['share']:.1f} % of the decimated rows" if row.get("share") else ""
             print(f"{'live ' if live else 'plain'} #{i}: exit {row['code']}, missed {row['missed']}, "
                   f"sample-to-command p99 {row['p99']} us{share}", flush=True)
+            got = f"{100 * row['share']:.1f} %" if row.get("share") else ""
+            lines.append(f"| {'--live + client' if live else 'plain'} #{i} | {row['code']} | {row['missed']} | "
+                         f"{row['p99']} | {got} |")
+    lines.append("")
     for live in (False, True):
         sel = [r for r in rows if r["live"] == live and r["p99"] is not None]
         missed, p99 = [r["missed"] for r in sel], [r["p99"] for r in sel]
         if sel:
-            print(f"{'with --live + client' if live else 'without --live     '}: missed {min(missed)}-{max(missed)} "
-                  f"(mean {statistics.mean(missed):.1f}), p99 {min(p99):.0f}-{max(p99):.0f} us "
-                  f"(mean {statistics.mean(p99):.0f})")
+            said = (f"{'with --live + client' if live else 'without --live'}: missed {min(missed)}-{max(missed)} "
+                    f"(mean {statistics.mean(missed):.1f}), p99 {min(p99):.0f}-{max(p99):.0f} us "
+                    f"(mean {statistics.mean(p99):.0f})")
+            print(said)
+            lines.append(f"- {said}")
     shares = [r["share"] for r in rows if r.get("share") is not None]
     if shares:
-        print(f"client received {100 * min(shares):.1f}-{100 * max(shares):.1f} % of the decimated /records rows")
-    print(mcap_figures(args.dir / "0-plain" / "run.mcap", args.duration))
+        said = f"client received {100 * min(shares):.1f}-{100 * max(shares):.1f} % of the decimated /records rows"
+        print(said)
+        lines.append(f"- {said}")
+    said = mcap_figures(args.dir / "0-plain" / "run.mcap", args.duration)
+    print(said)
+    lines.append(f"- {said}")
     return 0
 
 

@@ -15,7 +15,7 @@ their calls and their results into the node's reactions (CiA 301):
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import can
 
@@ -23,13 +23,39 @@ from emulator.nmt import NmtAction
 from flexrt.protocol import cia301, codec
 
 if TYPE_CHECKING:
-    from emulator.drive import DriveNode
+    from emulator.axis import TorqueStage
+    from emulator.counters import DriveCounters
+    from emulator.device import DeviceControl
+    from emulator.emcy import EmcyProducer
+    from emulator.nmt import HeartbeatConsumer, HeartbeatProducer, NmtSlave
+    from emulator.od import DriveObjects
+    from emulator.pdo_runtime import PdoRuntime
+
+
+class NmtNode(Protocol):
+    """What NMT reaches of the drive node (:class:`emulator.drive.DriveNode` is one): its id, NMT state and
+    heartbeats, the dictionary it restores, the PDOs it starts and drops, and the device it powers on and off."""
+
+    node_id: int
+    nmt: NmtSlave
+    heartbeat: HeartbeatProducer
+    consumer: HeartbeatConsumer
+    objs: DriveObjects
+    pdos: PdoRuntime
+    counters: DriveCounters
+    device: DeviceControl
+    emcy: EmcyProducer
+    torque: TorqueStage
+
+    def rebuild_dispatch(self) -> None: ...
+
+    def load_parameters(self) -> None: ...
 
 
 class NmtEffects:
     """The NMT side of ``node``; frames go out through ``send(cob_id, payload)``."""
 
-    def __init__(self, node: DriveNode, send: Callable[[int, bytes], None], bootup: bool = True) -> None:
+    def __init__(self, node: NmtNode, send: Callable[[int, bytes], None], bootup: bool = True) -> None:
         self._node = node
         self._send = send
         self.bootup = bootup

@@ -16,7 +16,7 @@ NMT Stopped.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import can
 from canopen.objectdictionary import ODVariable
@@ -36,7 +36,35 @@ from emulator.od import (
 from flexrt.protocol import cia301, cia402, codec
 
 if TYPE_CHECKING:
-    from emulator.drive import DriveNode
+    from emulator.axis import TorqueStage
+    from emulator.counters import DriveCounters
+    from emulator.device import DeviceControl
+    from emulator.nmt import HeartbeatConsumer, HeartbeatProducer, NmtSlave
+    from emulator.od import DriveObjects
+    from emulator.statemachine import StateMachine
+    from emulator.syncclock import SyncClock
+    from flexrt.config import RunConfig
+
+
+class SdoNode(Protocol):
+    """What the SDO server reaches of the drive node (:class:`emulator.drive.DriveNode` is one): its dictionary and
+    process values, the objects whose writes act (device, torque stage, state machine, SYNC clock, heartbeats), its
+    NMT state, its counters and the drive time ``now`` [s]."""
+
+    cfg: RunConfig
+    objs: DriveObjects
+    pv: dict[Key, int]
+    nmt: NmtSlave
+    counters: DriveCounters
+    device: DeviceControl
+    torque: TorqueStage
+    sm: StateMachine
+    sync: SyncClock
+    consumer: HeartbeatConsumer
+    heartbeat: HeartbeatProducer
+    now: float
+
+    def rebuild_dispatch(self) -> None: ...
 
 Handler = Callable[[int, int, int], None]  # (index, subindex, raw value); raises SdoAbortedError to refuse
 
@@ -61,7 +89,7 @@ class SdoEffects:
     """The SDO server side of ``node``: its responses go out through ``send(cob_id, payload)``; the write
     handlers are keyed by object, (index, subindex) first, then index (every sub)."""
 
-    def __init__(self, node: DriveNode, send: Callable[[int, bytes], None]) -> None:
+    def __init__(self, node: SdoNode, send: Callable[[int, bytes], None]) -> None:
         self._node = node
         node.objs.sdo.network = _SdoLink(send)
         node.objs.add_read_callback(self.on_read)
