@@ -84,3 +84,34 @@ def test_a_long_gap_in_the_transient_is_ridden_through(controller: str) -> None:
     run = run_with_losses(cfg, build_control_step(cfg, controller), 0.4, range(40, 91))
     assert run.completed, run.reason
     assert run.missed >= 51
+
+
+def bursts(share: float, mean: float, seed: int, end: int = 2100) -> set[int]:
+    """SYNC numbers lost in bursts of geometric length (``mean`` samples), about ``share`` of them in all: a host
+    whose hub or emulator falls behind for a while, then catches up."""
+    rng = np.random.default_rng(seed)
+    lost: set[int] = set()
+    n = 1
+    while n < end:
+        if rng.random() < share / mean / (1.0 - share):
+            length = int(rng.geometric(1.0 / mean))
+            lost |= set(range(n, n + length))
+            n += length
+        n += 1
+    return lost
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_design_a_rides_through_bursts_of_lost_samples(seed: int) -> None:
+    """Design A, as the bench stamp test runs it (``supervision.max_missed`` 200, no following-error stop), with
+    about 28 % of 2 s of samples lost in bursts of 8 on average (up to ~40): the run completes (measured: 8 seeds
+    of 8; 3 of 8 at 40 % in bursts of 20, none at 60 % in bursts of 10)."""
+    base = load_config(ROOT / "config" / "default.yaml")
+    cfg = dataclasses.replace(base, hil=dataclasses.replace(base.hil, controller="design_a"),
+                              supervision=dataclasses.replace(base.supervision, max_missed=200,
+                                                              max_following_error=None),
+                              emulator=dataclasses.replace(base.emulator, sync_timeout_periods=200))
+    lost = bursts(0.28, 8.0, seed)
+    run = run_with_losses(cfg, build_control_step(cfg, "design_a"), 2.0, lost)
+    assert run.completed, run.reason
+    assert run.missed >= 0.9 * len([n for n in lost if n <= 2000])
