@@ -1,7 +1,7 @@
 """The live view's cost to the loop, and the run's MCAP: interleaved default benches with and without ``--live``.
 
     python benchmarks/bench_live.py [--pairs 3] [--duration 20] [--dir runs/bench-live] [--page PAGE]
-    python benchmarks/bench_live.py --soak 600 [--page PAGE]    # one long live bench: memory and file growth
+    python benchmarks/bench_live.py --soak 600 [--config config/soak.yaml] [--page PAGE]    # one long bench
 
 Runs ``flexrt hil config/default.yaml --duration D`` ``--pairs`` times each way, alternating: plain, then with
 ``--live PORT`` and a subscribed third-party client (``tests/support/foxglove/client.js``: @foxglove/ws-protocol
@@ -15,6 +15,8 @@ it with the ``mcap`` package (summary only, and every message decoded by ROS 2's
 recorder's resident memory (VmRSS) and the size of ``run.mcap``: printed each minute, then the RSS change from the
 end of the first minute to the end, and the file's growth rate with its largest departure from a straight line.
 
+``--config``: the benches' config instead of ``config/default.yaml`` (``config/soak.yaml``: the default bench
+riding out the emulated drive's falls behind, for a soak that measures memory, not the host).
 ``--page``: the tables go into that results page's ``live`` block (pairs) or ``live-soak`` block (soak)
 (:mod:`results_page`).
 """
@@ -54,20 +56,23 @@ def free_port() -> int:
 BUSY = "another bench is running"
 
 
-def bench(out: Path, duration: float, live: bool, attempts: int = 60) -> dict:
+def bench(out: Path, duration: float, live: bool, config: Path, attempts: int = 60) -> dict:
     """One bench (waiting while someone else's holds the machine's bench claim)."""
     for _ in range(attempts):
-        row = _bench(out, duration, live)
+        row = _bench(out, duration, live, config)
         if not row.pop("busy"):
             return row
         time.sleep(5.0)
     raise SystemExit(f"bench_live: the machine's bench claim stayed taken for {5 * attempts} s")
 
 
-def _bench(out: Path, duration: float, live: bool) -> dict:
+CONFIG = ROOT / "config" / "default.yaml"
+
+
+def _bench(out: Path, duration: float, live: bool, config: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(ROOT), NODE_PATH=str(NODE_MODULES), OPENBLAS_NUM_THREADS="1")
     shutil.rmtree(out, ignore_errors=True)
-    cmd = [sys.executable, "-m", "flexrt", "hil", str(ROOT / "config" / "default.yaml"), "--duration",
+    cmd = [sys.executable, "-m", "flexrt", "hil", str(config), "--duration",
            repr(duration), "--out", str(out)]
     client = None
     if live:
@@ -87,7 +92,7 @@ def _bench(out: Path, duration: float, live: bool) -> dict:
         return {"busy": True}
     timing = json.loads((out / "timing.json").read_text()) if (out / "timing.json").exists() else {}
     row = {"busy": False, "live": live, "code": r.returncode, "missed": timing.get("missed"),
-           "p99": (timing.get("sample_to_command_us") or {}).get("p99")}
+           "p99": (timing.get("sample_to_command_us") or {}).get("p99"), "stop": _stop_line(out, r.returncode)}
     if live and r.returncode == 0:
         got = [json.loads(line)["message"]["cycle"] for line in out.with_suffix(".jsonl").read_text().splitlines()]
         with np.load(out / "records.npz") as z:
@@ -96,6 +101,18 @@ def _bench(out: Path, duration: float, live: bool) -> dict:
         wanted = int(((cycles % every == 0) & (cycles >= (got[0] if got else 0))).sum())
         row["share"] = len(set(got)) / wanted if wanted else None
     return row
+
+
+def _stop_line(out: Path, code: int) -> str:
+    """What ended a bench that did not complete: the controller's last line, and the emulator's last note."""
+    if code == 0:
+        return ""
+    said = []
+    for log in ("controller.log", "emulator.log"):
+        lines = [x for x in (out / log).read_text().splitlines() if x.strip()] if (out / log).exists() else []
+        if lines:
+            said.append(lines[-1].strip())
+    return "; ".join(said)
 
 
 def mcap_figures(path: Path, duration: float) -> str:
@@ -130,7 +147,7 @@ def _vmrss(pid: int | None) -> float:
     return float("nan")
 
 
-def soak(out: Path, duration: float, lines: list[str]) -> int:
+def soak(out: Path, duration: float, lines: list[str], config: Path) -> int:
     """One live bench of ``duration`` [s] with a client; appends its per-minute table and summary to ``lines``."""
     import re
     import threading
@@ -141,7 +158,7 @@ def soak(out: Path, duration: float, lines: list[str]) -> int:
     client = subprocess.Popen(["node", str(CLIENT), f"ws://127.0.0.1:{port}", str(out.with_suffix(".jsonl")),
                                "--topics", "/records", "--timeout", str(duration + 300)], env=env,
                               stderr=subprocess.DEVNULL)
-    proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(ROOT / "config" / "default.yaml"),
+    proc = subprocess.Popen([sys.executable, "-m", "flexrt", "hil", str(config),
                              "--duration", repr(duration), "--out", str(out), "--live", str(port)], cwd=ROOT,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     text: list[str] = []
@@ -171,7 +188,9 @@ def soak(out: Path, duration: float, lines: list[str]) -> int:
             print(f"t {t:5.0f} s: controller {samples[-1][1]:.1f} MB, recorder {samples[-1][2]:.1f} MB, "
                   f"run.mcap {samples[-1][3] / 1e6:.1f} MB", flush=True)
     client.wait(60)
-    a = np.array([s for s in samples if np.isfinite(s[1]) and np.isfinite(s[3])])
+    # while the loop ran: the stop sequence frees memory and ends the processes (the samples after it are no soak)
+    a = np.array([s for s in samples if np.isfinite(s[1]) and np.isfinite(s[3]) and s[0] <= duration])
+    minute = [m for m in minute if np.isfinite(m[1]) and m[0] <= duration]
     if len(a) < 20:
         print("bench_live: the soak bench ended before 20 s of samples:\n" + "".join(text)[-2000:])
         return 1
@@ -186,7 +205,8 @@ def soak(out: Path, duration: float, lines: list[str]) -> int:
                f"run.mcap grows {slope / 1e3:.0f} kB/s, at most {dev / 1e3:.0f} kB off a straight line ({end})")
     print(summary)
     lines += ["| t [s] | controller RSS [MB] | recorder RSS [MB] | run.mcap [MB] |", "|---|---|---|---|"]
-    lines += [f"| {t:.0f} | {c:.1f} | {r:.1f} | {b / 1e6:.1f} |" for t, c, r, b in [*minute, tuple(a[-1])]]
+    shown = minute if minute and minute[-1][0] == a[-1, 0] else [*minute, tuple(a[-1])]
+    lines += [f"| {t:.0f} | {c:.1f} | {r:.1f} | {b / 1e6:.1f} |" for t, c, r, b in shown]
     lines += ["", summary + "."]
     return 0
 
@@ -197,6 +217,7 @@ def main() -> int:
     p.add_argument("--duration", type=float, default=20.0)
     p.add_argument("--dir", type=Path, default=ROOT / "runs" / "bench-live")
     p.add_argument("--soak", type=float, default=None, metavar="S", help="one long live bench instead")
+    p.add_argument("--config", type=Path, default=CONFIG, help="the benches' config (default: config/default.yaml)")
     p.add_argument("--page", type=Path, help="write the tables into this results page's 'live' block ('live-soak' "
                    "with --soak)")
     argv = sys.argv[1:]
@@ -208,7 +229,8 @@ def main() -> int:
     if args.page is not None and not preflight(args.page, name, "bench_live"):
         return 2
     start, lines = load_average(), []
-    code = soak(args.dir / "soak", args.soak, lines) if args.soak is not None else pairs(args, lines)
+    config = args.config.resolve()
+    code = soak(args.dir / "soak", args.soak, lines, config) if args.soak is not None else pairs(args, lines)
     if code == 0 and args.page is not None:
         text = block("\n".join(lines), command_line("benchmarks/bench_live.py", argv), machine((start,
                                                                                                load_average())))
@@ -219,19 +241,19 @@ def main() -> int:
 
 def pairs(args: argparse.Namespace, lines: list[str]) -> int:
     """``--pairs`` interleaved benches each way; appends the per-bench table and the summary lines to ``lines``."""
-    lines += ["| bench | exit | missed | sample-to-command p99 [us] | client's share of the decimated rows |",
-              "|---|---|---|---|---|"]
+    lines += ["| bench | exit | missed | sample-to-command p99 [us] | client's share of the decimated rows | stop |",
+              "|---|---|---|---|---|---|"]
     rows = []
     for i in range(args.pairs):
         for live in (False, True):
-            row = bench(args.dir / f"{i}-{'live' if live else 'plain'}", args.duration, live)
+            row = bench(args.dir / f"{i}-{'live' if live else 'plain'}", args.duration, live, args.config.resolve())
             rows.append(row)
             share = f", client got {100 * row['share']:.1f} % of the decimated rows" if row.get("share") else ""
             print(f"{'live ' if live else 'plain'} #{i}: exit {row['code']}, missed {row['missed']}, "
                   f"sample-to-command p99 {row['p99']} us{share}", flush=True)
             got = f"{100 * row['share']:.1f} %" if row.get("share") else ""
             lines.append(f"| {'--live + client' if live else 'plain'} #{i} | {row['code']} | {row['missed']} | "
-                         f"{row['p99']} | {got} |")
+                         f"{row['p99']} | {got} | {row['stop']} |")
     lines.append("")
     for live in (False, True):
         sel = [r for r in rows if r["live"] == live and r["p99"] is not None]

@@ -19,7 +19,7 @@ import pytest
 from flexrt.config import RunConfig, load_config
 from flexrt.control.runtime import build_control_step
 from tests.support.config import ROOT
-from tests.support.rig import run_with_losses
+from tests.support.rig import bursts, run_with_losses
 
 # timer wait number -> periods lost before it; SYNC numbers the drive never answered (1 = the loop's first)
 SKIPPED = {2: 1, 112: 1, 119: 1, 120: 1, 122: 1, 124: 1, 125: 1, 126: 2, 141: 1, 142: 1, 143: 2, 146: 2, 148: 2,
@@ -84,21 +84,6 @@ def test_a_long_gap_in_the_transient_is_ridden_through(controller: str) -> None:
     run = run_with_losses(cfg, build_control_step(cfg, controller), 0.4, range(40, 91))
     assert run.completed, run.reason
     assert run.missed >= 51
-
-
-def bursts(share: float, mean: float, seed: int, end: int = 2100) -> set[int]:
-    """SYNC numbers lost in bursts of geometric length (``mean`` samples), about ``share`` of them in all: a host
-    whose hub or emulator falls behind for a while, then catches up."""
-    rng = np.random.default_rng(seed)
-    lost: set[int] = set()
-    n = 1
-    while n < end:
-        if rng.random() < share / mean / (1.0 - share):
-            length = int(rng.geometric(1.0 / mean))
-            lost |= set(range(n, n + length))
-            n += length
-        n += 1
-    return lost
 
 
 @pytest.mark.parametrize("seed", [0, 3])

@@ -146,3 +146,18 @@ def run_with_losses(cfg: RunConfig, step: ControlLaw, duration: float, lost: Ite
                        rec.u[: rec.n].copy())
     finally:
         rig.close()
+
+
+def bursts(share: float, mean: float, seed: int, end: int = 2100) -> set[int]:
+    """SYNC numbers lost in bursts of geometric length (``mean`` samples), about ``share`` of them in all: a host
+    whose hub or emulator falls behind for a while, then catches up."""
+    rng = np.random.default_rng(seed)
+    lost: set[int] = set()
+    n = 1
+    while n < end:
+        if rng.random() < share / mean / (1.0 - share):
+            length = int(rng.geometric(1.0 / mean))
+            lost |= set(range(n, n + length))
+            n += length
+        n += 1
+    return lost
