@@ -26,6 +26,7 @@ from tests.vcan.vcanlib import (
     Frame,
     MiniBench,
     cangen,
+    capture_drops,
     link_frame,
     out_dir,
     run_mini_bench,
@@ -188,14 +189,23 @@ def test_flood_malformed_frames_are_counted(flood_run: Run) -> None:
     cap = r.capture
     # replay the drive's NMT state from the capture: RPDOs are decoded only while it is operational
     operational, expected, op_at_first_bad = False, 0, None
+    changed: set[float] = set()  # stamps of the NMT frames that changed the replayed state
     for f in cap:
         if f.can_id == NMT and not f.extended and len(f.data) == 2 and f.data[1] in (0, NODE):
+            before = operational
             operational = f.data[0] == 0x01 or (operational and f.data[0] not in (0x02, 0x80, 0x81, 0x82))
+            if operational != before:
+                changed.add(f.ts)
         elif f.can_id == RPDO1 and not f.extended and len(f.data) != 4:
             if op_at_first_bad is None and len(f.data) == 3:
                 op_at_first_bad = operational
             expected += operational
-    assert int(r.plant["meta_malformed_rpdos"]) == expected, (int(r.plant["meta_malformed_rpdos"]), expected)
+    # what the capture cannot order or did not see: a malformed RPDO1 stamped in the same microsecond as a state
+    # change (candump's order of the two is not the bus's), and the frames candump's socket dropped (candump -d)
+    tied = sum(1 for f in cap if f.can_id == RPDO1 and not f.extended and len(f.data) != 4 and f.ts in changed)
+    drops = capture_drops(r.bench.out / "candump.log")
+    counted = int(r.plant["meta_malformed_rpdos"])
+    assert abs(counted - expected) <= tied + drops, (counted, expected, tied, drops)
     if op_at_first_bad:  # the RPDO1 flood met a running drive (no random frame had stopped the run before)
         assert expected > 0
         first_bad = next(i for i, f in enumerate(cap) if f.can_id == RPDO1 and len(f.data) == 3)

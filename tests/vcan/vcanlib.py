@@ -161,10 +161,19 @@ def parse_candump_line(line: str) -> tuple[str, Frame]:
                         error, remote)
 
 
+DROPCOUNT = re.compile(r"DROPCOUNT: dropped \d+ CAN frames? on '[^']*' socket \(total drops (\d+)\)")
+
+
+def capture_drops(path: Path) -> int:
+    """The frames candump's socket dropped (``candump -d``: its last ``DROPCOUNT`` line's total; 0 without one)."""
+    totals = [int(m.group(1)) for m in DROPCOUNT.finditer(path.read_text())]
+    return totals[-1] if totals else 0
+
+
 def read_log(path: Path) -> list[Frame]:
     frames = []
     for line in path.read_text().splitlines():
-        if line.strip():
+        if line.strip() and not line.startswith("DROPCOUNT"):
             iface, fr = parse_candump_line(line)
             assert iface == CHANNEL, line
             frames.append(fr)
@@ -174,7 +183,7 @@ def read_log(path: Path) -> list[Frame]:
 class Candump:
     """``candump -L [-e] vcan0`` into a file, started and confirmed capturing before the caller goes on."""
 
-    def __init__(self, path: Path, errors: bool = False) -> None:
+    def __init__(self, path: Path, errors: bool = False) -> None:  # -d: the socket's drops are said (capture_drops)
         self.path = path
         self.errors = errors
         self.proc: subprocess.Popen | None = None
@@ -183,7 +192,7 @@ class Candump:
         import can
 
         # "#FFFFFFFF": error frames too (CAN_RAW_ERR_FILTER), printed as 2000xxxx#... lines
-        cmd = [tool("candump"), "-L", f"{CHANNEL},0:0,#FFFFFFFF" if self.errors else CHANNEL]
+        cmd = [tool("candump"), "-L", "-d", f"{CHANNEL},0:0,#FFFFFFFF" if self.errors else CHANNEL]
         self._f = open(self.path, "w")
         self.proc = subprocess.Popen(cmd, stdout=self._f, stderr=subprocess.DEVNULL)
         marker = can.Message(arbitration_id=MARKER_ID, data=b"MARK", is_extended_id=False)
