@@ -24,15 +24,12 @@ import dataclasses
 import sys
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import flexrt.control.ilodesign as ilodesign  # noqa: E402
 from flexrt.config import RunConfig, load_config  # noqa: E402
-from flexrt.control.ilodesign import gain_size, gap_gains, linear_part  # noqa: E402
-from flexrt.control.linear import zoh  # noqa: E402
+from flexrt.control.ilodesign import error_gain, gain_size, gap_gains  # noqa: E402
 from flexrt.control.runtime import build_control_step, observer_gains  # noqa: E402
 from flexrt.model.build import nominal_params  # noqa: E402
 from tests.support.rig import bursts, run_with_losses  # noqa: E402 - the lockstep rig the tests use
@@ -55,18 +52,14 @@ def sizes(cfg: RunConfig, controller: str, longest: int) -> tuple[list[int], flo
     params, T = nominal_params(cfg), cfg.period
     c = params.coefficients()
     g = observer_gains(cfg.controllers[controller], params, T)
-    _, Gam = zoh(linear_part(c), np.eye(4), T)
-    d = np.diag(g.mu1) == 1.0
-    w = np.array([1.0, T, 1.0, T])
-    w = np.concatenate([w, T * w[d]])
+    K0, w = error_gain(c, T, g)
 
     def size(a: object) -> float:
-        L, mu2 = a.L.reshape(4, a.outputs), a.mu2.reshape(4, a.outputs)  # type: ignore[attr-defined]
-        return gain_size(np.vstack([Gam @ (L + mu2), np.eye(4)[:, d].T @ mu2]), w)
+        return gain_size(error_gain(c, T, a)[0], w)  # type: ignore[arg-type]
 
     after = gap_gains(c, T, g, longest)
     kept = [n for n, a in enumerate(after) if n and a is g]
-    return kept, max(size(a) for a in after) / size(g)
+    return kept, max(size(a) for a in after) / gain_size(K0, w)
 
 
 def main() -> int:

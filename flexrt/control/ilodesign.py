@@ -204,11 +204,8 @@ def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGai
     F[4:, 4:] = np.eye(n_l)
     H = np.zeros((m, 4 + n_l))
     H[:, :4] = C_ROW if m == 1 else C_TWO
-    L, mu2 = g.L.reshape(4, m), g.mu2.reshape(4, m)
-    K0 = np.vstack([Gam @ (L + mu2), E.T @ mu2])
+    K0, weights = error_gain(c, T, g)
     z = np.linalg.eigvals(F - K0 @ H)
-    weights = np.array([1.0, T, 1.0, T])
-    weights = np.concatenate([weights, T * weights[d == 1.0]])
     largest = GAP_GAIN_LIMIT * gain_size(K0, weights)
     angles = [abs(np.angle(v)) for v in np.linalg.eigvals(F) if abs(v.imag) > 1e-9]  # F's oscillatory modes
     out = [g]
@@ -230,6 +227,16 @@ def gap_gains(c: Coefficients, T: float, g: IloGains, gaps: int) -> tuple[IloGai
         L_n = np.linalg.solve(Gam, K[:4, :]) - mu2_n
         out.append(IloGains(L_n.reshape(g.L.shape), g.mu1.copy(), mu2_n.reshape(g.mu2.shape)))
     return tuple(out)
+
+
+def error_gain(c: Coefficients, T: float, g: IloGains) -> tuple[np.ndarray, np.ndarray]:
+    """The error system's gain of the observer gains ``g`` (learning on whole channels): rows for the estimate
+    (Gam (L + mu2)) and the learned channels (mu2's), and the row weights of :func:`gain_size`."""
+    _, Gam = zoh(linear_part(c), np.eye(4), T)
+    d = np.diag(g.mu1) == 1.0
+    L, mu2 = g.L.reshape(4, g.outputs), g.mu2.reshape(4, g.outputs)
+    w = np.array([1.0, T, 1.0, T])
+    return np.vstack([Gam @ (L + mu2), np.eye(4)[:, d].T @ mu2]), np.concatenate([w, T * w[d]])
 
 
 def gain_size(K: np.ndarray, weights: np.ndarray) -> float:

@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 
 from flexrt.config import load_config
-from flexrt.control.ilodesign import ALIASED, GAP_GAIN_LIMIT, IloGains, error_system, gain_size, gap_gains, linear_part
-from flexrt.control.linear import zoh
+from flexrt.control.ilodesign import (
+    ALIASED,
+    GAP_GAIN_LIMIT,
+    IloGains,
+    error_gain,
+    error_system,
+    gain_size,
+    gap_gains,
+)
 from flexrt.control.runtime import build_control_step, observer_gains
 from flexrt.model.build import nominal_params
 from tests.support.config import ROOT
@@ -86,16 +93,6 @@ def test_raw_gains_not_on_whole_channels_keep_their_gains_after_a_gap() -> None:
     assert all(a is mixed for a in gap_gains(params.coefficients(), T, mixed, 3))
 
 
-def _gain(c, T: float, g: IloGains) -> np.ndarray:
-    """The error system's gain of the observer gains ``g`` (angles, rates, learned channels) and its row weights."""
-    _, Gam = zoh(linear_part(c), np.eye(4), T)
-    d = np.diag(g.mu1) == 1.0
-    E = np.eye(4)[:, d]
-    L, mu2 = g.L.reshape(4, g.outputs), g.mu2.reshape(4, g.outputs)
-    w = np.array([1.0, T, 1.0, T])
-    return np.vstack([Gam @ (L + mu2), E.T @ mu2]), np.concatenate([w, T * w[d]])
-
-
 @pytest.mark.parametrize(("config", "controller"), SHIPPED)
 def test_no_gap_gain_is_a_kick(config: str, controller: str) -> None:
     """Beside an aliased gap length the placement needs gains 10-100 times the regular (design A at n = 24, 26, 50,
@@ -106,9 +103,9 @@ def test_no_gap_gain_is_a_kick(config: str, controller: str) -> None:
     params, T = nominal_params(cfg), cfg.period
     c = params.coefficients()
     g = observer_gains(cfg.controllers[controller], params, T)
-    K0, w = _gain(c, T, g)
+    K0, w = error_gain(c, T, g)
     after = gap_gains(c, T, g, 60)
-    sizes = [gain_size(_gain(c, T, a)[0], w) / gain_size(K0, w) for a in after]
+    sizes = [gain_size(error_gain(c, T, a)[0], w) / gain_size(K0, w) for a in after]
     assert max(sizes) <= GAP_GAIN_LIMIT
     kept = [n for n, a in enumerate(after) if n and a is g]
     assert 50 in kept and 12 in kept  # the sizes of those lengths' placements (above 10 for all four designs)
